@@ -1,0 +1,10 @@
+//! The belief: a weighted particle set, its MAP (mode) estimate, its scatter,
+//! and the Gaussian mixtures that scenarios sample initial beliefs from.
+
+pub mod gaussian_mixture;
+pub mod map_estimate;
+pub mod particle_belief;
+
+pub use gaussian_mixture::GaussianMixture;
+pub use map_estimate::MapEstimator;
+pub use particle_belief::ParticleBelief;

@@ -1,0 +1,351 @@
+//! The paper's belief cost for a control sequence, its gradient and a
+//! Gauss-Newton (PSD) Hessian; the fast path through the scatter matrix and
+//! the literal per-particle reference.
+//!
+//! With deviations d^i_t = Phi_t d^i_0 (Phi_t = A_{t-1} ... A_0 along the
+//! nominal trajectory), the expected weighted deviation is exactly
+//! `sum_i w_i d_i^T Phi_t^T W Phi_t d_i = trace(W Phi_t S Phi_t^T)`,
+//! S = sum_i w_i d^i_0 d^i_0^T. So the particles enter only through S: after
+//! one O(N n_x^2) pass every evaluation costs O(K n_x^3), independent of N.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::belief::{MapEstimator, ParticleBelief};
+use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::models::dynamics::check_psd;
+use crate::problem::PlanningProblem;
+
+/// What the planner needs of a belief: its MAP state and the scatter of the
+/// particles about it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BeliefMoments {
+    /// x^MAP_0.
+    pub map: DVector<f64>,
+    /// S = sum_i w_i (x^i - x^MAP)(x^i - x^MAP)^T.
+    pub scatter: DMatrix<f64>,
+}
+
+impl BeliefMoments {
+    /// From explicit values (S must be symmetric PSD).
+    pub fn new(map: DVector<f64>, scatter: DMatrix<f64>) -> Result<Self> {
+        let n = map.len();
+        if scatter.nrows() != n || scatter.ncols() != n {
+            return Err(BeliefPlanError::shape("scatter", format!("{n}x{n}"), format!("{}x{}", scatter.nrows(), scatter.ncols())));
+        }
+        check_finite("MAP state", map.as_slice())?;
+        check_finite("scatter", scatter.as_slice())?;
+        check_psd("scatter", &scatter)?;
+        Ok(Self { map, scatter })
+    }
+
+    /// MAP by `estimator` and the scatter about it: one O(N) pass (+ the MAP's cost).
+    pub fn from_belief(belief: &ParticleBelief, estimator: &MapEstimator) -> Self {
+        let map = estimator.estimate(belief);
+        let scatter = belief.scatter_about(&map).expect("MAP has the belief's dimension");
+        Self { map, scatter }
+    }
+
+    /// The scatter of `belief` about a given start state (instead of its MAP).
+    pub fn about(belief: &ParticleBelief, start: DVector<f64>) -> Result<Self> {
+        let scatter = belief.scatter_about(&start)?;
+        Ok(Self { map: start, scatter })
+    }
+}
+
+/// Per-step buffers of one evaluation, allocated once per (K, n_x, n_u) and
+/// reused by the solver across iterations and replans.
+#[derive(Debug, Clone)]
+pub struct Trajectory {
+    pub(crate) nx: usize,
+    pub(crate) nu: usize,
+    pub(crate) horizon: usize,
+    /// x_0..x_K.
+    pub states: Vec<DVector<f64>>,
+    /// u_0..u_{K-1}.
+    pub controls: Vec<DVector<f64>>,
+    /// A_t, B_t at (x_t, u_t), t = 0..K-1.
+    pub a: Vec<DMatrix<f64>>,
+    pub b: Vec<DMatrix<f64>>,
+    /// Gradient and PSD Hessian of the stage cost at x_t, t = 1..K (index t-1).
+    pub stage_grad: Vec<DVector<f64>>,
+    pub stage_hess: Vec<DMatrix<f64>>,
+    /// Adjoint lambda_t, t = 1..K (index t-1).
+    pub(crate) adjoint: Vec<DVector<f64>>,
+    /// Set once constant Jacobians (linear dynamics) have been written.
+    jacobians_fixed: bool,
+    scratch_g: DVector<f64>,
+    scratch_h: DMatrix<f64>,
+}
+
+impl Trajectory {
+    pub fn new(nx: usize, nu: usize, horizon: usize) -> Self {
+        Self {
+            nx,
+            nu,
+            horizon,
+            states: vec![DVector::zeros(nx); horizon + 1],
+            controls: vec![DVector::zeros(nu); horizon],
+            a: vec![DMatrix::zeros(nx, nx); horizon],
+            b: vec![DMatrix::zeros(nx, nu); horizon],
+            stage_grad: vec![DVector::zeros(nx); horizon],
+            stage_hess: vec![DMatrix::zeros(nx, nx); horizon],
+            adjoint: vec![DVector::zeros(nx); horizon],
+            jacobians_fixed: false,
+            scratch_g: DVector::zeros(nx),
+            scratch_h: DMatrix::zeros(nx, nx),
+        }
+    }
+
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// States flattened row-major ((K+1) x n_x).
+    pub fn states_flat(&self) -> Vec<f64> {
+        self.states.iter().flat_map(|x| x.iter().copied()).collect()
+    }
+
+    /// x_K.
+    pub fn terminal(&self) -> &DVector<f64> {
+        &self.states[self.horizon]
+    }
+}
+
+/// The belief cost of one planning instance (problem, belief moments,
+/// horizon, nominal linearisation).
+#[derive(Debug, Clone)]
+pub struct BeliefCost<'p> {
+    problem: &'p PlanningProblem,
+    x0: DVector<f64>,
+    horizon: usize,
+    /// Sigma_t = Phi_t S Phi_t^T, t = 1..K (index t-1).
+    sigmas: Vec<DMatrix<f64>>,
+    /// Phi_t, t = 1..K (index t-1), for the literal reference path.
+    phis: Vec<DMatrix<f64>>,
+}
+
+impl<'p> BeliefCost<'p> {
+    /// Builds the cost, linearising the dynamics about the rollout of
+    /// `nominal_controls` (flat, K x n_u) to propagate the spread; for linear
+    /// dynamics the nominal does not matter. The linearisation is held fixed
+    /// during a solve, as in the paper; the receding-horizon loop relinearises.
+    pub fn new(problem: &'p PlanningProblem, moments: &BeliefMoments, horizon: usize, nominal_controls: &[f64]) -> Result<Self> {
+        let nx = problem.state_dim();
+        let nu = problem.control_dim();
+        if horizon < 1 {
+            return Err(BeliefPlanError::InvalidHorizon(horizon));
+        }
+        check_len("MAP state", nx, moments.map.len())?;
+        if moments.scatter.nrows() != nx || moments.scatter.ncols() != nx {
+            return Err(BeliefPlanError::shape("scatter", format!("{nx}x{nx}"), format!("{}x{}", moments.scatter.nrows(), moments.scatter.ncols())));
+        }
+        check_finite("MAP state", moments.map.as_slice())?;
+        check_finite("scatter", moments.scatter.as_slice())?;
+        if nominal_controls.len() != horizon * nu {
+            return Err(BeliefPlanError::shape("controls", format!("{horizon}x{nu}"), format!("{} values", nominal_controls.len())));
+        }
+        check_finite("controls", nominal_controls)?;
+        let dyn_ = problem.dynamics();
+        let mut x = moments.map.clone();
+        let mut xn = DVector::zeros(nx);
+        let mut a = DMatrix::zeros(nx, nx);
+        let mut b = DMatrix::zeros(nx, nu);
+        let mut phi = DMatrix::identity(nx, nx);
+        let mut sigmas = Vec::with_capacity(horizon);
+        let mut phis = Vec::with_capacity(horizon);
+        for t in 0..horizon {
+            let u = DVector::from_column_slice(&nominal_controls[t * nu..(t + 1) * nu]);
+            dyn_.jacobians(&x, &u, &mut a, &mut b);
+            phi = &a * phi;
+            sigmas.push(&phi * &moments.scatter * phi.transpose());
+            phis.push(phi.clone());
+            dyn_.step(&x, &u, &mut xn);
+            std::mem::swap(&mut x, &mut xn);
+        }
+        Ok(Self { problem, x0: moments.map.clone(), horizon, sigmas, phis })
+    }
+
+    pub fn problem(&self) -> &PlanningProblem {
+        self.problem
+    }
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+    pub fn start(&self) -> &DVector<f64> {
+        &self.x0
+    }
+    /// Sigma_t for t = 1..K (index t-1).
+    pub fn sigmas(&self) -> &[DMatrix<f64>] {
+        &self.sigmas
+    }
+
+    /// A buffer set sized for this cost.
+    pub fn trajectory(&self) -> Trajectory {
+        Trajectory::new(self.problem.state_dim(), self.problem.control_dim(), self.horizon)
+    }
+
+    /// Rolls the MAP out under `u` (flat, K x n_u) into `traj` (noiseless model).
+    pub fn rollout(&self, u: &[f64], traj: &mut Trajectory) {
+        let nu = traj.nu;
+        let dyn_ = self.problem.dynamics();
+        traj.states[0].copy_from(&self.x0);
+        for t in 0..self.horizon {
+            traj.controls[t].copy_from_slice(&u[t * nu..(t + 1) * nu]);
+            let (head, tail) = traj.states.split_at_mut(t + 1);
+            dyn_.step(&head[t], &traj.controls[t], &mut tail[0]);
+        }
+    }
+
+    /// Cost of the rolled-out trajectory; with `derivatives`, also the stage
+    /// gradients and PSD Hessians and the Jacobians A_t, B_t.
+    pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {
+        let p = self.problem;
+        let info = p.information();
+        let rho = p.information_scale();
+        let beta = p.penalty_weight();
+        let mut total = 0.0;
+        for t in 1..=self.horizon {
+            let x = &traj.states[t];
+            let g = &mut traj.stage_grad[t - 1];
+            let h = &mut traj.stage_hess[t - 1];
+            g.fill(0.0);
+            h.fill(0.0);
+            if rho > 0.0 {
+                let v = info.uncertainty_cost(x, &self.sigmas[t - 1], &mut traj.scratch_g, &mut traj.scratch_h);
+                total += rho * v;
+                g.axpy(rho, &traj.scratch_g, 1.0);
+                *h += rho * &traj.scratch_h;
+            }
+            if beta > 0.0 {
+                for pen in p.penalties() {
+                    let v = pen.penalty(x, &mut traj.scratch_g, &mut traj.scratch_h);
+                    total += beta * v;
+                    g.axpy(beta, &traj.scratch_g, 1.0);
+                    *h += beta * &traj.scratch_h;
+                }
+            }
+        }
+        total += self.control_cost(traj);
+        if derivatives {
+            self.linearise(traj);
+        }
+        total
+    }
+
+    fn control_cost(&self, traj: &Trajectory) -> f64 {
+        let v = self.problem.control_weight();
+        traj.controls.iter().map(|u| u.dot(&(v * u))).sum()
+    }
+
+    /// Jacobians of the dynamics along the trajectory.
+    pub(crate) fn linearise(&self, traj: &mut Trajectory) {
+        let dyn_ = self.problem.dynamics();
+        if traj.jacobians_fixed {
+            return;
+        }
+        for t in 0..self.horizon {
+            dyn_.jacobians(&traj.states[t], &traj.controls[t], &mut traj.a[t], &mut traj.b[t]);
+        }
+        traj.jacobians_fixed = dyn_.is_linear();
+    }
+
+    /// Gradient dJ/du (flat) by the adjoint recursion, from the stage
+    /// gradients in `traj` (call [`Self::stage_costs`] with derivatives first).
+    pub fn gradient(&self, traj: &mut Trajectory, grad: &mut [f64]) {
+        let nu = traj.nu;
+        let k = self.horizon;
+        let v2 = 2.0 * self.problem.control_weight();
+        traj.adjoint[k - 1].copy_from(&traj.stage_grad[k - 1]);
+        for t in (1..k).rev() {
+            // lambda_t = g_t + A_t^T lambda_{t+1}
+            let (head, tail) = traj.adjoint.split_at_mut(t);
+            head[t - 1].copy_from(&traj.stage_grad[t - 1]);
+            head[t - 1].gemv_tr(1.0, &traj.a[t], &tail[0], 1.0);
+        }
+        for s in 0..k {
+            let mut gs = traj.b[s].tr_mul(&traj.adjoint[s]);
+            gs.gemv(1.0, &v2, &traj.controls[s], 1.0);
+            grad[s * nu..(s + 1) * nu].copy_from_slice(gs.as_slice());
+        }
+    }
+
+    /// Cost of `u` (flat, K x n_u).
+    pub fn evaluate(&self, u: &[f64]) -> Result<f64> {
+        self.check_controls(u)?;
+        let mut traj = self.trajectory();
+        self.rollout(u, &mut traj);
+        Ok(self.stage_costs(&mut traj, false))
+    }
+
+    /// Cost and gradient of `u`.
+    pub fn evaluate_with_gradient(&self, u: &[f64]) -> Result<(f64, Vec<f64>)> {
+        self.check_controls(u)?;
+        let mut traj = self.trajectory();
+        self.rollout(u, &mut traj);
+        let c = self.stage_costs(&mut traj, true);
+        let mut g = vec![0.0; u.len()];
+        self.gradient(&mut traj, &mut g);
+        Ok((c, g))
+    }
+
+    /// The literal per-particle evaluation (the reference the fast path is
+    /// tested against): each particle's deviation propagated step by step,
+    /// `sum_t sum_i w_i d_i^T W(x_t) d_i`, with its gradient through dW/dx.
+    /// O(N K n_x^2). `belief` must be the one whose scatter built this cost.
+    pub fn evaluate_reference(&self, belief: &ParticleBelief, u: &[f64]) -> Result<(f64, Vec<f64>)> {
+        self.check_controls(u)?;
+        let nx = self.problem.state_dim();
+        check_len("belief dimension", nx, belief.dim())?;
+        let p = self.problem;
+        let info = p.information();
+        let rho = p.information_scale();
+        let beta = p.penalty_weight();
+        let mut traj = self.trajectory();
+        self.rollout(u, &mut traj);
+        let mut w = DMatrix::zeros(nx, nx);
+        let mut dw = vec![DMatrix::zeros(nx, nx); nx];
+        let mut devs: Vec<DVector<f64>> = (0..belief.len())
+            .map(|i| DVector::from_column_slice(belief.particle(i)) - &self.x0)
+            .collect();
+        let d0 = devs.clone();
+        let mut total = 0.0;
+        for t in 1..=self.horizon {
+            let x = traj.states[t].clone();
+            info.information_weight(&x, &mut w);
+            info.information_weight_gradient(&x, &mut dw);
+            let g = &mut traj.stage_grad[t - 1];
+            g.fill(0.0);
+            let mut term = 0.0;
+            for (i, d) in devs.iter_mut().enumerate() {
+                d.copy_from(&(&self.phis[t - 1] * &d0[i]));
+                let wi = belief.weights()[i];
+                term += wi * d.dot(&(&w * &*d));
+                for m in 0..nx {
+                    g[m] += rho * wi * d.dot(&(&dw[m] * &*d));
+                }
+            }
+            total += rho * term;
+            if beta > 0.0 {
+                for pen in p.penalties() {
+                    let mut pg = DVector::zeros(nx);
+                    let mut ph = DMatrix::zeros(nx, nx);
+                    total += beta * pen.penalty(&x, &mut pg, &mut ph);
+                    *g += beta * pg;
+                }
+            }
+        }
+        total += self.control_cost(&traj);
+        self.linearise(&mut traj);
+        let mut grad = vec![0.0; u.len()];
+        self.gradient(&mut traj, &mut grad);
+        Ok((total, grad))
+    }
+
+    fn check_controls(&self, u: &[f64]) -> Result<()> {
+        let nu = self.problem.control_dim();
+        if u.len() != self.horizon * nu {
+            return Err(BeliefPlanError::shape("controls", format!("{}x{nu} ({} values)", self.horizon, self.horizon * nu), format!("{} values", u.len())));
+        }
+        check_finite("controls", u)
+    }
+}

@@ -1,0 +1,8 @@
+//! The belief cost (the paper's eq. (main Problem_1) objective), its
+//! derivatives, and the state-penalty hook used for obstacles.
+
+pub mod belief_cost;
+pub mod penalty;
+
+pub use belief_cost::{BeliefCost, BeliefMoments, Trajectory};
+pub use penalty::StatePenalty;

@@ -1,0 +1,105 @@
+//! Errors: what was wrong with the input. The outcome of a solve that was
+//! started with valid input is a [`crate::solver::SqpStatus`], never an error.
+
+use thiserror::Error;
+
+/// Bad input to any part of the crate. Each variant names the offending
+/// quantity so that a caller (or the Python layer, which maps every variant to
+/// `ValueError`) can tell the user what to fix.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum BeliefPlanError {
+    /// A particle set with no particles.
+    #[error("empty particle set: a belief needs at least one particle")]
+    EmptyBelief,
+
+    /// A vector or matrix of the wrong size.
+    #[error("{what} has the wrong shape: expected {expected}, got {found}")]
+    Shape {
+        what: String,
+        expected: String,
+        found: String,
+    },
+
+    /// NaN or infinity where a finite number is needed.
+    #[error("{what} contains a non-finite value (NaN or infinity) at index {index}")]
+    NonFinite { what: String, index: usize },
+
+    /// A negative importance weight.
+    #[error("weights must be non-negative: weight {index} is {value}")]
+    NegativeWeight { index: usize, value: f64 },
+
+    /// All weights are zero (or the log-weights are all -inf).
+    #[error("weights sum to zero: at least one particle needs positive weight")]
+    ZeroTotalWeight,
+
+    /// A planning horizon below one step.
+    #[error("horizon must be at least 1 step, got {0}")]
+    InvalidHorizon(usize),
+
+    /// A parameter outside its valid range.
+    #[error("invalid {name} = {value}: {reason}")]
+    InvalidParameter {
+        name: String,
+        value: String,
+        reason: String,
+    },
+
+    /// The goal cannot be reached in the horizon with the control bound
+    /// (proved before solving, from the model's reach bound).
+    #[error(
+        "goal unreachable: it is {distance:.6} away from the start but {horizon} steps with \
+         |u| <= {u_max} can move at most {reach:.6}; raise the horizon or the control bound"
+    )]
+    GoalUnreachable {
+        distance: f64,
+        reach: f64,
+        horizon: usize,
+        u_max: f64,
+    },
+
+    /// The QP backend refused the problem data (should not happen for valid
+    /// input; reported rather than panicking).
+    #[error("QP solver setup failed: {0}")]
+    QpSetup(String),
+}
+
+/// Crate-wide result alias.
+pub type Result<T> = std::result::Result<T, BeliefPlanError>;
+
+impl BeliefPlanError {
+    pub(crate) fn shape(what: impl Into<String>, expected: impl ToString, found: impl ToString) -> Self {
+        Self::Shape {
+            what: what.into(),
+            expected: expected.to_string(),
+            found: found.to_string(),
+        }
+    }
+
+    pub(crate) fn param(name: impl Into<String>, value: impl ToString, reason: impl Into<String>) -> Self {
+        Self::InvalidParameter {
+            name: name.into(),
+            value: value.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Checks that every value is finite; names `what` and the first bad index.
+pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(BeliefPlanError::NonFinite {
+            what: what.to_string(),
+            index,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks a length.
+pub(crate) fn check_len(what: &str, expected: usize, found: usize) -> Result<()> {
+    if expected == found {
+        Ok(())
+    } else {
+        Err(BeliefPlanError::shape(what, format!("length {expected}"), format!("length {found}")))
+    }
+}

@@ -1,0 +1,249 @@
+//! Motion models: x_{t+1} = f(x_t, u_t, w_t).
+//!
+//! The planner needs the noiseless step f(x, u, 0) and its Jacobians
+//! A = df/dx, B = df/du (the paper's linearised process model); the particle
+//! filter needs the noise input G = df/dw and the process noise covariance Q.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{check_finite, BeliefPlanError, Result};
+
+/// A discrete-time motion model with additive-through-G process noise.
+///
+/// Implementors write into caller-provided buffers so that the planner's
+/// inner loop allocates nothing. A nonlinear model (for example a unicycle)
+/// implements the same four methods; [`Dynamics::is_linear`] lets the solver
+/// skip re-linearisation when the Jacobians do not depend on the point.
+pub trait Dynamics: Send + Sync + std::fmt::Debug {
+    /// n_x.
+    fn state_dim(&self) -> usize;
+    /// n_u.
+    fn control_dim(&self) -> usize;
+    /// Dimension of the process noise w.
+    fn noise_dim(&self) -> usize;
+
+    /// Noiseless step: `out = f(x, u, 0)`.
+    fn step(&self, x: &DVector<f64>, u: &DVector<f64>, out: &mut DVector<f64>);
+
+    /// Jacobians at (x, u, 0): `a = df/dx` (n_x x n_x), `b = df/du` (n_x x n_u).
+    fn jacobians(&self, x: &DVector<f64>, u: &DVector<f64>, a: &mut DMatrix<f64>, b: &mut DMatrix<f64>);
+
+    /// Noise input `g = df/dw` at (x, u, 0) (n_x x noise_dim).
+    fn noise_input(&self, x: &DVector<f64>, u: &DVector<f64>, g: &mut DMatrix<f64>);
+
+    /// Covariance of w (noise_dim x noise_dim).
+    fn process_noise_covariance(&self) -> &DMatrix<f64>;
+
+    /// Step with a given noise sample: `out = f(x, u, w)`. The default is
+    /// `f(x, u, 0) + G w`, exact for models whose noise enters linearly.
+    fn step_with_noise(&self, x: &DVector<f64>, u: &DVector<f64>, w: &DVector<f64>, out: &mut DVector<f64>) {
+        self.step(x, u, out);
+        let mut g = DMatrix::zeros(self.state_dim(), self.noise_dim());
+        self.noise_input(x, u, &mut g);
+        out.gemv(1.0, &g, w, 1.0);
+    }
+
+    /// True when A and B do not depend on (x, u).
+    fn is_linear(&self) -> bool {
+        false
+    }
+
+    /// An upper bound on |x_K - x_0|_2 over all control sequences with
+    /// |u_t|_2 <= u_max, when the model can give one cheaply (used to reject
+    /// an unreachable goal before solving). `None` when no such bound is known.
+    fn reach_bound(&self, _horizon: usize, _u_max: f64) -> Option<f64> {
+        None
+    }
+}
+
+/// Linear time-invariant dynamics x_{t+1} = A x_t + B u_t + c + G w_t.
+#[derive(Debug, Clone)]
+pub struct LinearDynamics {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    c: DVector<f64>,
+    g: DMatrix<f64>,
+    q: DMatrix<f64>,
+    a_is_identity: bool,
+    b_norm: f64,
+}
+
+impl LinearDynamics {
+    /// Builds the model, checking shapes, finiteness and that Q is symmetric
+    /// positive semi-definite.
+    pub fn new(a: DMatrix<f64>, b: DMatrix<f64>, g: DMatrix<f64>, q: DMatrix<f64>) -> Result<Self> {
+        let n = a.nrows();
+        if n == 0 || a.ncols() != n {
+            return Err(BeliefPlanError::shape("A", "a square n_x x n_x matrix with n_x >= 1", format!("{}x{}", a.nrows(), a.ncols())));
+        }
+        if b.nrows() != n || b.ncols() == 0 {
+            return Err(BeliefPlanError::shape("B", format!("{n} x n_u with n_u >= 1"), format!("{}x{}", b.nrows(), b.ncols())));
+        }
+        if g.nrows() != n || g.ncols() == 0 {
+            return Err(BeliefPlanError::shape("G", format!("{n} x n_w with n_w >= 1"), format!("{}x{}", g.nrows(), g.ncols())));
+        }
+        if q.nrows() != g.ncols() || q.ncols() != g.ncols() {
+            return Err(BeliefPlanError::shape("process noise covariance Q", format!("{0}x{0}", g.ncols()), format!("{}x{}", q.nrows(), q.ncols())));
+        }
+        check_finite("A", a.as_slice())?;
+        check_finite("B", b.as_slice())?;
+        check_finite("G", g.as_slice())?;
+        check_finite("process noise covariance Q", q.as_slice())?;
+        check_psd("process noise covariance Q", &q)?;
+        let a_is_identity = a == DMatrix::identity(n, n);
+        let b_norm = b.clone().svd(false, false).singular_values.max();
+        Ok(Self {
+            c: DVector::zeros(n),
+            a,
+            b,
+            g,
+            q,
+            a_is_identity,
+            b_norm,
+        })
+    }
+
+    /// Adds a constant drift c (x_{t+1} = A x + B u + c).
+    pub fn with_drift(mut self, c: DVector<f64>) -> Result<Self> {
+        crate::error::check_len("drift c", self.a.nrows(), c.len())?;
+        check_finite("drift c", c.as_slice())?;
+        self.c = c;
+        Ok(self)
+    }
+
+    /// Light-dark's motion model: A = B = G = I (2-D), Q = variance * I.
+    pub fn light_dark(process_noise_variance: f64) -> Result<Self> {
+        if !(process_noise_variance >= 0.0 && process_noise_variance.is_finite()) {
+            return Err(BeliefPlanError::param("process_noise_variance", process_noise_variance, "must be finite and >= 0"));
+        }
+        let i = DMatrix::identity(2, 2);
+        Self::new(i.clone(), i.clone(), i.clone(), i * process_noise_variance)
+    }
+
+    pub fn a(&self) -> &DMatrix<f64> {
+        &self.a
+    }
+    pub fn b(&self) -> &DMatrix<f64> {
+        &self.b
+    }
+    pub fn g(&self) -> &DMatrix<f64> {
+        &self.g
+    }
+}
+
+impl Dynamics for LinearDynamics {
+    fn state_dim(&self) -> usize {
+        self.a.nrows()
+    }
+    fn control_dim(&self) -> usize {
+        self.b.ncols()
+    }
+    fn noise_dim(&self) -> usize {
+        self.g.ncols()
+    }
+    fn step(&self, x: &DVector<f64>, u: &DVector<f64>, out: &mut DVector<f64>) {
+        out.copy_from(&self.c);
+        out.gemv(1.0, &self.a, x, 1.0);
+        out.gemv(1.0, &self.b, u, 1.0);
+    }
+    fn jacobians(&self, _x: &DVector<f64>, _u: &DVector<f64>, a: &mut DMatrix<f64>, b: &mut DMatrix<f64>) {
+        a.copy_from(&self.a);
+        b.copy_from(&self.b);
+    }
+    fn noise_input(&self, _x: &DVector<f64>, _u: &DVector<f64>, g: &mut DMatrix<f64>) {
+        g.copy_from(&self.g);
+    }
+    fn process_noise_covariance(&self) -> &DMatrix<f64> {
+        &self.q
+    }
+    fn step_with_noise(&self, x: &DVector<f64>, u: &DVector<f64>, w: &DVector<f64>, out: &mut DVector<f64>) {
+        self.step(x, u, out);
+        out.gemv(1.0, &self.g, w, 1.0);
+    }
+    fn is_linear(&self) -> bool {
+        true
+    }
+    /// With A = I and no drift, x_K - x_0 = B sum u_t, so |x_K - x_0| <= |B|_2 K u_max.
+    fn reach_bound(&self, horizon: usize, u_max: f64) -> Option<f64> {
+        if self.a_is_identity && self.c.iter().all(|&v| v == 0.0) {
+            Some(self.b_norm * horizon as f64 * u_max)
+        } else {
+            None
+        }
+    }
+}
+
+/// Checks a symmetric positive semi-definite matrix (tolerance relative to its size).
+pub(crate) fn check_psd(what: &str, m: &DMatrix<f64>) -> Result<()> {
+    let n = m.nrows();
+    let scale = m.amax().max(1e-300);
+    for i in 0..n {
+        for j in 0..i {
+            if (m[(i, j)] - m[(j, i)]).abs() > 1e-10 * scale {
+                return Err(BeliefPlanError::param(what, format!("entry ({i},{j})"), "matrix must be symmetric"));
+            }
+        }
+    }
+    let min_eig = m.clone().symmetric_eigenvalues().min();
+    if min_eig < -1e-12 * scale {
+        return Err(BeliefPlanError::param(what, format!("smallest eigenvalue {min_eig:e}"), "matrix must be positive semi-definite"));
+    }
+    Ok(())
+}
+
+/// Checks a symmetric positive definite matrix.
+pub(crate) fn check_pd(what: &str, m: &DMatrix<f64>) -> Result<()> {
+    check_psd(what, m)?;
+    let min_eig = m.clone().symmetric_eigenvalues().min();
+    if min_eig <= 0.0 {
+        return Err(BeliefPlanError::param(what, format!("smallest eigenvalue {min_eig:e}"), "matrix must be positive definite"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linear_step_and_jacobians() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.1, 0.0, 1.0]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 0.1]);
+        let g = DMatrix::identity(2, 2);
+        let q = DMatrix::identity(2, 2) * 0.01;
+        let m = LinearDynamics::new(a.clone(), b.clone(), g, q).unwrap();
+        let x = DVector::from_vec(vec![1.0, 2.0]);
+        let u = DVector::from_vec(vec![3.0]);
+        let mut out = DVector::zeros(2);
+        m.step(&x, &u, &mut out);
+        assert!((out[0] - 1.2).abs() < 1e-15 && (out[1] - 2.3).abs() < 1e-15);
+        assert_eq!(m.reach_bound(10, 1.0), None, "A != I has no cheap reach bound");
+        let w = DVector::from_vec(vec![0.5, -0.5]);
+        m.step_with_noise(&x, &u, &w, &mut out);
+        assert!((out[0] - 1.7).abs() < 1e-15 && (out[1] - 1.8).abs() < 1e-15);
+    }
+
+    #[test]
+    fn light_dark_reach_bound() {
+        let m = LinearDynamics::light_dark(1e-4).unwrap();
+        let r = m.reach_bound(20, 3.16).unwrap();
+        assert!((r - 63.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rejects_bad_shapes_and_values() {
+        let i = DMatrix::<f64>::identity(2, 2);
+        assert!(matches!(
+            LinearDynamics::new(DMatrix::zeros(2, 3), i.clone(), i.clone(), i.clone()),
+            Err(BeliefPlanError::Shape { .. })
+        ));
+        let mut bad = i.clone();
+        bad[(0, 1)] = f64::NAN;
+        assert!(matches!(
+            LinearDynamics::new(bad, i.clone(), i.clone(), i.clone()),
+            Err(BeliefPlanError::NonFinite { .. })
+        ));
+        assert!(LinearDynamics::new(i.clone(), i.clone(), i.clone(), -i.clone()).is_err());
+        assert!(LinearDynamics::light_dark(-1.0).is_err());
+    }
+}

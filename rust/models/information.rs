@@ -1,0 +1,135 @@
+//! Observation models and the information weight of the belief cost.
+//!
+//! z = h(x) + v, v ~ N(0, R_obs(x)). The planner does not simulate
+//! observations; it weights the predicted spread of the belief by
+//! W(x) = H(x)^T R(x) H(x), where H = dh/dx and R(x) is a *designed* weight
+//! that grows where the sensor is poor (the paper's Section IV-B). The cost of
+//! a spread Sigma at the MAP state x is `phi(x; Sigma) = trace(W(x) Sigma)`.
+
+use nalgebra::{DMatrix, DVector};
+
+/// An observation model together with the designed cost weight R(x).
+///
+/// Required: h, H, the observation noise covariance (for the particle
+/// filter), the designed weight R, and dW/dx. Range and bearing landmarks,
+/// and sensors on a (x, y, theta) state, fit these methods unchanged.
+/// [`InformationModel::uncertainty_cost`] has a default (value and gradient
+/// from W and dW/dx, Hessian by differencing the gradient, projected onto the
+/// PSD cone); models with a closed form override it.
+pub trait InformationModel: Send + Sync + std::fmt::Debug {
+    /// n_x.
+    fn state_dim(&self) -> usize;
+    /// n_z.
+    fn observation_dim(&self) -> usize;
+
+    /// `z = h(x)` (noiseless).
+    fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>);
+
+    /// `h = dh/dx` at x (n_z x n_x).
+    fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>);
+
+    /// Covariance of the observation noise at x (n_z x n_z), used by the filter.
+    fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>);
+
+    /// The designed weight R(x) (n_z x n_z, positive semi-definite).
+    fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>);
+
+    /// `W(x) = H^T R H` (n_x x n_x).
+    fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
+        let (nz, nx) = (self.observation_dim(), self.state_dim());
+        let mut h = DMatrix::zeros(nz, nx);
+        let mut r = DMatrix::zeros(nz, nz);
+        self.observation_jacobian(x, &mut h);
+        self.cost_weight(x, &mut r);
+        w.copy_from(&(h.transpose() * r * h));
+    }
+
+    /// `dw[m] = dW/dx_m` for m in 0..n_x.
+    fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]);
+
+    /// True when `trace(W(x) Sigma)` is convex in x for every PSD Sigma (then
+    /// the Hessian returned is exact and PSD).
+    fn is_convex(&self) -> bool {
+        false
+    }
+
+    /// `phi(x; Sigma) = trace(W(x) Sigma)`, with its gradient and a positive
+    /// semi-definite Hessian (exact where phi is convex, the PSD projection of
+    /// the exact Hessian otherwise). Writes `grad` (n_x) and `hess` (n_x x n_x).
+    fn uncertainty_cost(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
+        let n = self.state_dim();
+        let mut w = DMatrix::zeros(n, n);
+        self.information_weight(x, &mut w);
+        let value = w.dot(sigma);
+        let mut dw = vec![DMatrix::zeros(n, n); n];
+        let grad_at = |p: &DVector<f64>, dw: &mut [DMatrix<f64>], g: &mut DVector<f64>| {
+            self.information_weight_gradient(p, dw);
+            for m in 0..n {
+                g[m] = dw[m].dot(sigma);
+            }
+        };
+        grad_at(x, &mut dw, grad);
+        // Central differences of the analytic gradient.
+        let mut gp = DVector::zeros(n);
+        let mut gm = DVector::zeros(n);
+        let mut p = x.clone();
+        for k in 0..n {
+            let step = 1e-5 * x[k].abs().max(1.0);
+            p[k] = x[k] + step;
+            grad_at(&p, &mut dw, &mut gp);
+            p[k] = x[k] - step;
+            grad_at(&p, &mut dw, &mut gm);
+            p[k] = x[k];
+            for m in 0..n {
+                hess[(m, k)] = (gp[m] - gm[m]) / (2.0 * step);
+            }
+        }
+        project_psd(hess);
+        value
+    }
+}
+
+/// Symmetrises `m` and clips its negative eigenvalues to zero.
+pub fn project_psd(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for i in 0..n {
+        for j in 0..i {
+            let s = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = s;
+            m[(j, i)] = s;
+        }
+    }
+    if n == 1 {
+        m[(0, 0)] = m[(0, 0)].max(0.0);
+        return;
+    }
+    // Cheap exit: diagonally dominant with non-negative diagonal is PSD.
+    let dominant = (0..n).all(|i| {
+        let off: f64 = (0..n).filter(|&j| j != i).map(|j| m[(i, j)].abs()).sum();
+        m[(i, i)] >= off
+    });
+    if dominant {
+        return;
+    }
+    let eig = m.clone().symmetric_eigen();
+    if eig.eigenvalues.iter().all(|&l| l >= 0.0) {
+        return;
+    }
+    let clipped = eig.eigenvalues.map(|l| l.max(0.0));
+    let v = &eig.eigenvectors;
+    m.copy_from(&(v * DMatrix::from_diagonal(&clipped) * v.transpose()));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn psd_projection_clips_negative_eigenvalues() {
+        let mut m = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]); // eigenvalues 3, -1
+        project_psd(&mut m);
+        let e = m.clone().symmetric_eigenvalues();
+        assert!(e.min() > -1e-12);
+        assert!((e.max() - 3.0).abs() < 1e-12);
+    }
+}

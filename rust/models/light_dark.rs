@@ -1,0 +1,262 @@
+//! The light-dark domain's sensor (Platt et al.; the paper's Section VI-A).
+//!
+//! z = x + v, v ~ N(0, s(x) I) with s(x) = 1 / (1 + gain * max(x_a - offset, 0)):
+//! the sensor improves to the right of `offset` along axis a ("the light").
+//! The clamp keeps s defined and bounded by 1 in the dark (1 / (1 + 2 x) has
+//! a pole at x = -1/2) at the price of a concave kink at x_a = offset.
+//!
+//! The designed weight is the noise covariance, R(x) = s(x) I, and H = I,
+//! so W(x) = s(x) I and phi(x; Sigma) = s(x) trace(Sigma): convex in the light
+//! (s'' > 0) and flat in the dark ([`DarkExtension::Clamp`], the default).
+//! A plan whose MAP path lies wholly in the dark then sees no gradient toward
+//! the light; [`DarkExtension::Tangent`] continues the *cost weight* (not the
+//! noise) linearly into the dark, s_w = 1 - gain (x_a - offset), which makes it
+//! C^1 and convex everywhere, so the planner heads for the light from anywhere.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::information::InformationModel;
+use crate::error::{BeliefPlanError, Result};
+
+/// How the designed cost weight continues into the dark (x_a < offset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DarkExtension {
+    /// s_w = 1, the noise variance itself (flat; concave kink at the boundary).
+    Clamp,
+    /// s_w = 1 - gain (x_a - offset), the tangent at the boundary (convex, C^1).
+    Tangent,
+}
+
+/// The light-dark sensor.
+#[derive(Debug, Clone)]
+pub struct LightDarkSensor {
+    dim: usize,
+    axis: usize,
+    gain: f64,
+    offset: f64,
+    extension: DarkExtension,
+}
+
+impl LightDarkSensor {
+    /// `dim`: state (= observation) dimension; `axis`: the coordinate along
+    /// which the light grows; `gain`: the slope (2 in the paper); `offset`: where
+    /// the light begins (0 in the paper).
+    pub fn new(dim: usize, axis: usize, gain: f64, offset: f64) -> Result<Self> {
+        if dim == 0 {
+            return Err(BeliefPlanError::param("light-dark dim", dim, "must be >= 1"));
+        }
+        if axis >= dim {
+            return Err(BeliefPlanError::param("light-dark axis", axis, format!("must be < dim = {dim}")));
+        }
+        if !(gain > 0.0 && gain.is_finite()) {
+            return Err(BeliefPlanError::param("light-dark gain", gain, "must be finite and > 0"));
+        }
+        if !offset.is_finite() {
+            return Err(BeliefPlanError::param("light-dark offset", offset, "must be finite"));
+        }
+        Ok(Self { dim, axis, gain, offset, extension: DarkExtension::Clamp })
+    }
+
+    /// Chooses how the cost weight continues into the dark (the observation
+    /// noise stays clamped either way).
+    pub fn with_dark_extension(mut self, extension: DarkExtension) -> Self {
+        self.extension = extension;
+        self
+    }
+
+    pub fn dark_extension(&self) -> DarkExtension {
+        self.extension
+    }
+
+    /// The paper's light-dark sensor: 2-D, light along x1, gain 2, offset 0.
+    pub fn paper() -> Self {
+        Self { dim: 2, axis: 0, gain: 2.0, offset: 0.0, extension: DarkExtension::Clamp }
+    }
+
+    /// Noise variance s(x) (clamped to 1 in the dark).
+    #[inline]
+    fn noise_scale(&self, x: &DVector<f64>) -> f64 {
+        let m = x[self.axis] - self.offset;
+        if m > 0.0 {
+            1.0 / (1.0 + self.gain * m)
+        } else {
+            1.0
+        }
+    }
+
+    /// The cost weight s_w(x), s_w'(x), s_w''(x) along the light axis
+    /// (one-sided from the dark at the boundary).
+    #[inline]
+    fn scale(&self, x: &DVector<f64>) -> (f64, f64, f64) {
+        let m = x[self.axis] - self.offset;
+        if m > 0.0 {
+            let d = 1.0 + self.gain * m;
+            let s = 1.0 / d;
+            (s, -self.gain * s * s, 2.0 * self.gain * self.gain * s * s * s)
+        } else {
+            match self.extension {
+                DarkExtension::Clamp => (1.0, 0.0, 0.0),
+                DarkExtension::Tangent => (1.0 - self.gain * m, -self.gain, 0.0),
+            }
+        }
+    }
+
+    /// The noise variance s(x) (per axis).
+    pub fn noise_variance(&self, x: &DVector<f64>) -> f64 {
+        self.noise_scale(x)
+    }
+}
+
+impl InformationModel for LightDarkSensor {
+    fn state_dim(&self) -> usize {
+        self.dim
+    }
+    fn observation_dim(&self) -> usize {
+        self.dim
+    }
+    fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) {
+        z.copy_from(x);
+    }
+    fn observation_jacobian(&self, _x: &DVector<f64>, h: &mut DMatrix<f64>) {
+        h.fill_with_identity();
+    }
+    fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+        r.fill_with_identity();
+        *r *= self.noise_scale(x);
+    }
+    fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+        r.fill_with_identity();
+        *r *= self.scale(x).0;
+    }
+    fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
+        self.cost_weight(x, w);
+    }
+    fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) {
+        let (_, ds, _) = self.scale(x);
+        for (m, d) in dw.iter_mut().enumerate() {
+            d.fill(0.0);
+            if m == self.axis {
+                d.fill_diagonal(ds);
+            }
+        }
+    }
+    /// With the clamp: convex for x_a > offset, flat below, a concave kink
+    /// between, so not globally convex. With the tangent: convex everywhere.
+    fn is_convex(&self) -> bool {
+        self.extension == DarkExtension::Tangent
+    }
+    fn uncertainty_cost(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
+        let (s, ds, dds) = self.scale(x);
+        let tr = sigma.trace();
+        grad.fill(0.0);
+        hess.fill(0.0);
+        grad[self.axis] = ds * tr;
+        hess[(self.axis, self.axis)] = dds * tr;
+        s * tr
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fd_check(model: &dyn InformationModel, x: &DVector<f64>, sigma: &DMatrix<f64>) {
+        let n = x.len();
+        let mut g = DVector::zeros(n);
+        let mut h = DMatrix::zeros(n, n);
+        model.uncertainty_cost(x, sigma, &mut g, &mut h);
+        let mut gd = DVector::zeros(n);
+        let mut hd = DMatrix::zeros(n, n);
+        for k in 0..n {
+            let eps = 1e-6;
+            let mut p = x.clone();
+            p[k] += eps;
+            let fp = model.uncertainty_cost(&p, sigma, &mut gd, &mut hd);
+            p[k] -= 2.0 * eps;
+            let fm = model.uncertainty_cost(&p, sigma, &mut gd, &mut hd);
+            let fd = (fp - fm) / (2.0 * eps);
+            assert!((fd - g[k]).abs() < 1e-7 * (1.0 + g[k].abs()), "grad[{k}]: analytic {} fd {}", g[k], fd);
+        }
+    }
+
+    #[test]
+    fn light_dark_gradient_and_hessian() {
+        let m = LightDarkSensor::paper();
+        let sigma = DMatrix::from_row_slice(2, 2, &[0.3, 0.05, 0.05, 0.2]);
+        for &x1 in &[0.3, 1.0, 2.5, 7.0, -1.0] {
+            let x = DVector::from_vec(vec![x1, 0.4]);
+            fd_check(&m, &x, &sigma);
+            // Hessian against differenced gradient.
+            let mut g = DVector::zeros(2);
+            let mut h = DMatrix::zeros(2, 2);
+            m.uncertainty_cost(&x, &sigma, &mut g, &mut h);
+            let mut gp = DVector::zeros(2);
+            let mut gm = DVector::zeros(2);
+            let mut tmp = DMatrix::zeros(2, 2);
+            let mut p = x.clone();
+            p[0] += 1e-6;
+            m.uncertainty_cost(&p, &sigma, &mut gp, &mut tmp);
+            p[0] -= 2e-6;
+            m.uncertainty_cost(&p, &sigma, &mut gm, &mut tmp);
+            let fd = (gp[0] - gm[0]) / 2e-6;
+            assert!((fd - h[(0, 0)]).abs() < 1e-5 * (1.0 + fd.abs()));
+            assert!(h[(0, 0)] >= 0.0);
+        }
+    }
+
+    #[test]
+    fn default_uncertainty_cost_matches_closed_form() {
+        /// Wraps the light-dark sensor but drops its closed-form override.
+        #[derive(Debug)]
+        struct Plain(LightDarkSensor);
+        impl InformationModel for Plain {
+            fn state_dim(&self) -> usize { 2 }
+            fn observation_dim(&self) -> usize { 2 }
+            fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) { self.0.observe(x, z) }
+            fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) { self.0.observation_jacobian(x, h) }
+            fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.noise_covariance(x, r) }
+            fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.cost_weight(x, r) }
+            fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) { self.0.information_weight_gradient(x, dw) }
+        }
+        let plain = Plain(LightDarkSensor::paper());
+        let exact = LightDarkSensor::paper();
+        let sigma = DMatrix::from_row_slice(2, 2, &[0.3, 0.05, 0.05, 0.2]);
+        let x = DVector::from_vec(vec![1.3, -0.2]);
+        let (mut g1, mut g2) = (DVector::zeros(2), DVector::zeros(2));
+        let (mut h1, mut h2) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 2));
+        let v1 = plain.uncertainty_cost(&x, &sigma, &mut g1, &mut h1);
+        let v2 = exact.uncertainty_cost(&x, &sigma, &mut g2, &mut h2);
+        assert!((v1 - v2).abs() < 1e-14);
+        assert!((g1 - g2).amax() < 1e-14);
+        assert!((h1 - h2).amax() < 1e-6);
+    }
+
+    #[test]
+    fn tangent_extension_is_convex_and_c1() {
+        let m = LightDarkSensor::paper().with_dark_extension(DarkExtension::Tangent);
+        assert!(m.is_convex());
+        let sigma = DMatrix::identity(2, 2);
+        for &x1 in &[-2.0, -0.3, 0.4] {
+            fd_check(&m, &DVector::from_vec(vec![x1, 0.0]), &sigma);
+        }
+        // Continuous value and slope at the boundary.
+        let (mut g1, mut g2) = (DVector::zeros(2), DVector::zeros(2));
+        let mut h = DMatrix::zeros(2, 2);
+        let a = m.uncertainty_cost(&DVector::from_vec(vec![-1e-9, 0.0]), &sigma, &mut g1, &mut h);
+        let b = m.uncertainty_cost(&DVector::from_vec(vec![1e-9, 0.0]), &sigma, &mut g2, &mut h);
+        assert!((a - b).abs() < 1e-8 && (g1[0] - g2[0]).abs() < 1e-7);
+        // The noise stays clamped.
+        assert_eq!(m.noise_variance(&DVector::from_vec(vec![-3.0, 0.0])), 1.0);
+        let mut w = DMatrix::zeros(2, 2);
+        m.information_weight(&DVector::from_vec(vec![-1.0, 0.0]), &mut w);
+        assert!((w[(0, 0)] - 3.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        assert!(LightDarkSensor::new(2, 2, 2.0, 0.0).is_err());
+        assert!(LightDarkSensor::new(2, 0, 0.0, 0.0).is_err());
+        assert!(LightDarkSensor::new(2, 0, f64::NAN, 0.0).is_err());
+        assert!(LightDarkSensor::new(0, 0, 1.0, 0.0).is_err());
+    }
+}

@@ -1,0 +1,10 @@
+//! Models of the robot and its sensors: motion ([`Dynamics`]) and
+//! observation with the designed information weight ([`InformationModel`]).
+
+pub mod dynamics;
+pub mod information;
+pub mod light_dark;
+
+pub use dynamics::{Dynamics, LinearDynamics};
+pub use information::{project_psd, InformationModel};
+pub use light_dark::{DarkExtension, LightDarkSensor};

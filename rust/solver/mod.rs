@@ -1,0 +1,10 @@
+//! The SQP planner whose QP steps Clarabel solves.
+
+mod qp;
+pub mod settings;
+pub mod solution;
+pub mod sqp;
+
+pub use settings::{QpForm, SqpSettings, SqpSettingsBuilder};
+pub use solution::{SqpSolution, SqpStatus, SqpTimings};
+pub use sqp::SqpSolver;

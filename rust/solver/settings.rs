@@ -1,0 +1,194 @@
+//! Settings of the SQP solver: documented defaults, a builder, validation.
+
+use crate::error::{BeliefPlanError, Result};
+
+/// How each SQP step's QP is posed to Clarabel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpForm {
+    /// Controls only (K n_u variables), dense Hessian and terminal row.
+    Condensed,
+    /// Controls and lifted states, dynamics as equality rows: banded, sparse.
+    Sparse,
+    /// Condensed up to [`SqpSettings::auto_sparse_horizon`] steps, sparse beyond.
+    Auto,
+}
+
+impl QpForm {
+    pub fn name(&self) -> &'static str {
+        match self {
+            QpForm::Condensed => "condensed",
+            QpForm::Sparse => "sparse",
+            QpForm::Auto => "auto",
+        }
+    }
+}
+
+impl std::str::FromStr for QpForm {
+    type Err = BeliefPlanError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "condensed" => Ok(QpForm::Condensed),
+            "sparse" => Ok(QpForm::Sparse),
+            "auto" => Ok(QpForm::Auto),
+            other => Err(BeliefPlanError::param("qp_form", other, "must be 'condensed', 'sparse' or 'auto'")),
+        }
+    }
+}
+
+/// Settings of [`crate::solver::SqpSolver`].
+///
+/// | field | default | meaning |
+/// |---|---|---|
+/// | `max_iterations` | 100 | SQP iterations before `MaxIterations` |
+/// | `tol_stationarity` | 1e-8 | KKT stationarity, relative to max(1, \|grad J\|_inf) |
+/// | `tol_feasibility` | 1e-9 | \|x_K - goal\|_inf and bound violation |
+/// | `tol_complementarity` | 1e-8 | sum of \|s_i^T z_i\| over the bound cones |
+/// | `line_search_max_steps` | 40 | backtracking halvings before `LineSearchFailed` |
+/// | `armijo` | 1e-4 | sufficient-decrease constant of the l1 merit |
+/// | `qp_form` | `Auto` | condensed or sparse QP |
+/// | `auto_sparse_horizon` | 40 | with `Auto`, sparse from this horizon on |
+/// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
+/// | `qp_tolerance` | 1e-10 | Clarabel's feasibility and gap tolerances |
+/// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
+/// | `time_limit` | None | wall-clock limit in seconds |
+/// | `verbose` | false | print one line per iteration |
+#[derive(Debug, Clone, PartialEq)]
+pub struct SqpSettings {
+    pub max_iterations: usize,
+    pub tol_stationarity: f64,
+    pub tol_feasibility: f64,
+    pub tol_complementarity: f64,
+    pub line_search_max_steps: usize,
+    pub armijo: f64,
+    pub qp_form: QpForm,
+    pub auto_sparse_horizon: usize,
+    pub reuse_qp_solver: bool,
+    pub qp_tolerance: f64,
+    pub qp_max_iterations: u32,
+    pub time_limit: Option<f64>,
+    pub verbose: bool,
+}
+
+impl Default for SqpSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 100,
+            tol_stationarity: 1e-8,
+            tol_feasibility: 1e-9,
+            tol_complementarity: 1e-8,
+            line_search_max_steps: 40,
+            armijo: 1e-4,
+            qp_form: QpForm::Auto,
+            auto_sparse_horizon: 40,
+            reuse_qp_solver: true,
+            qp_tolerance: 1e-10,
+            qp_max_iterations: 200,
+            time_limit: None,
+            verbose: false,
+        }
+    }
+}
+
+impl SqpSettings {
+    /// A builder starting from the defaults.
+    pub fn builder() -> SqpSettingsBuilder {
+        SqpSettingsBuilder { s: Self::default() }
+    }
+
+    /// Checks every field; names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |name: &str, v: f64| -> Result<()> {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(BeliefPlanError::param(name, v, "must be finite and > 0"))
+            }
+        };
+        if self.max_iterations == 0 {
+            return Err(BeliefPlanError::param("max_iterations", 0, "must be >= 1"));
+        }
+        pos("tol_stationarity", self.tol_stationarity)?;
+        pos("tol_feasibility", self.tol_feasibility)?;
+        pos("tol_complementarity", self.tol_complementarity)?;
+        pos("qp_tolerance", self.qp_tolerance)?;
+        if self.line_search_max_steps == 0 {
+            return Err(BeliefPlanError::param("line_search_max_steps", 0, "must be >= 1"));
+        }
+        if !(self.armijo > 0.0 && self.armijo < 0.5) {
+            return Err(BeliefPlanError::param("armijo", self.armijo, "must be in (0, 0.5)"));
+        }
+        if self.qp_max_iterations == 0 {
+            return Err(BeliefPlanError::param("qp_max_iterations", 0, "must be >= 1"));
+        }
+        if let Some(t) = self.time_limit {
+            pos("time_limit", t)?;
+        }
+        Ok(())
+    }
+
+    /// The QP form used for a horizon.
+    pub fn resolved_form(&self, horizon: usize) -> QpForm {
+        match self.qp_form {
+            QpForm::Auto if horizon >= self.auto_sparse_horizon => QpForm::Sparse,
+            QpForm::Auto => QpForm::Condensed,
+            f => f,
+        }
+    }
+}
+
+/// Builder for [`SqpSettings`]; `build()` validates.
+#[derive(Debug, Clone)]
+pub struct SqpSettingsBuilder {
+    s: SqpSettings,
+}
+
+macro_rules! setter {
+    ($name:ident: $t:ty) => {
+        pub fn $name(mut self, v: $t) -> Self {
+            self.s.$name = v;
+            self
+        }
+    };
+}
+
+impl SqpSettingsBuilder {
+    setter!(max_iterations: usize);
+    setter!(tol_stationarity: f64);
+    setter!(tol_feasibility: f64);
+    setter!(tol_complementarity: f64);
+    setter!(line_search_max_steps: usize);
+    setter!(armijo: f64);
+    setter!(qp_form: QpForm);
+    setter!(auto_sparse_horizon: usize);
+    setter!(reuse_qp_solver: bool);
+    setter!(qp_tolerance: f64);
+    setter!(qp_max_iterations: u32);
+    setter!(time_limit: Option<f64>);
+    setter!(verbose: bool);
+
+    /// Validated settings.
+    pub fn build(self) -> Result<SqpSettings> {
+        self.s.validate()?;
+        Ok(self.s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_builder_checks() {
+        SqpSettings::default().validate().unwrap();
+        let s = SqpSettings::builder().max_iterations(5).qp_form(QpForm::Sparse).build().unwrap();
+        assert_eq!(s.max_iterations, 5);
+        assert_eq!(s.resolved_form(3), QpForm::Sparse);
+        assert!(SqpSettings::builder().max_iterations(0).build().is_err());
+        assert!(SqpSettings::builder().tol_stationarity(-1.0).build().is_err());
+        assert!(SqpSettings::builder().armijo(0.7).build().is_err());
+        assert!(SqpSettings::builder().time_limit(Some(0.0)).build().is_err());
+        assert_eq!(SqpSettings::default().resolved_form(20), QpForm::Condensed);
+        assert_eq!(SqpSettings::default().resolved_form(100), QpForm::Sparse);
+        assert!("dense".parse::<QpForm>().is_err());
+    }
+}

@@ -1,0 +1,335 @@
+//! SQP over the controls: each step a convex QP (Gauss-Newton Hessian, the
+//! terminal constraint linearised, the control bounds exact) solved by
+//! Clarabel, then a backtracking line search on the l1 merit
+//! J(u) + mu |x_K(u) - goal|_1. Terminates on the KKT residual.
+//!
+//! The iterates stay inside the control bounds (the start is projected onto
+//! them and each step is a convex combination of two feasible points), so the
+//! merit only has to account for the terminal constraint.
+
+use std::time::Instant;
+
+use nalgebra::DVector;
+
+use super::qp::{QpOutcome, QpWorkspace};
+use super::settings::{QpForm, SqpSettings};
+use super::solution::{SqpSolution, SqpStatus, SqpTimings};
+use crate::belief::{MapEstimator, ParticleBelief};
+use crate::cost::{BeliefCost, BeliefMoments, Trajectory};
+use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::problem::PlanningProblem;
+
+/// Buffers for one (horizon, QP form); kept between solves.
+struct Workspace {
+    traj: Trajectory,
+    trial: Trajectory,
+    qp: QpWorkspace,
+    grad: Vec<f64>,
+    u: Vec<f64>,
+    u_trial: Vec<f64>,
+}
+
+/// The planner. Owns the problem, the settings and a workspace reused across
+/// solves of the same horizon (the receding-horizon loop replans with it).
+pub struct SqpSolver {
+    problem: PlanningProblem,
+    settings: SqpSettings,
+    map_estimator: MapEstimator,
+    ws: Option<Workspace>,
+}
+
+impl std::fmt::Debug for SqpSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SqpSolver").field("problem", &self.problem).field("settings", &self.settings).finish()
+    }
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+}
+
+impl SqpSolver {
+    /// A solver for `problem` (settings validated here).
+    pub fn new(problem: PlanningProblem, settings: SqpSettings) -> Result<Self> {
+        settings.validate()?;
+        Ok(Self { problem, settings, map_estimator: MapEstimator::default(), ws: None })
+    }
+
+    pub fn problem(&self) -> &PlanningProblem {
+        &self.problem
+    }
+    /// Mutable problem access drops the cached workspace (its QP pattern may change).
+    pub fn problem_mut(&mut self) -> &mut PlanningProblem {
+        self.ws = None;
+        &mut self.problem
+    }
+    pub fn settings(&self) -> &SqpSettings {
+        &self.settings
+    }
+    pub fn set_settings(&mut self, settings: SqpSettings) -> Result<()> {
+        settings.validate()?;
+        self.settings = settings;
+        self.ws = None;
+        Ok(())
+    }
+    pub fn set_map_estimator(&mut self, estimator: MapEstimator) {
+        self.map_estimator = estimator;
+    }
+
+    /// Plans from a particle belief: its MAP and scatter (one O(N) pass), then [`Self::solve`].
+    pub fn plan(&mut self, belief: &ParticleBelief, horizon: usize, initial_controls: Option<&[f64]>) -> Result<SqpSolution> {
+        check_len("belief dimension", self.problem.state_dim(), belief.dim())?;
+        let moments = BeliefMoments::from_belief(belief, &self.map_estimator);
+        self.solve(&moments, horizon, initial_controls)
+    }
+
+    /// Solves the planning problem from `moments` over `horizon` steps,
+    /// starting from `initial_controls` (flat K x n_u; zeros when `None`),
+    /// projected onto the control bounds.
+    ///
+    /// Errors only for bad input; every outcome of a started solve is a status.
+    pub fn solve(&mut self, moments: &BeliefMoments, horizon: usize, initial_controls: Option<&[f64]>) -> Result<SqpSolution> {
+        let t0 = Instant::now();
+        let nx = self.problem.state_dim();
+        let nu = self.problem.control_dim();
+        if horizon < 1 {
+            return Err(BeliefPlanError::InvalidHorizon(horizon));
+        }
+        check_len("MAP state", nx, moments.map.len())?;
+        check_finite("MAP state", moments.map.as_slice())?;
+        let mut u0 = match initial_controls {
+            Some(u) => {
+                if u.len() != horizon * nu {
+                    return Err(BeliefPlanError::shape(
+                        "initial controls",
+                        format!("{horizon}x{nu} ({} values)", horizon * nu),
+                        format!("{} values", u.len()),
+                    ));
+                }
+                check_finite("initial controls", u)?;
+                u.to_vec()
+            }
+            None => vec![0.0; horizon * nu],
+        };
+        if let Some(umax) = self.problem.u_max() {
+            if let Some(reach) = self.problem.dynamics().reach_bound(horizon, umax) {
+                let distance = (self.problem.goal() - &moments.map).norm();
+                if distance > reach * (1.0 + 1e-12) {
+                    return Err(BeliefPlanError::GoalUnreachable { distance, reach, horizon, u_max: umax });
+                }
+            }
+        }
+        for t in 0..horizon {
+            self.problem.project_control(&mut u0[t * nu..(t + 1) * nu]);
+        }
+        let cost = BeliefCost::new(&self.problem, moments, horizon, &u0)?;
+        let form = self.settings.resolved_form(horizon);
+        let reuse = self
+            .ws
+            .as_ref()
+            .is_some_and(|w| w.qp.matches(horizon, form, nx, nu) && self.settings.reuse_qp_solver);
+        let mut ws = match self.ws.take() {
+            Some(w) if reuse => w,
+            _ => Workspace {
+                traj: cost.trajectory(),
+                trial: cost.trajectory(),
+                qp: QpWorkspace::new(&self.problem, horizon, form, &self.settings)?,
+                grad: vec![0.0; horizon * nu],
+                u: vec![0.0; horizon * nu],
+                u_trial: vec![0.0; horizon * nu],
+            },
+        };
+        ws.u.copy_from_slice(&u0);
+        let result = run_sqp(&cost, &self.settings, &mut ws, t0);
+        self.ws = Some(ws);
+        Ok(result)
+    }
+}
+
+/// The SQP iteration proper.
+fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0: Instant) -> SqpSolution {
+    let problem = cost.problem();
+    let goal = problem.goal().clone();
+    let (nx, nu, k) = (problem.state_dim(), problem.control_dim(), cost.horizon());
+    let mut timings = SqpTimings::default();
+
+    let te = Instant::now();
+    cost.rollout(&ws.u, &mut ws.traj);
+    let mut j = cost.stage_costs(&mut ws.traj, true);
+    cost.gradient(&mut ws.traj, &mut ws.grad);
+    timings.evaluation += te.elapsed().as_secs_f64();
+    timings.setup = t0.elapsed().as_secs_f64();
+
+    let terminal_violation = |traj: &Trajectory| -> (f64, f64) {
+        let c = traj.terminal() - &goal;
+        (c.amax(), c.abs().sum())
+    };
+
+    let mut status = SqpStatus::MaxIterations;
+    let mut message = String::new();
+    let mut iterations = 0;
+    let mut qp_iterations = 0u32;
+    let mut kkt = f64::INFINITY;
+    let mut comp = f64::INFINITY;
+    let mut mu = 1.0f64;
+    let mut have_duals = false;
+
+    if !j.is_finite() || ws.grad.iter().any(|g| !g.is_finite()) {
+        status = SqpStatus::NumericalError;
+        message = "cost or gradient is not finite at the initial controls".into();
+    } else {
+        for iter in 1..=settings.max_iterations {
+            if let Some(limit) = settings.time_limit {
+                if t0.elapsed().as_secs_f64() > limit {
+                    status = SqpStatus::TimeLimit;
+                    message = format!("time limit of {limit} s reached after {} iterations", iter - 1);
+                    break;
+                }
+            }
+            iterations = iter;
+            let ta = Instant::now();
+            ws.qp.assemble(problem, &ws.traj, &ws.grad, &ws.u);
+            timings.assembly += ta.elapsed().as_secs_f64();
+            let tq = Instant::now();
+            let outcome = match ws.qp.solve() {
+                Ok(o) => o,
+                Err(e) => {
+                    status = SqpStatus::NumericalError;
+                    message = e.to_string();
+                    timings.qp += tq.elapsed().as_secs_f64();
+                    break;
+                }
+            };
+            timings.qp += tq.elapsed().as_secs_f64();
+            qp_iterations += ws.qp.iterations;
+            match outcome {
+                QpOutcome::Solved => {}
+                QpOutcome::Infeasible => {
+                    status = SqpStatus::Infeasible;
+                    message = if problem.dynamics().is_linear() {
+                        format!(
+                            "the goal cannot be reached in {k} steps under the control bounds (|u| <= {}{}): \
+                             the QP of iteration {iter} has no feasible point; raise the horizon or the bound",
+                            problem.u_max().map_or("inf".to_string(), |v| v.to_string()),
+                            if problem.control_lower().is_some() { " and the box" } else { "" }
+                        )
+                    } else {
+                        format!("the linearised terminal constraint of iteration {iter} cannot be met under the control bounds")
+                    };
+                    break;
+                }
+                QpOutcome::Failed => {
+                    status = SqpStatus::NumericalError;
+                    message = format!("the QP solver failed at iteration {iter}");
+                    break;
+                }
+            }
+            have_duals = true;
+            let lam_norm = inf_norm(ws.qp.terminal_multiplier());
+            if mu < 1.5 * lam_norm + 1e-8 {
+                mu = 2.0 * lam_norm + 1e-8;
+            }
+            // Direction and merit.
+            let v = ws.qp.controls();
+            let (_, c1) = terminal_violation(&ws.traj);
+            let mut dir = 0.0;
+            for i in 0..ws.u.len() {
+                dir += ws.grad[i] * (v[i] - ws.u[i]);
+            }
+            let dmerit = dir - mu * c1;
+            let m0 = j + mu * c1;
+            let te = Instant::now();
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            for _ in 0..settings.line_search_max_steps {
+                for i in 0..ws.u.len() {
+                    ws.u_trial[i] = ws.u[i] + alpha * (v[i] - ws.u[i]);
+                }
+                cost.rollout(&ws.u_trial, &mut ws.trial);
+                let jt = cost.stage_costs(&mut ws.trial, false);
+                let (_, ct) = terminal_violation(&ws.trial);
+                let mt = jt + mu * ct;
+                let slack = 1e-13 * m0.abs().max(1.0);
+                if mt.is_finite() && mt <= m0 + settings.armijo * alpha * dmerit.min(0.0) + slack {
+                    accepted = Some(jt);
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            let Some(_) = accepted else {
+                timings.evaluation += te.elapsed().as_secs_f64();
+                status = SqpStatus::LineSearchFailed;
+                message = format!(
+                    "no sufficient decrease of the merit function along the QP step at iteration {iter} \
+                     (directional derivative {dmerit:.3e})"
+                );
+                break;
+            };
+            let step = inf_norm(&ws.u.iter().zip(&ws.u_trial).map(|(a, b)| a - b).collect::<Vec<_>>());
+            std::mem::swap(&mut ws.u, &mut ws.u_trial);
+            std::mem::swap(&mut ws.traj, &mut ws.trial);
+            j = cost.stage_costs(&mut ws.traj, true);
+            cost.gradient(&mut ws.traj, &mut ws.grad);
+            timings.evaluation += te.elapsed().as_secs_f64();
+            // KKT at the new point with the QP's multipliers.
+            let ta = Instant::now();
+            ws.qp.terminal_jacobian(&ws.traj);
+            let (st, cp) = ws.qp.kkt_residuals(problem, &ws.grad, &ws.u);
+            timings.assembly += ta.elapsed().as_secs_f64();
+            kkt = st;
+            comp = cp;
+            let (feas, _) = terminal_violation(&ws.traj);
+            let scale = inf_norm(&ws.grad).max(1.0);
+            if settings.verbose {
+                eprintln!(
+                    "sqp {iter:3}  cost {j:.10e}  kkt {kkt:.2e}  feas {feas:.2e}  comp {comp:.2e}  step {step:.2e}  alpha {alpha:.3}  qp_it {}",
+                    ws.qp.iterations
+                );
+            }
+            if kkt <= settings.tol_stationarity * scale && feas <= settings.tol_feasibility && comp <= settings.tol_complementarity {
+                status = SqpStatus::Solved;
+                break;
+            }
+            if iter == settings.max_iterations {
+                message = format!(
+                    "{} iterations without meeting the tolerances (kkt {kkt:.2e}, feasibility {feas:.2e})",
+                    settings.max_iterations
+                );
+            }
+        }
+    }
+
+    let (feas, _) = terminal_violation(&ws.traj);
+    let mut bound_violation = 0.0f64;
+    for t in 0..k {
+        let ut = &ws.u[t * nu..(t + 1) * nu];
+        if let Some(umax) = problem.u_max() {
+            bound_violation = bound_violation.max(ut.iter().map(|v| v * v).sum::<f64>().sqrt() - umax);
+        }
+        if let (Some(lo), Some(hi)) = (problem.control_lower(), problem.control_upper()) {
+            for i in 0..nu {
+                bound_violation = bound_violation.max(lo[i] - ut[i]).max(ut[i] - hi[i]);
+            }
+        }
+    }
+    timings.total = t0.elapsed().as_secs_f64();
+    let _ = DVector::<f64>::zeros(0);
+    SqpSolution {
+        status,
+        message,
+        controls: ws.u.clone(),
+        states: ws.traj.states_flat(),
+        horizon: k,
+        state_dim: nx,
+        control_dim: nu,
+        cost: j,
+        iterations,
+        qp_iterations,
+        kkt_residual: if have_duals { kkt } else { f64::NAN },
+        constraint_violation: feas.max(bound_violation.max(0.0)),
+        complementarity: if have_duals { comp } else { f64::NAN },
+        terminal_multiplier: if have_duals { ws.qp.terminal_multiplier().to_vec() } else { vec![f64::NAN; nx] },
+        qp_form: if ws.qp.form == QpForm::Sparse { QpForm::Sparse } else { QpForm::Condensed },
+        timings,
+    }
+}
