@@ -32,6 +32,7 @@ fn main() -> Result<()> {
         plan.timings.total * 1e3,
         plan.qp_form.name()
     );
+    println!("timings: {:?}", plan.timings);
     for t in 0..=k {
         let x = plan.state(t);
         if t < k {

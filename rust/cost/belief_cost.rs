@@ -56,7 +56,6 @@ impl BeliefMoments {
 /// reused by the solver across iterations and replans.
 #[derive(Debug, Clone)]
 pub struct Trajectory {
-    pub(crate) nx: usize,
     pub(crate) nu: usize,
     pub(crate) horizon: usize,
     /// x_0..x_K.
@@ -80,7 +79,6 @@ pub struct Trajectory {
 impl Trajectory {
     pub fn new(nx: usize, nu: usize, horizon: usize) -> Self {
         Self {
-            nx,
             nu,
             horizon,
             states: vec![DVector::zeros(nx); horizon + 1],
@@ -122,6 +120,8 @@ pub struct BeliefCost<'p> {
     sigmas: Vec<DMatrix<f64>>,
     /// Phi_t, t = 1..K (index t-1), for the literal reference path.
     phis: Vec<DMatrix<f64>>,
+    /// Whether the stage at t = K enters [`Self::stage_costs`].
+    terminal_stage: bool,
 }
 
 impl<'p> BeliefCost<'p> {
@@ -162,7 +162,52 @@ impl<'p> BeliefCost<'p> {
             dyn_.step(&x, &u, &mut xn);
             std::mem::swap(&mut x, &mut xn);
         }
-        Ok(Self { problem, x0: moments.map.clone(), horizon, sigmas, phis })
+        Ok(Self { problem, x0: moments.map.clone(), horizon, sigmas, phis, terminal_stage: true })
+    }
+
+    /// Leaves the stage at t = K out of [`Self::stage_costs`] (value and
+    /// derivatives). On the feasible set x_K = goal that stage is a constant,
+    /// so the optimum is unchanged; the solver drops it because its gradient
+    /// can jump there (light-dark's goal sits on the weight's kink) and would
+    /// only move the terminal multiplier. [`Self::terminal_stage_cost`] gives its value.
+    pub fn without_terminal_stage(mut self) -> Self {
+        self.terminal_stage = false;
+        self
+    }
+
+    /// The stage cost at t = K of a rolled-out trajectory (uncertainty and penalty terms).
+    pub fn terminal_stage_cost(&self, traj: &mut Trajectory) -> f64 {
+        let t = self.horizon;
+        self.stage(t, traj)
+    }
+
+    /// Stage t's uncertainty and penalty terms at x_t: value returned, and
+    /// gradient and PSD Hessian written to the stage buffers.
+    fn stage(&self, t: usize, traj: &mut Trajectory) -> f64 {
+        let p = self.problem;
+        let rho = p.information_scale();
+        let beta = p.penalty_weight();
+        let x = &traj.states[t];
+        let g = &mut traj.stage_grad[t - 1];
+        let h = &mut traj.stage_hess[t - 1];
+        g.fill(0.0);
+        h.fill(0.0);
+        let mut total = 0.0;
+        if rho > 0.0 {
+            let v = p.information().uncertainty_cost(x, &self.sigmas[t - 1], &mut traj.scratch_g, &mut traj.scratch_h);
+            total += rho * v;
+            g.axpy(rho, &traj.scratch_g, 1.0);
+            *h += rho * &traj.scratch_h;
+        }
+        if beta > 0.0 {
+            for pen in p.penalties() {
+                let v = pen.penalty(x, &mut traj.scratch_g, &mut traj.scratch_h);
+                total += beta * v;
+                g.axpy(beta, &traj.scratch_g, 1.0);
+                *h += beta * &traj.scratch_h;
+            }
+        }
+        total
     }
 
     pub fn problem(&self) -> &PlanningProblem {
@@ -199,31 +244,15 @@ impl<'p> BeliefCost<'p> {
     /// Cost of the rolled-out trajectory; with `derivatives`, also the stage
     /// gradients and PSD Hessians and the Jacobians A_t, B_t.
     pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {
-        let p = self.problem;
-        let info = p.information();
-        let rho = p.information_scale();
-        let beta = p.penalty_weight();
         let mut total = 0.0;
-        for t in 1..=self.horizon {
-            let x = &traj.states[t];
-            let g = &mut traj.stage_grad[t - 1];
-            let h = &mut traj.stage_hess[t - 1];
-            g.fill(0.0);
-            h.fill(0.0);
-            if rho > 0.0 {
-                let v = info.uncertainty_cost(x, &self.sigmas[t - 1], &mut traj.scratch_g, &mut traj.scratch_h);
-                total += rho * v;
-                g.axpy(rho, &traj.scratch_g, 1.0);
-                *h += rho * &traj.scratch_h;
-            }
-            if beta > 0.0 {
-                for pen in p.penalties() {
-                    let v = pen.penalty(x, &mut traj.scratch_g, &mut traj.scratch_h);
-                    total += beta * v;
-                    g.axpy(beta, &traj.scratch_g, 1.0);
-                    *h += beta * &traj.scratch_h;
-                }
-            }
+        for t in 1..self.horizon {
+            total += self.stage(t, traj);
+        }
+        if self.terminal_stage {
+            total += self.stage(self.horizon, traj);
+        } else {
+            traj.stage_grad[self.horizon - 1].fill(0.0);
+            traj.stage_hess[self.horizon - 1].fill(0.0);
         }
         total += self.control_cost(traj);
         if derivatives {

@@ -299,11 +299,6 @@ impl QpWorkspace {
         self.horizon == horizon && self.form == form && self.nx == nx && self.nu == nu
     }
 
-    /// Number of QP variables and constraint rows.
-    pub fn size(&self) -> (usize, usize) {
-        (self.nz, self.b.len())
-    }
-
     /// Entries of A that never change (SOC -I, box +-1, sparse-form +I).
     fn write_constant_a_entries(&mut self) {
         let nv = self.nv;
@@ -543,8 +538,60 @@ impl QpWorkspace {
         &self.z[self.terminal_row..self.terminal_row + self.nx]
     }
 
+    /// Minimum-norm correction of `u` toward `C du = residual`, using only the
+    /// steps whose bounds are inactive (so the bounds stay met). `self.cterm`
+    /// must hold the terminal Jacobian at `u`. False when no correction applies.
+    pub fn feasibility_correction(&self, problem: &PlanningProblem, u: &mut [f64], residual: &DVector<f64>) -> bool {
+        let (nx, nu, k) = (self.nx, self.nu, self.horizon);
+        let margin = 1e-7;
+        let free: Vec<usize> = (0..k * nu)
+            .filter(|&j| {
+                let t = j / nu;
+                let soc_ok = problem.u_max().is_none_or(|umax| {
+                    u[t * nu..(t + 1) * nu].iter().map(|v| v * v).sum::<f64>().sqrt() < umax * (1.0 - margin)
+                });
+                let hi_ok = problem.control_upper().is_none_or(|hi| u[j] < hi[j % nu] - margin * (1.0 + hi[j % nu].abs()));
+                let lo_ok = problem.control_lower().is_none_or(|lo| u[j] > lo[j % nu] + margin * (1.0 + lo[j % nu].abs()));
+                soc_ok && hi_ok && lo_ok
+            })
+            .collect();
+        if free.is_empty() {
+            return false;
+        }
+        let mut m = DMatrix::zeros(nx, nx);
+        for &j in &free {
+            for a in 0..nx {
+                for b in 0..nx {
+                    m[(a, b)] += self.cterm[(a, j)] * self.cterm[(b, j)];
+                }
+            }
+        }
+        let Some(chol) = m.cholesky() else {
+            return false;
+        };
+        let y = chol.solve(residual);
+        let mut cand = u.to_vec();
+        for &j in &free {
+            let mut d = 0.0;
+            for a in 0..nx {
+                d += self.cterm[(a, j)] * y[a];
+            }
+            cand[j] += d;
+        }
+        // Keep the bounds.
+        for t in 0..k {
+            let mut ut = cand[t * nu..(t + 1) * nu].to_vec();
+            problem.project_control(&mut ut);
+            if ut != cand[t * nu..(t + 1) * nu] {
+                return false;
+            }
+        }
+        u.copy_from_slice(&cand);
+        true
+    }
+
     /// KKT residuals of the NLP at controls `u` with gradient `grad`, using
-    /// the last QP's multipliers: (stationarity inf-norm, complementarity).
+    /// the last QP's multipliers: (stationarity inf-norm, largest |s^T z| of a bound cone).
     /// `self.cterm` must hold the terminal Jacobian at `u`.
     pub fn kkt_residuals(&self, problem: &PlanningProblem, grad: &[f64], u: &[f64]) -> (f64, f64) {
         let (nx, nu, k) = (self.nx, self.nu, self.horizon);
@@ -555,7 +602,7 @@ impl QpWorkspace {
                 *rj += self.cterm[(i, j)] * lam[i];
             }
         }
-        let mut comp = 0.0;
+        let mut comp = 0.0f64;
         if let (Some(s0), Some(umax)) = (self.soc_row, problem.u_max()) {
             for t in 0..k {
                 let base = s0 + t * (nu + 1);
@@ -565,16 +612,16 @@ impl QpWorkspace {
                     r[t * nu + i] -= zi;
                     sz += zi * u[t * nu + i];
                 }
-                comp += sz.abs();
+                comp = comp.max(sz.abs());
             }
         }
         for &(j, row, hi) in &self.box_upper {
             r[j] += self.z[row];
-            comp += (self.z[row] * (hi - u[j])).abs();
+            comp = comp.max((self.z[row] * (hi - u[j])).abs());
         }
         for &(j, row, lo) in &self.box_lower {
             r[j] -= self.z[row];
-            comp += (self.z[row] * (u[j] - lo)).abs();
+            comp = comp.max((self.z[row] * (u[j] - lo)).abs());
         }
         (r.iter().fold(0.0f64, |m, v| m.max(v.abs())), comp)
     }

@@ -8,9 +8,8 @@ pub enum QpForm {
     /// Controls only (K n_u variables), dense Hessian and terminal row.
     Condensed,
     /// Controls and lifted states, dynamics as equality rows: banded, sparse.
+    /// The default: faster at every horizon measured (see the README's table).
     Sparse,
-    /// Condensed up to [`SqpSettings::auto_sparse_horizon`] steps, sparse beyond.
-    Auto,
 }
 
 impl QpForm {
@@ -18,7 +17,6 @@ impl QpForm {
         match self {
             QpForm::Condensed => "condensed",
             QpForm::Sparse => "sparse",
-            QpForm::Auto => "auto",
         }
     }
 }
@@ -29,8 +27,7 @@ impl std::str::FromStr for QpForm {
         match s {
             "condensed" => Ok(QpForm::Condensed),
             "sparse" => Ok(QpForm::Sparse),
-            "auto" => Ok(QpForm::Auto),
-            other => Err(BeliefPlanError::param("qp_form", other, "must be 'condensed', 'sparse' or 'auto'")),
+            other => Err(BeliefPlanError::param("qp_form", other, "must be 'condensed' or 'sparse'")),
         }
     }
 }
@@ -42,13 +39,12 @@ impl std::str::FromStr for QpForm {
 /// | `max_iterations` | 100 | SQP iterations before `MaxIterations` |
 /// | `tol_stationarity` | 1e-8 | KKT stationarity, relative to max(1, \|grad J\|_inf) |
 /// | `tol_feasibility` | 1e-9 | \|x_K - goal\|_inf and bound violation |
-/// | `tol_complementarity` | 1e-8 | sum of \|s_i^T z_i\| over the bound cones |
+/// | `tol_complementarity` | 1e-8 | largest \|s_i^T z_i\| of a bound cone |
 /// | `line_search_max_steps` | 40 | backtracking halvings before `LineSearchFailed` |
 /// | `armijo` | 1e-4 | sufficient-decrease constant of the l1 merit |
-/// | `qp_form` | `Auto` | condensed or sparse QP |
-/// | `auto_sparse_horizon` | 40 | with `Auto`, sparse from this horizon on |
+/// | `qp_form` | `Sparse` | condensed or sparse QP |
 /// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
-/// | `qp_tolerance` | 1e-10 | Clarabel's feasibility and gap tolerances |
+/// | `qp_tolerance` | 1e-8 | Clarabel's feasibility and gap tolerances |
 /// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
 /// | `time_limit` | None | wall-clock limit in seconds |
 /// | `verbose` | false | print one line per iteration |
@@ -61,7 +57,6 @@ pub struct SqpSettings {
     pub line_search_max_steps: usize,
     pub armijo: f64,
     pub qp_form: QpForm,
-    pub auto_sparse_horizon: usize,
     pub reuse_qp_solver: bool,
     pub qp_tolerance: f64,
     pub qp_max_iterations: u32,
@@ -78,10 +73,9 @@ impl Default for SqpSettings {
             tol_complementarity: 1e-8,
             line_search_max_steps: 40,
             armijo: 1e-4,
-            qp_form: QpForm::Auto,
-            auto_sparse_horizon: 40,
+            qp_form: QpForm::Sparse,
             reuse_qp_solver: true,
-            qp_tolerance: 1e-10,
+            qp_tolerance: 1e-8,
             qp_max_iterations: 200,
             time_limit: None,
             verbose: false,
@@ -126,14 +120,6 @@ impl SqpSettings {
         Ok(())
     }
 
-    /// The QP form used for a horizon.
-    pub fn resolved_form(&self, horizon: usize) -> QpForm {
-        match self.qp_form {
-            QpForm::Auto if horizon >= self.auto_sparse_horizon => QpForm::Sparse,
-            QpForm::Auto => QpForm::Condensed,
-            f => f,
-        }
-    }
 }
 
 /// Builder for [`SqpSettings`]; `build()` validates.
@@ -159,7 +145,6 @@ impl SqpSettingsBuilder {
     setter!(line_search_max_steps: usize);
     setter!(armijo: f64);
     setter!(qp_form: QpForm);
-    setter!(auto_sparse_horizon: usize);
     setter!(reuse_qp_solver: bool);
     setter!(qp_tolerance: f64);
     setter!(qp_max_iterations: u32);
@@ -180,15 +165,13 @@ mod tests {
     #[test]
     fn defaults_validate_and_builder_checks() {
         SqpSettings::default().validate().unwrap();
-        let s = SqpSettings::builder().max_iterations(5).qp_form(QpForm::Sparse).build().unwrap();
+        let s = SqpSettings::builder().max_iterations(5).qp_form(QpForm::Condensed).build().unwrap();
         assert_eq!(s.max_iterations, 5);
-        assert_eq!(s.resolved_form(3), QpForm::Sparse);
+        assert_eq!(s.qp_form, QpForm::Condensed);
         assert!(SqpSettings::builder().max_iterations(0).build().is_err());
         assert!(SqpSettings::builder().tol_stationarity(-1.0).build().is_err());
         assert!(SqpSettings::builder().armijo(0.7).build().is_err());
         assert!(SqpSettings::builder().time_limit(Some(0.0)).build().is_err());
-        assert_eq!(SqpSettings::default().resolved_form(20), QpForm::Condensed);
-        assert_eq!(SqpSettings::default().resolved_form(100), QpForm::Sparse);
         assert!("dense".parse::<QpForm>().is_err());
     }
 }

@@ -80,7 +80,7 @@ pub struct SqpSolution {
     pub kkt_residual: f64,
     /// max(|x_K - goal|_inf, control bound violation).
     pub constraint_violation: f64,
-    /// sum |s^T z| over the bound cones.
+    /// Largest |s^T z| over the bound cones.
     pub complementarity: f64,
     /// Multiplier of the terminal constraint x_K = goal (n_x).
     pub terminal_multiplier: Vec<f64>,

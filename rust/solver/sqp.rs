@@ -9,10 +9,8 @@
 
 use std::time::Instant;
 
-use nalgebra::DVector;
-
 use super::qp::{QpOutcome, QpWorkspace};
-use super::settings::{QpForm, SqpSettings};
+use super::settings::SqpSettings;
 use super::solution::{SqpSolution, SqpStatus, SqpTimings};
 use crate::belief::{MapEstimator, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments, Trajectory};
@@ -122,8 +120,8 @@ impl SqpSolver {
         for t in 0..horizon {
             self.problem.project_control(&mut u0[t * nu..(t + 1) * nu]);
         }
-        let cost = BeliefCost::new(&self.problem, moments, horizon, &u0)?;
-        let form = self.settings.resolved_form(horizon);
+        let cost = BeliefCost::new(&self.problem, moments, horizon, &u0)?.without_terminal_stage();
+        let form = self.settings.qp_form;
         let reuse = self
             .ws
             .as_ref()
@@ -269,6 +267,23 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             std::mem::swap(&mut ws.u, &mut ws.u_trial);
             std::mem::swap(&mut ws.traj, &mut ws.trial);
             j = cost.stage_costs(&mut ws.traj, true);
+            // The QP meets x_K = goal only to its own tolerance: correct the
+            // residual by the minimum-norm change of the controls off their bounds.
+            let (feas0, _) = terminal_violation(&ws.traj);
+            if feas0 > 0.1 * settings.tol_feasibility {
+                ws.qp.terminal_jacobian(&ws.traj);
+                let r = &goal - ws.traj.terminal();
+                ws.u_trial.copy_from_slice(&ws.u);
+                if ws.qp.feasibility_correction(problem, &mut ws.u_trial, &r) {
+                    cost.rollout(&ws.u_trial, &mut ws.trial);
+                    let jt = cost.stage_costs(&mut ws.trial, true);
+                    if terminal_violation(&ws.trial).0 < feas0 && jt.is_finite() {
+                        std::mem::swap(&mut ws.u, &mut ws.u_trial);
+                        std::mem::swap(&mut ws.traj, &mut ws.trial);
+                        j = jt;
+                    }
+                }
+            }
             cost.gradient(&mut ws.traj, &mut ws.grad);
             timings.evaluation += te.elapsed().as_secs_f64();
             // KKT at the new point with the QP's multipliers.
@@ -312,8 +327,9 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             }
         }
     }
+    // The objective reported includes the terminal stage the iteration left out.
+    let cost_value = j + cost.terminal_stage_cost(&mut ws.traj);
     timings.total = t0.elapsed().as_secs_f64();
-    let _ = DVector::<f64>::zeros(0);
     SqpSolution {
         status,
         message,
@@ -322,14 +338,14 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
         horizon: k,
         state_dim: nx,
         control_dim: nu,
-        cost: j,
+        cost: cost_value,
         iterations,
         qp_iterations,
         kkt_residual: if have_duals { kkt } else { f64::NAN },
         constraint_violation: feas.max(bound_violation.max(0.0)),
         complementarity: if have_duals { comp } else { f64::NAN },
         terminal_multiplier: if have_duals { ws.qp.terminal_multiplier().to_vec() } else { vec![f64::NAN; nx] },
-        qp_form: if ws.qp.form == QpForm::Sparse { QpForm::Sparse } else { QpForm::Condensed },
+        qp_form: ws.qp.form,
         timings,
     }
 }
