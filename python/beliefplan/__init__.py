@@ -1,0 +1,35 @@
+"""beliefplan: feedback motion planning under non-Gaussian uncertainty.
+
+Implements Rafieisakhaei, Tamjidi, Chakravorty and Kumar, "Feedback Motion
+Planning Under Non-Gaussian Uncertainty and Non-Convex State Constraints"
+(ICRA 2016) with a Rust core: particle beliefs, the belief-space cost through
+the particles' scatter matrix, and an SQP planner whose QPs Clarabel solves.
+
+>>> import beliefplan as bp
+>>> sc = bp.load_scenario("light-dark")
+>>> belief = sc.initial_belief(1000, seed=0)
+>>> result = bp.plan(sc, belief, horizon=20)
+>>> result.success
+True
+"""
+
+from . import _core
+from .belief import ParticleBelief
+from .planning import Planner, PlanResult, SqpSettings, evaluate_cost, plan
+from .scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
+
+__version__ = _core.__version__
+
+__all__ = [
+    "ParticleBelief",
+    "Planner",
+    "PlanResult",
+    "Scenario",
+    "ScenarioError",
+    "SqpSettings",
+    "builtin_scenarios",
+    "evaluate_cost",
+    "load_scenario",
+    "plan",
+    "__version__",
+]

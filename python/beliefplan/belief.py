@@ -1,0 +1,107 @@
+"""Particle beliefs: a NumPy front on the Rust ``ParticleBelief``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+
+__all__ = ["ParticleBelief"]
+
+
+def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
+    try:
+        a = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numeric, got {type(value).__name__}") from None
+    if a.ndim != ndim:
+        shape = "(N, n_x)" if ndim == 2 else "(N,)"
+        raise ValueError(f"{name} must have shape {shape}, got an array of shape {a.shape}")
+    return a
+
+
+class ParticleBelief:
+    """N weighted particles ``b(x) = sum_i w_i delta(x - x_i)``.
+
+    Parameters
+    ----------
+    particles : array_like, shape (N, n_x)
+        The particle states.
+    weights : array_like, shape (N,), optional
+        Non-negative importance weights, not all zero (normalised here).
+        Equal weights when omitted.
+    log_weights : array_like, shape (N,), optional
+        Log-weights instead of ``weights`` (any offset; ``-inf`` is zero weight).
+
+    Weights are kept as normalised log-weights in the Rust core, so repeated
+    Bayesian updates never underflow.
+    """
+
+    __slots__ = ("_core",)
+
+    def __init__(self, particles, weights=None, *, log_weights=None):
+        p = _as_float_array("particles", particles, 2)
+        w = None if weights is None else _as_float_array("weights", weights, 1)
+        lw = None if log_weights is None else _as_float_array("log_weights", log_weights, 1)
+        self._core = _core.ParticleBelief(p, w, lw)
+
+    @classmethod
+    def _wrap(cls, core: _core.ParticleBelief) -> "ParticleBelief":
+        obj = cls.__new__(cls)
+        obj._core = core
+        return obj
+
+    @property
+    def particles(self) -> np.ndarray:
+        """(N, n_x) particle states (a copy)."""
+        return self._core.particles
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(N,) normalised weights."""
+        return self._core.weights
+
+    @property
+    def log_weights(self) -> np.ndarray:
+        """(N,) normalised log-weights (log-sum-exp 0)."""
+        return self._core.log_weights
+
+    @property
+    def n_particles(self) -> int:
+        return self._core.n_particles
+
+    @property
+    def dim(self) -> int:
+        return self._core.dim
+
+    def __len__(self) -> int:
+        return self._core.n_particles
+
+    def mean(self) -> np.ndarray:
+        """Weighted mean (not the MAP: for a multimodal belief it may lie between the modes)."""
+        return self._core.mean()
+
+    def covariance(self) -> np.ndarray:
+        """Weighted covariance about the mean."""
+        return self._core.covariance()
+
+    def scatter_about(self, point) -> np.ndarray:
+        """``sum_i w_i (x_i - p)(x_i - p)^T``: how the particles enter the planner's cost."""
+        return self._core.scatter_about(_as_float_array("point", point, 1))
+
+    def effective_sample_size(self) -> float:
+        """``1 / sum_i w_i^2``."""
+        return self._core.effective_sample_size()
+
+    def map_estimate(self) -> np.ndarray:
+        """The MAP estimate: the mode of a kernel density estimate (O(N), deterministic)."""
+        return self._core.map_estimate()
+
+    def goal_probability(self, goal, radius: float) -> float:
+        """``P(b, r, x_goal)``: the belief mass strictly within ``radius`` of ``goal``."""
+        return self._core.goal_probability(_as_float_array("goal", goal, 1), float(radius))
+
+    def __repr__(self) -> str:
+        m = self.map_estimate()
+        return (f"ParticleBelief(n_particles={self.n_particles}, dim={self.dim}, "
+                f"map={np.array2string(m, precision=4)}, ess={self.effective_sample_size():.1f})")

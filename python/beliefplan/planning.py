@@ -1,0 +1,171 @@
+"""Planning: ``plan`` (one SQP solve) and ``evaluate_cost``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from .belief import ParticleBelief, _as_float_array
+from .scenario import Scenario, load_scenario
+
+__all__ = ["SqpSettings", "PlanResult", "Planner", "plan", "evaluate_cost"]
+
+SqpSettings = _core.SqpSettings
+
+
+@dataclass(repr=False)
+class PlanResult:
+    """The outcome of one plan (an ``OptimizeResult``-like record).
+
+    Attributes
+    ----------
+    controls : ndarray, shape (K, n_u)
+    states : ndarray, shape (K + 1, n_x)
+        The MAP trajectory; ``states[0]`` is the MAP the plan started from.
+    cost : float
+        The objective at ``controls``.
+    status : str
+        ``solved``, ``max_iterations``, ``time_limit``, ``infeasible``,
+        ``line_search_failed`` or ``numerical_error``.
+    success : bool
+        ``status == "solved"``.
+    message : str
+        Why it is not solved (empty when solved).
+    iterations, qp_iterations : int
+        SQP iterations and interior-point iterations summed over the QPs.
+    kkt_residual, constraint_violation, complementarity : float
+    solve_time : float
+        Seconds in the solver (the belief's MAP and scatter excluded).
+    belief_time : float
+        Seconds for the MAP estimate and scatter (the O(N) pass).
+    timings : dict
+        Solver time by part.
+    """
+
+    controls: np.ndarray
+    states: np.ndarray
+    cost: float
+    status: str
+    success: bool
+    message: str
+    iterations: int
+    qp_iterations: int
+    kkt_residual: float
+    constraint_violation: float
+    complementarity: float
+    terminal_multiplier: np.ndarray
+    qp_form: str
+    solve_time: float
+    belief_time: float
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def horizon(self) -> int:
+        return self.controls.shape[0]
+
+    def __repr__(self) -> str:
+        lines = [
+            f"     status: {self.status}" + (f" ({self.message})" if self.message else ""),
+            f"    success: {self.success}",
+            f"       cost: {self.cost:.10g}",
+            f"    horizon: {self.horizon}",
+            f" iterations: {self.iterations} (QP iterations {self.qp_iterations}, {self.qp_form} QP)",
+            f"        kkt: {self.kkt_residual:.3e}",
+            f"  violation: {self.constraint_violation:.3e}",
+            f" solve_time: {self.solve_time * 1e3:.3f} ms (+ {self.belief_time * 1e3:.3f} ms MAP and scatter)",
+            f"      start: {np.array2string(self.states[0], precision=4)}",
+            f"        end: {np.array2string(self.states[-1], precision=4)}",
+        ]
+        return "PlanResult(\n" + "\n".join(lines) + "\n)"
+
+
+def _settings(settings) -> _core.SqpSettings:
+    if settings is None:
+        return _core.SqpSettings()
+    if isinstance(settings, _core.SqpSettings):
+        return settings
+    if isinstance(settings, dict):
+        return _core.SqpSettings(**settings)
+    raise ValueError(f"settings must be a SqpSettings, a dict or None, got {type(settings).__name__}")
+
+
+def _check_belief(belief) -> ParticleBelief:
+    if not isinstance(belief, ParticleBelief):
+        raise ValueError(f"belief must be a beliefplan.ParticleBelief, got {type(belief).__name__}")
+    return belief
+
+
+class Planner:
+    """An SQP planner bound to a scenario; keeps its workspace between plans
+    (the receding-horizon loop replans with one)."""
+
+    def __init__(self, scenario: Scenario | str, settings=None, *, information_scale: float | None = None):
+        self.scenario = load_scenario(scenario)
+        problem = self.scenario.problem
+        if information_scale is not None:
+            problem = problem.with_information_scale(float(information_scale))
+        self._core = _core.Planner(problem, _settings(settings))
+
+    @property
+    def settings(self) -> _core.SqpSettings:
+        return self._core.settings
+
+    def plan(self, belief: ParticleBelief, horizon: int | None = None, initial_controls=None,
+             start=None) -> PlanResult:
+        """Plans from ``belief`` (its MAP, or ``start``) over ``horizon`` steps."""
+        belief = _check_belief(belief)
+        k = self.scenario.horizon if horizon is None else horizon
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {k!r}")
+        u0 = None
+        if initial_controls is not None:
+            u0 = _as_float_array("initial_controls", initial_controls, 2)
+            if u0.shape != (k, self.scenario.control_dim):
+                raise ValueError(f"initial_controls must have shape ({k}, {self.scenario.control_dim}), "
+                                 f"got {u0.shape}")
+        s = None if start is None else _as_float_array("start", start, 1)
+        d = self._core.plan(belief._core, int(k), u0, s)
+        return PlanResult(**d)
+
+
+def plan(scenario: Scenario | str, belief: ParticleBelief, horizon: int | None = None, settings=None,
+         initial_controls=None, *, start=None) -> PlanResult:
+    """Plans one control sequence for ``belief`` in ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+        A loaded scenario or its name / path.
+    belief : ParticleBelief
+    horizon : int, optional
+        K; the scenario's horizon when omitted.
+    settings : SqpSettings or dict, optional
+    initial_controls : array_like, shape (K, n_u), optional
+        Warm start (for example the last plan shifted by one step).
+    start : array_like, shape (n_x,), optional
+        Plan from this state instead of the belief's MAP.
+
+    Returns
+    -------
+    PlanResult
+        Also when the solve did not succeed: see ``status`` and ``message``.
+        Bad input (shapes, NaN, an unreachable goal) raises ``ValueError``.
+    """
+    return Planner(scenario, settings).plan(belief, horizon, initial_controls, start)
+
+
+def evaluate_cost(scenario: Scenario | str, belief: ParticleBelief, controls, start=None, *,
+                  reference: bool = False) -> tuple[float, np.ndarray]:
+    """The belief cost of ``controls`` (K, n_u) and its gradient (K, n_u).
+
+    ``start`` replaces the belief's MAP as x_0. ``reference=True`` evaluates the
+    literal per-particle sum (O(N K)) instead of the scatter-matrix fast path.
+    """
+    sc = load_scenario(scenario)
+    belief = _check_belief(belief)
+    u = _as_float_array("controls", controls, 2)
+    s = None if start is None else _as_float_array("start", start, 1)
+    return _core.evaluate_cost(sc.problem, belief._core, u, s, bool(reference))

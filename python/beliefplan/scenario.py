@@ -1,0 +1,313 @@
+"""Scenarios as data files: models, goal, weights, bounds and initial belief.
+
+A scenario is a TOML file (see ``docs/scenarios.md`` for every key). The
+built-in ones live in ``beliefplan/scenarios/``; ``load_scenario`` takes their
+name or a path. A file may start from another with ``extends = "name-or-path"``
+and override any key (tables merge, other values replace).
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from .belief import ParticleBelief
+
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios"]
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names file, key and problem."""
+
+
+# Allowed keys per table: key -> expected type(s) description.
+_SCHEMA: dict[str, dict[str, Any]] = {
+    "": {"name": str, "description": str, "extends": str, "dynamics": dict, "sensor": dict,
+         "goal": dict, "planner": dict, "initial_belief": dict},
+    "dynamics": {"kind": str, "A": list, "B": list, "G": list, "process_noise": (int, float, list)},
+    "sensor": {"kind": str, "axis": int, "gain": (int, float), "offset": (int, float),
+               "dark_extension": str},
+    "goal": {"state": list, "radius": (int, float), "threshold": (int, float)},
+    "planner": {"horizon": int, "control_weight": (int, float, list), "u_max": (int, float),
+                "control_lower": list, "control_upper": list, "information_scale": (int, float)},
+    "initial_belief": {"kind": str, "particles": int, "components": list},
+    "initial_belief.components": {"weight": (int, float), "mean": list, "covariance": (int, float, list)},
+}
+
+_REQUIRED = {
+    "": ["name", "dynamics", "sensor", "goal", "planner", "initial_belief"],
+    "dynamics": ["kind", "A", "B"],
+    "sensor": ["kind"],
+    "goal": ["state", "radius", "threshold"],
+    "planner": ["horizon", "control_weight"],
+    "initial_belief": ["kind", "components"],
+    "initial_belief.components": ["mean", "covariance"],
+}
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = resources.files("beliefplan") / "scenarios"
+    return sorted(p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists() or (relative_to and (relative_to / p).exists()):
+        if not p.is_absolute() and relative_to is not None and (relative_to / p).exists():
+            p = relative_to / p
+        if not p.exists():
+            raise ScenarioError(f"scenario file {str(p)!r} does not exist")
+        return p
+    root = resources.files("beliefplan") / "scenarios" / f"{name_or_path}.toml"
+    if not root.is_file():
+        raise ScenarioError(
+            f"unknown scenario {str(name_or_path)!r}: not a file, and the built-in scenarios are "
+            + ", ".join(builtin_scenarios())
+        )
+    return Path(str(root))
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    if path.resolve() in seen:
+        raise ScenarioError(f"{path}: 'extends' forms a cycle")
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    base = data.pop("extends", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ScenarioError(f"{path}: key 'extends' must be a string, got {type(base).__name__}")
+        parent = _read(_resolve(base, path.parent), seen + (path.resolve(),))
+        data = _merge(parent, data)
+    return data
+
+
+def _check_table(path: Path, table: str, data: dict) -> None:
+    schema = _SCHEMA[table]
+    where = f"[{table}]" if table else "top level"
+    for key, value in data.items():
+        if key not in schema:
+            raise ScenarioError(
+                f"{path}: unknown key {key!r} in {where}; allowed: {', '.join(sorted(schema))}"
+            )
+        expected = schema[key]
+        ok = isinstance(value, expected) and not (isinstance(value, bool) and bool not in
+                                                   (expected if isinstance(expected, tuple) else (expected,)))
+        if not ok:
+            names = expected.__name__ if isinstance(expected, type) else " or ".join(t.__name__ for t in expected)
+            raise ScenarioError(
+                f"{path}: key {key!r} in {where} must be {names}, got {type(value).__name__} ({value!r})"
+            )
+    for key in _REQUIRED.get(table, []):
+        if key not in data:
+            raise ScenarioError(f"{path}: missing required key {key!r} in {where}")
+
+
+def _matrix(path: Path, key: str, value: Any, n: int | None = None, m: int | None = None) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{path}: key {key!r} must be a numeric matrix (list of rows)") from None
+    if a.ndim != 2:
+        raise ScenarioError(f"{path}: key {key!r} must be a matrix (list of rows), got shape {a.shape}")
+    if (n is not None and a.shape[0] != n) or (m is not None and a.shape[1] != m):
+        raise ScenarioError(f"{path}: key {key!r} must have shape ({n if n is not None else 'n'}, "
+                            f"{m if m is not None else 'm'}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ScenarioError(f"{path}: key {key!r} contains a non-finite value")
+    return a
+
+
+def _vector(path: Path, key: str, value: Any, n: int) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{path}: key {key!r} must be a list of numbers") from None
+    if a.shape != (n,):
+        raise ScenarioError(f"{path}: key {key!r} must have {n} entries, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ScenarioError(f"{path}: key {key!r} contains a non-finite value")
+    return a
+
+
+def _square(path: Path, key: str, value: Any, n: int) -> np.ndarray:
+    """A scalar (times the identity), a list (diagonal) or a matrix."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value) * np.eye(n)
+    a = np.array(value, dtype=float)
+    if a.ndim == 1:
+        if a.shape != (n,):
+            raise ScenarioError(f"{path}: key {key!r} as a diagonal must have {n} entries, got {a.shape[0]}")
+        return np.diag(a)
+    return _matrix(path, key, value, n, n)
+
+
+@dataclass
+class Scenario:
+    """A planning scenario: the core problem plus what the loop and the
+    initial belief need. Build it with :func:`load_scenario`."""
+
+    name: str
+    description: str
+    path: Path
+    problem: _core.Problem
+    dynamics: _core.LinearDynamics
+    sensor: Any
+    goal: np.ndarray
+    goal_radius: float
+    goal_threshold: float
+    horizon: int
+    control_weight: np.ndarray
+    u_max: float | None
+    mixture_weights: np.ndarray
+    mixture_means: np.ndarray
+    mixture_covariances: np.ndarray
+    default_particles: int
+    data: dict = field(repr=False)
+
+    @property
+    def state_dim(self) -> int:
+        return self.problem.state_dim
+
+    @property
+    def control_dim(self) -> int:
+        return self.problem.control_dim
+
+    def initial_belief(self, n_particles: int | None = None, seed: int = 0) -> ParticleBelief:
+        """N particles from the scenario's initial mixture (same seed, same particles)."""
+        n = self.default_particles if n_particles is None else n_particles
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n_particles must be a positive integer, got {n!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        k, d = self.mixture_means.shape
+        mix = _core.GaussianMixture(self.mixture_weights, self.mixture_means,
+                                    self.mixture_covariances.reshape(k * d, d))
+        return ParticleBelief._wrap(mix.sample(int(n), int(seed)))
+
+    def __repr__(self) -> str:
+        return (f"Scenario(name={self.name!r}, state_dim={self.state_dim}, control_dim={self.control_dim}, "
+                f"horizon={self.horizon}, goal={self.goal.tolist()}, radius={self.goal_radius}, "
+                f"threshold={self.goal_threshold}, u_max={self.u_max})")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Loads a built-in scenario by name (``"light-dark"``) or a TOML file by path.
+
+    Raises :class:`ScenarioError` (a ``ValueError``) naming the file, the key
+    and the problem for unknown keys, wrong types, bad shapes or values.
+    """
+    if isinstance(name_or_path, Scenario):
+        return name_or_path
+    path = _resolve(name_or_path)
+    data = _read(path)
+    _check_table(path, "", data)
+    for t in ("dynamics", "sensor", "goal", "planner", "initial_belief"):
+        _check_table(path, t, data[t])
+    for c in data["initial_belief"]["components"]:
+        if not isinstance(c, dict):
+            raise ScenarioError(f"{path}: [[initial_belief.components]] entries must be tables")
+        _check_table(path, "initial_belief.components", c)
+
+    dyn = data["dynamics"]
+    if dyn["kind"] != "linear":
+        raise ScenarioError(f"{path}: dynamics kind {dyn['kind']!r} is not supported; use 'linear'")
+    a = _matrix(path, "dynamics.A", dyn["A"])
+    n = a.shape[0]
+    if a.shape != (n, n):
+        raise ScenarioError(f"{path}: key 'dynamics.A' must be square, got {a.shape}")
+    b = _matrix(path, "dynamics.B", dyn["B"], n)
+    g = _matrix(path, "dynamics.G", dyn.get("G", np.eye(n).tolist()), n)
+    q = _square(path, "dynamics.process_noise", dyn.get("process_noise", 0.0), g.shape[1])
+    try:
+        dynamics = _core.LinearDynamics(a, b, g, q)
+    except ValueError as e:
+        raise ScenarioError(f"{path}: [dynamics]: {e}") from None
+
+    sen = data["sensor"]
+    if sen["kind"] != "light-dark":
+        raise ScenarioError(f"{path}: sensor kind {sen['kind']!r} is not supported; use 'light-dark'")
+    try:
+        sensor = _core.LightDarkSensor(n, sen.get("axis", 0), float(sen.get("gain", 2.0)),
+                                       float(sen.get("offset", 0.0)), sen.get("dark_extension", "clamp"))
+    except ValueError as e:
+        raise ScenarioError(f"{path}: [sensor]: {e}") from None
+
+    goal_t = data["goal"]
+    goal = _vector(path, "goal.state", goal_t["state"], n)
+    radius = float(goal_t["radius"])
+    if not (radius > 0 and np.isfinite(radius)):
+        raise ScenarioError(f"{path}: key 'goal.radius' must be > 0, got {radius}")
+    threshold = float(goal_t["threshold"])
+    if not (0 < threshold < 1):
+        raise ScenarioError(f"{path}: key 'goal.threshold' must be in (0, 1), got {threshold}")
+
+    pl = data["planner"]
+    horizon = pl["horizon"]
+    if horizon < 1:
+        raise ScenarioError(f"{path}: key 'planner.horizon' must be >= 1, got {horizon}")
+    nu = b.shape[1]
+    v = _square(path, "planner.control_weight", pl["control_weight"], nu)
+    u_max = pl.get("u_max")
+    if u_max is not None and not (u_max > 0):
+        raise ScenarioError(f"{path}: key 'planner.u_max' must be > 0, got {u_max}")
+    lo = pl.get("control_lower")
+    hi = pl.get("control_upper")
+    if (lo is None) != (hi is None):
+        raise ScenarioError(f"{path}: give both 'planner.control_lower' and 'planner.control_upper', or neither")
+    lo_a = None if lo is None else np.array(lo, dtype=float)
+    hi_a = None if hi is None else np.array(hi, dtype=float)
+    try:
+        problem = _core.Problem(dynamics, sensor, goal, v, None if u_max is None else float(u_max),
+                                lo_a, hi_a, float(pl.get("information_scale", 1.0)))
+    except ValueError as e:
+        raise ScenarioError(f"{path}: [planner]: {e}") from None
+
+    ib = data["initial_belief"]
+    if ib["kind"] != "gaussian-mixture":
+        raise ScenarioError(f"{path}: initial_belief kind {ib['kind']!r} is not supported; use 'gaussian-mixture'")
+    comps = ib["components"]
+    if not comps:
+        raise ScenarioError(f"{path}: [initial_belief] needs at least one component")
+    weights = np.array([float(c.get("weight", 1.0)) for c in comps])
+    if np.any(weights < 0) or not np.any(weights > 0):
+        raise ScenarioError(f"{path}: initial_belief component weights must be >= 0 and not all zero")
+    means = np.stack([_vector(path, f"initial_belief.components[{i}].mean", c["mean"], n)
+                      for i, c in enumerate(comps)])
+    covs = np.stack([_square(path, f"initial_belief.components[{i}].covariance", c["covariance"], n)
+                     for i, c in enumerate(comps)])
+    for i, c in enumerate(covs):
+        if not np.allclose(c, c.T) or np.linalg.eigvalsh(c).min() < -1e-12:
+            raise ScenarioError(f"{path}: key 'initial_belief.components[{i}].covariance' must be "
+                                "symmetric positive semi-definite")
+    particles = ib.get("particles", 1000)
+    if particles < 1:
+        raise ScenarioError(f"{path}: key 'initial_belief.particles' must be >= 1, got {particles}")
+
+    return Scenario(
+        name=data["name"], description=data.get("description", ""), path=path, problem=problem,
+        dynamics=dynamics, sensor=sensor, goal=goal, goal_radius=radius, goal_threshold=threshold,
+        horizon=horizon, control_weight=v, u_max=None if u_max is None else float(u_max),
+        mixture_weights=weights / weights.sum(), mixture_means=means, mixture_covariances=covs,
+        default_particles=particles, data=data,
+    )

@@ -1,0 +1,599 @@
+//! Python bindings (`beliefplan._core`): thin wrappers that convert NumPy
+//! arrays, release the GIL around the numerical work and map
+//! [`BeliefPlanError`] to `ValueError`. No algorithm lives here.
+
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::belief::{GaussianMixture, MapEstimator, ParticleBelief};
+use crate::cost::{BeliefCost, BeliefMoments};
+use crate::error::BeliefPlanError;
+use crate::models::{DarkExtension, Dynamics, InformationModel, LightDarkSensor, LinearDynamics};
+use crate::problem::PlanningProblem;
+use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver};
+
+fn to_py(e: BeliefPlanError) -> PyErr {
+    match e {
+        BeliefPlanError::QpSetup(_) => PyRuntimeError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+fn mat(a: &PyReadonlyArray2<'_, f64>) -> DMatrix<f64> {
+    let v = a.as_array();
+    DMatrix::from_fn(v.nrows(), v.ncols(), |i, j| v[(i, j)])
+}
+
+fn vecn(a: &PyReadonlyArray1<'_, f64>) -> DVector<f64> {
+    DVector::from_iterator(a.as_array().len(), a.as_array().iter().copied())
+}
+
+fn rows(a: &PyReadonlyArray2<'_, f64>) -> Vec<f64> {
+    a.as_array().iter().copied().collect()
+}
+
+fn array2<'py>(py: Python<'py>, data: Vec<f64>, n: usize, d: usize) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_vec((n, d), data).expect("shape matches data").into_pyarray(py)
+}
+
+fn dmat_to_py<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
+    let (r, c) = m.shape();
+    array2(py, (0..r).flat_map(|i| (0..c).map(move |j| m[(i, j)])).collect(), r, c)
+}
+
+// ---------------------------------------------------------------- beliefs
+
+/// A weighted particle set (Rust core). Use `beliefplan.ParticleBelief`.
+#[pyclass(name = "ParticleBelief", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyParticleBelief {
+    pub(crate) inner: ParticleBelief,
+}
+
+#[pymethods]
+impl PyParticleBelief {
+    #[new]
+    #[pyo3(signature = (particles, weights=None, log_weights=None))]
+    fn new(particles: PyReadonlyArray2<'_, f64>, weights: Option<PyReadonlyArray1<'_, f64>>, log_weights: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Self> {
+        let d = particles.shape()[1];
+        let p = rows(&particles);
+        let inner = match (weights, log_weights) {
+            (Some(_), Some(_)) => return Err(PyValueError::new_err("give weights or log_weights, not both")),
+            (None, Some(l)) => ParticleBelief::from_log_weights(p, d, l.as_array().to_vec()),
+            (w, None) => ParticleBelief::new(p, d, w.map(|w| w.as_array().to_vec())),
+        }
+        .map_err(to_py)?;
+        Ok(Self { inner })
+    }
+    #[getter]
+    fn particles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.particles().to_vec(), self.inner.len(), self.inner.dim())
+    }
+    #[getter]
+    fn weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.weights())
+    }
+    #[getter]
+    fn log_weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.log_weights())
+    }
+    #[getter]
+    fn n_particles(&self) -> usize {
+        self.inner.len()
+    }
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+    fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.mean().as_slice())
+    }
+    fn covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        dmat_to_py(py, &self.inner.covariance())
+    }
+    fn scatter_about<'py>(&self, py: Python<'py>, point: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let s = self.inner.scatter_about(&vecn(&point)).map_err(to_py)?;
+        Ok(dmat_to_py(py, &s))
+    }
+    fn effective_sample_size(&self) -> f64 {
+        self.inner.effective_sample_size()
+    }
+    fn map_estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let m = py.detach(|| self.inner.map_estimate());
+        PyArray1::from_slice(py, m.as_slice())
+    }
+    fn goal_probability(&self, goal: PyReadonlyArray1<'_, f64>, radius: f64) -> PyResult<f64> {
+        self.inner.goal_probability(goal.as_slice()?, radius).map_err(to_py)
+    }
+}
+
+/// A Gaussian mixture to sample initial beliefs from.
+#[pyclass(name = "GaussianMixture", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyGaussianMixture {
+    inner: GaussianMixture,
+}
+
+#[pymethods]
+impl PyGaussianMixture {
+    /// `weights` (k), `means` (k, d), `covariances` (k*d, d) stacked row blocks.
+    #[new]
+    fn new(weights: PyReadonlyArray1<'_, f64>, means: PyReadonlyArray2<'_, f64>, covariances: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let w = weights.as_array();
+        let m = means.as_array();
+        let c = covariances.as_array();
+        let (k, d) = (m.nrows(), m.ncols());
+        if w.len() != k {
+            return Err(PyValueError::new_err(format!("mixture weights have {} entries but means have {k} rows", w.len())));
+        }
+        if c.nrows() != k * d || c.ncols() != d {
+            return Err(PyValueError::new_err(format!("mixture covariances must stack to ({}, {d}), got {:?}", k * d, c.shape())));
+        }
+        let comps = (0..k)
+            .map(|i| {
+                (
+                    w[i],
+                    DVector::from_iterator(d, (0..d).map(|j| m[(i, j)])),
+                    DMatrix::from_fn(d, d, |a, b| c[(i * d + a, b)]),
+                )
+            })
+            .collect();
+        Ok(Self { inner: GaussianMixture::new(comps).map_err(to_py)? })
+    }
+    /// N equally weighted particles drawn with `seed`.
+    fn sample(&self, py: Python<'_>, n: usize, seed: u64) -> PyResult<PyParticleBelief> {
+        let b = py.detach(|| self.inner.sample(n, seed)).map_err(to_py)?;
+        Ok(PyParticleBelief { inner: b })
+    }
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+}
+
+// ---------------------------------------------------------------- models
+
+/// x' = A x + B u + G w, w ~ N(0, Q).
+#[pyclass(name = "LinearDynamics", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyLinearDynamics {
+    inner: Arc<LinearDynamics>,
+}
+
+#[pymethods]
+impl PyLinearDynamics {
+    #[new]
+    fn new(a: PyReadonlyArray2<'_, f64>, b: PyReadonlyArray2<'_, f64>, g: PyReadonlyArray2<'_, f64>, q: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let m = LinearDynamics::new(mat(&a), mat(&b), mat(&g), mat(&q)).map_err(to_py)?;
+        Ok(Self { inner: Arc::new(m) })
+    }
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.inner.state_dim()
+    }
+    #[getter]
+    fn control_dim(&self) -> usize {
+        self.inner.control_dim()
+    }
+    #[getter]
+    fn process_noise_covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        dmat_to_py(py, self.inner.process_noise_covariance())
+    }
+    /// Noiseless step f(x, u).
+    fn step<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>, u: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (x, u) = (vecn(&x), vecn(&u));
+        if x.len() != self.inner.state_dim() || u.len() != self.inner.control_dim() {
+            return Err(PyValueError::new_err(format!(
+                "step needs x of length {} and u of length {}, got {} and {}",
+                self.inner.state_dim(),
+                self.inner.control_dim(),
+                x.len(),
+                u.len()
+            )));
+        }
+        let mut out = DVector::zeros(x.len());
+        self.inner.step(&x, &u, &mut out);
+        Ok(PyArray1::from_slice(py, out.as_slice()))
+    }
+}
+
+/// The light-dark sensor: z = x + v, v ~ N(0, I / (1 + gain max(x_axis - offset, 0))).
+#[pyclass(name = "LightDarkSensor", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyLightDarkSensor {
+    inner: Arc<LightDarkSensor>,
+}
+
+#[pymethods]
+impl PyLightDarkSensor {
+    #[new]
+    #[pyo3(signature = (dim=2, axis=0, gain=2.0, offset=0.0, dark_extension="clamp"))]
+    fn new(dim: usize, axis: usize, gain: f64, offset: f64, dark_extension: &str) -> PyResult<Self> {
+        let ext = match dark_extension {
+            "clamp" => DarkExtension::Clamp,
+            "tangent" => DarkExtension::Tangent,
+            other => return Err(PyValueError::new_err(format!("dark_extension must be 'clamp' or 'tangent', got {other:?}"))),
+        };
+        let s = LightDarkSensor::new(dim, axis, gain, offset).map_err(to_py)?.with_dark_extension(ext);
+        Ok(Self { inner: Arc::new(s) })
+    }
+    /// Observation noise covariance at x.
+    fn noise_covariance<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let x = self.check(&x)?;
+        let mut r = DMatrix::zeros(x.len(), x.len());
+        self.inner.noise_covariance(&x, &mut r);
+        Ok(dmat_to_py(py, &r))
+    }
+    /// The information weight W(x) of the belief cost.
+    fn information_weight<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let x = self.check(&x)?;
+        let mut w = DMatrix::zeros(x.len(), x.len());
+        self.inner.information_weight(&x, &mut w);
+        Ok(dmat_to_py(py, &w))
+    }
+}
+
+impl PyLightDarkSensor {
+    fn check(&self, x: &PyReadonlyArray1<'_, f64>) -> PyResult<DVector<f64>> {
+        let x = vecn(x);
+        if x.len() != self.inner.state_dim() {
+            return Err(PyValueError::new_err(format!("x must have length {}, got {}", self.inner.state_dim(), x.len())));
+        }
+        Ok(x)
+    }
+}
+
+fn dynamics_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Dynamics>> {
+    if let Ok(d) = obj.extract::<PyRef<'_, PyLinearDynamics>>() {
+        return Ok(d.inner.clone());
+    }
+    Err(PyValueError::new_err(format!("unsupported dynamics model: {}", obj.get_type().name()?)))
+}
+
+fn information_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn InformationModel>> {
+    if let Ok(s) = obj.extract::<PyRef<'_, PyLightDarkSensor>>() {
+        return Ok(s.inner.clone());
+    }
+    Err(PyValueError::new_err(format!("unsupported sensor model: {}", obj.get_type().name()?)))
+}
+
+// ---------------------------------------------------------------- problem
+
+/// The planning problem (models, goal, weights, bounds).
+#[pyclass(name = "Problem", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyProblem {
+    inner: PlanningProblem,
+}
+
+#[pymethods]
+impl PyProblem {
+    #[new]
+    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        dynamics: &Bound<'_, PyAny>,
+        sensor: &Bound<'_, PyAny>,
+        goal: PyReadonlyArray1<'_, f64>,
+        control_weight: PyReadonlyArray2<'_, f64>,
+        u_max: Option<f64>,
+        control_lower: Option<PyReadonlyArray1<'_, f64>>,
+        control_upper: Option<PyReadonlyArray1<'_, f64>>,
+        information_scale: f64,
+    ) -> PyResult<Self> {
+        let mut p = PlanningProblem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&goal), mat(&control_weight)).map_err(to_py)?;
+        if let Some(u) = u_max {
+            p = p.with_control_bound(u).map_err(to_py)?;
+        }
+        match (control_lower, control_upper) {
+            (Some(lo), Some(hi)) => p = p.with_control_box(vecn(&lo), vecn(&hi)).map_err(to_py)?,
+            (None, None) => {}
+            _ => return Err(PyValueError::new_err("give both control_lower and control_upper, or neither")),
+        }
+        p = p.with_information_scale(information_scale).map_err(to_py)?;
+        Ok(Self { inner: p })
+    }
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.inner.state_dim()
+    }
+    #[getter]
+    fn control_dim(&self) -> usize {
+        self.inner.control_dim()
+    }
+    #[getter]
+    fn goal<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.goal().as_slice())
+    }
+    #[getter]
+    fn u_max(&self) -> Option<f64> {
+        self.inner.u_max()
+    }
+    /// A copy with the information (belief) term scaled (0: the baseline that ignores it).
+    fn with_information_scale(&self, scale: f64) -> PyResult<Self> {
+        Ok(Self { inner: self.inner.clone().with_information_scale(scale).map_err(to_py)? })
+    }
+    /// A copy with another goal.
+    fn with_goal(&self, goal: PyReadonlyArray1<'_, f64>) -> PyResult<Self> {
+        let mut p = self.inner.clone();
+        p.set_goal(vecn(&goal)).map_err(to_py)?;
+        Ok(Self { inner: p })
+    }
+}
+
+// ---------------------------------------------------------------- settings
+
+/// SQP settings; every keyword is a field of the Rust `SqpSettings`.
+#[pyclass(name = "SqpSettings", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PySqpSettings {
+    inner: SqpSettings,
+}
+
+#[pymethods]
+impl PySqpSettings {
+    #[new]
+    #[pyo3(signature = (**kwargs))]
+    fn new(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let mut s = Self { inner: SqpSettings::default() };
+        if let Some(kw) = kwargs {
+            for (k, v) in kw.iter() {
+                let key: String = k.extract()?;
+                s.set(&key, &v)?;
+            }
+        }
+        s.inner.validate().map_err(to_py)?;
+        Ok(s)
+    }
+    fn __setattr__(&mut self, name: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
+        let old = self.inner.clone();
+        self.set(name, value)?;
+        if let Err(e) = self.inner.validate() {
+            self.inner = old;
+            return Err(to_py(e));
+        }
+        Ok(())
+    }
+    fn __getattr__(&self, py: Python<'_>, name: &str) -> PyResult<Py<PyAny>> {
+        let s = &self.inner;
+        Ok(match name {
+            "max_iterations" => s.max_iterations.into_pyobject(py)?.into_any().unbind(),
+            "tol_stationarity" => s.tol_stationarity.into_pyobject(py)?.into_any().unbind(),
+            "tol_feasibility" => s.tol_feasibility.into_pyobject(py)?.into_any().unbind(),
+            "tol_complementarity" => s.tol_complementarity.into_pyobject(py)?.into_any().unbind(),
+            "line_search_max_steps" => s.line_search_max_steps.into_pyobject(py)?.into_any().unbind(),
+            "armijo" => s.armijo.into_pyobject(py)?.into_any().unbind(),
+            "qp_form" => s.qp_form.name().into_pyobject(py)?.into_any().unbind(),
+            "reuse_qp_solver" => s.reuse_qp_solver.into_pyobject(py)?.to_owned().into_any().unbind(),
+            "qp_tolerance" => s.qp_tolerance.into_pyobject(py)?.into_any().unbind(),
+            "qp_max_iterations" => s.qp_max_iterations.into_pyobject(py)?.into_any().unbind(),
+            "time_limit" => s.time_limit.into_pyobject(py)?.into_any().unbind(),
+            "verbose" => s.verbose.into_pyobject(py)?.to_owned().into_any().unbind(),
+            other => return Err(pyo3::exceptions::PyAttributeError::new_err(format!("SqpSettings has no field {other:?}"))),
+        })
+    }
+    /// The field names.
+    #[staticmethod]
+    fn fields() -> Vec<&'static str> {
+        FIELDS.to_vec()
+    }
+    fn __repr__(&self) -> String {
+        let s = &self.inner;
+        format!(
+            "SqpSettings(max_iterations={}, tol_stationarity={:e}, tol_feasibility={:e}, tol_complementarity={:e}, \
+             line_search_max_steps={}, armijo={}, qp_form='{}', reuse_qp_solver={}, qp_tolerance={:e}, \
+             qp_max_iterations={}, time_limit={}, verbose={})",
+            s.max_iterations,
+            s.tol_stationarity,
+            s.tol_feasibility,
+            s.tol_complementarity,
+            s.line_search_max_steps,
+            s.armijo,
+            s.qp_form.name(),
+            if s.reuse_qp_solver { "True" } else { "False" },
+            s.qp_tolerance,
+            s.qp_max_iterations,
+            s.time_limit.map_or("None".to_string(), |t| t.to_string()),
+            if s.verbose { "True" } else { "False" },
+        )
+    }
+    fn __eq__(&self, other: &Self) -> bool {
+        self.inner == other.inner
+    }
+}
+
+const FIELDS: [&str; 12] = [
+    "max_iterations",
+    "tol_stationarity",
+    "tol_feasibility",
+    "tol_complementarity",
+    "line_search_max_steps",
+    "armijo",
+    "qp_form",
+    "reuse_qp_solver",
+    "qp_tolerance",
+    "qp_max_iterations",
+    "time_limit",
+    "verbose",
+];
+
+impl PySqpSettings {
+    fn set(&mut self, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        let s = &mut self.inner;
+        match key {
+            "max_iterations" => s.max_iterations = v.extract()?,
+            "tol_stationarity" => s.tol_stationarity = v.extract()?,
+            "tol_feasibility" => s.tol_feasibility = v.extract()?,
+            "tol_complementarity" => s.tol_complementarity = v.extract()?,
+            "line_search_max_steps" => s.line_search_max_steps = v.extract()?,
+            "armijo" => s.armijo = v.extract()?,
+            "qp_form" => s.qp_form = v.extract::<String>()?.parse::<QpForm>().map_err(to_py)?,
+            "reuse_qp_solver" => s.reuse_qp_solver = v.extract()?,
+            "qp_tolerance" => s.qp_tolerance = v.extract()?,
+            "qp_max_iterations" => s.qp_max_iterations = v.extract()?,
+            "time_limit" => s.time_limit = v.extract()?,
+            "verbose" => s.verbose = v.extract()?,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "unknown SqpSettings field {other:?}; the fields are {}",
+                    FIELDS.join(", ")
+                )))
+            }
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------- planner
+
+fn solution_dict<'py>(py: Python<'py>, s: &SqpSolution) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("controls", array2(py, s.controls.clone(), s.horizon, s.control_dim))?;
+    d.set_item("states", array2(py, s.states.clone(), s.horizon + 1, s.state_dim))?;
+    d.set_item("cost", s.cost)?;
+    d.set_item("status", s.status.name())?;
+    d.set_item("success", s.status.is_success())?;
+    d.set_item("message", &s.message)?;
+    d.set_item("iterations", s.iterations)?;
+    d.set_item("qp_iterations", s.qp_iterations)?;
+    d.set_item("kkt_residual", s.kkt_residual)?;
+    d.set_item("constraint_violation", s.constraint_violation)?;
+    d.set_item("complementarity", s.complementarity)?;
+    d.set_item("terminal_multiplier", PyArray1::from_slice(py, &s.terminal_multiplier))?;
+    d.set_item("qp_form", s.qp_form.name())?;
+    let t = PyDict::new(py);
+    t.set_item("total", s.timings.total)?;
+    t.set_item("setup", s.timings.setup)?;
+    t.set_item("assembly", s.timings.assembly)?;
+    t.set_item("qp", s.timings.qp)?;
+    t.set_item("evaluation", s.timings.evaluation)?;
+    d.set_item("timings", t)?;
+    d.set_item("solve_time", s.timings.total)?;
+    Ok(d)
+}
+
+/// The SQP planner for one problem; keeps its workspace between plans.
+#[pyclass(name = "Planner", module = "beliefplan._core")]
+pub struct PyPlanner {
+    inner: SqpSolver,
+}
+
+#[pymethods]
+impl PyPlanner {
+    #[new]
+    #[pyo3(signature = (problem, settings=None))]
+    fn new(problem: &PyProblem, settings: Option<&PySqpSettings>) -> PyResult<Self> {
+        let s = settings.map_or_else(SqpSettings::default, |s| s.inner.clone());
+        Ok(Self { inner: SqpSolver::new(problem.inner.clone(), s).map_err(to_py)? })
+    }
+
+    /// Plans from a belief (its MAP and scatter), or from `start` with the
+    /// belief's scatter about it. Returns a dict of the solution's fields.
+    #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
+    fn plan<'py>(
+        &mut self,
+        py: Python<'py>,
+        belief: &PyParticleBelief,
+        horizon: usize,
+        initial_controls: Option<PyReadonlyArray2<'_, f64>>,
+        start: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let u0 = initial_controls.map(|u| rows(&u));
+        let start = start.map(|s| vecn(&s));
+        let b = &belief.inner;
+        let solver = &mut self.inner;
+        let t0 = std::time::Instant::now();
+        let sol = py
+            .detach(|| -> crate::error::Result<(SqpSolution, f64)> {
+                if b.dim() != solver.problem().state_dim() {
+                    return Err(BeliefPlanError::shape("belief dimension", solver.problem().state_dim(), b.dim()));
+                }
+                let moments = match start {
+                    Some(s) => {
+                        crate::error::check_len("start", b.dim(), s.len())?;
+                        BeliefMoments::about(b, s)?
+                    }
+                    None => BeliefMoments::from_belief(b, &MapEstimator::default()),
+                };
+                let prep = t0.elapsed().as_secs_f64();
+                Ok((solver.solve(&moments, horizon, u0.as_deref())?, prep))
+            })
+            .map_err(to_py)?;
+        let d = solution_dict(py, &sol.0)?;
+        d.set_item("belief_time", sol.1)?;
+        Ok(d)
+    }
+
+    #[getter]
+    fn settings(&self) -> PySqpSettings {
+        PySqpSettings { inner: self.inner.settings().clone() }
+    }
+}
+
+/// Cost and gradient of `controls` (K x n_u) from the belief's MAP (or
+/// `start`); `reference=True` evaluates the literal per-particle sum.
+#[pyfunction]
+#[pyo3(signature = (problem, belief, controls, start=None, reference=false))]
+fn evaluate_cost<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    belief: &PyParticleBelief,
+    controls: PyReadonlyArray2<'_, f64>,
+    start: Option<PyReadonlyArray1<'_, f64>>,
+    reference: bool,
+) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
+    let k = controls.shape()[0];
+    let nu = problem.inner.control_dim();
+    if controls.shape()[1] != nu {
+        return Err(PyValueError::new_err(format!("controls must have shape (K, {nu}), got {:?}", controls.shape())));
+    }
+    let u = rows(&controls);
+    let start = start.map(|s| vecn(&s));
+    let p = &problem.inner;
+    let b = &belief.inner;
+    let (c, g) = py
+        .detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
+            if b.dim() != p.state_dim() {
+                return Err(BeliefPlanError::shape("belief dimension", p.state_dim(), b.dim()));
+            }
+            let moments = match start {
+                Some(s) => {
+                    crate::error::check_len("start", b.dim(), s.len())?;
+                    BeliefMoments::about(b, s)?
+                }
+                None => BeliefMoments::from_belief(b, &MapEstimator::default()),
+            };
+            let cost = BeliefCost::new(p, &moments, k, &u)?;
+            if reference {
+                cost.evaluate_reference(b, &u)
+            } else {
+                cost.evaluate_with_gradient(&u)
+            }
+        })
+        .map_err(to_py)?;
+    Ok((c, array2(py, g, k, nu)))
+}
+
+/// The native module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<PyParticleBelief>()?;
+    m.add_class::<PyGaussianMixture>()?;
+    m.add_class::<PyLinearDynamics>()?;
+    m.add_class::<PyLightDarkSensor>()?;
+    m.add_class::<PyProblem>()?;
+    m.add_class::<PySqpSettings>()?;
+    m.add_class::<PyPlanner>()?;
+    m.add_function(wrap_pyfunction!(evaluate_cost, m)?)?;
+    Ok(())
+}
