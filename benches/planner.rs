@@ -1,1 +1,101 @@
-fn main() {}
+//! Criterion benchmarks: the belief cost (fast vs literal) and the planner on
+//! the paper's Table I grid (light-dark, NOTES.md defaults).
+//!
+//! cargo bench --bench planner            (all)
+//! cargo bench --bench planner -- plan/   (one group)
+
+use std::hint::black_box;
+use std::sync::Arc;
+use std::time::Duration;
+
+use beliefplan::*;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use nalgebra::{DMatrix, DVector};
+
+fn problem() -> PlanningProblem {
+    PlanningProblem::new(
+        Arc::new(LinearDynamics::light_dark(1e-4).unwrap()),
+        Arc::new(LightDarkSensor::paper()),
+        DVector::zeros(2),
+        DMatrix::identity(2, 2) * 0.065,
+    )
+    .unwrap()
+    .with_control_bound(3.16)
+    .unwrap()
+}
+
+fn belief(n: usize) -> ParticleBelief {
+    GaussianMixture::light_dark().sample(n, 1).unwrap()
+}
+
+const NS: [usize; 4] = [100, 1_000, 10_000, 100_000];
+
+fn cost(c: &mut Criterion) {
+    let p = problem();
+    let k = 20;
+    let u: Vec<f64> = (0..2 * k).map(|i| 0.1 * (i as f64).sin()).collect();
+    let mut g = c.benchmark_group("cost");
+    g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(2)).sample_size(20);
+    for &n in &NS {
+        let b = belief(n);
+        let m = BeliefMoments::from_belief(&b, &MapEstimator::default());
+        let bc = BeliefCost::new(&p, &m, k, &u).unwrap();
+        g.bench_with_input(BenchmarkId::new("fast_gradient", n), &n, |bench, _| {
+            bench.iter(|| black_box(bc.evaluate_with_gradient(black_box(&u)).unwrap()))
+        });
+        g.bench_with_input(BenchmarkId::new("scatter_pass", n), &n, |bench, _| {
+            bench.iter(|| black_box(b.scatter_about(black_box(&m.map)).unwrap()))
+        });
+        g.bench_with_input(BenchmarkId::new("map_estimate", n), &n, |bench, _| {
+            bench.iter(|| black_box(MapEstimator::default().estimate(black_box(&b))))
+        });
+        g.bench_with_input(BenchmarkId::new("reference_gradient", n), &n, |bench, _| {
+            bench.iter(|| black_box(bc.evaluate_reference(&b, black_box(&u)).unwrap()))
+        });
+    }
+    g.finish();
+}
+
+fn plan(c: &mut Criterion) {
+    let mut g = c.benchmark_group("plan");
+    g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(2)).sample_size(20);
+    let grid: Vec<(usize, usize)> = NS.iter().map(|&n| (20, n)).chain([10, 50, 100].iter().map(|&k| (k, 1000))).collect();
+    for (k, n) in grid {
+        let b = belief(n);
+        for form in [QpForm::Sparse, QpForm::Condensed] {
+            if form == QpForm::Condensed && k > 20 && n != 1000 {
+                continue;
+            }
+            let settings = SqpSettings::builder().qp_form(form).build().unwrap();
+            let mut solver = SqpSolver::new(problem(), settings).unwrap();
+            let id = BenchmarkId::new(format!("{}/K{k}", form.name()), n);
+            g.bench_with_input(id, &n, |bench, _| {
+                bench.iter(|| {
+                    let s = solver.plan(black_box(&b), k, None).unwrap();
+                    assert_eq!(s.status, SqpStatus::Solved);
+                    black_box(s)
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+fn replan(c: &mut Criterion) {
+    // A receding-horizon replan: warm start from the previous plan shifted by one step.
+    let mut g = c.benchmark_group("replan");
+    g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(2)).sample_size(20);
+    for &k in &[20usize, 100] {
+        let b = belief(1000);
+        let mut solver = SqpSolver::new(problem(), SqpSettings::default()).unwrap();
+        let first = solver.plan(&b, k, None).unwrap();
+        let warm = first.shifted_controls(false);
+        g.bench_with_input(BenchmarkId::new("warm_K", k), &k, |bench, _| {
+            bench.iter(|| black_box(solver.plan(black_box(&b), k, Some(&warm)).unwrap()))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cost, plan, replan);
+criterion_main!(benches);

@@ -43,17 +43,47 @@ fn paper_plan_is_solved_and_meets_the_constraints() {
 }
 
 #[test]
-fn condensed_and_sparse_agree() {
+fn qp_paths_agree_bound_free_riccati_sparse_and_condensed_clarabel() {
     let belief = paper_belief(500);
     let mut sols = Vec::new();
-    for form in [QpForm::Condensed, QpForm::Sparse] {
-        let settings = SqpSettings::builder().qp_form(form).build().unwrap();
+    for (form, screening) in [(QpForm::Sparse, true), (QpForm::Sparse, false), (QpForm::Condensed, false)] {
+        let settings = SqpSettings::builder().qp_form(form).bound_screening(screening).build().unwrap();
         let mut solver = SqpSolver::new(light_dark_problem(3.16), settings).unwrap();
-        sols.push(solver.plan(&belief, 30, None).unwrap());
+        let s = solver.plan(&belief, 30, None).unwrap();
+        assert_eq!(s.status, SqpStatus::Solved);
+        if screening {
+            assert_eq!(s.clarabel_solves, 0, "bounds inactive: every QP is solved without Clarabel");
+        } else {
+            assert_eq!(s.bound_free_solves, 0);
+            assert!(s.clarabel_solves > 0);
+        }
+        sols.push(s);
     }
-    let d = sols[0].controls.iter().zip(&sols[1].controls).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    assert!(d < 1e-6, "controls differ by {d}");
-    assert!((sols[0].cost - sols[1].cost).abs() < 1e-9 * sols[0].cost.abs());
+    for s in &sols[1..] {
+        let d = sols[0].controls.iter().zip(&s.controls).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(d < 1e-6, "controls differ by {d}");
+        assert!((sols[0].cost - s.cost).abs() < 1e-9 * sols[0].cost.abs());
+    }
+}
+
+#[test]
+fn active_control_bound_goes_through_clarabel() {
+    // u_max = 0.3: the unbounded optimum needs |u| up to about 1.1, so the cone binds.
+    let belief = paper_belief(500);
+    let mut plans = Vec::new();
+    for screening in [true, false] {
+        let settings = SqpSettings::builder().bound_screening(screening).build().unwrap();
+        let mut solver = SqpSolver::new(light_dark_problem(0.3), settings).unwrap();
+        let s = solver.plan(&belief, 20, None).unwrap();
+        assert_eq!(s.status, SqpStatus::Solved, "{}", s.message);
+        assert!(s.clarabel_solves > 0);
+        assert!(s.kkt_residual <= 1e-8 && s.constraint_violation <= 1e-8);
+        let max_norm = (0..20).map(|t| s.control(t).iter().map(|v| v * v).sum::<f64>().sqrt()).fold(0.0, f64::max);
+        assert!(max_norm <= 0.3 + 1e-9 && max_norm > 0.3 - 1e-6, "the bound is active: max |u| = {max_norm}");
+        plans.push(s);
+    }
+    let d = plans[0].controls.iter().zip(&plans[1].controls).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(d < 1e-6, "screening on/off differ by {d}");
 }
 
 #[test]

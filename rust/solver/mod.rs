@@ -1,6 +1,7 @@
 //! The SQP planner whose QP steps Clarabel solves.
 
 mod qp;
+mod riccati;
 pub mod settings;
 pub mod solution;
 pub mod sqp;

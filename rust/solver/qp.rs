@@ -528,6 +528,17 @@ impl QpWorkspace {
         Ok(outcome)
     }
 
+    /// Stores a solution found without Clarabel (the bound-free QP whose
+    /// solution meets the bounds): zero multipliers for the bounds.
+    pub fn set_bound_free_solution(&mut self, controls: &[f64], lambda: &DVector<f64>) {
+        self.x[..self.nv].copy_from_slice(controls);
+        self.z.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..self.nx {
+            self.z[self.terminal_row + i] = lambda[i];
+        }
+        self.iterations = 0;
+    }
+
     /// The new controls from the last solve.
     pub fn controls(&self) -> &[f64] {
         &self.x[..self.nv]

@@ -43,6 +43,7 @@ impl std::str::FromStr for QpForm {
 /// | `line_search_max_steps` | 40 | backtracking halvings before `LineSearchFailed` |
 /// | `armijo` | 1e-4 | sufficient-decrease constant of the l1 merit |
 /// | `qp_form` | `Sparse` | condensed or sparse QP |
+/// | `bound_screening` | true | solve each QP without the bounds first (Riccati); keep it when it meets them, else Clarabel |
 /// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
 /// | `qp_tolerance` | 1e-8 | Clarabel's feasibility and gap tolerances |
 /// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
@@ -57,6 +58,7 @@ pub struct SqpSettings {
     pub line_search_max_steps: usize,
     pub armijo: f64,
     pub qp_form: QpForm,
+    pub bound_screening: bool,
     pub reuse_qp_solver: bool,
     pub qp_tolerance: f64,
     pub qp_max_iterations: u32,
@@ -74,6 +76,7 @@ impl Default for SqpSettings {
             line_search_max_steps: 40,
             armijo: 1e-4,
             qp_form: QpForm::Sparse,
+            bound_screening: true,
             reuse_qp_solver: true,
             qp_tolerance: 1e-8,
             qp_max_iterations: 200,
@@ -145,6 +148,7 @@ impl SqpSettingsBuilder {
     setter!(line_search_max_steps: usize);
     setter!(armijo: f64);
     setter!(qp_form: QpForm);
+    setter!(bound_screening: bool);
     setter!(reuse_qp_solver: bool);
     setter!(qp_tolerance: f64);
     setter!(qp_max_iterations: u32);

@@ -76,6 +76,11 @@ pub struct SqpSolution {
     pub iterations: usize,
     /// Interior-point iterations summed over all QP solves.
     pub qp_iterations: u32,
+    /// QP steps solved by Clarabel.
+    pub clarabel_solves: usize,
+    /// QP steps whose bound-free solution (Riccati) already met the bounds,
+    /// so it is the QP's solution and Clarabel was not needed.
+    pub bound_free_solves: usize,
     /// KKT stationarity, inf-norm of grad J + C^T lambda + A_c^T z.
     pub kkt_residual: f64,
     /// max(|x_K - goal|_inf, control bound violation).

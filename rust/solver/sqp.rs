@@ -10,6 +10,7 @@
 use std::time::Instant;
 
 use super::qp::{QpOutcome, QpWorkspace};
+use super::riccati::{solve_without_bounds, within_bounds};
 use super::settings::SqpSettings;
 use super::solution::{SqpSolution, SqpStatus, SqpTimings};
 use crate::belief::{MapEstimator, ParticleBelief};
@@ -171,6 +172,8 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
     let mut comp = f64::INFINITY;
     let mut mu = 1.0f64;
     let mut have_duals = false;
+    let mut bound_free_solves = 0usize;
+    let mut clarabel_solves = 0usize;
 
     if !j.is_finite() || ws.grad.iter().any(|g| !g.is_finite()) {
         status = SqpStatus::NumericalError;
@@ -185,21 +188,38 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 }
             }
             iterations = iter;
-            let ta = Instant::now();
-            ws.qp.assemble(problem, &ws.traj, &ws.grad, &ws.u);
-            timings.assembly += ta.elapsed().as_secs_f64();
-            let tq = Instant::now();
-            let outcome = match ws.qp.solve() {
-                Ok(o) => o,
-                Err(e) => {
-                    status = SqpStatus::NumericalError;
-                    message = e.to_string();
-                    timings.qp += tq.elapsed().as_secs_f64();
-                    break;
+            // The QP without bounds first: its solution is the QP's when it meets them.
+            let mut solved_without_bounds = false;
+            if settings.bound_screening {
+                let tq = Instant::now();
+                let direct = solve_without_bounds(problem, &ws.traj, &ws.u).filter(|(v, _)| within_bounds(problem, v));
+                timings.qp += tq.elapsed().as_secs_f64();
+                if let Some((v, lambda)) = direct {
+                    ws.qp.set_bound_free_solution(&v, &lambda);
+                    bound_free_solves += 1;
+                    solved_without_bounds = true;
+                }
+            }
+            let outcome = if solved_without_bounds {
+                QpOutcome::Solved
+            } else {
+                clarabel_solves += 1;
+                let ta = Instant::now();
+                ws.qp.assemble(problem, &ws.traj, &ws.grad, &ws.u);
+                timings.assembly += ta.elapsed().as_secs_f64();
+                let tq = Instant::now();
+                let solved = ws.qp.solve();
+                timings.qp += tq.elapsed().as_secs_f64();
+                qp_iterations += ws.qp.iterations;
+                match solved {
+                    Ok(o) => o,
+                    Err(e) => {
+                        status = SqpStatus::NumericalError;
+                        message = e.to_string();
+                        break;
+                    }
                 }
             };
-            timings.qp += tq.elapsed().as_secs_f64();
-            qp_iterations += ws.qp.iterations;
             match outcome {
                 QpOutcome::Solved => {}
                 QpOutcome::Infeasible => {
@@ -341,6 +361,8 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
         cost: cost_value,
         iterations,
         qp_iterations,
+        clarabel_solves,
+        bound_free_solves,
         kkt_residual: if have_duals { kkt } else { f64::NAN },
         constraint_violation: feas.max(bound_violation.max(0.0)),
         complementarity: if have_duals { comp } else { f64::NAN },

@@ -1,0 +1,37 @@
+# Set-up and checks. `make run` and `make test` each do the whole set-up on a
+# fresh machine: a virtualenv in .venv, the wheel built by maturin, installed
+# with pip, then the job.
+
+VENV    ?= .venv
+PY      := $(VENV)/bin/python
+SOURCES := Cargo.toml pyproject.toml README.md $(shell find rust python -type f -not -name '*.pyc')
+
+.PHONY: install run test test-rust test-python bench clean
+
+$(VENV)/bin/python:
+	python3 -m venv $(VENV)
+
+$(VENV)/.deps: | $(VENV)/bin/python
+	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7"
+	touch $@
+
+$(VENV)/.installed: $(VENV)/.deps $(SOURCES)
+	rm -rf target/wheels
+	$(VENV)/bin/maturin build --release --out target/wheels
+	$(PY) -m pip install -q --force-reinstall --no-deps target/wheels/beliefplan-*.whl
+	touch $@
+
+install: $(VENV)/.installed
+
+run: install
+	$(VENV)/bin/beliefplan plan light-dark
+
+test: install
+	cargo test --release
+	$(PY) -m pytest tests/python -q
+
+bench:
+	cargo bench --bench planner
+
+clean:
+	rm -rf $(VENV) target/wheels

@@ -1,0 +1,103 @@
+"""The ``beliefplan`` command line, in-process and once as a subprocess."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from beliefplan import load_scenario
+from beliefplan.cli import main
+
+
+def test_plan_prints_solved(capsys):
+    rc = main(["plan", "light-dark", "--particles", "200", "--horizon", "10"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "solved" in out
+    assert "200 particles" in out and "horizon 10" in out
+
+
+def test_plan_show_trajectory(capsys):
+    rc = main(["plan", "light-dark", "--particles", "200", "--horizon", "10", "--show-trajectory"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "x_map" in out
+    # One row per time step 0..K after the header, numbered 0..10.
+    lines = out.splitlines()
+    header = next(i for i, line in enumerate(lines) if "x_map" in line)
+    steps = [int(line.split()[0]) for line in lines[header + 1:header + 12]]
+    assert steps == list(range(11))
+
+
+def test_plan_json(tmp_path, capsys):
+    path = tmp_path / "out.json"
+    rc = main(["plan", "light-dark", "--particles", "200", "--horizon", "10", "--seed", "3", "--json", str(path)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert str(path) in out
+    data = json.loads(path.read_text())
+    assert {"controls", "states", "status"} <= set(data)
+    assert data["status"] == "solved"
+    assert data["scenario"] == "light-dark"
+    assert data["particles"] == 200 and data["seed"] == 3
+    u = np.array(data["controls"])
+    x = np.array(data["states"])
+    assert u.shape == (10, 2) and x.shape == (11, 2)
+    goal = load_scenario("light-dark").goal
+    assert np.max(np.abs(x[-1] - goal)) <= 1e-8
+    assert np.all(np.linalg.norm(u, axis=1) <= 3.16 + 1e-9)
+
+
+def test_scenarios_lists_light_dark(capsys):
+    rc = main(["scenarios"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert any(line.startswith("light-dark") for line in out.splitlines())
+
+
+def test_bad_scenario_name(capsys):
+    rc = main(["plan", "no-such-scenario-xyz"])
+    captured = capsys.readouterr()
+    assert rc == 2
+    assert "error" in captured.err
+    assert "no-such-scenario-xyz" in captured.err
+
+
+def test_horizon_zero(capsys):
+    rc = main(["plan", "light-dark", "--particles", "100", "--horizon", "0"])
+    captured = capsys.readouterr()
+    assert rc == 2
+    assert "error" in captured.err and "horizon" in captured.err
+
+
+def test_particles_zero(capsys):
+    rc = main(["plan", "light-dark", "--particles", "0"])
+    captured = capsys.readouterr()
+    assert rc == 2
+    assert "error" in captured.err
+
+
+def test_plan_scenario_file(tmp_path, capsys):
+    p = tmp_path / "short.toml"
+    p.write_text('extends = "light-dark"\nname = "short"\n[planner]\nhorizon = 8\n')
+    rc = main(["plan", str(p), "--particles", "100"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "scenario short" in out and "horizon 8" in out
+
+
+def test_missing_command_is_usage_error(capsys):
+    with pytest.raises(SystemExit) as e:
+        main([])
+    assert e.value.code == 2
+
+
+def test_module_subprocess():
+    proc = subprocess.run(
+        [sys.executable, "-m", "beliefplan.cli", "plan", "light-dark", "--particles", "100"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "solved" in proc.stdout
