@@ -25,9 +25,9 @@ use super::particle_belief::ParticleBelief;
 /// Settings of the MAP (mode) estimator.
 #[derive(Debug, Clone)]
 pub struct MapEstimator {
-    /// Candidate starting points M. Default 32.
+    /// Candidate starting points M. Default 16.
     pub candidates: usize,
-    /// Particles used for density comparisons S. Default 4096.
+    /// Particles used for density comparisons S. Default 2048.
     pub density_sample: usize,
     /// Candidates refined by mean-shift on the subsample. Default 2.
     pub refine: usize,
@@ -44,8 +44,8 @@ pub struct MapEstimator {
 impl Default for MapEstimator {
     fn default() -> Self {
         Self {
-            candidates: 32,
-            density_sample: 4096,
+            candidates: 16,
+            density_sample: 2048,
             refine: 2,
             subsample_iterations: 200,
             full_iterations: 0,
@@ -61,50 +61,79 @@ struct Cloud<'a> {
     weights: std::borrow::Cow<'a, [f64]>,
 }
 
+/// Calls `$f::<D>` with the dimension as a constant for D <= 4 (so the
+/// per-particle loops unroll) and `$f::<0>` (dynamic) otherwise.
+macro_rules! dispatch_dim {
+    ($dim:expr, $f:ident ( $($arg:expr),* )) => {
+        match $dim {
+            1 => $f::<1>($($arg),*),
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            _ => $f::<0>($($arg),*),
+        }
+    };
+}
+pub(crate) use dispatch_dim;
+
+/// Epanechnikov density (unnormalised) at c; D = 0 means `dim` at run time.
+fn density_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], c: &[f64], ih: &[f64]) -> f64 {
+    let d = if D == 0 { dim } else { D };
+    let (c, ih) = (&c[..d], &ih[..d]);
+    let mut total = 0.0;
+    for (x, &w) in points.chunks_exact(d).zip(weights) {
+        let mut u2 = 0.0;
+        for j in 0..d {
+            let u = (x[j] - c[j]) * ih[j];
+            u2 += u * u;
+        }
+        if u2 < 1.0 {
+            total += w * (1.0 - u2);
+        }
+    }
+    total
+}
+
+/// Density at c and the weighted mean of the points inside c's kernel.
+fn density_and_mean_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], c: &[f64], ih: &[f64], mean: &mut [f64]) -> f64 {
+    let d = if D == 0 { dim } else { D };
+    let (c, ih) = (&c[..d], &ih[..d]);
+    let mean = &mut mean[..d];
+    mean.iter_mut().for_each(|a| *a = 0.0);
+    let mut dens = 0.0;
+    let mut wsum = 0.0;
+    for (x, &w) in points.chunks_exact(d).zip(weights) {
+        let mut u2 = 0.0;
+        for j in 0..d {
+            let u = (x[j] - c[j]) * ih[j];
+            u2 += u * u;
+        }
+        if u2 < 1.0 {
+            dens += w * (1.0 - u2);
+            wsum += w;
+            for j in 0..d {
+                mean[j] += w * x[j];
+            }
+        }
+    }
+    if wsum > 0.0 {
+        mean.iter_mut().for_each(|a| *a /= wsum);
+    } else {
+        mean.copy_from_slice(c);
+    }
+    dens
+}
+
 impl Cloud<'_> {
     /// Epanechnikov density (unnormalised) at c with inverse bandwidths `ih`.
     fn density(&self, c: &[f64], ih: &[f64]) -> f64 {
-        let mut total = 0.0;
-        for (x, &w) in self.points.chunks_exact(self.dim).zip(self.weights.iter()) {
-            let mut u2 = 0.0;
-            for j in 0..self.dim {
-                let u = (x[j] - c[j]) * ih[j];
-                u2 += u * u;
-            }
-            if u2 < 1.0 {
-                total += w * (1.0 - u2);
-            }
-        }
-        total
+        dispatch_dim!(self.dim, density_d(self.dim, &self.points, &self.weights, c, ih))
     }
 
     /// Density at c and the kernel-weighted mean of the points in c's kernel
     /// ellipsoid (the mean-shift target), in one pass.
     fn density_and_mean(&self, c: &[f64], ih: &[f64], mean: &mut [f64]) -> f64 {
-        let d = self.dim;
-        mean.iter_mut().for_each(|a| *a = 0.0);
-        let mut dens = 0.0;
-        let mut wsum = 0.0;
-        for (x, &w) in self.points.chunks_exact(d).zip(self.weights.iter()) {
-            let mut u2 = 0.0;
-            for j in 0..d {
-                let u = (x[j] - c[j]) * ih[j];
-                u2 += u * u;
-            }
-            if u2 < 1.0 {
-                dens += w * (1.0 - u2);
-                wsum += w;
-                for j in 0..d {
-                    mean[j] += w * x[j];
-                }
-            }
-        }
-        if wsum > 0.0 {
-            mean.iter_mut().for_each(|a| *a /= wsum);
-        } else {
-            mean.copy_from_slice(c);
-        }
-        dens
+        dispatch_dim!(self.dim, density_and_mean_d(self.dim, &self.points, &self.weights, c, ih, mean))
     }
 
     /// Accelerated mean-shift ascent from c. The plain step (to the local
@@ -124,7 +153,7 @@ impl Cloud<'_> {
                 let s = (m[j] - c[j]) * ih[j];
                 shift2 += s * s;
             }
-            if shift2 * omega * omega < 1e-20 {
+            if shift2 * omega * omega < 1e-10 {
                 return;
             }
             for j in 0..d {
@@ -205,7 +234,7 @@ impl MapEstimator {
         };
         // Bandwidth.
         let mean = belief.mean();
-        let cov = belief.covariance();
+        let cov = belief.scatter_about(&mean).expect("mean has the belief's dimension");
         // The KDE is built on the subsample: its size sets the bandwidth.
         let n_eff = belief.effective_sample_size().min(s_count as f64);
         let factor = 2.2 * self.bandwidth_scale * (4.0 / ((d as f64 + 2.0) * n_eff)).powf(1.0 / (d as f64 + 4.0));

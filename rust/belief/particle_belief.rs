@@ -2,7 +2,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::map_estimate::MapEstimator;
+use super::map_estimate::{dispatch_dim, MapEstimator};
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 
 /// N weighted particles in n_x dimensions.
@@ -144,13 +144,8 @@ impl ParticleBelief {
 
     /// Weighted mean.
     pub fn mean(&self) -> DVector<f64> {
-        let mut m = DVector::zeros(self.dim);
-        for (x, &w) in self.particles.chunks_exact(self.dim).zip(&self.weights) {
-            for j in 0..self.dim {
-                m[j] += w * x[j];
-            }
-        }
-        m
+        let d = self.dim;
+        DVector::from_vec(dispatch_dim!(d, mean_d(d, &self.particles, &self.weights)))
     }
 
     /// Weighted scatter about `point`: S = sum_i w_i (x^i - p)(x^i - p)^T.
@@ -160,27 +155,12 @@ impl ParticleBelief {
         check_len("scatter point", self.dim, point.len())?;
         check_finite("scatter point", point.as_slice())?;
         let d = self.dim;
-        let mut s = vec![0.0; d * d];
-        let mut dev = vec![0.0; d];
-        for (x, &w) in self.particles.chunks_exact(d).zip(&self.weights) {
-            if w == 0.0 {
-                continue;
-            }
-            for j in 0..d {
-                dev[j] = x[j] - point[j];
-            }
-            for j in 0..d {
-                let wj = w * dev[j];
-                for k in j..d {
-                    s[j * d + k] += wj * dev[k];
-                }
-            }
-        }
+        let upper = dispatch_dim!(d, scatter_d(d, &self.particles, &self.weights, point.as_slice()));
         let mut m = DMatrix::zeros(d, d);
         for j in 0..d {
             for k in j..d {
-                m[(j, k)] = s[j * d + k];
-                m[(k, j)] = s[j * d + k];
+                m[(j, k)] = upper[j * d + k];
+                m[(k, j)] = upper[j * d + k];
             }
         }
         Ok(m)
@@ -218,6 +198,38 @@ impl ParticleBelief {
     pub fn map_estimate(&self) -> DVector<f64> {
         MapEstimator::default().estimate(self)
     }
+}
+
+/// Weighted mean; D = 0 means `dim` at run time (see `dispatch_dim`).
+fn mean_d<const D: usize>(dim: usize, particles: &[f64], weights: &[f64]) -> Vec<f64> {
+    let d = if D == 0 { dim } else { D };
+    let mut m = vec![0.0; d];
+    for (x, &w) in particles.chunks_exact(d).zip(weights) {
+        for j in 0..d {
+            m[j] += w * x[j];
+        }
+    }
+    m
+}
+
+/// Upper triangle (row-major d x d) of sum_i w_i (x_i - p)(x_i - p)^T.
+fn scatter_d<const D: usize>(dim: usize, particles: &[f64], weights: &[f64], p: &[f64]) -> Vec<f64> {
+    let d = if D == 0 { dim } else { D };
+    let p = &p[..d];
+    let mut s = vec![0.0; d * d];
+    let mut dev = vec![0.0; d];
+    for (x, &w) in particles.chunks_exact(d).zip(weights) {
+        for j in 0..d {
+            dev[j] = x[j] - p[j];
+        }
+        for j in 0..d {
+            let wj = w * dev[j];
+            for k in j..d {
+                s[j * d + k] += wj * dev[k];
+            }
+        }
+    }
+    s
 }
 
 #[cfg(test)]

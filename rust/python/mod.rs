@@ -427,7 +427,18 @@ const FIELDS: [&str; 12] = [
 ];
 
 impl PySqpSettings {
+    /// Sets one field; a value of the wrong type or out of range is a ValueError naming the field.
     fn set(&mut self, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.set_inner(key, v).map_err(|e| {
+            if e.is_instance_of::<PyValueError>(v.py()) {
+                e
+            } else {
+                PyValueError::new_err(format!("invalid SqpSettings.{key} = {}: {e}", v.repr().map_or("?".into(), |r| r.to_string())))
+            }
+        })
+    }
+
+    fn set_inner(&mut self, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
         let s = &mut self.inner;
         match key {
             "max_iterations" => s.max_iterations = v.extract()?,
