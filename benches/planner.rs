@@ -56,19 +56,23 @@ fn cost(c: &mut Criterion) {
     g.finish();
 }
 
+/// The planner on the paper's Table I grid, three ways: the default (each QP
+/// first without bounds by Riccati, Clarabel only when a bound binds), and every
+/// QP through Clarabel in sparse and in condensed form.
 fn plan(c: &mut Criterion) {
     let mut g = c.benchmark_group("plan");
     g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(2)).sample_size(20);
     let grid: Vec<(usize, usize)> = NS.iter().map(|&n| (20, n)).chain([10, 50, 100].iter().map(|&k| (k, 1000))).collect();
     for (k, n) in grid {
         let b = belief(n);
-        for form in [QpForm::Sparse, QpForm::Condensed] {
-            if form == QpForm::Condensed && k > 20 && n != 1000 {
-                continue;
-            }
-            let settings = SqpSettings::builder().qp_form(form).build().unwrap();
+        for (name, form, screening) in [
+            ("default", QpForm::Sparse, true),
+            ("clarabel_sparse", QpForm::Sparse, false),
+            ("clarabel_condensed", QpForm::Condensed, false),
+        ] {
+            let settings = SqpSettings::builder().qp_form(form).bound_screening(screening).build().unwrap();
             let mut solver = SqpSolver::new(problem(), settings).unwrap();
-            let id = BenchmarkId::new(format!("{}/K{k}", form.name()), n);
+            let id = BenchmarkId::new(format!("{name}/K{k}"), n);
             g.bench_with_input(id, &n, |bench, _| {
                 bench.iter(|| {
                     let s = solver.plan(black_box(&b), k, None).unwrap();

@@ -48,6 +48,11 @@ pub mod solver;
 #[cfg(feature = "python")]
 mod python;
 
+/// The README's Rust examples, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
 pub use belief::{GaussianMixture, MapEstimator, ParticleBelief};
 pub use cost::{BeliefCost, BeliefMoments, StatePenalty};
 pub use error::{BeliefPlanError, Result};
