@@ -75,6 +75,7 @@ class SqpSettings:
     line_search_max_steps: int
     armijo: float
     qp_form: str
+    bound_screening: bool
     reuse_qp_solver: bool
     qp_tolerance: float
     qp_max_iterations: int

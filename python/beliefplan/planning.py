@@ -36,6 +36,9 @@ class PlanResult:
         Why it is not solved (empty when solved).
     iterations, qp_iterations : int
         SQP iterations and interior-point iterations summed over the QPs.
+    clarabel_solves, bound_free_solves : int
+        QP steps solved by Clarabel, and those whose bound-free solution
+        (Riccati) already met the control bounds (so Clarabel was not needed).
     kkt_residual, constraint_violation, complementarity : float
     solve_time : float
         Seconds in the solver (the belief's MAP and scatter excluded).
@@ -53,6 +56,8 @@ class PlanResult:
     message: str
     iterations: int
     qp_iterations: int
+    clarabel_solves: int
+    bound_free_solves: int
     kkt_residual: float
     constraint_violation: float
     complementarity: float
@@ -72,7 +77,8 @@ class PlanResult:
             f"    success: {self.success}",
             f"       cost: {self.cost:.10g}",
             f"    horizon: {self.horizon}",
-            f" iterations: {self.iterations} (QP iterations {self.qp_iterations}, {self.qp_form} QP)",
+            f" iterations: {self.iterations} ({self.bound_free_solves} QPs bound-free by Riccati, "
+            f"{self.clarabel_solves} by Clarabel ({self.qp_form}, {self.qp_iterations} IPM iterations))",
             f"        kkt: {self.kkt_residual:.3e}",
             f"  violation: {self.constraint_violation:.3e}",
             f" solve_time: {self.solve_time * 1e3:.3f} ms (+ {self.belief_time * 1e3:.3f} ms MAP and scatter)",
