@@ -57,6 +57,11 @@ pub enum BeliefPlanError {
         u_max: f64,
     },
 
+    /// Every particle gives the observation zero likelihood (or the update
+    /// would produce non-finite weights): the belief is left as it was.
+    #[error("particle depletion: {0}; the belief was left unchanged (more particles, roughening, or a wider noise model help)")]
+    ParticleDepletion(String),
+
     /// The QP backend refused the problem data (should not happen for valid
     /// input; reported rather than panicking).
     #[error("QP solver setup failed: {0}")]

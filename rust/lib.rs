@@ -41,6 +41,7 @@
 pub mod belief;
 pub mod cost;
 pub mod error;
+pub mod filter;
 pub mod models;
 pub mod problem;
 pub mod solver;
@@ -56,6 +57,7 @@ pub struct ReadmeDoctests;
 pub use belief::{GaussianMixture, MapEstimator, ParticleBelief};
 pub use cost::{BeliefCost, BeliefMoments, StatePenalty};
 pub use error::{BeliefPlanError, Result};
+pub use filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem};
 pub use models::{Dynamics, InformationModel, LightDarkSensor, LinearDynamics};
 pub use problem::PlanningProblem;
 pub use solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, SqpStatus};

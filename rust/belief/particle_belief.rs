@@ -109,6 +109,28 @@ impl ParticleBelief {
         Ok(())
     }
 
+    /// Replaces the particle set by the particles at `indices` (a resampling),
+    /// with equal weights.
+    pub fn resample_from(&mut self, indices: &[usize]) -> Result<()> {
+        if indices.is_empty() {
+            return Err(BeliefPlanError::EmptyBelief);
+        }
+        let n_old = self.len();
+        let d = self.dim;
+        let mut next = Vec::with_capacity(indices.len() * d);
+        for &i in indices {
+            if i >= n_old {
+                return Err(BeliefPlanError::param("resampling index", i, format!("must be < N = {n_old}")));
+            }
+            next.extend_from_slice(&self.particles[i * d..(i + 1) * d]);
+        }
+        let n = indices.len();
+        self.particles = next;
+        self.log_weights = vec![-(n as f64).ln(); n];
+        self.weights = vec![1.0 / n as f64; n];
+        Ok(())
+    }
+
     /// Number of particles N.
     pub fn len(&self) -> usize {
         self.log_weights.len()

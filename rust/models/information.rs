@@ -47,6 +47,32 @@ pub trait InformationModel: Send + Sync + std::fmt::Debug {
     /// `dw[m] = dW/dx_m` for m in 0..n_x.
     fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]);
 
+    /// log p(z | x) up to a constant: the Gaussian log-density of z - h(x)
+    /// under `noise_covariance(x)`, `-1/2 r^T R^-1 r - 1/2 log det R`.
+    /// -inf when R(x) is singular. Models with a closed form override it (the
+    /// particle filter calls it once per particle and step).
+    fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
+        let nz = self.observation_dim();
+        let mut zp = DVector::zeros(nz);
+        let mut r = DMatrix::zeros(nz, nz);
+        self.observe(x, &mut zp);
+        self.noise_covariance(x, &mut r);
+        let mut res: Vec<f64> = (0..nz).map(|i| z[i] - zp[i]).collect();
+        gaussian_log_density(&mut res, r.as_mut_slice(), nz)
+    }
+
+    /// An observation z = h(x) + L xi with L L^T = noise_covariance(x), for
+    /// given standard normal draws `xi` (n_z): the simulator's sensor.
+    fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {
+        let nz = self.observation_dim();
+        let mut r = DMatrix::zeros(nz, nz);
+        self.observe(x, z);
+        self.noise_covariance(x, &mut r);
+        let eig = r.symmetric_eigen();
+        let l = &eig.eigenvectors * DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+        *z += l * DVector::from_column_slice(xi);
+    }
+
     /// True when `trace(W(x) Sigma)` is convex in x for every PSD Sigma (then
     /// the Hessian returned is exact and PSD).
     fn is_convex(&self) -> bool {
@@ -89,6 +115,45 @@ pub trait InformationModel: Send + Sync + std::fmt::Debug {
     }
 }
 
+/// Gaussian log-density (without the 2 pi constant) of residual `r` under
+/// covariance `cov` (n x n, column-major, overwritten by its Cholesky factor;
+/// `r` is overwritten too). Allocation-free; -inf when `cov` is not positive definite.
+pub fn gaussian_log_density(r: &mut [f64], cov: &mut [f64], n: usize) -> f64 {
+    // In-place lower Cholesky, column-major: cov[i + j n] for row i, column j.
+    let mut log_det = 0.0;
+    for j in 0..n {
+        let mut d = cov[j + j * n];
+        for k in 0..j {
+            d -= cov[j + k * n] * cov[j + k * n];
+        }
+        if !(d > 0.0) {
+            return f64::NEG_INFINITY;
+        }
+        let d = d.sqrt();
+        cov[j + j * n] = d;
+        log_det += 2.0 * d.ln();
+        for i in j + 1..n {
+            let mut v = cov[i + j * n];
+            for k in 0..j {
+                v -= cov[i + k * n] * cov[j + k * n];
+            }
+            cov[i + j * n] = v / d;
+        }
+    }
+    // Forward substitution L y = r; r^T R^-1 r = |y|^2.
+    let mut quad = 0.0;
+    for i in 0..n {
+        let mut v = r[i];
+        for k in 0..i {
+            v -= cov[i + k * n] * r[k];
+        }
+        v /= cov[i + i * n];
+        r[i] = v;
+        quad += v * v;
+    }
+    -0.5 * (quad + log_det)
+}
+
 /// Symmetrises `m` and clips its negative eigenvalues to zero.
 pub fn project_psd(m: &mut DMatrix<f64>) {
     let n = m.nrows();
@@ -123,6 +188,18 @@ pub fn project_psd(m: &mut DMatrix<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gaussian_log_density_matches_closed_form() {
+        let cov = DMatrix::<f64>::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
+        let r = DVector::<f64>::from_vec(vec![0.3, -0.7]);
+        let expected: f64 = -0.5 * (r.dot(&(cov.clone().try_inverse().unwrap() * &r)) + cov.determinant().ln());
+        let mut rr = r.as_slice().to_vec();
+        let mut cc = cov.as_slice().to_vec();
+        assert!((gaussian_log_density(&mut rr, &mut cc, 2) - expected).abs() < 1e-14);
+        let mut sing = vec![1.0, 1.0, 1.0, 1.0];
+        assert_eq!(gaussian_log_density(&mut [0.1, 0.2], &mut sing, 2), f64::NEG_INFINITY);
+    }
 
     #[test]
     fn psd_projection_clips_negative_eigenvalues() {

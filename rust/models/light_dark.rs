@@ -131,6 +131,18 @@ impl InformationModel for LightDarkSensor {
     fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
         self.cost_weight(x, w);
     }
+    /// Isotropic Gaussian: -|z - x|^2 / (2 s) - (n / 2) log s.
+    fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
+        let s = self.noise_scale(x);
+        let r2: f64 = x.iter().zip(z).map(|(a, b)| (b - a) * (b - a)).sum();
+        -0.5 * r2 / s - 0.5 * self.dim as f64 * s.ln()
+    }
+    fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {
+        let sd = self.noise_scale(x).sqrt();
+        for i in 0..self.dim {
+            z[i] = x[i] + sd * xi[i];
+        }
+    }
     fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) {
         let (_, ds, _) = self.scale(x);
         for (m, d) in dw.iter_mut().enumerate() {
@@ -159,6 +171,20 @@ impl InformationModel for LightDarkSensor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Wraps the light-dark sensor but keeps only the required methods, so
+    /// the trait's default implementations are exercised.
+    #[derive(Debug)]
+    struct Plain(LightDarkSensor);
+    impl InformationModel for Plain {
+        fn state_dim(&self) -> usize { 2 }
+        fn observation_dim(&self) -> usize { 2 }
+        fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) { self.0.observe(x, z) }
+        fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) { self.0.observation_jacobian(x, h) }
+        fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.noise_covariance(x, r) }
+        fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.cost_weight(x, r) }
+        fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) { self.0.information_weight_gradient(x, dw) }
+    }
 
     fn fd_check(model: &dyn InformationModel, x: &DVector<f64>, sigma: &DMatrix<f64>) {
         let n = x.len();
@@ -206,18 +232,6 @@ mod tests {
 
     #[test]
     fn default_uncertainty_cost_matches_closed_form() {
-        /// Wraps the light-dark sensor but drops its closed-form override.
-        #[derive(Debug)]
-        struct Plain(LightDarkSensor);
-        impl InformationModel for Plain {
-            fn state_dim(&self) -> usize { 2 }
-            fn observation_dim(&self) -> usize { 2 }
-            fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) { self.0.observe(x, z) }
-            fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) { self.0.observation_jacobian(x, h) }
-            fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.noise_covariance(x, r) }
-            fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.cost_weight(x, r) }
-            fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) { self.0.information_weight_gradient(x, dw) }
-        }
         let plain = Plain(LightDarkSensor::paper());
         let exact = LightDarkSensor::paper();
         let sigma = DMatrix::from_row_slice(2, 2, &[0.3, 0.05, 0.05, 0.2]);
@@ -250,6 +264,21 @@ mod tests {
         let mut w = DMatrix::zeros(2, 2);
         m.information_weight(&DVector::from_vec(vec![-1.0, 0.0]), &mut w);
         assert!((w[(0, 0)] - 3.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn closed_form_likelihood_matches_the_default() {
+        let m = LightDarkSensor::paper();
+        let p = Plain(LightDarkSensor::paper());
+        for &x1 in &[-1.0, 0.5, 3.0] {
+            let x = DVector::from_vec(vec![x1, 0.2]);
+            let z = [x1 + 0.3, -0.1];
+            assert!((m.log_likelihood(&x, &z) - p.log_likelihood(&x, &z)).abs() < 1e-12);
+            let (mut z1, mut z2) = (DVector::zeros(2), DVector::zeros(2));
+            m.sample_observation(&x, &[0.7, -1.2], &mut z1);
+            p.sample_observation(&x, &[0.7, -1.2], &mut z2);
+            assert!((z1 - z2).amax() < 1e-12);
+        }
     }
 
     #[test]

@@ -6,5 +6,5 @@ pub mod information;
 pub mod light_dark;
 
 pub use dynamics::{Dynamics, LinearDynamics};
-pub use information::{project_psd, InformationModel};
+pub use information::{gaussian_log_density, project_psd, InformationModel};
 pub use light_dark::{DarkExtension, LightDarkSensor};
