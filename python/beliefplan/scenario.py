@@ -193,6 +193,13 @@ class Scenario:
     def control_dim(self) -> int:
         return self.problem.control_dim
 
+    @property
+    def initial_mixture(self) -> _core.GaussianMixture:
+        """The initial belief's distribution (the true initial state is drawn from it too)."""
+        k, d = self.mixture_means.shape
+        return _core.GaussianMixture(self.mixture_weights, self.mixture_means,
+                                     self.mixture_covariances.reshape(k * d, d))
+
     def initial_belief(self, n_particles: int | None = None, seed: int = 0) -> ParticleBelief:
         """N particles from the scenario's initial mixture (same seed, same particles)."""
         n = self.default_particles if n_particles is None else n_particles
@@ -200,10 +207,7 @@ class Scenario:
             raise ValueError(f"n_particles must be a positive integer, got {n!r}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        k, d = self.mixture_means.shape
-        mix = _core.GaussianMixture(self.mixture_weights, self.mixture_means,
-                                    self.mixture_covariances.reshape(k * d, d))
-        return ParticleBelief._wrap(mix.sample(int(n), int(seed)))
+        return ParticleBelief._wrap(self.initial_mixture.sample(int(n), int(seed)))
 
     def __repr__(self) -> str:
         return (f"Scenario(name={self.name!r}, state_dim={self.state_dim}, control_dim={self.control_dim}, "

@@ -1,0 +1,245 @@
+"""The closed loop (the paper's Algorithm 1 and its RHC loop): plan, apply the
+first control, observe, update the belief with the particle filter, replan,
+until the belief is at the goal, P(b, r, x_goal) >= w_th.
+
+Every numerical step runs in the Rust core; this module only sequences them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _core
+from .belief import ParticleBelief
+from .planning import Planner
+from .scenario import Scenario, load_scenario
+
+__all__ = ["RunResult", "run", "FilterConfig", "HORIZON_POLICIES", "POLICIES"]
+
+HORIZON_POLICIES = ("shrinking", "receding", "deviation")
+POLICIES = ("belief", "baseline")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Particle-filter settings: resample when ESS / N < ``ess_threshold``
+    (in (0, 1]) with ``scheme`` (systematic, stratified, residual,
+    multinomial); ``roughening`` > 0 jitters resampled particles."""
+
+    ess_threshold: float = 0.5
+    scheme: str = "systematic"
+    roughening: float = 0.0
+
+
+@dataclass(repr=False)
+class RunResult:
+    """History of one closed-loop run (arrays over time steps).
+
+    ``true_states``, ``map_estimates`` (T+1, n_x); ``controls`` (T, n_u);
+    ``plans``: the MAP trajectory of each plan made (list of (K+1, n_x));
+    ``plan_steps``: the time step of each plan; ``goal_probability``, ``ess``
+    (T+1,) with ess = ESS / N after each update; ``plan_times`` seconds per
+    plan; ``status``: ``goal_reached`` (the stopping rule fired),
+    ``step_limit``, ``plan_failed`` or ``filter_failed``; ``message``.
+    """
+
+    scenario: str
+    policy: str
+    horizon_policy: str
+    seed: int
+    status: str
+    message: str
+    true_states: np.ndarray
+    map_estimates: np.ndarray
+    controls: np.ndarray
+    goal_probability: np.ndarray
+    ess: np.ndarray
+    plan_times: np.ndarray
+    plan_steps: np.ndarray
+    plans: list = field(default_factory=list)
+    goal: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    goal_radius: float = 0.0
+    wall_time: float = 0.0
+
+    @property
+    def steps(self) -> int:
+        return int(self.controls.shape[0])
+
+    @property
+    def reached(self) -> bool:
+        """The stopping rule fired (the belief says the robot is at the goal)."""
+        return self.status == "goal_reached"
+
+    @property
+    def final_true_error(self) -> float:
+        """|x_true - x_goal| at the stop."""
+        return float(np.linalg.norm(self.true_states[-1] - self.goal))
+
+    @property
+    def final_estimate_error(self) -> float:
+        """|x_map - x_true| at the stop: how wrong the belief's estimate is."""
+        return float(np.linalg.norm(self.map_estimates[-1] - self.true_states[-1]))
+
+    @property
+    def success(self) -> bool:
+        """Stopped by the rule with the true state inside the goal region."""
+        return self.reached and self.final_true_error < self.goal_radius
+
+    @property
+    def control_effort(self) -> float:
+        """sum_t |u_t|^2."""
+        return float(np.sum(self.controls ** 2))
+
+    def __repr__(self) -> str:
+        return (f"RunResult(scenario={self.scenario!r}, policy={self.policy!r}, status={self.status!r}, "
+                f"steps={self.steps}, success={self.success}, final_true_error={self.final_true_error:.4f}, "
+                f"final_estimate_error={self.final_estimate_error:.4f}, plans={len(self.plans)}, "
+                f"wall_time={self.wall_time * 1e3:.1f} ms)")
+
+
+def _check_choice(name: str, value: str, allowed) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+    return value
+
+
+def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | None = None, seed: int = 0,
+        horizon: int | None = None, horizon_policy: str = "shrinking", max_steps: int = 200,
+        deviation_tolerance: float = 0.1, settings=None, filter: FilterConfig | None = None,
+        goal_radius: float | None = None, goal_threshold: float | None = None) -> RunResult:
+    """One closed-loop episode.
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+    policy : ``"belief"`` (the paper's cost) or ``"baseline"`` (the belief term
+        switched off: a minimum-energy path to the believed goal).
+    n_particles, seed : the belief's size; ``seed`` drives the initial particles,
+        the true initial state, the process and sensor noise and the filter.
+    horizon : K (the scenario's by default).
+    horizon_policy : ``"shrinking"`` (K, K-1, ... 1, then K again),
+        ``"receding"`` (K at every step), or ``"deviation"`` (execute the plan,
+        replan with K when the MAP leaves the plan by more than
+        ``deviation_tolerance`` or the plan is used up).
+    max_steps : the step limit (status ``step_limit`` when reached).
+    settings : SqpSettings or dict for the planner.
+    filter : FilterConfig.
+    goal_radius, goal_threshold : override the scenario's r and w_th.
+    """
+    import time
+
+    t_start = time.perf_counter()
+    sc = load_scenario(scenario)
+    _check_choice("policy", policy, POLICIES)
+    _check_choice("horizon_policy", horizon_policy, HORIZON_POLICIES)
+    k_full = sc.horizon if horizon is None else horizon
+    if isinstance(k_full, bool) or not isinstance(k_full, (int, np.integer)) or k_full < 1:
+        raise ValueError(f"horizon must be an integer >= 1, got {k_full!r}")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    radius = sc.goal_radius if goal_radius is None else float(goal_radius)
+    if not (radius > 0 and np.isfinite(radius)):
+        raise ValueError(f"goal_radius must be > 0, got {radius}")
+    threshold = sc.goal_threshold if goal_threshold is None else float(goal_threshold)
+    if not (0 < threshold < 1):
+        raise ValueError(f"goal_threshold must be in (0, 1), got {threshold}")
+    if not (deviation_tolerance > 0):
+        raise ValueError(f"deviation_tolerance must be > 0, got {deviation_tolerance}")
+    fc = FilterConfig() if filter is None else filter
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+
+    belief = sc.initial_belief(n_particles, seed=seed)
+    truth = _core.TrueSystem.sample_from(sc.dynamics, sc.sensor, sc.initial_mixture, seed + 1_000_003)
+    pf = _core.ParticleFilter(sc.dynamics, sc.sensor, seed + 2_000_006, fc.ess_threshold, fc.scheme, fc.roughening)
+    planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
+
+    true_states = [truth.state]
+    maps = [belief.map_estimate()]
+    probs = [belief.goal_probability(sc.goal, radius)]
+    ess = [belief.effective_sample_size() / belief.n_particles]
+    controls, plans, plan_times, plan_steps = [], [], [], []
+    status, message = "step_limit", f"{max_steps} steps without reaching P(b, r, goal) >= {threshold}"
+    current = None      # controls of the plan being executed
+    used = 0            # how many of them have been applied
+    k_now = k_full      # the shrinking horizon's current length
+
+    for t in range(max_steps):
+        if probs[-1] >= threshold:
+            status, message = "goal_reached", ""
+            break
+        # Decide the plan for this step.
+        replan, k, warm = True, k_full, None
+        if horizon_policy == "shrinking":
+            if current is None or k_now <= 1:
+                k, warm = k_full, None
+            else:
+                k, warm = k_now - 1, current[used:] if used < len(current) else None
+        elif horizon_policy == "receding":
+            if current is not None and used < len(current):
+                warm = np.vstack([current[used:], np.repeat(current[-1:], used, axis=0)])
+        else:  # deviation
+            if current is not None and used < len(current):
+                expected = plans[-1][used]
+                if np.linalg.norm(maps[-1] - expected) <= deviation_tolerance:
+                    replan = False
+        if replan:
+            if warm is not None and warm.shape[0] != k:
+                warm = None
+            # Warm start first; then cold; then the full horizon (a shrunk
+            # horizon can be too short after the MAP jumps).
+            attempts = [(k, warm)] if warm is not None else []
+            attempts += [(k, None)] + ([(k_full, None)] if k != k_full else [])
+            res, errors = None, []
+            for k_try, warm_try in attempts:
+                try:
+                    res = planner.plan(belief, k_try, initial_controls=warm_try)
+                except ValueError as e:   # e.g. the goal is out of reach in k_try steps
+                    errors.append(str(e))
+                    res = None
+                    continue
+                k = k_try
+                if res.success:
+                    break
+            if res is None or not np.all(np.isfinite(res.controls)) or res.status in ("infeasible", "numerical_error"):
+                why = errors[-1] if res is None else f"{res.status}: {res.message}"
+                status, message = "plan_failed", f"plan at step {t}: {why}"
+                break
+            current, used, k_now = res.controls, 0, k
+            plans.append(res.states)
+            plan_times.append(res.solve_time + res.belief_time)
+            plan_steps.append(t)
+        u = current[used]
+        used += 1
+        x = truth.step(u)
+        z = truth.observe()
+        try:
+            report = pf.step(belief._core, u, z)
+        except ValueError as e:
+            true_states.append(x)
+            controls.append(u)
+            maps.append(maps[-1])
+            probs.append(probs[-1])
+            ess.append(ess[-1])
+            status, message = "filter_failed", f"filter at step {t}: {e}"
+            break
+        true_states.append(x)
+        controls.append(u)
+        maps.append(belief.map_estimate())
+        probs.append(belief.goal_probability(sc.goal, radius))
+        ess.append(report["ess_fraction"])
+    else:
+        if probs[-1] >= threshold:
+            status, message = "goal_reached", ""
+
+    nu = sc.control_dim
+    return RunResult(
+        scenario=sc.name, policy=policy, horizon_policy=horizon_policy, seed=seed, status=status,
+        message=message, true_states=np.array(true_states), map_estimates=np.array(maps),
+        controls=np.array(controls).reshape(-1, nu), goal_probability=np.array(probs), ess=np.array(ess),
+        plan_times=np.array(plan_times), plan_steps=np.array(plan_steps, dtype=int), plans=plans,
+        goal=sc.goal.copy(), goal_radius=radius, wall_time=time.perf_counter() - t_start,
+    )

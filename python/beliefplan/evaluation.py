@@ -1,0 +1,136 @@
+"""Monte Carlo evaluation of closed-loop policies: independent seeded runs,
+any ``concurrent.futures.Executor``, per-run records and a summary."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .closed_loop import run
+from .scenario import Scenario, load_scenario
+
+__all__ = ["Evaluation", "evaluate", "run_seed"]
+
+
+def run_seed(base_seed: int, index: int) -> int:
+    """The seed of run ``index`` of an evaluation seeded with ``base_seed``."""
+    return int(np.random.SeedSequence([base_seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def _one_run(args):
+    scenario_ref, policy, seed, kwargs = args
+    r = run(scenario_ref, policy, seed=seed, **kwargs)
+    return {
+        "seed": seed, "policy": policy, "status": r.status, "reached": r.reached, "success": r.success,
+        "steps": r.steps, "final_true_error": r.final_true_error, "final_estimate_error": r.final_estimate_error,
+        "control_effort": r.control_effort, "plans": len(r.plans),
+        "plan_time_mean": float(np.mean(r.plan_times)) if len(r.plan_times) else float("nan"),
+        "plan_times": r.plan_times.tolist(), "wall_time": r.wall_time, "message": r.message,
+    }
+
+
+@dataclass(repr=False)
+class Evaluation:
+    """Per-run records (``records``: list of dicts) and their summary."""
+
+    scenario: str
+    policy: str
+    runs: int
+    seed: int
+    records: list = field(default_factory=list)
+
+    def _col(self, key):
+        return np.array([r[key] for r in self.records], dtype=float)
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean(self._col("success"))) if self.records else float("nan")
+
+    @property
+    def reached_rate(self) -> float:
+        return float(np.mean(self._col("reached"))) if self.records else float("nan")
+
+    def summary(self) -> dict:
+        """Success rate, steps, true distance to the goal at the stop, the
+        belief's error at the stop (MAP vs true state), control effort, plan
+        time percentiles (ms)."""
+        pt = np.concatenate([np.array(r["plan_times"]) for r in self.records]) if self.records else np.zeros(0)
+        q = (lambda a, p: float(np.percentile(a, p)) if len(a) else float("nan"))
+        return {
+            "scenario": self.scenario, "policy": self.policy, "runs": self.runs, "seed": self.seed,
+            "success_rate": self.success_rate, "reached_rate": self.reached_rate,
+            "steps_mean": float(np.mean(self._col("steps"))),
+            "final_true_error_mean": float(np.mean(self._col("final_true_error"))),
+            "final_true_error_median": float(np.median(self._col("final_true_error"))),
+            "final_estimate_error_mean": float(np.mean(self._col("final_estimate_error"))),
+            "control_effort_mean": float(np.mean(self._col("control_effort"))),
+            "plan_time_ms_p50": q(pt, 50) * 1e3, "plan_time_ms_p90": q(pt, 90) * 1e3,
+            "plan_time_ms_p99": q(pt, 99) * 1e3,
+            "run_time_ms_mean": float(np.mean(self._col("wall_time"))) * 1e3,
+            "statuses": {s: sum(r["status"] == s for r in self.records) for s in
+                         sorted({r["status"] for r in self.records})},
+        }
+
+    def __repr__(self) -> str:
+        s = self.summary()
+        return (f"Evaluation({self.scenario!r}, policy={self.policy!r}, runs={self.runs}: "
+                f"success {s['success_rate']:.1%}, final true error {s['final_true_error_mean']:.4f}, "
+                f"steps {s['steps_mean']:.1f}, plan p50 {s['plan_time_ms_p50']:.3f} ms)")
+
+
+class _Progress:
+    """A one-line progress bar on a terminal, silent otherwise."""
+
+    def __init__(self, total: int, label: str, enabled: bool | None):
+        self.total, self.label, self.done, self.t0 = total, label, 0, time.perf_counter()
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def tick(self):
+        self.done += 1
+        if self.enabled:
+            w = 30
+            filled = int(w * self.done / self.total)
+            rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
+            sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (w - filled)}] {self.done}/{self.total} "
+                             f"({rate:.1f} runs/s)")
+            if self.done == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, seed: int = 0,
+             executor: Executor | None = None, progress: bool | None = None, **run_kwargs) -> Evaluation:
+    """Runs ``runs`` independent closed-loop episodes.
+
+    Run i uses seed ``run_seed(seed, i)``, so results do not depend on the
+    executor or the order runs finish in. ``executor`` is any
+    ``concurrent.futures.Executor`` (Dask's and Ray's work too); by default a
+    process pool with one worker per CPU. ``progress``: a bar on a terminal
+    (None: only when stderr is a terminal). ``run_kwargs`` go to :func:`run`.
+    """
+    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+        raise ValueError(f"runs must be a positive integer, got {runs!r}")
+    sc = load_scenario(scenario)
+    ref = str(sc.path)  # workers load the scenario from its file (core objects do not pickle)
+    jobs = [(ref, policy, run_seed(seed, i), run_kwargs) for i in range(runs)]
+    # Validate the arguments once, here, so a bad argument fails before any pool starts.
+    run(ref, policy, seed=jobs[0][2], **{**run_kwargs, "max_steps": 1})
+    bar = _Progress(runs, f"{sc.name}/{policy}", progress)
+    records = [None] * runs
+    own = executor is None
+    ex = ProcessPoolExecutor(max_workers=os.cpu_count() or 1) if own else executor
+    try:
+        futures = {ex.submit(_one_run, job): i for i, job in enumerate(jobs)}
+        from concurrent.futures import as_completed
+        for f in as_completed(futures):
+            records[futures[f]] = f.result()
+            bar.tick()
+    finally:
+        if own:
+            ex.shutdown()
+    return Evaluation(scenario=sc.name, policy=policy, runs=runs, seed=seed, records=records)
