@@ -24,7 +24,7 @@ $(VENV)/.installed: $(VENV)/.deps $(SOURCES)
 install: $(VENV)/.installed
 
 run: install
-	$(VENV)/bin/beliefplan plan light-dark
+	$(VENV)/bin/beliefplan run light-dark
 
 test: install
 	cargo test --release
@@ -32,6 +32,7 @@ test: install
 
 bench:
 	cargo bench --bench planner
+	cargo bench --bench filter
 
 clean:
 	rm -rf $(VENV) target/wheels

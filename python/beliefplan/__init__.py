@@ -15,19 +15,30 @@ True
 
 from . import _core
 from .belief import ParticleBelief
+from .closed_loop import FilterConfig, RunResult, run
+from .evaluation import Evaluation, evaluate, run_seed
+from .filter import ParticleFilter, TrueSystem
 from .planning import Planner, PlanResult, SqpSettings, evaluate_cost, plan
 from .scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
 __version__ = _core.__version__
 
 __all__ = [
+    "Evaluation",
+    "FilterConfig",
     "ParticleBelief",
+    "ParticleFilter",
+    "RunResult",
+    "TrueSystem",
     "Planner",
     "PlanResult",
     "Scenario",
     "ScenarioError",
     "SqpSettings",
     "builtin_scenarios",
+    "evaluate",
+    "run",
+    "run_seed",
     "evaluate_cost",
     "load_scenario",
     "plan",

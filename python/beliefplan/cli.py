@@ -8,8 +8,78 @@ import sys
 
 import numpy as np
 
+from .closed_loop import HORIZON_POLICIES, POLICIES, run
+from .evaluation import evaluate
 from .planning import Planner
 from .scenario import ScenarioError, builtin_scenarios, load_scenario
+
+
+def _to_json(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: _to_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_to_json(v) for v in obj]
+    return obj
+
+
+def _cmd_run(args) -> int:
+    sc = load_scenario(args.scenario)
+    r = run(sc, args.policy, n_particles=args.particles, seed=args.seed, horizon=args.horizon,
+            horizon_policy=args.horizon_policy, max_steps=args.max_steps)
+    print(f"scenario {sc.name}: policy {r.policy}, horizon policy {r.horizon_policy}, seed {r.seed}")
+    print(f"  status               {r.status}" + (f" ({r.message})" if r.message else ""))
+    print(f"  steps                {r.steps}  (plans {len(r.plans)})")
+    print(f"  P(b, r, goal)        {r.goal_probability[-1]:.3f}  (threshold {sc.goal_threshold})")
+    print(f"  true distance        {r.final_true_error:.4f}  (goal radius {r.goal_radius})")
+    print(f"  estimate error       {r.final_estimate_error:.4f}  (|x_map - x_true| at the stop)")
+    print(f"  control effort       {r.control_effort:.4f}")
+    if len(r.plan_times):
+        print(f"  plan time            median {np.median(r.plan_times) * 1e3:.3f} ms, max {np.max(r.plan_times) * 1e3:.3f} ms")
+    print(f"  wall time            {r.wall_time * 1e3:.1f} ms")
+    if args.json:
+        out = {k: _to_json(v) for k, v in vars(r).items()}
+        out.update(success=r.success, final_true_error=r.final_true_error,
+                   final_estimate_error=r.final_estimate_error)
+        with open(args.json, "w") as f:
+            json.dump(out, f)
+        print(f"wrote {args.json}")
+    return 0 if r.success else 1
+
+
+def _cmd_evaluate(args) -> int:
+    from concurrent.futures import ProcessPoolExecutor
+
+    sc = load_scenario(args.scenario)
+    policies = [args.policy] if args.policy else list(POLICIES)
+    summaries = []
+    with ProcessPoolExecutor(max_workers=args.workers) as ex:
+        for pol in policies:
+            ev = evaluate(sc, pol, runs=args.runs, seed=args.seed, executor=ex, progress=None,
+                          n_particles=args.particles, horizon=args.horizon, horizon_policy=args.horizon_policy,
+                          max_steps=args.max_steps)
+            summaries.append(ev.summary())
+    print(f"scenario {sc.name}: {args.runs} runs per policy, seed {args.seed}, horizon policy {args.horizon_policy}")
+    cols = [("policy", "policy", "{}"), ("success", "success_rate", "{:.1%}"), ("reached", "reached_rate", "{:.1%}"),
+            ("steps", "steps_mean", "{:.1f}"), ("true err", "final_true_error_mean", "{:.4f}"),
+            ("est err", "final_estimate_error_mean", "{:.4f}"), ("effort", "control_effort_mean", "{:.3f}"),
+            ("plan p50 ms", "plan_time_ms_p50", "{:.3f}"), ("plan p99 ms", "plan_time_ms_p99", "{:.3f}"),
+            ("run ms", "run_time_ms_mean", "{:.1f}")]
+    print("| " + " | ".join(c[0] for c in cols) + " |")
+    print("|" + "|".join("---" for _ in cols) + "|")
+    for s in summaries:
+        print("| " + " | ".join(fmt.format(s[key]) for _, key, fmt in cols) + " |")
+    if len(summaries) == 2 and summaries[1]["final_true_error_mean"] > 0:
+        ratio = summaries[0]["final_true_error_mean"] / summaries[1]["final_true_error_mean"]
+        print(f"final true error, belief / baseline: {ratio:.2f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(_to_json(summaries), f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
 
 
 def _cmd_scenarios(args) -> int:
@@ -57,6 +127,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--show-trajectory", action="store_true", help="print the MAP trajectory and controls")
     s.add_argument("--verbose", action="store_true", help="print one line per SQP iteration")
     s.set_defaults(func=_cmd_plan)
+
+    def loop_args(s):
+        s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+        s.add_argument("--particles", type=int, default=None, help="number of particles (default: the scenario's)")
+        s.add_argument("--horizon", type=int, default=None, help="planning horizon K (default: the scenario's)")
+        s.add_argument("--horizon-policy", choices=HORIZON_POLICIES, default="shrinking",
+                       help="shrinking (K, K-1, ...; default), receding (K every step) or deviation (replan when "
+                            "the MAP leaves the plan)")
+        s.add_argument("--max-steps", type=int, default=200, help="step limit (default 200)")
+        s.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+        s.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+
+    s = sub.add_parser("run", help="one closed-loop episode: plan, act, observe, filter, replan until the "
+                                   "belief is at the goal")
+    loop_args(s)
+    s.add_argument("--policy", choices=POLICIES, default="belief",
+                   help="belief (the paper's cost; default) or baseline (belief term off)")
+    s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("evaluate", help="Monte Carlo evaluation: many seeded runs, with and without the belief cost")
+    loop_args(s)
+    s.add_argument("--runs", type=int, default=100, help="runs per policy (default 100)")
+    s.add_argument("--policy", choices=POLICIES, default=None, help="evaluate one policy only (default: both)")
+    s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
+    s.set_defaults(func=_cmd_evaluate)
     return p
 
 

@@ -11,8 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _core
-from .belief import ParticleBelief
+from .filter import ParticleFilter, TrueSystem
 from .planning import Planner
 from .scenario import Scenario, load_scenario
 
@@ -153,14 +152,15 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
     seed = int(seed)
 
     belief = sc.initial_belief(n_particles, seed=seed)
-    truth = _core.TrueSystem.sample_from(sc.dynamics, sc.sensor, sc.initial_mixture, seed + 1_000_003)
-    pf = _core.ParticleFilter(sc.dynamics, sc.sensor, seed + 2_000_006, fc.ess_threshold, fc.scheme, fc.roughening)
+    truth = TrueSystem(sc, seed + 1_000_003)
+    pf = ParticleFilter(sc, seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme,
+                        roughening=fc.roughening)
     planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
 
     true_states = [truth.state]
     maps = [belief.map_estimate()]
     probs = [belief.goal_probability(sc.goal, radius)]
-    ess = [belief.effective_sample_size() / belief.n_particles]
+    ess = [min(1.0, belief.effective_sample_size() / belief.n_particles)]
     controls, plans, plan_times, plan_steps = [], [], [], []
     status, message = "step_limit", f"{max_steps} steps without reaching P(b, r, goal) >= {threshold}"
     current = None      # controls of the plan being executed
@@ -217,7 +217,7 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
         x = truth.step(u)
         z = truth.observe()
         try:
-            report = pf.step(belief._core, u, z)
+            report = pf.step(belief, u, z)
         except ValueError as e:
             true_states.append(x)
             controls.append(u)

@@ -118,8 +118,11 @@ def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, 
     sc = load_scenario(scenario)
     ref = str(sc.path)  # workers load the scenario from its file (core objects do not pickle)
     jobs = [(ref, policy, run_seed(seed, i), run_kwargs) for i in range(runs)]
-    # Validate the arguments once, here, so a bad argument fails before any pool starts.
-    run(ref, policy, seed=jobs[0][2], **{**run_kwargs, "max_steps": 1})
+    # Validate the arguments once, here, so a bad argument fails before any work is
+    # submitted (one step of the first run; a bad max_steps is passed through to fail).
+    ms = run_kwargs.get("max_steps", 1)
+    valid_ms = isinstance(ms, (int, np.integer)) and not isinstance(ms, bool) and ms >= 1
+    run(ref, policy, seed=jobs[0][2], **{**run_kwargs, "max_steps": 1 if valid_ms else ms})
     bar = _Progress(runs, f"{sc.name}/{policy}", progress)
     records = [None] * runs
     own = executor is None

@@ -95,16 +95,28 @@ impl ParticleBelief {
     /// belief is left unchanged.
     pub fn add_log_weights(&mut self, delta: &[f64]) -> Result<()> {
         check_len("log-likelihoods", self.len(), delta.len())?;
-        if let Some(index) = delta.iter().position(|v| v.is_nan() || *v == f64::INFINITY) {
-            return Err(BeliefPlanError::NonFinite { what: "log-likelihoods".into(), index });
+        let mut max = f64::NEG_INFINITY;
+        for (i, (&l, &d)) in self.log_weights.iter().zip(delta).enumerate() {
+            if d.is_nan() || d == f64::INFINITY {
+                return Err(BeliefPlanError::NonFinite { what: "log-likelihoods".into(), index: i });
+            }
+            max = max.max(l + d);
         }
-        let saved = (self.log_weights.clone(), self.weights.clone());
-        for (l, d) in self.log_weights.iter_mut().zip(delta) {
-            *l += d;
+        if max == f64::NEG_INFINITY {
+            return Err(BeliefPlanError::ZeroTotalWeight);
         }
-        if let Err(e) = self.normalise() {
-            (self.log_weights, self.weights) = saved;
-            return Err(e);
+        // One exponential per particle: w_i = exp(l_i - max) / sum, log w_i = l_i - max - ln sum.
+        let mut sum = 0.0;
+        for ((l, w), &d) in self.log_weights.iter_mut().zip(self.weights.iter_mut()).zip(delta) {
+            *l += d - max;
+            *w = l.exp();
+            sum += *w;
+        }
+        let inv = 1.0 / sum;
+        let ln_sum = sum.ln();
+        for (l, w) in self.log_weights.iter_mut().zip(self.weights.iter_mut()) {
+            *l -= ln_sum;
+            *w *= inv;
         }
         Ok(())
     }
@@ -116,18 +128,20 @@ impl ParticleBelief {
             return Err(BeliefPlanError::EmptyBelief);
         }
         let n_old = self.len();
-        let d = self.dim;
-        let mut next = Vec::with_capacity(indices.len() * d);
-        for &i in indices {
-            if i >= n_old {
-                return Err(BeliefPlanError::param("resampling index", i, format!("must be < N = {n_old}")));
-            }
-            next.extend_from_slice(&self.particles[i * d..(i + 1) * d]);
+        if let Some(&bad) = indices.iter().find(|&&i| i >= n_old) {
+            return Err(BeliefPlanError::param("resampling index", bad, format!("must be < N = {n_old}")));
         }
+        let d = self.dim;
         let n = indices.len();
+        let mut next = vec![0.0; n * d];
+        for (dst, &i) in next.chunks_exact_mut(d).zip(indices) {
+            dst.copy_from_slice(&self.particles[i * d..(i + 1) * d]);
+        }
         self.particles = next;
-        self.log_weights = vec![-(n as f64).ln(); n];
-        self.weights = vec![1.0 / n as f64; n];
+        self.log_weights.clear();
+        self.log_weights.resize(n, -(n as f64).ln());
+        self.weights.clear();
+        self.weights.resize(n, 1.0 / n as f64);
         Ok(())
     }
 
@@ -213,7 +227,7 @@ impl ParticleBelief {
             .filter(|(x, _)| x.iter().zip(goal).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() < r2)
             .map(|(_, w)| w)
             .sum::<f64>();
-        Ok(p.min(1.0))
+        Ok(p.min(1.0) + 0.0) // + 0.0 turns the empty sum's -0.0 into 0.0
     }
 
     /// The MAP estimate (the mode of the belief) with default settings.

@@ -215,12 +215,16 @@ impl ParticleFilter {
 
     /// predict(u), then update(z).
     pub fn step(&mut self, belief: &mut ParticleBelief, u: &[f64], z: &[f64]) -> Result<UpdateReport> {
-        let saved = belief.clone();
+        // Check the observation before moving anything; keep the particles to
+        // restore them if the update still fails (depletion).
+        check_len("observation", self.sensor.observation_dim(), z.len())?;
+        check_finite("observation", z)?;
+        let saved = belief.particles().to_vec();
         self.predict(belief, u)?;
         match self.update(belief, z) {
             Ok(r) => Ok(r),
             Err(e) => {
-                *belief = saved;
+                belief.particles_mut().copy_from_slice(&saved);
                 Err(e)
             }
         }

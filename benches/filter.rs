@@ -1,0 +1,41 @@
+//! Criterion benchmark of one particle-filter step on light-dark (2-D):
+//! predict + update + resample (forced, ess_threshold = 1) + MAP estimate.
+//!
+//! cargo bench --bench filter
+
+use std::hint::black_box;
+use std::sync::Arc;
+use std::time::Duration;
+
+use beliefplan::*;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+
+fn step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("filter");
+    g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(3)).sample_size(20);
+    for &n in &[1_000usize, 10_000, 100_000] {
+        let belief = GaussianMixture::light_dark().sample(n, 1).unwrap();
+        let settings = FilterSettings { ess_threshold: 1.0, ..Default::default() };
+        let mut pf = ParticleFilter::new(
+            Arc::new(LinearDynamics::light_dark(1e-4).unwrap()),
+            Arc::new(LightDarkSensor::paper()),
+            settings,
+            7,
+        )
+        .unwrap();
+        g.bench_with_input(BenchmarkId::new("step_with_map", n), &n, |b, _| {
+            b.iter_batched(
+                || belief.clone(),
+                |mut bel| {
+                    pf.step(&mut bel, &[0.1, 0.0], &[1.9, 0.3]).unwrap();
+                    black_box(bel.map_estimate())
+                },
+                criterion::BatchSize::LargeInput,
+            )
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, step);
+criterion_main!(benches);

@@ -1,0 +1,93 @@
+"""One particle-filter step (predict + update + resample + MAP) on light-dark,
+beliefplan's Rust core against the same step written in NumPy, in one run.
+
+    python3 benches/filter_numpy.py [N ...]
+
+Both do: x += u + sqrt(q) * noise; log-likelihood of z under
+N(x, I / (1 + 2 max(x1, 0))); normalise; systematic resampling (forced);
+the MAP as the mode of an Epanechnikov KDE (robust Silverman bandwidth) from
+16 weight-proportional candidates on a 2048-particle subsample, refined by
+mean-shift. Prints medians of repeated runs and the ratio.
+"""
+
+import sys
+import time
+
+import numpy as np
+
+import beliefplan as bp
+
+
+def numpy_step(x, logw, u, z, q, rng):
+    n, d = x.shape
+    x = x + u + np.sqrt(q) * rng.standard_normal((n, d))
+    s = 1.0 / (1.0 + 2.0 * np.maximum(x[:, 0], 0.0))
+    ll = -0.5 * np.sum((z - x) ** 2, axis=1) / s - 0.5 * d * np.log(s)
+    logw = logw + ll
+    logw -= logw.max()
+    w = np.exp(logw)
+    w /= w.sum()
+    # systematic resampling
+    pos = (np.arange(n) + rng.random()) / n
+    idx = np.minimum(np.searchsorted(np.cumsum(w), pos), n - 1)
+    x = x[idx]
+    logw = np.full(n, -np.log(n))
+    # MAP: subsample, bandwidth, candidates, mean-shift
+    m = min(n, 2048)
+    sub = x[np.minimum(np.searchsorted(np.cumsum(np.full(n, 1.0 / n)), (np.arange(m) + 0.5) / m), n - 1)]
+    std = x.std(axis=0)
+    iqr = (np.percentile(sub, 75, axis=0) - np.percentile(sub, 25, axis=0)) / 1.349
+    scale = np.where(iqr > 0, np.minimum(std, iqr), std)
+    h = 2.2 * scale * (4.0 / ((d + 2) * m)) ** (1.0 / (d + 4))
+    cand = sub[np.linspace(0, m - 1, 16).astype(int)]
+    u2 = (((sub[None, :, :] - cand[:, None, :]) / h) ** 2).sum(axis=2)
+    dens = np.where(u2 < 1, 1 - u2, 0).sum(axis=1)
+    c = cand[np.argmax(dens)]
+    for _ in range(50):
+        inside = (((sub - c) / h) ** 2).sum(axis=1) < 1
+        nc = sub[inside].mean(axis=0)
+        if np.allclose(nc, c, atol=1e-10):
+            break
+        c = nc
+    return x, logw, c
+
+
+def median_time(f, reps):
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        f()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def main(ns):
+    sc = bp.load_scenario("light-dark")
+    u, z, q = np.array([0.1, 0.0]), np.array([1.9, 0.3]), 1e-4
+    print("| N | beliefplan (ms) | NumPy (ms) | NumPy / beliefplan |")
+    print("|---|---|---|---|")
+    for n in ns:
+        base = sc.initial_belief(n, seed=1)
+        pf = bp.ParticleFilter(sc, seed=7, ess_threshold=1.0)
+        reps = 30 if n <= 10_000 else 15
+
+        def ours():
+            b = bp.ParticleBelief(base.particles)
+            pf.step(b, u, z)
+            b.map_estimate()
+
+        rng = np.random.default_rng(7)
+        x0, lw0 = base.particles, np.full(n, -np.log(n))
+
+        def theirs():
+            numpy_step(x0, lw0, u, z, q, rng)
+
+        # Building the belief from the array is part of "ours"; time it alone to subtract.
+        copy = median_time(lambda: bp.ParticleBelief(base.particles), reps)
+        t_ours = median_time(ours, reps) - copy
+        t_np = median_time(theirs, reps)
+        print(f"| {n} | {t_ours * 1e3:.3f} | {t_np * 1e3:.3f} | {t_np / t_ours:.1f}x |")
+
+
+if __name__ == "__main__":
+    main([int(a) for a in sys.argv[1:]] or [1_000, 10_000, 100_000])

@@ -1,0 +1,222 @@
+"""The closed loop: stopping rule, history shapes, seeding, horizon policies,
+the baseline policy, filter settings and bad input."""
+
+import numpy as np
+import pytest
+
+import beliefplan as bp
+
+SEEDS = (0, 1, 2, 3, 4)
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return bp.load_scenario("light-dark")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {s: bp.run("light-dark", seed=s) for s in SEEDS}
+
+
+def check_history(r, sc, max_steps=200):
+    """Shapes and the invariants every run's history must satisfy."""
+    t = r.steps
+    assert 1 <= t <= max_steps
+    assert r.true_states.shape == (t + 1, 2)
+    assert r.map_estimates.shape == (t + 1, 2)
+    assert r.controls.shape == (t, 2)
+    assert r.goal_probability.shape == (t + 1,)
+    assert r.ess.shape == (t + 1,)
+    assert len(r.plans) == len(r.plan_steps) == len(r.plan_times)
+    assert np.all(np.isfinite(r.true_states)) and np.all(np.isfinite(r.controls))
+    assert np.all((r.goal_probability >= 0) & (r.goal_probability <= 1))
+    assert np.all((r.ess > 0) & (r.ess <= 1 + 1e-12))   # ess[0] of equal weights can round to 1 + 4e-15
+    assert np.all(r.plan_times >= 0)
+    # Plans start where the belief's MAP was when they were made.
+    assert r.plan_steps[0] == 0
+    assert np.all(np.diff(r.plan_steps) > 0) and r.plan_steps[-1] < t
+    for k, plan in zip(r.plan_steps, r.plans):
+        assert plan.ndim == 2 and plan.shape[1] == 2 and plan.shape[0] >= 2
+        np.testing.assert_allclose(plan[0], r.map_estimates[k], atol=1e-9)
+    # The controls respect |u| <= u_max, and the true state moves x' = x + u + w (std 0.01).
+    assert np.all(np.linalg.norm(r.controls, axis=1) <= sc.u_max + 1e-6)
+    w = r.true_states[1:] - r.true_states[:-1] - r.controls
+    assert np.abs(w).max() < 0.06
+    np.testing.assert_array_equal(r.goal, sc.goal)
+    assert r.goal_radius == sc.goal_radius
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_run_reaches_the_goal_and_stops_by_the_rule(runs, sc, seed):
+    r = runs[seed]
+    assert r.status == "goal_reached", r.message
+    assert r.reached and r.message == ""
+    check_history(r, sc)
+    th = sc.goal_threshold
+    assert r.goal_probability[-1] >= th >= 0.9
+    assert np.all(r.goal_probability[:-1] < th)       # stops at the first step the rule fires
+    assert r.final_true_error < 1.0
+    assert r.final_true_error == pytest.approx(np.linalg.norm(r.true_states[-1] - sc.goal))
+    assert r.final_estimate_error == pytest.approx(np.linalg.norm(r.map_estimates[-1] - r.true_states[-1]))
+    assert r.control_effort == pytest.approx(np.sum(r.controls ** 2))
+    assert r.seed == seed and r.policy == "belief" and r.horizon_policy == "shrinking"
+    assert r.wall_time > 0
+    assert "goal_reached" in repr(r)
+
+
+def test_most_runs_succeed(runs):
+    assert sum(r.success for r in runs.values()) >= len(SEEDS) - 1
+
+
+def test_step_limit(sc):
+    r = bp.run("light-dark", seed=0, max_steps=3)
+    assert r.status == "step_limit" and not r.reached and not r.success
+    assert r.steps == 3
+    assert "3 steps" in r.message
+    check_history(r, sc, max_steps=3)
+    assert np.all(r.goal_probability < sc.goal_threshold)
+
+
+def test_same_seed_same_history(runs):
+    a, b = runs[0], bp.run("light-dark", seed=0)
+    for key in ("true_states", "controls", "map_estimates", "goal_probability", "ess", "plan_steps"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert len(a.plans) == len(b.plans)
+    for p, q in zip(a.plans, b.plans):
+        np.testing.assert_array_equal(p, q)
+    c = runs[1]
+    assert not np.array_equal(a.true_states[0], c.true_states[0])
+    assert a.controls.shape != c.controls.shape or not np.array_equal(a.controls, c.controls)
+
+
+def test_scenario_object_and_name_agree(sc):
+    a, b = bp.run(sc, seed=3), bp.run("light-dark", seed=3)
+    np.testing.assert_array_equal(a.true_states, b.true_states)
+    np.testing.assert_array_equal(a.controls, b.controls)
+
+
+# ------------------------------------------------------------ horizon policies
+
+
+def test_shrinking_plans_every_step(runs, sc):
+    for r in runs.values():
+        assert len(r.plans) == r.steps
+        np.testing.assert_array_equal(r.plan_steps, np.arange(r.steps))
+        # The first plan has the full horizon and ends at the goal.
+        assert r.plans[0].shape == (sc.horizon + 1, 2)
+        np.testing.assert_allclose(r.plans[0][-1], sc.goal, atol=1e-6)
+
+
+def test_receding_plans_every_step_with_the_full_horizon(sc):
+    r = bp.run("light-dark", seed=0, horizon_policy="receding", max_steps=40)
+    assert r.horizon_policy == "receding"
+    assert r.status in ("goal_reached", "step_limit")
+    check_history(r, sc, max_steps=40)
+    assert len(r.plans) == r.steps
+    assert all(p.shape == (sc.horizon + 1, 2) for p in r.plans)
+
+
+def test_deviation_replans_less_often(sc):
+    r = bp.run("light-dark", seed=0, horizon_policy="deviation")
+    assert r.horizon_policy == "deviation"
+    assert r.status == "goal_reached", r.message
+    check_history(r, sc)
+    assert 1 <= len(r.plans) < r.steps
+    # Between replans it executes the stored plan: controls are the plan's increments.
+    for i, (k, plan) in enumerate(zip(r.plan_steps, r.plans)):
+        end = r.plan_steps[i + 1] if i + 1 < len(r.plans) else r.steps
+        used = end - k
+        assert used <= plan.shape[0] - 1
+        np.testing.assert_allclose(r.controls[k:end], np.diff(plan, axis=0)[:used], atol=1e-9)
+
+
+def test_deviation_tolerance_controls_replanning(sc):
+    loose = bp.run("light-dark", seed=0, horizon_policy="deviation", deviation_tolerance=10.0, max_steps=30)
+    tight = bp.run("light-dark", seed=0, horizon_policy="deviation", deviation_tolerance=1e-6, max_steps=30)
+    # A huge tolerance replans only when the plan is used up; a tiny one at every step.
+    assert len(loose.plans) <= int(np.ceil(loose.steps / sc.horizon))
+    assert len(tight.plans) == tight.steps
+
+
+def test_horizon_override(sc):
+    r = bp.run("light-dark", seed=1, horizon=10, max_steps=5)
+    assert r.plans[0].shape == (11, 2)
+
+
+# ---------------------------------------------------------------- baseline
+
+
+def test_baseline_plans_a_straight_line_and_skips_the_light(sc):
+    base = bp.run("light-dark", "baseline", seed=0)
+    assert base.policy == "baseline"
+    assert base.status in ("goal_reached", "step_limit")
+    check_history(base, sc)
+    first = base.plans[0]
+    steps = np.diff(first, axis=0)
+    np.testing.assert_allclose(steps, np.broadcast_to(steps[0], steps.shape), atol=1e-9)
+    np.testing.assert_allclose(first[-1], sc.goal, atol=1e-6)
+    # The belief policy's first plan detours into the light (larger x1); the baseline's does not.
+    belief = bp.run("light-dark", seed=0)
+    assert belief.plans[0][:, 0].max() > belief.plans[0][0, 0] + 0.5
+    assert first[:, 0].max() <= first[0, 0] + 1e-9
+    # Same seed, same initial state and belief; different controls.
+    np.testing.assert_array_equal(base.true_states[0], belief.true_states[0])
+    np.testing.assert_array_equal(base.map_estimates[0], belief.map_estimates[0])
+    assert base.control_effort < belief.control_effort
+
+
+# ------------------------------------------------------------------ filter
+
+
+@pytest.mark.parametrize("scheme", ["systematic", "stratified", "residual", "multinomial"])
+def test_filter_config_schemes(sc, scheme):
+    r = bp.run("light-dark", seed=2, filter=bp.FilterConfig(scheme=scheme))
+    assert r.status == "goal_reached", r.message
+    check_history(r, sc)
+
+
+def test_filter_config_changes_the_run():
+    a = bp.run("light-dark", seed=2)
+    b = bp.run("light-dark", seed=2, filter=bp.FilterConfig(scheme="stratified", ess_threshold=1.0))
+    assert not np.array_equal(a.map_estimates[1:3], b.map_estimates[1:3]) or a.steps != b.steps
+    r = bp.run("light-dark", seed=2, filter=bp.FilterConfig(ess_threshold=1.0, roughening=0.1), max_steps=10)
+    assert r.steps >= 1
+
+
+def test_n_particles(sc):
+    r = bp.run("light-dark", seed=0, n_particles=300, max_steps=5)
+    check_history(r, sc, max_steps=5)
+
+
+# -------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(policy="greedy"), "policy"),
+    (dict(horizon_policy="fixed"), "horizon_policy"),
+    (dict(horizon=0), "horizon"),
+    (dict(horizon=2.5), "horizon"),
+    (dict(max_steps=0), "max_steps"),
+    (dict(max_steps=True), "max_steps"),
+    (dict(goal_threshold=1.5), "goal_threshold"),
+    (dict(goal_threshold=0.0), "goal_threshold"),
+    (dict(goal_radius=0.0), "goal_radius"),
+    (dict(goal_radius=float("nan")), "goal_radius"),
+    (dict(seed=-1), "seed"),
+    (dict(seed=1.5), "seed"),
+    (dict(deviation_tolerance=0.0), "deviation_tolerance"),
+    (dict(n_particles=0), "n_particles"),
+    (dict(filter=bp.FilterConfig(scheme="bogus")), "scheme"),
+    (dict(filter=bp.FilterConfig(ess_threshold=0.0)), "ess_threshold"),
+])
+def test_bad_input_is_value_error(kwargs, match):
+    kwargs = dict(kwargs)
+    policy = kwargs.pop("policy", "belief")
+    with pytest.raises(ValueError, match=match):
+        bp.run("light-dark", policy, **kwargs)
+
+
+def test_unknown_scenario():
+    with pytest.raises(ValueError, match="unknown scenario"):
+        bp.run("no-such-scenario")
