@@ -124,6 +124,12 @@ impl ParticleBelief {
     /// Replaces the particle set by the particles at `indices` (a resampling),
     /// with equal weights.
     pub fn resample_from(&mut self, indices: &[usize]) -> Result<()> {
+        self.resample_with_buffer(indices, &mut Vec::new())
+    }
+
+    /// As [`Self::resample_from`], gathering into `buffer`, which then holds
+    /// the old particles (a filter that keeps it allocates nothing per step).
+    pub fn resample_with_buffer(&mut self, indices: &[usize], buffer: &mut Vec<f64>) -> Result<()> {
         if indices.is_empty() {
             return Err(BeliefPlanError::EmptyBelief);
         }
@@ -133,11 +139,12 @@ impl ParticleBelief {
         }
         let d = self.dim;
         let n = indices.len();
-        let mut next = vec![0.0; n * d];
-        for (dst, &i) in next.chunks_exact_mut(d).zip(indices) {
+        buffer.clear();
+        buffer.resize(n * d, 0.0);
+        for (dst, &i) in buffer.chunks_exact_mut(d).zip(indices) {
             dst.copy_from_slice(&self.particles[i * d..(i + 1) * d]);
         }
-        self.particles = next;
+        std::mem::swap(&mut self.particles, buffer);
         self.log_weights.clear();
         self.log_weights.resize(n, -(n as f64).ln());
         self.weights.clear();

@@ -6,5 +6,5 @@ pub mod resampling;
 pub mod simulator;
 
 pub use particle_filter::{FilterSettings, ParticleFilter, UpdateReport};
-pub use resampling::{resample_indices, ResamplingScheme};
+pub use resampling::{resample_indices, resample_indices_into, ResamplingScheme};
 pub use simulator::TrueSystem;

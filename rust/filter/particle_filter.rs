@@ -13,7 +13,7 @@ use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
-use super::resampling::{resample_indices, ResamplingScheme};
+use super::resampling::{resample_indices_into, ResamplingScheme};
 use crate::belief::ParticleBelief;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::{Dynamics, InformationModel};
@@ -74,6 +74,11 @@ pub struct ParticleFilter {
     settings: FilterSettings,
     rng: StdRng,
     noise_factor: DMatrix<f64>,
+    // Buffers kept between steps (no per-step allocation of N-sized arrays).
+    indices: Vec<usize>,
+    gather: Vec<f64>,
+    saved: Vec<f64>,
+    loglik: Vec<f64>,
 }
 
 impl ParticleFilter {
@@ -85,7 +90,17 @@ impl ParticleFilter {
         let q = dynamics.process_noise_covariance();
         let eig = q.clone().symmetric_eigen();
         let noise_factor = &eig.eigenvectors * DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-        Ok(Self { dynamics, sensor, settings, rng: StdRng::seed_from_u64(seed), noise_factor })
+        Ok(Self {
+            dynamics,
+            sensor,
+            settings,
+            rng: StdRng::seed_from_u64(seed),
+            noise_factor,
+            indices: Vec::new(),
+            gather: Vec::new(),
+            saved: Vec::new(),
+            loglik: Vec::new(),
+        })
     }
 
     pub fn settings(&self) -> &FilterSettings {
@@ -138,12 +153,19 @@ impl ParticleFilter {
 
     /// Log-likelihood of `z` at every particle.
     pub fn log_likelihoods(&self, belief: &ParticleBelief, z: &[f64]) -> Result<Vec<f64>> {
+        let mut out = Vec::new();
+        self.log_likelihoods_into(belief, z, &mut out)?;
+        Ok(out)
+    }
+
+    fn log_likelihoods_into(&self, belief: &ParticleBelief, z: &[f64], out: &mut Vec<f64>) -> Result<()> {
         self.check_belief(belief)?;
         check_len("observation", self.sensor.observation_dim(), z.len())?;
         check_finite("observation", z)?;
         let d = belief.dim();
         let sensor = self.sensor.as_ref();
-        let mut out = vec![0.0; belief.len()];
+        out.clear();
+        out.resize(belief.len(), 0.0);
         let work = |(xs, ls): (&[f64], &mut [f64])| {
             let mut x = DVector::zeros(d);
             for (p, l) in xs.chunks_exact(d).zip(ls.iter_mut()) {
@@ -156,26 +178,32 @@ impl ParticleFilter {
         } else {
             belief.particles().chunks(CHUNK * d).zip(out.chunks_mut(CHUNK)).for_each(work);
         }
-        Ok(out)
+        Ok(())
     }
 
     /// Bayesian update with observation `z`, then resampling if ESS / N <
     /// `ess_threshold`. Depletion (every particle gives z zero likelihood, or a
     /// NaN likelihood) is `ParticleDepletion` and leaves the belief unchanged.
     pub fn update(&mut self, belief: &mut ParticleBelief, z: &[f64]) -> Result<UpdateReport> {
-        let ll = self.log_likelihoods(belief, z)?;
+        let mut ll = std::mem::take(&mut self.loglik);
+        let result = self.update_with(belief, z, &mut ll);
+        self.loglik = ll;
+        result
+    }
+
+    fn update_with(&mut self, belief: &mut ParticleBelief, z: &[f64], ll: &mut Vec<f64>) -> Result<UpdateReport> {
+        self.log_likelihoods_into(belief, z, ll)?;
         if let Some(i) = ll.iter().position(|v| v.is_nan() || *v == f64::INFINITY) {
             return Err(BeliefPlanError::ParticleDepletion(format!("the likelihood of particle {i} is not a number")));
         }
         // log evidence = logsumexp(log w + ll)
-        let terms: Vec<f64> = belief.log_weights().iter().zip(&ll).map(|(a, b)| a + b).collect();
-        let max = terms.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let max = belief.log_weights().iter().zip(ll.iter()).map(|(a, b)| a + b).fold(f64::NEG_INFINITY, f64::max);
         if max == f64::NEG_INFINITY {
             return Err(BeliefPlanError::ParticleDepletion("every particle gives the observation zero likelihood".into()));
         }
-        let log_evidence = max + terms.iter().map(|t| (t - max).exp()).sum::<f64>().ln();
+        let log_evidence = max + belief.log_weights().iter().zip(ll.iter()).map(|(a, b)| (a + b - max).exp()).sum::<f64>().ln();
         belief
-            .add_log_weights(&ll)
+            .add_log_weights(ll)
             .map_err(|e| BeliefPlanError::ParticleDepletion(format!("the weight update failed: {e}")))?;
         let n = belief.len();
         let ess_fraction = belief.effective_sample_size() / n as f64;
@@ -189,8 +217,8 @@ impl ParticleFilter {
     /// Resamples now (N particles, equal weights), then roughens if set.
     pub fn resample(&mut self, belief: &mut ParticleBelief) -> Result<()> {
         let n = belief.len();
-        let idx = resample_indices(belief.weights(), n, self.settings.scheme, &mut self.rng);
-        belief.resample_from(&idx)?;
+        resample_indices_into(belief.weights(), n, self.settings.scheme, &mut self.rng, &mut self.indices);
+        belief.resample_with_buffer(&self.indices, &mut self.gather)?;
         if self.settings.roughening > 0.0 {
             let d = belief.dim();
             let mut lo = vec![f64::INFINITY; d];
@@ -219,12 +247,13 @@ impl ParticleFilter {
         // restore them if the update still fails (depletion).
         check_len("observation", self.sensor.observation_dim(), z.len())?;
         check_finite("observation", z)?;
-        let saved = belief.particles().to_vec();
+        self.saved.clear();
+        self.saved.extend_from_slice(belief.particles());
         self.predict(belief, u)?;
         match self.update(belief, z) {
             Ok(r) => Ok(r),
             Err(e) => {
-                belief.particles_mut().copy_from_slice(&saved);
+                belief.particles_mut().copy_from_slice(&self.saved);
                 Err(e)
             }
         }

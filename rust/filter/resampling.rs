@@ -62,18 +62,26 @@ fn invert_cdf(weights: &[f64], points: impl Iterator<Item = f64>, out: &mut Vec<
 /// `count` indices drawn from normalised `weights` by `scheme`.
 pub fn resample_indices<R: Rng + ?Sized>(weights: &[f64], count: usize, scheme: ResamplingScheme, rng: &mut R) -> Vec<usize> {
     let mut out = Vec::with_capacity(count);
+    resample_indices_into(weights, count, scheme, rng, &mut out);
+    out
+}
+
+/// As [`resample_indices`], into `out` (cleared; its capacity is reused, so a
+/// filter that keeps `out` allocates nothing per step).
+pub fn resample_indices_into<R: Rng + ?Sized>(weights: &[f64], count: usize, scheme: ResamplingScheme, rng: &mut R, out: &mut Vec<usize>) {
+    out.clear();
     if weights.is_empty() || count == 0 {
-        return out;
+        return;
     }
     let m = count as f64;
     match scheme {
         ResamplingScheme::Systematic => {
             let u0: f64 = rng.random();
-            invert_cdf(weights, (0..count).map(|k| (k as f64 + u0) / m), &mut out);
+            invert_cdf(weights, (0..count).map(|k| (k as f64 + u0) / m), out);
         }
         ResamplingScheme::Stratified => {
             let draws: Vec<f64> = (0..count).map(|k| (k as f64 + rng.random::<f64>()) / m).collect();
-            invert_cdf(weights, draws.into_iter(), &mut out);
+            invert_cdf(weights, draws.into_iter(), out);
         }
         ResamplingScheme::Multinomial => {
             // Sorted uniforms from normalised cumulative exponential spacings.
@@ -85,7 +93,7 @@ pub fn resample_indices<R: Rng + ?Sized>(weights: &[f64], count: usize, scheme: 
                 *v = acc / total;
             }
             e.pop();
-            invert_cdf(weights, e.into_iter(), &mut out);
+            invert_cdf(weights, e.into_iter(), out);
         }
         ResamplingScheme::Residual => {
             let mut residual = Vec::with_capacity(weights.len());
@@ -100,7 +108,7 @@ pub fn resample_indices<R: Rng + ?Sized>(weights: &[f64], count: usize, scheme: 
                 if total > 0.0 {
                     residual.iter_mut().for_each(|r| *r /= total);
                     let u0: f64 = rng.random();
-                    invert_cdf(&residual, (0..rest).map(|k| (k as f64 + u0) / rest as f64), &mut out);
+                    invert_cdf(&residual, (0..rest).map(|k| (k as f64 + u0) / rest as f64), out);
                 } else {
                     out.extend(std::iter::repeat_n(weights.len() - 1, rest));
                 }
@@ -108,7 +116,6 @@ pub fn resample_indices<R: Rng + ?Sized>(weights: &[f64], count: usize, scheme: 
             out.truncate(count);
         }
     }
-    out
 }
 
 #[cfg(test)]
