@@ -5,23 +5,13 @@
 //! cargo bench --bench planner -- plan/   (one group)
 
 use std::hint::black_box;
-use std::sync::Arc;
 use std::time::Duration;
 
 use beliefplan::*;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use nalgebra::{DMatrix, DVector};
 
 fn problem() -> PlanningProblem {
-    PlanningProblem::new(
-        Arc::new(LinearDynamics::light_dark(1e-4).unwrap()),
-        Arc::new(LightDarkSensor::paper()),
-        DVector::zeros(2),
-        DMatrix::identity(2, 2) * 0.065,
-    )
-    .unwrap()
-    .with_control_bound(3.16)
-    .unwrap()
+    PlanningProblem::light_dark().unwrap()
 }
 
 fn belief(n: usize) -> ParticleBelief {

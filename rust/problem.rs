@@ -73,6 +73,19 @@ impl PlanningProblem {
         })
     }
 
+    /// The paper's light-dark problem with the NOTES.md defaults: A = B = G = I,
+    /// process noise 1e-4 I, the light-dark sensor, goal (0, 0), V = 0.065 I,
+    /// |u_t| <= 3.16.
+    pub fn light_dark() -> Result<Self> {
+        Self::new(
+            Arc::new(crate::models::LinearDynamics::light_dark(1e-4)?),
+            Arc::new(crate::models::LightDarkSensor::paper()),
+            DVector::zeros(2),
+            DMatrix::identity(2, 2) * 0.065,
+        )?
+        .with_control_bound(3.16)
+    }
+
     /// Bounds every control's Euclidean norm: |u_t|_2 <= u_max (a second-order cone).
     pub fn with_control_bound(mut self, u_max: f64) -> Result<Self> {
         if !(u_max > 0.0 && u_max.is_finite()) {
@@ -217,13 +230,7 @@ mod tests {
     use crate::models::{LightDarkSensor, LinearDynamics};
 
     fn problem() -> PlanningProblem {
-        PlanningProblem::new(
-            Arc::new(LinearDynamics::light_dark(1e-4).unwrap()),
-            Arc::new(LightDarkSensor::paper()),
-            DVector::zeros(2),
-            DMatrix::identity(2, 2) * 0.065,
-        )
-        .unwrap()
+        PlanningProblem::light_dark().unwrap()
     }
 
     #[test]

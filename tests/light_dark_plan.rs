@@ -6,15 +6,7 @@ use beliefplan::*;
 use nalgebra::{DMatrix, DVector};
 
 fn light_dark_problem(u_max: f64) -> PlanningProblem {
-    PlanningProblem::new(
-        Arc::new(LinearDynamics::light_dark(1e-4).unwrap()),
-        Arc::new(LightDarkSensor::paper()),
-        DVector::zeros(2),
-        DMatrix::identity(2, 2) * 0.065,
-    )
-    .unwrap()
-    .with_control_bound(u_max)
-    .unwrap()
+    PlanningProblem::light_dark().unwrap().with_control_bound(u_max).unwrap()
 }
 
 fn paper_belief(n: usize) -> ParticleBelief {

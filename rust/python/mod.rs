@@ -564,6 +564,20 @@ impl PySqpSettings {
 
 // ---------------------------------------------------------------- planner
 
+/// The planner's view of a belief: its MAP and scatter, or the scatter about `start`.
+fn moments_of(b: &ParticleBelief, state_dim: usize, start: Option<DVector<f64>>) -> crate::error::Result<BeliefMoments> {
+    if b.dim() != state_dim {
+        return Err(BeliefPlanError::shape("belief dimension", state_dim, b.dim()));
+    }
+    match start {
+        Some(s) => {
+            crate::error::check_len("start", b.dim(), s.len())?;
+            BeliefMoments::about(b, s)
+        }
+        None => Ok(BeliefMoments::from_belief(b, &MapEstimator::default())),
+    }
+}
+
 fn solution_dict<'py>(py: Python<'py>, s: &SqpSolution) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("controls", array2(py, s.controls.clone(), s.horizon, s.control_dim))?;
@@ -625,16 +639,7 @@ impl PyPlanner {
         let t0 = std::time::Instant::now();
         let sol = py
             .detach(|| -> crate::error::Result<(SqpSolution, f64)> {
-                if b.dim() != solver.problem().state_dim() {
-                    return Err(BeliefPlanError::shape("belief dimension", solver.problem().state_dim(), b.dim()));
-                }
-                let moments = match start {
-                    Some(s) => {
-                        crate::error::check_len("start", b.dim(), s.len())?;
-                        BeliefMoments::about(b, s)?
-                    }
-                    None => BeliefMoments::from_belief(b, &MapEstimator::default()),
-                };
+                let moments = moments_of(b, solver.problem().state_dim(), start)?;
                 let prep = t0.elapsed().as_secs_f64();
                 Ok((solver.solve(&moments, horizon, u0.as_deref())?, prep))
             })
@@ -673,16 +678,7 @@ fn evaluate_cost<'py>(
     let b = &belief.inner;
     let (c, g) = py
         .detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
-            if b.dim() != p.state_dim() {
-                return Err(BeliefPlanError::shape("belief dimension", p.state_dim(), b.dim()));
-            }
-            let moments = match start {
-                Some(s) => {
-                    crate::error::check_len("start", b.dim(), s.len())?;
-                    BeliefMoments::about(b, s)?
-                }
-                None => BeliefMoments::from_belief(b, &MapEstimator::default()),
-            };
+            let moments = moments_of(b, p.state_dim(), start)?;
             let cost = BeliefCost::new(p, &moments, k, &u)?;
             if reference {
                 cost.evaluate_reference(b, &u)
