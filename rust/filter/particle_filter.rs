@@ -124,19 +124,19 @@ impl ParticleFilter {
         let uvec = DVector::from_column_slice(u);
         let work = |(chunk_index, chunk): (usize, &mut [f64])| {
             let mut rng = StdRng::seed_from_u64(base ^ (chunk_index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            let mut x = DVector::zeros(d);
-            let mut out = DVector::zeros(d);
-            let mut xi = DVector::zeros(nw);
-            let mut w = DVector::zeros(nw);
-            for p in chunk.chunks_exact_mut(d) {
-                x.copy_from_slice(p);
+            let count = chunk.len() / d;
+            // Noise for the whole chunk, particle by particle: w = L xi.
+            let mut noise = vec![0.0; count * nw];
+            let mut xi = vec![0.0; nw];
+            for wp in noise.chunks_exact_mut(nw) {
                 for v in xi.iter_mut() {
                     *v = rng.sample(StandardNormal);
                 }
-                w.gemv(1.0, factor, &xi, 0.0);
-                dynamics.step_with_noise(&x, &uvec, &w, &mut out);
-                p.copy_from_slice(out.as_slice());
+                for (i, wi) in wp.iter_mut().enumerate() {
+                    *wi = (0..nw).map(|j| factor[(i, j)] * xi[j]).sum();
+                }
             }
+            dynamics.step_particles(chunk, &uvec, &noise);
         };
         let n = belief.len();
         let particles = belief.particles_mut();

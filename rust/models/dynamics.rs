@@ -43,6 +43,23 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
         out.gemv(1.0, &g, w, 1.0);
     }
 
+    /// Steps a block of particles in place (row-major, n_x per particle)
+    /// with noise samples `w` (row-major, noise_dim per particle): the particle
+    /// filter's prediction. The default calls [`Dynamics::step_with_noise`] per
+    /// particle; models override it with a tighter loop.
+    fn step_particles(&self, particles: &mut [f64], u: &DVector<f64>, w: &[f64]) {
+        let (d, nw) = (self.state_dim(), self.noise_dim());
+        let mut x = DVector::zeros(d);
+        let mut out = DVector::zeros(d);
+        let mut wi = DVector::zeros(nw);
+        for (p, ws) in particles.chunks_exact_mut(d).zip(w.chunks_exact(nw)) {
+            x.copy_from_slice(p);
+            wi.copy_from_slice(ws);
+            self.step_with_noise(&x, u, &wi, &mut out);
+            p.copy_from_slice(out.as_slice());
+        }
+    }
+
     /// True when A and B do not depend on (x, u).
     fn is_linear(&self) -> bool {
         false
@@ -160,6 +177,28 @@ impl Dynamics for LinearDynamics {
         self.step(x, u, out);
         out.gemv(1.0, &self.g, w, 1.0);
     }
+    /// x' = A x + (B u + c) + G w with plain loops (A and G row-major copies).
+    fn step_particles(&self, particles: &mut [f64], u: &DVector<f64>, w: &[f64]) {
+        let (d, nw) = (self.state_dim(), self.noise_dim());
+        let mut offset = self.c.clone();
+        offset.gemv(1.0, &self.b, u, 1.0);
+        let a: Vec<f64> = (0..d).flat_map(|i| (0..d).map(move |j| (i, j))).map(|(i, j)| self.a[(i, j)]).collect();
+        let g: Vec<f64> = (0..d).flat_map(|i| (0..nw).map(move |j| (i, j))).map(|(i, j)| self.g[(i, j)]).collect();
+        let mut x = vec![0.0; d];
+        for (p, ws) in particles.chunks_exact_mut(d).zip(w.chunks_exact(nw)) {
+            x.copy_from_slice(p);
+            for i in 0..d {
+                let mut v = offset[i];
+                for j in 0..d {
+                    v += a[i * d + j] * x[j];
+                }
+                for j in 0..nw {
+                    v += g[i * nw + j] * ws[j];
+                }
+                p[i] = v;
+            }
+        }
+    }
     fn is_linear(&self) -> bool {
         true
     }
@@ -221,6 +260,27 @@ mod tests {
         let w = DVector::from_vec(vec![0.5, -0.5]);
         m.step_with_noise(&x, &u, &w, &mut out);
         assert!((out[0] - 1.7).abs() < 1e-15 && (out[1] - 1.8).abs() < 1e-15);
+    }
+
+    #[test]
+    fn batched_step_matches_the_per_particle_step() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.1, -0.2, 0.9]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 0.1]);
+        let g = DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.5, 0.0, 1.0, -0.5]);
+        let m = LinearDynamics::new(a, b, g, DMatrix::identity(3, 3)).unwrap().with_drift(DVector::from_vec(vec![0.3, -0.1])).unwrap();
+        let mut ps = vec![1.0, 2.0, -1.0, 0.5, 0.0, 3.0];
+        let w = vec![0.1, 0.2, 0.3, -0.1, 0.0, 0.4, 1.0, 1.0, 1.0];
+        let u = DVector::from_vec(vec![2.0]);
+        let mut expected = Vec::new();
+        for i in 0..3 {
+            let mut out = DVector::zeros(2);
+            m.step_with_noise(&DVector::from_column_slice(&ps[2 * i..2 * i + 2]), &u, &DVector::from_column_slice(&w[3 * i..3 * i + 3]), &mut out);
+            expected.extend(out.iter().copied());
+        }
+        m.step_particles(&mut ps, &u, &w);
+        for (a, b) in ps.iter().zip(&expected) {
+            assert!((a - b).abs() < 1e-14);
+        }
     }
 
     #[test]
