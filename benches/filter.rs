@@ -1,5 +1,6 @@
 //! Criterion benchmark of one particle-filter step on light-dark (2-D):
-//! predict + update + resample (forced, ess_threshold = 1) + MAP estimate.
+//! predict + update + resample (forced, ess_threshold = 1) + MAP estimate,
+//! on one belief stepped repeatedly as the closed loop does.
 //!
 //! cargo bench --bench filter
 
@@ -23,15 +24,13 @@ fn step(c: &mut Criterion) {
             7,
         )
         .unwrap();
+        // As in the closed loop: one belief, stepped again and again.
+        let mut bel = belief.clone();
         g.bench_with_input(BenchmarkId::new("step_with_map", n), &n, |b, _| {
-            b.iter_batched(
-                || belief.clone(),
-                |mut bel| {
-                    pf.step(&mut bel, &[0.1, 0.0], &[1.9, 0.3]).unwrap();
-                    black_box(bel.map_estimate())
-                },
-                criterion::BatchSize::LargeInput,
-            )
+            b.iter(|| {
+                pf.step(&mut bel, &[0.0, 0.0], &[1.9, 0.3]).unwrap();
+                black_box(bel.map_estimate())
+            })
         });
     }
     g.finish();

@@ -232,9 +232,17 @@ impl MapEstimator {
                 weights: std::borrow::Cow::Owned(vec![1.0 / s_count as f64; s_count]),
             }
         };
-        // Bandwidth.
-        let mean = belief.mean();
-        let cov = belief.scatter_about(&mean).expect("mean has the belief's dimension");
+        // Bandwidth, from the subsample's spread (it represents the belief; when
+        // N > S this saves two passes over all particles).
+        let (mean, cov) = if n <= s_count {
+            let mean = belief.mean();
+            let cov = belief.scatter_about(&mean).expect("mean has the belief's dimension");
+            (mean, cov)
+        } else {
+            let b = ParticleBelief::new(sub.points.to_vec(), d, None).expect("subsample of a valid belief");
+            let mean = b.mean();
+            (mean.clone(), b.scatter_about(&mean).expect("same dimension"))
+        };
         // The KDE is built on the subsample: its size sets the bandwidth.
         let n_eff = belief.effective_sample_size().min(s_count as f64);
         let factor = 2.2 * self.bandwidth_scale * (4.0 / ((d as f64 + 2.0) * n_eff)).powf(1.0 / (d as f64 + 4.0));
@@ -252,18 +260,19 @@ impl MapEstimator {
             inv_h[j] = 1.0 / h;
         }
         // Candidates and their densities.
-        let cand_idx = {
-            let mut v = systematic_indices(w, self.candidates.max(1));
+        // Candidates: weight-proportional; when N > S, every (S/M)-th point of
+        // the (already weight-proportional) subsample, which is the same selection.
+        let m = self.candidates.max(1);
+        let candidates: Vec<Vec<f64>> = if n <= s_count {
+            let mut v = systematic_indices(w, m);
             v.dedup();
-            v
+            v.iter().map(|&i| belief.particle(i).to_vec()).collect()
+        } else {
+            let mut v: Vec<usize> = (0..m).map(|k| (((k as f64 + 0.5) * s_count as f64 / m as f64) as usize).min(s_count - 1)).collect();
+            v.dedup();
+            v.iter().map(|&j| sub.points[j * d..(j + 1) * d].to_vec()).collect()
         };
-        let mut scored: Vec<(f64, Vec<f64>)> = cand_idx
-            .iter()
-            .map(|&i| {
-                let c = belief.particle(i).to_vec();
-                (sub.density(&c, &inv_h), c)
-            })
-            .collect();
+        let mut scored: Vec<(f64, Vec<f64>)> = candidates.into_iter().map(|c| (sub.density(&c, &inv_h), c)).collect();
         scored.sort_by(|a, b| b.0.partial_cmp(&a.0).expect("finite densities"));
         scored.truncate(self.refine.max(1));
         // Refine on the subsample, keep the densest.

@@ -2,7 +2,13 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use rayon::prelude::*;
+
 use super::map_estimate::{dispatch_dim, MapEstimator};
+
+/// Chunk of the deterministic parallel weight update, and the size from which it runs in parallel.
+const CHUNK: usize = 4096;
+const PARALLEL_MIN: usize = 50_000;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 
 /// N weighted particles in n_x dimensions.
@@ -95,28 +101,51 @@ impl ParticleBelief {
     /// belief is left unchanged.
     pub fn add_log_weights(&mut self, delta: &[f64]) -> Result<()> {
         check_len("log-likelihoods", self.len(), delta.len())?;
-        let mut max = f64::NEG_INFINITY;
-        for (i, (&l, &d)) in self.log_weights.iter().zip(delta).enumerate() {
-            if d.is_nan() || d == f64::INFINITY {
-                return Err(BeliefPlanError::NonFinite { what: "log-likelihoods".into(), index: i });
-            }
-            max = max.max(l + d);
+        if let Some(i) = delta.iter().position(|d| d.is_nan() || *d == f64::INFINITY) {
+            return Err(BeliefPlanError::NonFinite { what: "log-likelihoods".into(), index: i });
         }
+        // Fixed chunks, combined in order: the same result with any number of
+        // threads (rayon only for large sets).
+        let parallel = self.len() >= PARALLEL_MIN;
+        let chunk_max = |(l, d): (&[f64], &[f64])| l.iter().zip(d).map(|(a, b)| a + b).fold(f64::NEG_INFINITY, f64::max);
+        let max = if parallel {
+            self.log_weights.par_chunks(CHUNK).zip(delta.par_chunks(CHUNK)).map(chunk_max).collect::<Vec<_>>()
+        } else {
+            self.log_weights.chunks(CHUNK).zip(delta.chunks(CHUNK)).map(chunk_max).collect::<Vec<_>>()
+        }
+        .into_iter()
+        .fold(f64::NEG_INFINITY, f64::max);
         if max == f64::NEG_INFINITY {
             return Err(BeliefPlanError::ZeroTotalWeight);
         }
         // One exponential per particle: w_i = exp(l_i - max) / sum, log w_i = l_i - max - ln sum.
-        let mut sum = 0.0;
-        for ((l, w), &d) in self.log_weights.iter_mut().zip(self.weights.iter_mut()).zip(delta) {
-            *l += d - max;
-            *w = l.exp();
-            sum += *w;
-        }
+        let shift = |((l, w), d): ((&mut [f64], &mut [f64]), &[f64])| {
+            let mut sum = 0.0;
+            for ((l, w), &d) in l.iter_mut().zip(w.iter_mut()).zip(d) {
+                *l += d - max;
+                *w = l.exp();
+                sum += *w;
+            }
+            sum
+        };
+        let partial: Vec<f64> = if parallel {
+            self.log_weights.par_chunks_mut(CHUNK).zip(self.weights.par_chunks_mut(CHUNK)).zip(delta.par_chunks(CHUNK)).map(shift).collect()
+        } else {
+            self.log_weights.chunks_mut(CHUNK).zip(self.weights.chunks_mut(CHUNK)).zip(delta.chunks(CHUNK)).map(shift).collect()
+        };
+        let sum: f64 = partial.iter().sum();
         let inv = 1.0 / sum;
         let ln_sum = sum.ln();
-        for (l, w) in self.log_weights.iter_mut().zip(self.weights.iter_mut()) {
-            *l -= ln_sum;
-            *w *= inv;
+        let scale = |(l, w): (&mut [f64], &mut [f64])| {
+            for (l, w) in l.iter_mut().zip(w.iter_mut()) {
+                *l -= ln_sum;
+                *w *= inv;
+            }
+        };
+        if parallel {
+            self.log_weights.par_chunks_mut(CHUNK).zip(self.weights.par_chunks_mut(CHUNK)).for_each(scale);
+        } else {
+            self.log_weights.chunks_mut(CHUNK).zip(self.weights.chunks_mut(CHUNK)).for_each(scale);
         }
         Ok(())
     }

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
-use rand::{rngs::StdRng, Rng, SeedableRng};
+use rand::{rngs::SmallRng, rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
@@ -123,7 +123,8 @@ impl ParticleFilter {
         let factor = &self.noise_factor;
         let uvec = DVector::from_column_slice(u);
         let work = |(chunk_index, chunk): (usize, &mut [f64])| {
-            let mut rng = StdRng::seed_from_u64(base ^ (chunk_index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            // A fast generator per chunk (Xoshiro256++), seeded from the filter's own stream.
+            let mut rng = SmallRng::seed_from_u64(base ^ (chunk_index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let count = chunk.len() / d;
             // Noise for the whole chunk, particle by particle: w = L xi.
             let mut noise = vec![0.0; count * nw];
