@@ -55,9 +55,9 @@ mod python;
 pub struct ReadmeDoctests;
 
 pub use belief::{GaussianMixture, MapEstimator, ParticleBelief};
-pub use cost::{BeliefCost, BeliefMoments, StatePenalty};
+pub use cost::{BeliefCost, BeliefMoments, ObstaclePenalty, StatePenalty};
 pub use error::{BeliefPlanError, Result};
 pub use filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem};
-pub use models::{Dynamics, InformationModel, LightDarkSensor, LinearDynamics};
+pub use models::{BearingSensor, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 pub use problem::PlanningProblem;
 pub use solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, SqpStatus};

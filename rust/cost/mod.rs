@@ -2,7 +2,9 @@
 //! derivatives, and the state-penalty hook used for obstacles.
 
 pub mod belief_cost;
+pub mod obstacle;
 pub mod penalty;
 
 pub use belief_cost::{BeliefCost, BeliefMoments, Trajectory};
+pub use obstacle::ObstaclePenalty;
 pub use penalty::StatePenalty;

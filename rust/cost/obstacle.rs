@@ -1,0 +1,246 @@
+//! The paper's obstacle penalty function (OPF): ellipsoids cover the
+//! obstacles and f(x) = max_i M_i exp(-(x - c_i)^T A_i (x - c_i)) joins the
+//! cost at every MAP state, without adding a variable.
+//!
+//! The paper's form is axis-aligned, A_i = diag(alpha_i); [`ObstaclePenalty`]
+//! also takes rotated ellipsoids (any positive definite A_i). Parameters from
+//! what a user knows ([`ObstaclePenalty::add_from_geometry`]): centre,
+//! semi-axes, axes directions and a safety margin delta. With
+//! A = kappa R diag(1 / a_j^2) R^T and M = P_b e^kappa the penalty is P_b on
+//! the ellipsoid's boundary and at most eps everywhere outside the ellipsoid
+//! inflated by delta, for kappa = ln(P_b / eps) / (r^2 - 1), r = min_j (a_j + delta) / a_j.
+//!
+//! The penalty is not convex; its Hessian is replaced by the PSD part
+//! 4 f (A d)(A d)^T (d = x - c; the exact Hessian adds -2 f A), so the SQP's QP
+//! stays convex and the line search judges the true function.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::penalty::StatePenalty;
+use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::models::dynamics::check_pd;
+
+/// One ellipsoid's penalty M exp(-(x - c)^T A (x - c)), stored as ln M.
+#[derive(Debug, Clone)]
+pub struct PenaltyEllipsoid {
+    pub center: DVector<f64>,
+    pub shape: DMatrix<f64>,
+    pub log_scale: f64,
+}
+
+/// The obstacle penalty: the max over its ellipsoids.
+#[derive(Debug, Clone, Default)]
+pub struct ObstaclePenalty {
+    dim: usize,
+    ellipsoids: Vec<PenaltyEllipsoid>,
+}
+
+impl ObstaclePenalty {
+    /// An empty penalty over n_x-dimensional states (value 0 until ellipsoids are added).
+    pub fn new(dim: usize) -> Result<Self> {
+        if dim == 0 {
+            return Err(BeliefPlanError::param("obstacle penalty dimension", 0, "must be >= 1"));
+        }
+        Ok(Self { dim, ellipsoids: Vec::new() })
+    }
+
+    pub fn ellipsoids(&self) -> &[PenaltyEllipsoid] {
+        &self.ellipsoids
+    }
+
+    /// M exp(-(x - c)^T A (x - c)) with A symmetric positive definite, M > 0.
+    pub fn add_ellipsoid(&mut self, center: DVector<f64>, shape: DMatrix<f64>, scale: f64) -> Result<()> {
+        check_len("obstacle centre", self.dim, center.len())?;
+        check_finite("obstacle centre", center.as_slice())?;
+        if shape.nrows() != self.dim || shape.ncols() != self.dim {
+            return Err(BeliefPlanError::shape("obstacle shape matrix", format!("{0}x{0}", self.dim), format!("{}x{}", shape.nrows(), shape.ncols())));
+        }
+        check_finite("obstacle shape matrix", shape.as_slice())?;
+        check_pd("obstacle shape matrix", &shape)?;
+        if !(scale > 0.0 && scale.is_finite()) {
+            return Err(BeliefPlanError::param("obstacle penalty scale M", scale, "must be finite and > 0"));
+        }
+        self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln() });
+        Ok(())
+    }
+
+    /// The paper's axis-aligned form M exp(-sum_j alpha_j (x_j - c_j)^2), alpha_j > 0.
+    pub fn add_axis_aligned(&mut self, center: DVector<f64>, alpha: &[f64], scale: f64) -> Result<()> {
+        check_len("obstacle alpha", self.dim, alpha.len())?;
+        if let Some((j, &a)) = alpha.iter().enumerate().find(|(_, &a)| !(a > 0.0 && a.is_finite())) {
+            return Err(BeliefPlanError::param(format!("obstacle alpha[{j}]"), a, "must be finite and > 0"));
+        }
+        self.add_ellipsoid(center, DMatrix::from_diagonal(&DVector::from_column_slice(alpha)), scale)
+    }
+
+    /// An ellipsoid from its geometry: `semi_axes` a_j > 0 along the columns
+    /// of `axes` (orthonormal; `None` for the coordinate axes), a safety
+    /// `margin` delta > 0, the penalty `boundary_value` P_b on the ellipsoid
+    /// and at most `margin_value` eps (0 < eps < P_b) outside the inflated one.
+    pub fn add_from_geometry(
+        &mut self,
+        center: DVector<f64>,
+        semi_axes: &[f64],
+        axes: Option<DMatrix<f64>>,
+        margin: f64,
+        boundary_value: f64,
+        margin_value: f64,
+    ) -> Result<()> {
+        let n = self.dim;
+        check_len("obstacle semi-axes", n, semi_axes.len())?;
+        if let Some((j, &a)) = semi_axes.iter().enumerate().find(|(_, &a)| !(a > 0.0 && a.is_finite())) {
+            return Err(BeliefPlanError::param(format!("obstacle semi-axis {j}"), a, "must be finite and > 0"));
+        }
+        if !(margin > 0.0 && margin.is_finite()) {
+            return Err(BeliefPlanError::param("obstacle margin", margin, "must be finite and > 0"));
+        }
+        if !(margin_value > 0.0 && boundary_value > margin_value && boundary_value.is_finite()) {
+            return Err(BeliefPlanError::param(
+                "obstacle penalty values",
+                format!("boundary {boundary_value}, margin {margin_value}"),
+                "need 0 < margin value < boundary value",
+            ));
+        }
+        let r = axes.unwrap_or_else(|| DMatrix::identity(n, n));
+        if r.nrows() != n || r.ncols() != n {
+            return Err(BeliefPlanError::shape("obstacle axes", format!("{n}x{n}"), format!("{}x{}", r.nrows(), r.ncols())));
+        }
+        check_finite("obstacle axes", r.as_slice())?;
+        if (r.transpose() * &r - DMatrix::identity(n, n)).amax() > 1e-9 {
+            return Err(BeliefPlanError::param("obstacle axes", "R^T R != I", "the axes must be orthonormal columns"));
+        }
+        let ratio = semi_axes.iter().map(|a| (a + margin) / a).fold(f64::INFINITY, f64::min);
+        let kappa = (boundary_value / margin_value).ln() / (ratio * ratio - 1.0);
+        let inv_sq = DVector::from_iterator(n, semi_axes.iter().map(|a| kappa / (a * a)));
+        let shape = &r * DMatrix::from_diagonal(&inv_sq) * r.transpose();
+        let shape = 0.5 * (&shape + shape.transpose());
+        check_finite("obstacle centre", center.as_slice())?;
+        check_len("obstacle centre", n, center.len())?;
+        self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
+        Ok(())
+    }
+
+    /// (index, log of its penalty) of the ellipsoid with the largest penalty at x.
+    fn active(&self, x: &DVector<f64>) -> Option<(usize, f64)> {
+        let mut best: Option<(usize, f64)> = None;
+        for (i, e) in self.ellipsoids.iter().enumerate() {
+            let d = x - &e.center;
+            let lv = e.log_scale - d.dot(&(&e.shape * &d));
+            if best.is_none_or(|(_, b)| lv > b) {
+                best = Some((i, lv));
+            }
+        }
+        best
+    }
+
+    /// f(x).
+    pub fn value(&self, x: &DVector<f64>) -> f64 {
+        self.active(x).map_or(0.0, |(_, lv)| lv.exp())
+    }
+}
+
+impl StatePenalty for ObstaclePenalty {
+    fn state_dim(&self) -> usize {
+        self.dim
+    }
+    fn penalty(&self, x: &DVector<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
+        grad.fill(0.0);
+        hess.fill(0.0);
+        let Some((i, lv)) = self.active(x) else {
+            return 0.0;
+        };
+        let f = lv.exp();
+        if f == 0.0 {
+            return 0.0;
+        }
+        let e = &self.ellipsoids[i];
+        let ad = &e.shape * (x - &e.center);
+        grad.axpy(-2.0 * f, &ad, 0.0);
+        hess.ger(4.0 * f, &ad, &ad, 0.0);
+        f
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(a: &[f64]) -> DVector<f64> {
+        DVector::from_column_slice(a)
+    }
+
+    #[test]
+    fn geometry_sets_boundary_and_margin_values() {
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        p.add_from_geometry(v(&[1.0, 2.0]), &[2.0, 0.5], None, 0.2, 100.0, 1e-6).unwrap();
+        // On the boundary along each axis: P_b.
+        assert!((p.value(&v(&[3.0, 2.0])) / 100.0 - 1.0).abs() < 1e-9);
+        assert!((p.value(&v(&[1.0, 2.5])) / 100.0 - 1.0).abs() < 1e-9);
+        // At the margin along the axis with the smallest (a + delta) / a (the
+        // long one, 2.2 / 2): eps; along the other (0.7 / 0.5): below.
+        assert!((p.value(&v(&[3.2, 2.0])) / 1e-6 - 1.0).abs() < 1e-6);
+        assert!(p.value(&v(&[1.0, 2.7])) < 1e-6);
+        // Anywhere outside the inflated ellipse: <= eps.
+        for k in 0..64 {
+            let th = k as f64 * std::f64::consts::TAU / 64.0;
+            let x = v(&[1.0 + 2.2 * th.cos() * 1.001, 2.0 + 0.7 * th.sin() * 1.001]);
+            assert!(p.value(&x) <= 1e-6 * (1.0 + 1e-9));
+        }
+    }
+
+    #[test]
+    fn rotated_ellipse_follows_its_axes() {
+        let (c, s) = (std::f64::consts::FRAC_PI_4.cos(), std::f64::consts::FRAC_PI_4.sin());
+        let r = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        p.add_from_geometry(v(&[0.0, 0.0]), &[2.0, 0.5], Some(r), 0.2, 100.0, 1e-6).unwrap();
+        // (2 cos 45, 2 sin 45) is on the long axis's end.
+        assert!((p.value(&v(&[2.0 * c, 2.0 * s])) / 100.0 - 1.0).abs() < 1e-9);
+        assert!(p.value(&v(&[2.0, 0.0])) < 1e-3, "off the rotated axis the same distance is outside");
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences_and_hessian_is_psd() {
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        p.add_axis_aligned(v(&[0.0, 0.0]), &[2.0, 0.5], 10.0).unwrap();
+        p.add_from_geometry(v(&[3.0, 1.0]), &[1.0, 1.0], None, 0.5, 50.0, 1e-4).unwrap();
+        let mut g = DVector::zeros(2);
+        let mut h = DMatrix::zeros(2, 2);
+        let (mut gd, mut hd) = (DVector::zeros(2), DMatrix::zeros(2, 2));
+        for x in [[0.3, 0.4], [-0.8, 1.1], [2.5, 0.6], [3.4, 1.7]] {
+            let x = v(&x);
+            p.penalty(&x, &mut g, &mut h);
+            for k in 0..2 {
+                let eps = 1e-7;
+                let mut xp = x.clone();
+                xp[k] += eps;
+                let fp = p.penalty(&xp, &mut gd, &mut hd);
+                xp[k] -= 2.0 * eps;
+                let fm = p.penalty(&xp, &mut gd, &mut hd);
+                let fd = (fp - fm) / (2.0 * eps);
+                assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: {} vs {fd}", g[k]);
+            }
+            p.penalty(&x, &mut g, &mut h);
+            assert!(h.clone().symmetric_eigenvalues().min() >= -1e-12);
+        }
+        // The max picks the larger ellipsoid's penalty.
+        let x = v(&[0.1, 0.1]);
+        let a = 10.0 * (-(2.0 * 0.01 + 0.5 * 0.01f64)).exp();
+        assert!((p.value(&x) - a).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        assert!(p.add_from_geometry(v(&[0.0, 0.0]), &[1.0, 0.0], None, 0.1, 100.0, 1e-6).is_err());
+        assert!(p.add_from_geometry(v(&[0.0, 0.0]), &[1.0, 1.0], None, 0.0, 100.0, 1e-6).is_err());
+        assert!(p.add_from_geometry(v(&[0.0, 0.0]), &[1.0, 1.0], None, 0.1, 1e-6, 1e-3).is_err());
+        assert!(p.add_from_geometry(v(&[0.0, 0.0]), &[1.0, 1.0], Some(DMatrix::from_element(2, 2, 1.0)), 0.1, 100.0, 1e-6).is_err());
+        assert!(p.add_axis_aligned(v(&[0.0, 0.0]), &[1.0, -1.0], 1.0).is_err());
+        assert!(p.add_ellipsoid(v(&[0.0]), DMatrix::identity(2, 2), 1.0).is_err());
+        assert!(p.add_ellipsoid(v(&[0.0, f64::NAN]), DMatrix::identity(2, 2), 1.0).is_err());
+        assert!(p.add_ellipsoid(v(&[0.0, 0.0]), -DMatrix::identity(2, 2), 1.0).is_err());
+        assert!(ObstaclePenalty::new(0).is_err());
+        assert_eq!(p.value(&v(&[0.0, 0.0])), 0.0, "nothing added after the errors");
+    }
+}

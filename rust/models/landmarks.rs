@@ -1,0 +1,434 @@
+//! Landmark sensors: range and bearing to several landmarks (the paper's
+//! Examples 1 and 2), each landmark with its own noise that grows with distance.
+//!
+//! The state's position is (x_px, x_py) (indices configurable); a bearing
+//! sensor may also subtract a heading x_theta. The designed weights follow
+//! Lemma 1 where it holds (shared/paper/NOTES.md, decision 3):
+//! - range, R_k = w r_k^2: l = w^(1/2) (p - L)^T d is affine, so trace(W Sigma)
+//!   is a convex quadratic of the position;
+//! - bearing on the position, R_k = w r_k^4: l = w^(1/2) (-dy, dx) d affine,
+//!   convex too (the printed R = r^2 is not: see the Lemma 1 test);
+//! - bearing with a heading: no power of r makes it convex; the trait's default
+//!   Hessian (PSD projection) keeps the QP convex.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::information::InformationModel;
+use crate::error::{check_finite, BeliefPlanError, Result};
+
+/// One landmark: position and the noise of its measurement,
+/// variance = sigma0^2 + sigma1^2 r^2 at distance r.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Landmark {
+    pub position: [f64; 2],
+    pub sigma0: f64,
+    pub sigma1: f64,
+}
+
+impl Landmark {
+    pub fn new(position: [f64; 2], sigma0: f64, sigma1: f64) -> Result<Self> {
+        check_finite("landmark position", &position)?;
+        if !(sigma0 > 0.0 && sigma0.is_finite()) {
+            return Err(BeliefPlanError::param("landmark sigma0", sigma0, "must be finite and > 0"));
+        }
+        if !(sigma1 >= 0.0 && sigma1.is_finite()) {
+            return Err(BeliefPlanError::param("landmark sigma1", sigma1, "must be finite and >= 0"));
+        }
+        Ok(Self { position, sigma0, sigma1 })
+    }
+    fn variance(&self, r2: f64) -> f64 {
+        self.sigma0 * self.sigma0 + self.sigma1 * self.sigma1 * r2
+    }
+}
+
+fn check_layout(dim: usize, position: [usize; 2], heading: Option<usize>, landmarks: &[Landmark], weight: f64) -> Result<()> {
+    if landmarks.is_empty() {
+        return Err(BeliefPlanError::param("landmarks", 0, "need at least one landmark"));
+    }
+    if position[0] == position[1] || position.iter().any(|&i| i >= dim) {
+        return Err(BeliefPlanError::param("position indices", format!("{position:?}"), format!("need two distinct indices < state dimension {dim}")));
+    }
+    if let Some(h) = heading {
+        if h >= dim || position.contains(&h) {
+            return Err(BeliefPlanError::param("heading index", h, "must be < the state dimension and not a position index"));
+        }
+    }
+    if !(weight > 0.0 && weight.is_finite()) {
+        return Err(BeliefPlanError::param("landmark weight", weight, "must be finite and > 0"));
+    }
+    Ok(())
+}
+
+/// Ranges to landmarks: z_k = |p - L_k| + v_k.
+#[derive(Debug, Clone)]
+pub struct RangeSensor {
+    dim: usize,
+    position: [usize; 2],
+    landmarks: Vec<Landmark>,
+    weight: f64,
+}
+
+impl RangeSensor {
+    /// `weight` w scales the designed R_k = w r_k^2.
+    pub fn new(dim: usize, position: [usize; 2], landmarks: Vec<Landmark>, weight: f64) -> Result<Self> {
+        check_layout(dim, position, None, &landmarks, weight)?;
+        Ok(Self { dim, position, landmarks, weight })
+    }
+    fn offset(&self, x: &DVector<f64>, l: &Landmark) -> [f64; 2] {
+        [x[self.position[0]] - l.position[0], x[self.position[1]] - l.position[1]]
+    }
+    pub fn landmarks(&self) -> &[Landmark] {
+        &self.landmarks
+    }
+}
+
+impl InformationModel for RangeSensor {
+    fn state_dim(&self) -> usize {
+        self.dim
+    }
+    fn observation_dim(&self) -> usize {
+        self.landmarks.len()
+    }
+    fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) {
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            z[k] = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        }
+    }
+    fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) {
+        h.fill(0.0);
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            let r = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-12);
+            h[(k, self.position[0])] = d[0] / r;
+            h[(k, self.position[1])] = d[1] / r;
+        }
+    }
+    fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+        r.fill(0.0);
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            r[(k, k)] = l.variance(d[0] * d[0] + d[1] * d[1]);
+        }
+    }
+    fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+        r.fill(0.0);
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            r[(k, k)] = self.weight * (d[0] * d[0] + d[1] * d[1]);
+        }
+    }
+    /// W = w sum_k d_k d_k^T on the position block.
+    fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
+        w.fill(0.0);
+        let [a, b] = self.position;
+        for l in &self.landmarks {
+            let d = self.offset(x, l);
+            w[(a, a)] += self.weight * d[0] * d[0];
+            w[(a, b)] += self.weight * d[0] * d[1];
+            w[(b, a)] += self.weight * d[0] * d[1];
+            w[(b, b)] += self.weight * d[1] * d[1];
+        }
+    }
+    fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) {
+        dw.iter_mut().for_each(|m| m.fill(0.0));
+        let p = self.position;
+        for l in &self.landmarks {
+            let d = self.offset(x, l);
+            for (mi, &m) in p.iter().enumerate() {
+                // d/dp_m (d d^T) = e_m d^T + d e_m^T (position block).
+                for (ji, &j) in p.iter().enumerate() {
+                    dw[m][(p[mi], j)] += self.weight * d[ji];
+                    dw[m][(j, p[mi])] += self.weight * d[ji];
+                }
+            }
+        }
+    }
+    fn is_convex(&self) -> bool {
+        true
+    }
+    /// Closed form: w sum_k d_k^T S_pp d_k, gradient 2 w S_pp sum_k d_k, Hessian 2 w K S_pp.
+    fn uncertainty_cost(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
+        let [a, b] = self.position;
+        let s = [[sigma[(a, a)], sigma[(a, b)]], [sigma[(b, a)], sigma[(b, b)]]];
+        grad.fill(0.0);
+        hess.fill(0.0);
+        let mut value = 0.0;
+        for l in &self.landmarks {
+            let d = self.offset(x, l);
+            let sd = [s[0][0] * d[0] + s[0][1] * d[1], s[1][0] * d[0] + s[1][1] * d[1]];
+            value += self.weight * (d[0] * sd[0] + d[1] * sd[1]);
+            grad[a] += 2.0 * self.weight * sd[0];
+            grad[b] += 2.0 * self.weight * sd[1];
+        }
+        let k = self.landmarks.len() as f64;
+        for (i, &pi) in [a, b].iter().enumerate() {
+            for (j, &pj) in [a, b].iter().enumerate() {
+                hess[(pi, pj)] = k * self.weight * (s[i][j] + s[j][i]);
+            }
+        }
+        value
+    }
+    fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
+        let mut total = 0.0;
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            let r2 = d[0] * d[0] + d[1] * d[1];
+            let v = l.variance(r2);
+            let e = z[k] - r2.sqrt();
+            total += -0.5 * e * e / v - 0.5 * v.ln();
+        }
+        total
+    }
+}
+
+/// Bearings to landmarks: z_k = atan2(dy, dx) (- theta with a heading) + v_k.
+#[derive(Debug, Clone)]
+pub struct BearingSensor {
+    dim: usize,
+    position: [usize; 2],
+    heading: Option<usize>,
+    landmarks: Vec<Landmark>,
+    weight: f64,
+    power: i32,
+}
+
+impl BearingSensor {
+    /// `weight` w and `power` (4: the convex R_k = w r_k^4; 2: the paper's
+    /// printed R_k = w r_k^2, not convex) set the designed weight.
+    pub fn new(dim: usize, position: [usize; 2], heading: Option<usize>, landmarks: Vec<Landmark>, weight: f64, power: i32) -> Result<Self> {
+        check_layout(dim, position, heading, &landmarks, weight)?;
+        if power != 2 && power != 4 {
+            return Err(BeliefPlanError::param("bearing weight power", power, "must be 2 or 4"));
+        }
+        Ok(Self { dim, position, heading, landmarks, weight, power })
+    }
+    fn offset(&self, x: &DVector<f64>, l: &Landmark) -> [f64; 2] {
+        [x[self.position[0]] - l.position[0], x[self.position[1]] - l.position[1]]
+    }
+    /// The Jacobian row of landmark k scaled by R_k^(1/2): l_k(x) = sqrt(R_k) H_k.
+    fn scaled_row(&self, x: &DVector<f64>, l: &Landmark) -> DVector<f64> {
+        let d = self.offset(x, l);
+        let r2 = (d[0] * d[0] + d[1] * d[1]).max(1e-24);
+        let sqrt_r = self.weight.sqrt() * r2.powf(self.power as f64 / 4.0);
+        let mut row = DVector::zeros(self.dim);
+        row[self.position[0]] = -d[1] / r2 * sqrt_r;
+        row[self.position[1]] = d[0] / r2 * sqrt_r;
+        if let Some(h) = self.heading {
+            row[h] = -sqrt_r;
+        }
+        row
+    }
+}
+
+impl InformationModel for BearingSensor {
+    fn state_dim(&self) -> usize {
+        self.dim
+    }
+    fn observation_dim(&self) -> usize {
+        self.landmarks.len()
+    }
+    fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) {
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            z[k] = d[1].atan2(d[0]) - self.heading.map_or(0.0, |h| x[h]);
+        }
+    }
+    fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) {
+        h.fill(0.0);
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            let r2 = (d[0] * d[0] + d[1] * d[1]).max(1e-24);
+            h[(k, self.position[0])] = -d[1] / r2;
+            h[(k, self.position[1])] = d[0] / r2;
+            if let Some(hd) = self.heading {
+                h[(k, hd)] = -1.0;
+            }
+        }
+    }
+    fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+        r.fill(0.0);
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            r[(k, k)] = l.variance(d[0] * d[0] + d[1] * d[1]);
+        }
+    }
+    fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+        r.fill(0.0);
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            r[(k, k)] = self.weight * (d[0] * d[0] + d[1] * d[1]).powi(self.power / 2);
+        }
+    }
+    /// W = sum_k l_k l_k^T.
+    fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
+        w.fill(0.0);
+        for l in &self.landmarks {
+            let row = self.scaled_row(x, l);
+            w.ger(1.0, &row, &row, 1.0);
+        }
+    }
+    /// dW/dx_m = sum_k (dl_k/dx_m l_k^T + l_k dl_k/dx_m^T), dl_k/dx_m by central differences of l_k.
+    fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) {
+        dw.iter_mut().for_each(|m| m.fill(0.0));
+        let mut xp = x.clone();
+        for l in &self.landmarks {
+            let row = self.scaled_row(x, l);
+            for m in 0..self.dim {
+                let h = 1e-6 * x[m].abs().max(1.0);
+                xp[m] = x[m] + h;
+                let up = self.scaled_row(&xp, l);
+                xp[m] = x[m] - h;
+                let dn = self.scaled_row(&xp, l);
+                xp[m] = x[m];
+                let dl = (up - dn) / (2.0 * h);
+                dw[m].ger(1.0, &dl, &row, 1.0);
+                dw[m].ger(1.0, &row, &dl, 1.0);
+            }
+        }
+    }
+    fn is_convex(&self) -> bool {
+        self.heading.is_none() && self.power == 4
+    }
+    /// Angle residuals wrapped to (-pi, pi].
+    fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
+        let mut zp = DVector::zeros(self.landmarks.len());
+        self.observe(x, &mut zp);
+        let mut total = 0.0;
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            let v = l.variance(d[0] * d[0] + d[1] * d[1]);
+            let mut e = (z[k] - zp[k]) % std::f64::consts::TAU;
+            if e > std::f64::consts::PI {
+                e -= std::f64::consts::TAU;
+            } else if e <= -std::f64::consts::PI {
+                e += std::f64::consts::TAU;
+            }
+            total += -0.5 * e * e / v - 0.5 * v.ln();
+        }
+        total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    fn lm(x: f64, y: f64) -> Landmark {
+        Landmark::new([x, y], 0.05, 0.1).unwrap()
+    }
+
+    /// Smallest eigenvalue of the Hessian of g(x) = d^T W(x) d, by central
+    /// differences of the analytic gradient dg/dx_m = d^T dW_m d.
+    fn min_hessian_eigenvalue(s: &dyn InformationModel, x: &DVector<f64>, d: &DVector<f64>) -> f64 {
+        let n = x.len();
+        let grad = |p: &DVector<f64>| {
+            let mut dw = vec![DMatrix::zeros(n, n); n];
+            s.information_weight_gradient(p, &mut dw);
+            DVector::from_iterator(n, dw.iter().map(|m| d.dot(&(m * d))))
+        };
+        let mut h = DMatrix::zeros(n, n);
+        for k in 0..n {
+            let e = 1e-4;
+            let mut xp = x.clone();
+            xp[k] += e;
+            let gp = grad(&xp);
+            xp[k] -= 2.0 * e;
+            let gm = grad(&xp);
+            h.set_column(k, &((gp - gm) / (2.0 * e)));
+        }
+        let h = 0.5 * (&h + h.transpose());
+        let scale = h.amax().max(1e-12);
+        h.symmetric_eigenvalues().min() / scale
+    }
+
+    /// Fraction of random (x, d) away from the landmark where g is not convex.
+    fn nonconvex_fraction(s: &dyn InformationModel, dim: usize, seed: u64) -> f64 {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let trials = 400;
+        let mut bad = 0;
+        for _ in 0..trials {
+            let x = loop {
+                let x: DVector<f64> = DVector::from_iterator(dim, (0..dim).map(|_| rng.random_range(-3.0..3.0)));
+                if (x[0] * x[0] + x[1] * x[1]).sqrt() > 0.5 {
+                    break x;
+                }
+            };
+            let d = DVector::from_iterator(dim, (0..dim).map(|_| rng.random_range(-1.0..1.0)));
+            // Relative to the Hessian's largest entry; finite differences put
+            // noise of about 1e-6 on the exact zero eigenvalue of a rank-one Hessian.
+            if min_hessian_eigenvalue(s, &x, &d) < -1e-3 {
+                bad += 1;
+            }
+        }
+        bad as f64 / trials as f64
+    }
+
+    #[test]
+    fn lemma_1_sampled_hessian_check() {
+        // NOTES.md decision 3, reproduced.
+        let range = RangeSensor::new(2, [0, 1], vec![lm(0.0, 0.0)], 1.0).unwrap();
+        assert_eq!(nonconvex_fraction(&range, 2, 1), 0.0, "range with R = r^2 is convex");
+        let bearing4 = BearingSensor::new(2, [0, 1], None, vec![lm(0.0, 0.0)], 1.0, 4).unwrap();
+        assert_eq!(nonconvex_fraction(&bearing4, 2, 2), 0.0, "bearing on the position with R = r^4 is convex");
+        let bearing2 = BearingSensor::new(2, [0, 1], None, vec![lm(0.0, 0.0)], 1.0, 2).unwrap();
+        assert!(nonconvex_fraction(&bearing2, 2, 3) > 0.5, "bearing with the printed R = r^2 is non-convex almost everywhere");
+        for power in [2, 4] {
+            let heading = BearingSensor::new(3, [0, 1], Some(2), vec![lm(0.0, 0.0)], 1.0, power).unwrap();
+            let f = nonconvex_fraction(&heading, 3, 4);
+            assert!(f > 0.02, "bearing on (x, y, theta) with R = r^{power} is non-convex somewhere ({f})");
+            assert!(!heading.is_convex());
+        }
+    }
+
+    #[test]
+    fn closed_forms_match_the_trait_defaults() {
+        let s = RangeSensor::new(3, [0, 1], vec![lm(1.0, 2.0), lm(-1.0, 0.5)], 0.7).unwrap();
+        let x = DVector::from_vec(vec![0.3, -0.4, 0.2]);
+        let sigma = DMatrix::from_row_slice(3, 3, &[0.3, 0.1, 0.0, 0.1, 0.2, 0.05, 0.0, 0.05, 0.1]);
+        // W from the definition H^T R H.
+        let (mut h, mut r, mut w) = (DMatrix::zeros(2, 3), DMatrix::zeros(2, 2), DMatrix::zeros(3, 3));
+        s.observation_jacobian(&x, &mut h);
+        s.cost_weight(&x, &mut r);
+        s.information_weight(&x, &mut w);
+        assert!((h.transpose() * r * h - &w).amax() < 1e-12);
+        // Closed-form cost against trace(W Sigma) and the gradient against differences.
+        let (mut g, mut hs) = (DVector::zeros(3), DMatrix::zeros(3, 3));
+        let v = s.uncertainty_cost(&x, &sigma, &mut g, &mut hs);
+        assert!((v - w.dot(&sigma)).abs() < 1e-12);
+        for k in 0..3 {
+            let mut xp = x.clone();
+            xp[k] += 1e-6;
+            let (mut g2, mut h2) = (DVector::zeros(3), DMatrix::zeros(3, 3));
+            let fp = s.uncertainty_cost(&xp, &sigma, &mut g2, &mut h2);
+            xp[k] -= 2e-6;
+            let fm = s.uncertainty_cost(&xp, &sigma, &mut g2, &mut h2);
+            assert!(((fp - fm) / 2e-6 - g[k]).abs() < 1e-6);
+        }
+        // Bearing: W = H^T R H, and the likelihood wraps angles.
+        let b = BearingSensor::new(3, [0, 1], Some(2), vec![lm(1.0, 2.0)], 0.5, 4).unwrap();
+        let (mut hb, mut rb, mut wb) = (DMatrix::zeros(1, 3), DMatrix::zeros(1, 1), DMatrix::zeros(3, 3));
+        b.observation_jacobian(&x, &mut hb);
+        b.cost_weight(&x, &mut rb);
+        b.information_weight(&x, &mut wb);
+        assert!((hb.transpose() * rb * hb - &wb).amax() < 1e-10);
+        let mut z = DVector::zeros(1);
+        b.observe(&x, &mut z);
+        let near = b.log_likelihood(&x, &[z[0] + 0.01]);
+        let wrapped = b.log_likelihood(&x, &[z[0] + 0.01 + std::f64::consts::TAU]);
+        assert!((near - wrapped).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_layouts_are_rejected() {
+        assert!(RangeSensor::new(2, [0, 1], vec![], 1.0).is_err());
+        assert!(RangeSensor::new(2, [0, 0], vec![lm(0.0, 0.0)], 1.0).is_err());
+        assert!(RangeSensor::new(2, [0, 2], vec![lm(0.0, 0.0)], 1.0).is_err());
+        assert!(RangeSensor::new(2, [0, 1], vec![lm(0.0, 0.0)], 0.0).is_err());
+        assert!(BearingSensor::new(3, [0, 1], Some(1), vec![lm(0.0, 0.0)], 1.0, 4).is_err());
+        assert!(BearingSensor::new(2, [0, 1], None, vec![lm(0.0, 0.0)], 1.0, 3).is_err());
+        assert!(Landmark::new([0.0, f64::NAN], 0.1, 0.1).is_err());
+        assert!(Landmark::new([0.0, 0.0], 0.0, 0.1).is_err());
+    }
+}

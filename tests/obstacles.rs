@@ -1,0 +1,40 @@
+//! The obstacle penalty in the planner: the paper's two-phase solve (the
+//! convex problem, beta = 0, then the obstacle problem, beta = 1, from its solution).
+
+use std::sync::Arc;
+
+use beliefplan::*;
+use nalgebra::DVector;
+
+/// Distance from x to the obstacle disc's centre.
+fn clearance(s: &SqpSolution, c: [f64; 2]) -> f64 {
+    (0..=s.horizon)
+        .map(|t| ((s.state(t)[0] - c[0]).powi(2) + (s.state(t)[1] - c[1]).powi(2)).sqrt())
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn two_phase_solve_leaves_the_obstacle() {
+    let belief = GaussianMixture::light_dark().sample(1000, 42).unwrap();
+    let k = 20;
+    // Phase 1: the convex problem.
+    let mut convex = SqpSolver::new(PlanningProblem::light_dark().unwrap(), SqpSettings::default()).unwrap();
+    let first = convex.plan(&belief, k, None).unwrap();
+    assert_eq!(first.status, SqpStatus::Solved);
+    // A disc of radius 0.3 centred on the convex plan's path (its state at t = 5).
+    let c = [first.state(5)[0], first.state(5)[1]];
+    assert!(clearance(&first, c) < 0.3, "the convex plan crosses the obstacle");
+    let mut pen = ObstaclePenalty::new(2).unwrap();
+    pen.add_from_geometry(DVector::from_vec(c.to_vec()), &[0.3, 0.3], None, 0.2, 100.0, 1e-6).unwrap();
+    let problem = PlanningProblem::light_dark().unwrap().with_penalty(Arc::new(pen.clone())).unwrap().with_penalty_weight(1.0).unwrap();
+    // Phase 2: from the convex solution.
+    let mut obstacle = SqpSolver::new(problem, SqpSettings::default()).unwrap();
+    let second = obstacle.plan(&belief, k, Some(&first.controls)).unwrap();
+    assert_eq!(second.status, SqpStatus::Solved, "{}", second.message);
+    assert!(second.constraint_violation <= 1e-8);
+    assert!(clearance(&second, c) > 0.3, "the obstacle plan stays out of the disc: clearance {}", clearance(&second, c));
+    let worst = (0..=k).map(|t| pen.value(&DVector::from_column_slice(second.state(t)))).fold(0.0, f64::max);
+    assert!(worst < 100.0, "every MAP state is outside the covering ellipse (penalty {worst})");
+    // Its cost with beta = 0 is higher than the convex optimum (it gave something up).
+    assert!(second.cost >= first.cost);
+}
