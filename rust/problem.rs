@@ -104,6 +104,13 @@ impl PlanningProblem {
             if lower[i].is_nan() || upper[i].is_nan() {
                 return Err(BeliefPlanError::NonFinite { what: "control bounds".into(), index: i });
             }
+            if lower[i] == f64::INFINITY || upper[i] == f64::NEG_INFINITY {
+                return Err(BeliefPlanError::param(
+                    "control bounds",
+                    format!("lower[{i}] = {}, upper[{i}] = {}", lower[i], upper[i]),
+                    "a lower bound cannot be +inf nor an upper bound -inf",
+                ));
+            }
             if lower[i] > upper[i] {
                 return Err(BeliefPlanError::param(
                     "control bounds",

@@ -223,3 +223,44 @@ fn same_input_same_plan() {
     let b = s2.plan(&belief, 20, None).unwrap();
     assert_eq!(a.controls, b.controls);
 }
+
+#[test]
+fn infinite_box_sides_keep_the_bound_free_path() {
+    let belief = paper_belief(300);
+    let problem = light_dark_problem(3.16)
+        .with_control_box(DVector::from_vec(vec![f64::NEG_INFINITY, -5.0]), DVector::from_vec(vec![f64::INFINITY, 5.0]))
+        .unwrap();
+    let mut solver = SqpSolver::new(problem, SqpSettings::default()).unwrap();
+    let plan = solver.plan(&belief, 20, None).unwrap();
+    assert_eq!(plan.status, SqpStatus::Solved, "{}", plan.message);
+    assert_eq!(plan.clarabel_solves, 0, "inactive bounds with infinite sides need no Clarabel solve");
+    // A lower bound of +inf (or an upper bound of -inf) is a named error.
+    let bad = light_dark_problem(3.16).with_control_box(DVector::from_vec(vec![f64::INFINITY, 0.0]), DVector::from_vec(vec![f64::INFINITY, 1.0]));
+    assert!(matches!(bad, Err(BeliefPlanError::InvalidParameter { .. })));
+}
+
+#[test]
+fn huge_horizons_are_errors_not_panics() {
+    let belief = paper_belief(100);
+    let mut solver = SqpSolver::new(light_dark_problem(3.16), SqpSettings::default()).unwrap();
+    assert!(matches!(solver.plan(&belief, usize::MAX, None), Err(BeliefPlanError::InvalidParameter { .. })));
+    assert!(matches!(solver.plan(&belief, 1 << 40, None), Err(BeliefPlanError::InvalidParameter { .. })));
+    let condensed = SqpSettings::builder().qp_form(QpForm::Condensed).build().unwrap();
+    let mut solver = SqpSolver::new(light_dark_problem(3.16), condensed).unwrap();
+    assert!(matches!(solver.plan(&belief, 50_000, None), Err(BeliefPlanError::InvalidParameter { .. })));
+    assert!(GaussianMixture::light_dark().sample(usize::MAX, 0).is_err());
+}
+
+#[test]
+fn a_diverging_prediction_leaves_the_belief_unchanged() {
+    let i = DMatrix::<f64>::identity(2, 2);
+    let dynamics = Arc::new(LinearDynamics::new(&i * 1e300, i.clone(), i.clone(), &i * 1e-4).unwrap());
+    let mut pf = ParticleFilter::new(dynamics, Arc::new(LightDarkSensor::paper()), FilterSettings::default(), 1).unwrap();
+    let mut b = paper_belief(200);
+    pf.predict(&mut b, &[0.0, 0.0]).unwrap(); // |x| 1e300 is still finite
+    let before = b.clone();
+    assert!(pf.predict(&mut b, &[0.0, 0.0]).is_err(), "the second step overflows");
+    assert_eq!(b.particles(), before.particles(), "the failed prediction was undone");
+    assert!(pf.step(&mut b, &[0.0, 0.0], &[1.0, 0.0]).is_err());
+    assert_eq!(b.particles(), before.particles());
+}

@@ -51,12 +51,12 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    from concurrent.futures import ProcessPoolExecutor
+    from .evaluation import default_executor
 
     sc = load_scenario(args.scenario)
     policies = [args.policy] if args.policy else list(POLICIES)
     summaries = []
-    with ProcessPoolExecutor(max_workers=args.workers) as ex:
+    with default_executor(args.workers) as ex:
         for pol in policies:
             ev = evaluate(sc, pol, runs=args.runs, seed=args.seed, executor=ex, progress=None,
                           n_particles=args.particles, horizon=args.horizon, horizon_policy=args.horizon_policy,

@@ -14,12 +14,26 @@ import numpy as np
 from .closed_loop import run
 from .scenario import Scenario, load_scenario
 
-__all__ = ["Evaluation", "evaluate", "run_seed"]
+__all__ = ["Evaluation", "evaluate", "run_seed", "default_executor"]
 
 
 def run_seed(base_seed: int, index: int) -> int:
     """The seed of run ``index`` of an evaluation seeded with ``base_seed``."""
     return int(np.random.SeedSequence([base_seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def _worker_init():
+    # One rayon thread per worker process: the pool already spreads runs over the CPUs.
+    os.environ["RAYON_NUM_THREADS"] = "1"
+
+
+def _picklable(kwargs: dict) -> dict:
+    """Run options as plain values (the core's SqpSettings objects do not pickle)."""
+    out = dict(kwargs)
+    s = out.get("settings")
+    if s is not None and not isinstance(s, dict):
+        out["settings"] = {name: getattr(s, name) for name in s.fields()}
+    return out
 
 
 def _one_run(args):
@@ -83,6 +97,16 @@ class Evaluation:
                 f"steps {s['steps_mean']:.1f}, plan p50 {s['plan_time_ms_p50']:.3f} ms)")
 
 
+def default_executor(max_workers: int | None = None) -> ProcessPoolExecutor:
+    """The process pool ``evaluate`` uses by default (forkserver start, one
+    rayon thread per worker)."""
+    import multiprocessing
+
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
+                               mp_context=multiprocessing.get_context(method), initializer=_worker_init)
+
+
 class _Progress:
     """A one-line progress bar on a terminal, silent otherwise."""
 
@@ -110,13 +134,17 @@ def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, 
     Run i uses seed ``run_seed(seed, i)``, so results do not depend on the
     executor or the order runs finish in. ``executor`` is any
     ``concurrent.futures.Executor`` (Dask's and Ray's work too); by default a
-    process pool with one worker per CPU. ``progress``: a bar on a terminal
+    process pool with one worker per CPU, started with ``forkserver`` (a forked
+    copy of a process whose Rust thread pool is running would hang). Workers
+    load the scenario from its file: pass a scenario file, not an object
+    changed after loading. ``progress``: a bar on a terminal
     (None: only when stderr is a terminal). ``run_kwargs`` go to :func:`run`.
     """
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
         raise ValueError(f"runs must be a positive integer, got {runs!r}")
     sc = load_scenario(scenario)
     ref = str(sc.path)  # workers load the scenario from its file (core objects do not pickle)
+    run_kwargs = _picklable(run_kwargs)
     jobs = [(ref, policy, run_seed(seed, i), run_kwargs) for i in range(runs)]
     # Validate the arguments once, here, so a bad argument fails before any work is
     # submitted (one step of the first run; a bad max_steps is passed through to fail).
@@ -126,7 +154,7 @@ def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, 
     bar = _Progress(runs, f"{sc.name}/{policy}", progress)
     records = [None] * runs
     own = executor is None
-    ex = ProcessPoolExecutor(max_workers=os.cpu_count() or 1) if own else executor
+    ex = default_executor() if own else executor
     try:
         futures = {ex.submit(_one_run, job): i for i, job in enumerate(jobs)}
         from concurrent.futures import as_completed

@@ -8,6 +8,12 @@ from . import _core
 from .belief import ParticleBelief, _as_float_array
 from .scenario import Scenario, load_scenario
 
+
+def _seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed!r}")
+    return int(seed)
+
 __all__ = ["ParticleFilter", "TrueSystem"]
 
 
@@ -35,7 +41,7 @@ class ParticleFilter:
                  scheme: str = "systematic", roughening: float = 0.0):
         sc = load_scenario(scenario)
         self.scenario = sc
-        self._core = _core.ParticleFilter(sc.dynamics, sc.sensor, int(seed), float(ess_threshold), scheme,
+        self._core = _core.ParticleFilter(sc.dynamics, sc.sensor, _seed(seed), float(ess_threshold), scheme,
                                           float(roughening))
 
     @staticmethod
@@ -66,9 +72,9 @@ class TrueSystem:
         sc = load_scenario(scenario)
         self.scenario = sc
         if state is None:
-            self._core = _core.TrueSystem.sample_from(sc.dynamics, sc.sensor, sc.initial_mixture, int(seed))
+            self._core = _core.TrueSystem.sample_from(sc.dynamics, sc.sensor, sc.initial_mixture, _seed(seed))
         else:
-            self._core = _core.TrueSystem(sc.dynamics, sc.sensor, _as_float_array("state", state, 1), int(seed))
+            self._core = _core.TrueSystem(sc.dynamics, sc.sensor, _as_float_array("state", state, 1), _seed(seed))
 
     @property
     def state(self) -> np.ndarray:

@@ -117,6 +117,8 @@ class Planner:
 
     @property
     def settings(self) -> _core.SqpSettings:
+        """A copy of the planner's settings (changing it does not change the
+        planner: build a new Planner with the new settings)."""
         return self._core.settings
 
     def plan(self, belief: ParticleBelief, horizon: int | None = None, initial_controls=None,

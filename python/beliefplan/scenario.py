@@ -1,6 +1,6 @@
 """Scenarios as data files: models, goal, weights, bounds and initial belief.
 
-A scenario is a TOML file (see ``docs/scenarios.md`` for every key). The
+A scenario is a TOML file (the built-in ``light-dark.toml`` documents every key). The
 built-in ones live in ``beliefplan/scenarios/``; ``load_scenario`` takes their
 name or a path. A file may start from another with ``extends = "name-or-path"``
 and override any key (tables merge, other values replace).
@@ -59,6 +59,11 @@ def builtin_scenarios() -> list[str]:
 
 
 def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    # A bare name (no directory, no .toml) is a built-in scenario, whatever the working directory holds.
+    if isinstance(name_or_path, str) and "/" not in name_or_path and not name_or_path.endswith(".toml"):
+        root = resources.files("beliefplan") / "scenarios" / f"{name_or_path}.toml"
+        if root.is_file():
+            return Path(str(root))
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists() or (relative_to and (relative_to / p).exists()):
         if not p.is_absolute() and relative_to is not None and (relative_to / p).exists():
@@ -249,6 +254,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: [dynamics]: {e}") from None
 
     sen = data["sensor"]
+    if sen.get("axis", 0) < 0:
+        raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
     if sen["kind"] != "light-dark":
         raise ScenarioError(f"{path}: sensor kind {sen['kind']!r} is not supported; use 'light-dark'")
     try:
@@ -279,8 +286,16 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     hi = pl.get("control_upper")
     if (lo is None) != (hi is None):
         raise ScenarioError(f"{path}: give both 'planner.control_lower' and 'planner.control_upper', or neither")
-    lo_a = None if lo is None else np.array(lo, dtype=float)
-    hi_a = None if hi is None else np.array(hi, dtype=float)
+    def bound(key, value):  # infinite sides allowed (TOML inf), NaN not
+        try:
+            a = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ScenarioError(f"{path}: key {key!r} must be a list of numbers") from None
+        if a.shape != (nu,) or np.any(np.isnan(a)):
+            raise ScenarioError(f"{path}: key {key!r} must be {nu} numbers (inf allowed, NaN not), got {value!r}")
+        return a
+    lo_a = None if lo is None else bound("planner.control_lower", lo)
+    hi_a = None if hi is None else bound("planner.control_upper", hi)
     try:
         problem = _core.Problem(dynamics, sensor, goal, v, None if u_max is None else float(u_max),
                                 lo_a, hi_a, float(pl.get("information_scale", 1.0)))
@@ -294,7 +309,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not comps:
         raise ScenarioError(f"{path}: [initial_belief] needs at least one component")
     weights = np.array([float(c.get("weight", 1.0)) for c in comps])
-    if np.any(weights < 0) or not np.any(weights > 0):
+    if not np.all(np.isfinite(weights)) or np.any(weights < 0) or not np.any(weights > 0):
         raise ScenarioError(f"{path}: initial_belief component weights must be >= 0 and not all zero")
     means = np.stack([_vector(path, f"initial_belief.components[{i}].mean", c["mean"], n)
                       for i, c in enumerate(comps)])

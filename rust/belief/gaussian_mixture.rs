@@ -8,6 +8,9 @@ use rand_distr::StandardNormal;
 use super::particle_belief::ParticleBelief;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 
+/// The most particles [`GaussianMixture::sample`] draws (memory: 8 n_x bytes each).
+pub const MAX_PARTICLES: usize = 100_000_000;
+
 /// A mixture sum_k pi_k N(mean_k, cov_k).
 #[derive(Debug, Clone)]
 pub struct GaussianMixture {
@@ -105,6 +108,9 @@ impl GaussianMixture {
     pub fn sample(&self, n: usize, seed: u64) -> Result<ParticleBelief> {
         if n == 0 {
             return Err(BeliefPlanError::EmptyBelief);
+        }
+        if n > MAX_PARTICLES {
+            return Err(BeliefPlanError::param("number of particles", n, format!("must be at most {MAX_PARTICLES}")));
         }
         let mut rng = StdRng::seed_from_u64(seed);
         let d = self.dim();

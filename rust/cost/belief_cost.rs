@@ -135,6 +135,9 @@ impl<'p> BeliefCost<'p> {
         if horizon < 1 {
             return Err(BeliefPlanError::InvalidHorizon(horizon));
         }
+        if horizon > crate::solver::sqp::MAX_HORIZON {
+            return Err(BeliefPlanError::param("horizon", horizon, format!("must be at most {}", crate::solver::sqp::MAX_HORIZON)));
+        }
         check_len("MAP state", nx, moments.map.len())?;
         if moments.scatter.nrows() != nx || moments.scatter.ncols() != nx {
             return Err(BeliefPlanError::shape("scatter", format!("{nx}x{nx}"), format!("{}x{}", moments.scatter.nrows(), moments.scatter.ncols())));

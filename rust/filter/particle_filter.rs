@@ -140,6 +140,9 @@ impl ParticleFilter {
             dynamics.step_particles(chunk, &uvec, &noise);
         };
         let n = belief.len();
+        // Keep the particles to restore them if the model diverges (or a later update fails in `step`).
+        self.saved.clear();
+        self.saved.extend_from_slice(belief.particles());
         let particles = belief.particles_mut();
         if n >= self.settings.parallel_threshold {
             particles.par_chunks_mut(CHUNK * d).enumerate().for_each(work);
@@ -147,7 +150,8 @@ impl ParticleFilter {
             particles.chunks_mut(CHUNK * d).enumerate().for_each(work);
         }
         if let Some(i) = belief.particles().iter().position(|v| !v.is_finite()) {
-            return Err(BeliefPlanError::NonFinite { what: "predicted particles (the motion model diverged)".into(), index: i });
+            belief.particles_mut().copy_from_slice(&self.saved);
+            return Err(BeliefPlanError::NonFinite { what: "predicted particles (the motion model diverged; the belief was left unchanged)".into(), index: i });
         }
         Ok(())
     }
@@ -244,12 +248,10 @@ impl ParticleFilter {
 
     /// predict(u), then update(z).
     pub fn step(&mut self, belief: &mut ParticleBelief, u: &[f64], z: &[f64]) -> Result<UpdateReport> {
-        // Check the observation before moving anything; keep the particles to
-        // restore them if the update still fails (depletion).
+        // Check the observation before moving anything; `predict` keeps the
+        // particles, to restore them if the update still fails (depletion).
         check_len("observation", self.sensor.observation_dim(), z.len())?;
         check_finite("observation", z)?;
-        self.saved.clear();
-        self.saved.extend_from_slice(belief.particles());
         self.predict(belief, u)?;
         match self.update(belief, z) {
             Ok(r) => Ok(r),

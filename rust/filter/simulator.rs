@@ -57,6 +57,9 @@ impl TrueSystem {
         let w = &self.noise_factor * xi;
         let mut out = DVector::zeros(self.state.len());
         self.dynamics.step_with_noise(&self.state, &DVector::from_column_slice(u), &w, &mut out);
+        if let Some(i) = out.iter().position(|v| !v.is_finite()) {
+            return Err(BeliefPlanError::NonFinite { what: "true state after the step (the motion model diverged)".into(), index: i });
+        }
         self.state = out;
         Ok(&self.state)
     }

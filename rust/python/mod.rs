@@ -15,7 +15,8 @@ use crate::belief::{GaussianMixture, MapEstimator, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::BeliefPlanError;
 use crate::filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem, UpdateReport};
-use crate::models::{DarkExtension, Dynamics, InformationModel, LightDarkSensor, LinearDynamics};
+use crate::cost::ObstaclePenalty;
+use crate::models::{BearingSensor, DarkExtension, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 use crate::problem::PlanningProblem;
 use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver};
 
@@ -346,6 +347,107 @@ impl PyLightDarkSensor {
     }
 }
 
+fn parse_landmarks(points: &PyReadonlyArray2<'_, f64>, sigma0: &PyReadonlyArray1<'_, f64>, sigma1: &PyReadonlyArray1<'_, f64>) -> PyResult<Vec<Landmark>> {
+    let p = points.as_array();
+    let (s0, s1) = (sigma0.as_array(), sigma1.as_array());
+    if p.ncols() != 2 {
+        return Err(PyValueError::new_err(format!("landmarks must have shape (K, 2), got {:?}", p.shape())));
+    }
+    if s0.len() != p.nrows() || s1.len() != p.nrows() {
+        return Err(PyValueError::new_err(format!("sigma0 and sigma1 need one entry per landmark ({}), got {} and {}", p.nrows(), s0.len(), s1.len())));
+    }
+    (0..p.nrows()).map(|k| Landmark::new([p[(k, 0)], p[(k, 1)]], s0[k], s1[k]).map_err(to_py)).collect()
+}
+
+/// Ranges to landmarks, z_k = |p - L_k| + v_k, Var v_k = sigma0_k^2 + sigma1_k^2 r_k^2; designed weight w r_k^2.
+#[pyclass(name = "RangeSensor", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyRangeSensor {
+    inner: Arc<RangeSensor>,
+}
+
+#[pymethods]
+impl PyRangeSensor {
+    #[new]
+    #[pyo3(signature = (landmarks, sigma0, sigma1, dim=2, position=(0, 1), weight=1.0))]
+    fn new(landmarks: PyReadonlyArray2<'_, f64>, sigma0: PyReadonlyArray1<'_, f64>, sigma1: PyReadonlyArray1<'_, f64>, dim: usize, position: (usize, usize), weight: f64) -> PyResult<Self> {
+        let l = parse_landmarks(&landmarks, &sigma0, &sigma1)?;
+        Ok(Self { inner: Arc::new(RangeSensor::new(dim, [position.0, position.1], l, weight).map_err(to_py)?) })
+    }
+    fn information_weight<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        info_weight(py, self.inner.as_ref(), &x)
+    }
+}
+
+/// Bearings to landmarks (minus a heading when given); designed weight w r_k^power (4: convex on the position).
+#[pyclass(name = "BearingSensor", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyBearingSensor {
+    inner: Arc<BearingSensor>,
+}
+
+#[pymethods]
+impl PyBearingSensor {
+    #[new]
+    #[pyo3(signature = (landmarks, sigma0, sigma1, dim=2, position=(0, 1), heading=None, weight=1.0, power=4))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(landmarks: PyReadonlyArray2<'_, f64>, sigma0: PyReadonlyArray1<'_, f64>, sigma1: PyReadonlyArray1<'_, f64>, dim: usize, position: (usize, usize), heading: Option<usize>, weight: f64, power: i32) -> PyResult<Self> {
+        let l = parse_landmarks(&landmarks, &sigma0, &sigma1)?;
+        Ok(Self { inner: Arc::new(BearingSensor::new(dim, [position.0, position.1], heading, l, weight, power).map_err(to_py)?) })
+    }
+    fn information_weight<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        info_weight(py, self.inner.as_ref(), &x)
+    }
+}
+
+fn info_weight<'py>(py: Python<'py>, s: &dyn InformationModel, x: &PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let x = vecn(x);
+    if x.len() != s.state_dim() {
+        return Err(PyValueError::new_err(format!("x must have length {}, got {}", s.state_dim(), x.len())));
+    }
+    let mut w = DMatrix::zeros(x.len(), x.len());
+    s.information_weight(&x, &mut w);
+    Ok(dmat_to_py(py, &w))
+}
+
+/// The obstacle penalty: max over ellipsoids of M exp(-(x - c)^T A (x - c)).
+#[pyclass(name = "ObstaclePenalty", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyObstaclePenalty {
+    inner: ObstaclePenalty,
+}
+
+#[pymethods]
+impl PyObstaclePenalty {
+    #[new]
+    fn new(dim: usize) -> PyResult<Self> {
+        Ok(Self { inner: ObstaclePenalty::new(dim).map_err(to_py)? })
+    }
+    /// An ellipsoid from centre, semi-axes (along the columns of `axes`, or the
+    /// coordinate axes), safety margin and the penalty on the boundary / outside the margin.
+    #[pyo3(signature = (center, semi_axes, margin, axes=None, boundary_value=100.0, margin_value=1e-6))]
+    fn add_from_geometry(&mut self, center: PyReadonlyArray1<'_, f64>, semi_axes: PyReadonlyArray1<'_, f64>, margin: f64, axes: Option<PyReadonlyArray2<'_, f64>>, boundary_value: f64, margin_value: f64) -> PyResult<()> {
+        let a: Vec<f64> = semi_axes.as_array().to_vec();
+        self.inner.add_from_geometry(vecn(&center), &a, axes.map(|m| mat(&m)), margin, boundary_value, margin_value).map_err(to_py)
+    }
+    /// M exp(-(x - c)^T A (x - c)) with A positive definite.
+    fn add_ellipsoid(&mut self, center: PyReadonlyArray1<'_, f64>, shape: PyReadonlyArray2<'_, f64>, scale: f64) -> PyResult<()> {
+        self.inner.add_ellipsoid(vecn(&center), mat(&shape), scale).map_err(to_py)
+    }
+    /// f(x).
+    fn value(&self, x: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+        let x = vecn(&x);
+        if x.len() != crate::cost::StatePenalty::state_dim(&self.inner) {
+            return Err(PyValueError::new_err(format!("x must have length {}, got {}", crate::cost::StatePenalty::state_dim(&self.inner), x.len())));
+        }
+        Ok(self.inner.value(&x))
+    }
+    #[getter]
+    fn n_ellipsoids(&self) -> usize {
+        self.inner.ellipsoids().len()
+    }
+}
+
 fn dynamics_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Dynamics>> {
     if let Ok(d) = obj.extract::<PyRef<'_, PyLinearDynamics>>() {
         return Ok(d.inner.clone());
@@ -355,6 +457,12 @@ fn dynamics_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Dynamics>> {
 
 fn information_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn InformationModel>> {
     if let Ok(s) = obj.extract::<PyRef<'_, PyLightDarkSensor>>() {
+        return Ok(s.inner.clone());
+    }
+    if let Ok(s) = obj.extract::<PyRef<'_, PyRangeSensor>>() {
+        return Ok(s.inner.clone());
+    }
+    if let Ok(s) = obj.extract::<PyRef<'_, PyBearingSensor>>() {
         return Ok(s.inner.clone());
     }
     Err(PyValueError::new_err(format!("unsupported sensor model: {}", obj.get_type().name()?)))
@@ -372,7 +480,7 @@ pub struct PyProblem {
 #[pymethods]
 impl PyProblem {
     #[new]
-    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0))]
+    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0, penalty=None, penalty_weight=1.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dynamics: &Bound<'_, PyAny>,
@@ -383,6 +491,8 @@ impl PyProblem {
         control_lower: Option<PyReadonlyArray1<'_, f64>>,
         control_upper: Option<PyReadonlyArray1<'_, f64>>,
         information_scale: f64,
+        penalty: Option<PyRef<'_, PyObstaclePenalty>>,
+        penalty_weight: f64,
     ) -> PyResult<Self> {
         let mut p = PlanningProblem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&goal), mat(&control_weight)).map_err(to_py)?;
         if let Some(u) = u_max {
@@ -394,6 +504,10 @@ impl PyProblem {
             _ => return Err(PyValueError::new_err("give both control_lower and control_upper, or neither")),
         }
         p = p.with_information_scale(information_scale).map_err(to_py)?;
+        if let Some(pen) = penalty {
+            p = p.with_penalty(Arc::new(pen.inner.clone())).map_err(to_py)?;
+        }
+        p = p.with_penalty_weight(penalty_weight).map_err(to_py)?;
         Ok(Self { inner: p })
     }
     #[getter]
@@ -415,6 +529,18 @@ impl PyProblem {
     /// A copy with the information (belief) term scaled (0: the baseline that ignores it).
     fn with_information_scale(&self, scale: f64) -> PyResult<Self> {
         Ok(Self { inner: self.inner.clone().with_information_scale(scale).map_err(to_py)? })
+    }
+    /// A copy with the penalty weight beta (0: the convex problem, 1: with obstacles).
+    fn with_penalty_weight(&self, beta: f64) -> PyResult<Self> {
+        Ok(Self { inner: self.inner.clone().with_penalty_weight(beta).map_err(to_py)? })
+    }
+    #[getter]
+    fn penalty_weight(&self) -> f64 {
+        self.inner.penalty_weight()
+    }
+    #[getter]
+    fn has_penalty(&self) -> bool {
+        !self.inner.penalties().is_empty()
     }
     /// A copy with another goal.
     fn with_goal(&self, goal: PyReadonlyArray1<'_, f64>) -> PyResult<Self> {
@@ -698,6 +824,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGaussianMixture>()?;
     m.add_class::<PyLinearDynamics>()?;
     m.add_class::<PyLightDarkSensor>()?;
+    m.add_class::<PyRangeSensor>()?;
+    m.add_class::<PyBearingSensor>()?;
+    m.add_class::<PyObstaclePenalty>()?;
     m.add_class::<PyProblem>()?;
     m.add_class::<PySqpSettings>()?;
     m.add_class::<PyPlanner>()?;

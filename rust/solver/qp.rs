@@ -561,8 +561,14 @@ impl QpWorkspace {
                 let soc_ok = problem.u_max().is_none_or(|umax| {
                     u[t * nu..(t + 1) * nu].iter().map(|v| v * v).sum::<f64>().sqrt() < umax * (1.0 - margin)
                 });
-                let hi_ok = problem.control_upper().is_none_or(|hi| u[j] < hi[j % nu] - margin * (1.0 + hi[j % nu].abs()));
-                let lo_ok = problem.control_lower().is_none_or(|lo| u[j] > lo[j % nu] + margin * (1.0 + lo[j % nu].abs()));
+                let hi_ok = problem.control_upper().is_none_or(|hi| {
+                    let h = hi[j % nu];
+                    !h.is_finite() || u[j] < h - margin * (1.0 + h.abs())
+                });
+                let lo_ok = problem.control_lower().is_none_or(|lo| {
+                    let l = lo[j % nu];
+                    !l.is_finite() || u[j] > l + margin * (1.0 + l.abs())
+                });
                 soc_ok && hi_ok && lo_ok
             })
             .collect();

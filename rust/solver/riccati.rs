@@ -118,10 +118,10 @@ pub(crate) fn within_bounds(problem: &PlanningProblem, controls: &[f64]) -> bool
             .is_none_or(|umax| ut.iter().map(|v| v * v).sum::<f64>().sqrt() <= umax * (1.0 - margin));
         let hi_ok = problem
             .control_upper()
-            .is_none_or(|hi| ut.iter().zip(hi.iter()).all(|(v, h)| *v <= h - margin * (1.0 + h.abs())));
+            .is_none_or(|hi| ut.iter().zip(hi.iter()).all(|(v, h)| !h.is_finite() || *v <= h - margin * (1.0 + h.abs())));
         let lo_ok = problem
             .control_lower()
-            .is_none_or(|lo| ut.iter().zip(lo.iter()).all(|(v, l)| *v >= l + margin * (1.0 + l.abs())));
+            .is_none_or(|lo| ut.iter().zip(lo.iter()).all(|(v, l)| !l.is_finite() || *v >= l + margin * (1.0 + l.abs())));
         norm_ok && hi_ok && lo_ok
     })
 }

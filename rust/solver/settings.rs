@@ -8,7 +8,7 @@ pub enum QpForm {
     /// Controls only (K n_u variables), dense Hessian and terminal row.
     Condensed,
     /// Controls and lifted states, dynamics as equality rows: banded, sparse.
-    /// The default: faster at every horizon measured (see the README's table).
+    /// The default (faster than condensed from K = 20 on; see the README's table).
     Sparse,
 }
 
@@ -38,7 +38,7 @@ impl std::str::FromStr for QpForm {
 /// |---|---|---|
 /// | `max_iterations` | 100 | SQP iterations before `MaxIterations` |
 /// | `tol_stationarity` | 1e-8 | KKT stationarity, relative to max(1, \|grad J\|_inf) |
-/// | `tol_feasibility` | 1e-9 | \|x_K - goal\|_inf and bound violation |
+/// | `tol_feasibility` | 1e-9 | \|x_K - goal\|_inf (the iterates meet the control bounds by construction) |
 /// | `tol_complementarity` | 1e-8 | largest \|s_i^T z_i\| of a bound cone |
 /// | `line_search_max_steps` | 40 | backtracking halvings before `LineSearchFailed` |
 /// | `armijo` | 1e-4 | sufficient-decrease constant of the l1 merit |
@@ -47,7 +47,7 @@ impl std::str::FromStr for QpForm {
 /// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
 /// | `qp_tolerance` | 1e-8 | Clarabel's feasibility and gap tolerances |
 /// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
-/// | `time_limit` | None | wall-clock limit in seconds |
+/// | `time_limit` | None | wall-clock limit in seconds (the outcome then depends on machine load) |
 /// | `verbose` | false | print one line per iteration |
 #[derive(Debug, Clone, PartialEq)]
 pub struct SqpSettings {

@@ -87,7 +87,9 @@ pub struct SqpSolution {
     pub constraint_violation: f64,
     /// Largest |s^T z| over the bound cones.
     pub complementarity: f64,
-    /// Multiplier of the terminal constraint x_K = goal (n_x).
+    /// Multiplier of the terminal constraint x_K = goal (n_x), for the problem
+    /// without its terminal stage (which is constant on x_K = goal; see
+    /// `BeliefCost::without_terminal_stage`).
     pub terminal_multiplier: Vec<f64>,
     /// Which QP form was used.
     pub qp_form: QpForm,

@@ -18,6 +18,11 @@ use crate::cost::{BeliefCost, BeliefMoments, Trajectory};
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::problem::PlanningProblem;
 
+/// The longest horizon a solve accepts (memory grows linearly with it).
+pub const MAX_HORIZON: usize = 100_000;
+/// The most controls K n_u the condensed (dense) QP form accepts.
+pub const MAX_CONDENSED_VARIABLES: usize = 4_000;
+
 /// Buffers for one (horizon, QP form); kept between solves.
 struct Workspace {
     traj: Trajectory,
@@ -93,6 +98,16 @@ impl SqpSolver {
         let nu = self.problem.control_dim();
         if horizon < 1 {
             return Err(BeliefPlanError::InvalidHorizon(horizon));
+        }
+        if horizon > MAX_HORIZON {
+            return Err(BeliefPlanError::param("horizon", horizon, format!("must be at most {MAX_HORIZON}")));
+        }
+        if self.settings.qp_form == crate::solver::QpForm::Condensed && horizon * nu > MAX_CONDENSED_VARIABLES {
+            return Err(BeliefPlanError::param(
+                "horizon",
+                horizon,
+                format!("the condensed QP's dense Hessian allows at most {MAX_CONDENSED_VARIABLES} controls; use qp_form = sparse"),
+            ));
         }
         check_len("MAP state", nx, moments.map.len())?;
         check_finite("MAP state", moments.map.as_slice())?;
@@ -320,6 +335,12 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                     "sqp {iter:3}  cost {j:.10e}  kkt {kkt:.2e}  feas {feas:.2e}  comp {comp:.2e}  step {step:.2e}  alpha {alpha:.3}  qp_it {}",
                     ws.qp.iterations
                 );
+            }
+            let finite = j.is_finite() && ws.traj.terminal().iter().all(|v| v.is_finite()) && ws.grad.iter().all(|g| g.is_finite());
+            if !finite {
+                status = SqpStatus::NumericalError;
+                message = format!("the cost, its gradient or the MAP trajectory became non-finite at iteration {iter}");
+                break;
             }
             if kkt <= settings.tol_stationarity * scale && feas <= settings.tol_feasibility && comp <= settings.tol_complementarity {
                 status = SqpStatus::Solved;
