@@ -37,6 +37,8 @@ def _cmd_run(args) -> int:
     print(f"  true distance        {r.final_true_error:.4f}  (goal radius {r.goal_radius})")
     print(f"  estimate error       {r.final_estimate_error:.4f}  (|x_map - x_true| at the stop)")
     print(f"  control effort       {r.control_effort:.4f}")
+    if r.obstacles:
+        print(f"  collisions           {r.collisions}  (segments of the true path touching an obstacle)")
     if len(r.plan_times):
         print(f"  plan time            median {np.median(r.plan_times) * 1e3:.3f} ms, max {np.max(r.plan_times) * 1e3:.3f} ms")
     print(f"  wall time            {r.wall_time * 1e3:.1f} ms")
@@ -67,7 +69,7 @@ def _cmd_evaluate(args) -> int:
             ("steps", "steps_mean", "{:.1f}"), ("true err", "final_true_error_mean", "{:.4f}"),
             ("est err", "final_estimate_error_mean", "{:.4f}"), ("effort", "control_effort_mean", "{:.3f}"),
             ("plan p50 ms", "plan_time_ms_p50", "{:.3f}"), ("plan p99 ms", "plan_time_ms_p99", "{:.3f}"),
-            ("run ms", "run_time_ms_mean", "{:.1f}")]
+            ("run ms", "run_time_ms_mean", "{:.1f}"), ("collided", "runs_with_collision", "{}")]
     print("| " + " | ".join(c[0] for c in cols) + " |")
     print("|" + "|".join("---" for _ in cols) + "|")
     for s in summaries:

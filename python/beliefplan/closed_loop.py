@@ -61,6 +61,7 @@ class RunResult:
     goal: np.ndarray = field(default_factory=lambda: np.zeros(0))
     goal_radius: float = 0.0
     wall_time: float = 0.0
+    obstacles: list = field(default_factory=list, repr=False)
 
     @property
     def steps(self) -> int:
@@ -83,8 +84,16 @@ class RunResult:
 
     @property
     def success(self) -> bool:
-        """Stopped by the rule with the true state inside the goal region."""
-        return self.reached and self.final_true_error < self.goal_radius
+        """Stopped by the rule with the true state inside the goal region (and,
+        with obstacles, no collision of the true path)."""
+        return self.reached and self.final_true_error < self.goal_radius and self.collisions == 0
+
+    @property
+    def collisions(self) -> int:
+        """Segments of the true state path that touch an obstacle (true geometry)."""
+        from .geometry import path_collisions
+
+        return len({t for t, _ in path_collisions(self.true_states, self.obstacles)}) if self.obstacles else 0
 
     @property
     def control_effort(self) -> float:
@@ -242,4 +251,5 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
         controls=np.array(controls).reshape(-1, nu), goal_probability=np.array(probs), ess=np.array(ess),
         plan_times=np.array(plan_times), plan_steps=np.array(plan_steps, dtype=int), plans=plans,
         goal=sc.goal.copy(), goal_radius=radius, wall_time=time.perf_counter() - t_start,
+        obstacles=list(sc.obstacles),
     )

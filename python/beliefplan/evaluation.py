@@ -42,7 +42,7 @@ def _one_run(args):
     return {
         "seed": seed, "policy": policy, "status": r.status, "reached": r.reached, "success": r.success,
         "steps": r.steps, "final_true_error": r.final_true_error, "final_estimate_error": r.final_estimate_error,
-        "control_effort": r.control_effort, "plans": len(r.plans),
+        "control_effort": r.control_effort, "plans": len(r.plans), "collisions": r.collisions,
         "plan_time_mean": float(np.mean(r.plan_times)) if len(r.plan_times) else float("nan"),
         "plan_times": r.plan_times.tolist(), "wall_time": r.wall_time, "message": r.message,
     }
@@ -83,6 +83,7 @@ class Evaluation:
             "final_true_error_median": float(np.median(self._col("final_true_error"))),
             "final_estimate_error_mean": float(np.mean(self._col("final_estimate_error"))),
             "control_effort_mean": float(np.mean(self._col("control_effort"))),
+            "runs_with_collision": int(np.sum(self._col("collisions") > 0)),
             "plan_time_ms_p50": q(pt, 50) * 1e3, "plan_time_ms_p90": q(pt, 90) * 1e3,
             "plan_time_ms_p99": q(pt, 99) * 1e3,
             "run_time_ms_mean": float(np.mean(self._col("wall_time"))) * 1e3,

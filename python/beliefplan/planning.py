@@ -9,6 +9,7 @@ import numpy as np
 
 from . import _core
 from .belief import ParticleBelief, _as_float_array
+from .geometry import path_collisions
 from .scenario import Scenario, load_scenario
 
 __all__ = ["SqpSettings", "PlanResult", "Planner", "plan", "evaluate_cost"]
@@ -66,6 +67,12 @@ class PlanResult:
     solve_time: float
     belief_time: float
     timings: dict = field(default_factory=dict)
+    #: "single" (no obstacles), "obstacle" (phase 2 of the two-phase solve) or "convex".
+    phase: str = "single"
+    #: The MAP path against the true obstacle geometry, segment by segment (None: no obstacles).
+    collision_free: bool | None = None
+    #: Phase 1's MAP trajectory (the convex problem, beta = 0), when there was one.
+    convex_states: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
@@ -82,6 +89,8 @@ class PlanResult:
             f"        kkt: {self.kkt_residual:.3e}",
             f"  violation: {self.constraint_violation:.3e}",
             f" solve_time: {self.solve_time * 1e3:.3f} ms (+ {self.belief_time * 1e3:.3f} ms MAP and scatter)",
+            f"      phase: {self.phase}" + ("" if self.collision_free is None else
+                                                f" (collision-free: {self.collision_free})"),
             f"      start: {np.array2string(self.states[0], precision=4)}",
             f"        end: {np.array2string(self.states[-1], precision=4)}",
         ]
@@ -113,7 +122,11 @@ class Planner:
         problem = self.scenario.problem
         if information_scale is not None:
             problem = problem.with_information_scale(float(information_scale))
-        self._core = _core.Planner(problem, _settings(settings))
+        s = _settings(settings)
+        self._core = _core.Planner(problem, s)
+        # The paper's two-phase solve: the convex problem (beta = 0) first, then
+        # the obstacle problem (beta = 1) from its solution.
+        self._convex = _core.Planner(problem.with_penalty_weight(0.0), s) if problem.has_penalty else None
 
     @property
     def settings(self) -> _core.SqpSettings:
@@ -135,8 +148,21 @@ class Planner:
                 raise ValueError(f"initial_controls must have shape ({k}, {self.scenario.control_dim}), "
                                  f"got {u0.shape}")
         s = None if start is None else _as_float_array("start", start, 1)
-        d = self._core.plan(belief._core, int(k), u0, s)
-        return PlanResult(**d)
+        if self._convex is None:
+            return PlanResult(**self._core.plan(belief._core, int(k), u0, s))
+        convex = None
+        if u0 is None:
+            convex = PlanResult(**self._convex.plan(belief._core, int(k), None, s), phase="convex")
+            if np.all(np.isfinite(convex.controls)):
+                u0 = convex.controls
+        res = PlanResult(**self._core.plan(belief._core, int(k), u0, s), phase="obstacle")
+        if convex is not None:
+            res.convex_states = convex.states
+            res.solve_time += convex.solve_time
+            res.belief_time += convex.belief_time
+            res.iterations += convex.iterations
+        res.collision_free = not path_collisions(res.states, self.scenario.obstacles)
+        return res
 
 
 def plan(scenario: Scenario | str, belief: ParticleBelief, horizon: int | None = None, settings=None,

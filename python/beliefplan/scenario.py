@@ -30,10 +30,15 @@ class ScenarioError(ValueError):
 # Allowed keys per table: key -> expected type(s) description.
 _SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": str, "description": str, "extends": str, "dynamics": dict, "sensor": dict,
-         "goal": dict, "planner": dict, "initial_belief": dict},
+         "goal": dict, "planner": dict, "initial_belief": dict, "obstacles": dict},
+    "obstacles": {"margin": (int, float), "boundary_value": (int, float), "margin_value": (int, float),
+                  "max_aspect": (int, float), "rectangles": list, "polygons": list},
+    "obstacles.rectangles": {"min": list, "max": list},
+    "obstacles.polygons": {"vertices": list},
     "dynamics": {"kind": str, "A": list, "B": list, "G": list, "process_noise": (int, float, list)},
     "sensor": {"kind": str, "axis": int, "gain": (int, float), "offset": (int, float),
-               "dark_extension": str},
+               "dark_extension": str, "landmarks": list, "sigma0": (int, float, list), "sigma1": (int, float, list),
+               "weight": (int, float), "power": int, "position": list, "heading": int},
     "goal": {"state": list, "radius": (int, float), "threshold": (int, float)},
     "planner": {"horizon": int, "control_weight": (int, float, list), "u_max": (int, float),
                 "control_lower": list, "control_upper": list, "information_scale": (int, float)},
@@ -167,6 +172,45 @@ def _square(path: Path, key: str, value: Any, n: int) -> np.ndarray:
     return _matrix(path, key, value, n, n)
 
 
+def _per_landmark(path: Path, key: str, value, k: int) -> np.ndarray:
+    a = np.full(k, float(value)) if isinstance(value, (int, float)) else np.array(value, dtype=float)
+    if a.shape != (k,) or not np.all(np.isfinite(a)):
+        raise ScenarioError(f"{path}: key {key!r} must be a number or {k} numbers (one per landmark)")
+    return a
+
+
+def _sensor(path: Path, sen: dict, n: int):
+    kind = sen["kind"]
+    if sen.get("axis", 0) < 0:
+        raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
+    try:
+        if kind == "light-dark":
+            return _core.LightDarkSensor(n, sen.get("axis", 0), float(sen.get("gain", 2.0)),
+                                         float(sen.get("offset", 0.0)), sen.get("dark_extension", "clamp"))
+        if kind in ("range", "bearing"):
+            if "landmarks" not in sen:
+                raise ScenarioError(f"{path}: a {kind} sensor needs key 'sensor.landmarks'")
+            lm = _matrix(path, "sensor.landmarks", sen["landmarks"], None, 2)
+            k = lm.shape[0]
+            s0 = _per_landmark(path, "sensor.sigma0", sen.get("sigma0", 0.05), k)
+            s1 = _per_landmark(path, "sensor.sigma1", sen.get("sigma1", 0.1), k)
+            pos = sen.get("position", [0, 1])
+            if not (isinstance(pos, list) and len(pos) == 2 and all(isinstance(i, int) and i >= 0 for i in pos)):
+                raise ScenarioError(f"{path}: key 'sensor.position' must be two state indices, got {pos!r}")
+            w = float(sen.get("weight", 1.0))
+            if kind == "range":
+                return _core.RangeSensor(lm, s0, s1, n, tuple(pos), w)
+            heading = sen.get("heading")
+            if heading is not None and heading < 0:
+                raise ScenarioError(f"{path}: key 'sensor.heading' must be >= 0")
+            return _core.BearingSensor(lm, s0, s1, n, tuple(pos), heading, w, int(sen.get("power", 4)))
+    except ValueError as e:
+        if isinstance(e, ScenarioError):
+            raise
+        raise ScenarioError(f"{path}: [sensor]: {e}") from None
+    raise ScenarioError(f"{path}: sensor kind {kind!r} is not supported; use 'light-dark', 'range' or 'bearing'")
+
+
 @dataclass
 class Scenario:
     """A planning scenario: the core problem plus what the loop and the
@@ -189,6 +233,8 @@ class Scenario:
     mixture_covariances: np.ndarray
     default_particles: int
     data: dict = field(repr=False)
+    obstacles: list = field(default_factory=list, repr=False)
+    penalty: Any = field(default=None, repr=False)
 
     @property
     def state_dim(self) -> int:
@@ -237,6 +283,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not isinstance(c, dict):
             raise ScenarioError(f"{path}: [[initial_belief.components]] entries must be tables")
         _check_table(path, "initial_belief.components", c)
+    obstacles_t = data.get("obstacles", {})
+    _check_table(path, "obstacles", obstacles_t)
+    for kind in ("rectangles", "polygons"):
+        for o in obstacles_t.get(kind, []):
+            if not isinstance(o, dict):
+                raise ScenarioError(f"{path}: [[obstacles.{kind}]] entries must be tables")
+            _check_table(path, f"obstacles.{kind}", o)
 
     dyn = data["dynamics"]
     if dyn["kind"] != "linear":
@@ -253,16 +306,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except ValueError as e:
         raise ScenarioError(f"{path}: [dynamics]: {e}") from None
 
-    sen = data["sensor"]
-    if sen.get("axis", 0) < 0:
-        raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
-    if sen["kind"] != "light-dark":
-        raise ScenarioError(f"{path}: sensor kind {sen['kind']!r} is not supported; use 'light-dark'")
-    try:
-        sensor = _core.LightDarkSensor(n, sen.get("axis", 0), float(sen.get("gain", 2.0)),
-                                       float(sen.get("offset", 0.0)), sen.get("dark_extension", "clamp"))
-    except ValueError as e:
-        raise ScenarioError(f"{path}: [sensor]: {e}") from None
+    sensor = _sensor(path, data["sensor"], n)
 
     goal_t = data["goal"]
     goal = _vector(path, "goal.state", goal_t["state"], n)
@@ -272,6 +316,52 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     threshold = float(goal_t["threshold"])
     if not (0 < threshold < 1):
         raise ScenarioError(f"{path}: key 'goal.threshold' must be in (0, 1), got {threshold}")
+
+    from .geometry import ConvexPolygon, covering_ellipses, point_inside, rectangle
+
+    shapes = []
+    for i, o in enumerate(obstacles_t.get("rectangles", [])):
+        for key in ("min", "max"):
+            if key not in o:
+                raise ScenarioError(f"{path}: [[obstacles.rectangles]] {i} is missing key {key!r}")
+        try:
+            shapes.append(rectangle(o["min"], o["max"]))
+        except (ValueError, TypeError) as e:
+            raise ScenarioError(f"{path}: obstacles.rectangles[{i}]: {e}") from None
+    for i, o in enumerate(obstacles_t.get("polygons", [])):
+        if "vertices" not in o:
+            raise ScenarioError(f"{path}: [[obstacles.polygons]] {i} is missing key 'vertices'")
+        try:
+            shapes.append(ConvexPolygon(np.array(o["vertices"], dtype=float)))
+        except (ValueError, TypeError) as e:
+            raise ScenarioError(f"{path}: obstacles.polygons[{i}]: {e}") from None
+    penalty = None
+    if shapes:
+        if n < 2:
+            raise ScenarioError(f"{path}: obstacles need a state with a planar position (n_x >= 2)")
+        margin = float(obstacles_t.get("margin", 0.1))
+        pb = float(obstacles_t.get("boundary_value", 100.0))
+        eps = float(obstacles_t.get("margin_value", 1e-6))
+        if not margin > 0:
+            raise ScenarioError(f"{path}: key 'obstacles.margin' must be > 0, got {margin}")
+        if not (0 < eps < pb):
+            raise ScenarioError(f"{path}: need 0 < obstacles.margin_value < obstacles.boundary_value")
+        i = point_inside(goal[:2], shapes)
+        if i is not None:
+            raise ScenarioError(f"{path}: the goal {goal.tolist()} is inside obstacle {i}")
+        penalty = _core.ObstaclePenalty(n)
+        for shape in shapes:
+            for center, semi, axes in covering_ellipses(shape, float(obstacles_t.get("max_aspect", 2.0))):
+                c = np.zeros(n)
+                c[:2] = center
+                if n == 2:
+                    penalty.add_from_geometry(c, semi, margin, axes, pb, eps)
+                else:
+                    # Other coordinates (a heading, say) do not matter: a tiny curvature along them.
+                    full_axes = np.eye(n)
+                    full_axes[:2, :2] = axes
+                    full_semi = np.concatenate([semi, np.full(n - 2, 1e6)])
+                    penalty.add_from_geometry(c, full_semi, margin, full_axes, pb, eps)
 
     pl = data["planner"]
     horizon = pl["horizon"]
@@ -298,7 +388,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     hi_a = None if hi is None else bound("planner.control_upper", hi)
     try:
         problem = _core.Problem(dynamics, sensor, goal, v, None if u_max is None else float(u_max),
-                                lo_a, hi_a, float(pl.get("information_scale", 1.0)))
+                                lo_a, hi_a, float(pl.get("information_scale", 1.0)), penalty, 1.0)
     except ValueError as e:
         raise ScenarioError(f"{path}: [planner]: {e}") from None
 
@@ -319,6 +409,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not np.allclose(c, c.T) or np.linalg.eigvalsh(c).min() < -1e-12:
             raise ScenarioError(f"{path}: key 'initial_belief.components[{i}].covariance' must be "
                                 "symmetric positive semi-definite")
+    for i, m in enumerate(means):
+        j = point_inside(m[:2], shapes) if shapes else None
+        if j is not None:
+            raise ScenarioError(f"{path}: the start (initial_belief.components[{i}].mean = {m.tolist()}) "
+                                f"is inside obstacle {j}")
     particles = ib.get("particles", 1000)
     if particles < 1:
         raise ScenarioError(f"{path}: key 'initial_belief.particles' must be >= 1, got {particles}")
@@ -328,5 +423,5 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         dynamics=dynamics, sensor=sensor, goal=goal, goal_radius=radius, goal_threshold=threshold,
         horizon=horizon, control_weight=v, u_max=None if u_max is None else float(u_max),
         mixture_weights=weights / weights.sum(), mixture_means=means, mixture_covariances=covs,
-        default_particles=particles, data=data,
+        default_particles=particles, data=data, obstacles=shapes, penalty=penalty,
     )

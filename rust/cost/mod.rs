@@ -6,5 +6,5 @@ pub mod obstacle;
 pub mod penalty;
 
 pub use belief_cost::{BeliefCost, BeliefMoments, Trajectory};
-pub use obstacle::ObstaclePenalty;
+pub use obstacle::{Combination, ObstaclePenalty};
 pub use penalty::StatePenalty;

@@ -28,11 +28,23 @@ pub struct PenaltyEllipsoid {
     pub log_scale: f64,
 }
 
-/// The obstacle penalty: the max over its ellipsoids.
+/// How the ellipsoids' penalties combine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Combination {
+    /// The paper's max_i: not differentiable where two ellipsoids tie
+    /// (along a wall covered by overlapping ellipses), which stalls line searches.
+    Max,
+    /// sum_i: smooth everywhere and at least the max (as conservative). The default.
+    #[default]
+    Sum,
+}
+
+/// The obstacle penalty over its ellipsoids.
 #[derive(Debug, Clone, Default)]
 pub struct ObstaclePenalty {
     dim: usize,
     ellipsoids: Vec<PenaltyEllipsoid>,
+    combination: Combination,
 }
 
 impl ObstaclePenalty {
@@ -41,7 +53,17 @@ impl ObstaclePenalty {
         if dim == 0 {
             return Err(BeliefPlanError::param("obstacle penalty dimension", 0, "must be >= 1"));
         }
-        Ok(Self { dim, ellipsoids: Vec::new() })
+        Ok(Self { dim, ellipsoids: Vec::new(), combination: Combination::default() })
+    }
+
+    /// Chooses max (the paper) or sum (smooth; the default).
+    pub fn with_combination(mut self, combination: Combination) -> Self {
+        self.combination = combination;
+        self
+    }
+
+    pub fn combination(&self) -> Combination {
+        self.combination
     }
 
     pub fn ellipsoids(&self) -> &[PenaltyEllipsoid] {
@@ -135,7 +157,17 @@ impl ObstaclePenalty {
 
     /// f(x).
     pub fn value(&self, x: &DVector<f64>) -> f64 {
-        self.active(x).map_or(0.0, |(_, lv)| lv.exp())
+        match self.combination {
+            Combination::Max => self.active(x).map_or(0.0, |(_, lv)| lv.exp()),
+            Combination::Sum => self.ellipsoids.iter().map(|e| Self::term(e, x).0).sum(),
+        }
+    }
+
+    /// One ellipsoid's penalty and A (x - c).
+    fn term(e: &PenaltyEllipsoid, x: &DVector<f64>) -> (f64, DVector<f64>) {
+        let d = x - &e.center;
+        let ad = &e.shape * &d;
+        ((e.log_scale - d.dot(&ad)).exp(), ad)
     }
 }
 
@@ -146,6 +178,18 @@ impl StatePenalty for ObstaclePenalty {
     fn penalty(&self, x: &DVector<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
         grad.fill(0.0);
         hess.fill(0.0);
+        if self.combination == Combination::Sum {
+            let mut total = 0.0;
+            for e in &self.ellipsoids {
+                let (f, ad) = Self::term(e, x);
+                if f > 0.0 {
+                    grad.axpy(-2.0 * f, &ad, 1.0);
+                    hess.ger(4.0 * f, &ad, &ad, 1.0);
+                    total += f;
+                }
+            }
+            return total;
+        }
         let Some((i, lv)) = self.active(x) else {
             return 0.0;
         };
@@ -171,7 +215,7 @@ mod tests {
 
     #[test]
     fn geometry_sets_boundary_and_margin_values() {
-        let mut p = ObstaclePenalty::new(2).unwrap();
+        let mut p = ObstaclePenalty::new(2).unwrap().with_combination(Combination::Max);
         p.add_from_geometry(v(&[1.0, 2.0]), &[2.0, 0.5], None, 0.2, 100.0, 1e-6).unwrap();
         // On the boundary along each axis: P_b.
         assert!((p.value(&v(&[3.0, 2.0])) / 100.0 - 1.0).abs() < 1e-9);
@@ -192,7 +236,7 @@ mod tests {
     fn rotated_ellipse_follows_its_axes() {
         let (c, s) = (std::f64::consts::FRAC_PI_4.cos(), std::f64::consts::FRAC_PI_4.sin());
         let r = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
-        let mut p = ObstaclePenalty::new(2).unwrap();
+        let mut p = ObstaclePenalty::new(2).unwrap().with_combination(Combination::Max);
         p.add_from_geometry(v(&[0.0, 0.0]), &[2.0, 0.5], Some(r), 0.2, 100.0, 1e-6).unwrap();
         // (2 cos 45, 2 sin 45) is on the long axis's end.
         assert!((p.value(&v(&[2.0 * c, 2.0 * s])) / 100.0 - 1.0).abs() < 1e-9);
@@ -201,7 +245,8 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_differences_and_hessian_is_psd() {
-        let mut p = ObstaclePenalty::new(2).unwrap();
+      for comb in [Combination::Max, Combination::Sum] {
+        let mut p = ObstaclePenalty::new(2).unwrap().with_combination(comb);
         p.add_axis_aligned(v(&[0.0, 0.0]), &[2.0, 0.5], 10.0).unwrap();
         p.add_from_geometry(v(&[3.0, 1.0]), &[1.0, 1.0], None, 0.5, 50.0, 1e-4).unwrap();
         let mut g = DVector::zeros(2);
@@ -223,10 +268,15 @@ mod tests {
             p.penalty(&x, &mut g, &mut h);
             assert!(h.clone().symmetric_eigenvalues().min() >= -1e-12);
         }
-        // The max picks the larger ellipsoid's penalty.
+        // The max picks the larger ellipsoid's penalty; the sum adds the other's.
         let x = v(&[0.1, 0.1]);
         let a = 10.0 * (-(2.0 * 0.01 + 0.5 * 0.01f64)).exp();
-        assert!((p.value(&x) - a).abs() < 1e-12);
+        if comb == Combination::Max {
+            assert!((p.value(&x) - a).abs() < 1e-12);
+        } else {
+            assert!(p.value(&x) > a && p.value(&x) < a * (1.0 + 1e-6));
+        }
+      }
     }
 
     #[test]

@@ -1,0 +1,105 @@
+"""Obstacles: geometry, covering, collision tests, the loader's checks, and the
+paper's two-phase solve on the built-in light-dark-obstacle scenario."""
+
+import numpy as np
+import pytest
+
+import beliefplan as bp
+from beliefplan.geometry import ConvexPolygon, covering_ellipses, path_collisions, rectangle
+
+
+def inside_some_ellipse(points, ellipses):
+    ok = np.zeros(len(points), dtype=bool)
+    for c, semi, axes in ellipses:
+        q = (points - c) @ axes / semi
+        ok |= (q ** 2).sum(axis=1) <= 1 + 1e-9
+    return ok
+
+
+@pytest.mark.parametrize("shape", [
+    rectangle([0, 0], [4, 0.3]),                       # a long wall: several ellipses
+    rectangle([-1, -1], [1, 1]),
+    ConvexPolygon([[0, 0], [2, 1], [1, 3], [-1, 2]]),  # rotated, not a rectangle
+    ConvexPolygon([[0, 0], [3, 0], [0, 1]]),
+])
+def test_covering_contains_every_sampled_point(shape):
+    rng = np.random.default_rng(0)
+    v = shape.vertices
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    pts = rng.uniform(lo, hi, size=(20000, 2))
+    pts = np.vstack([pts[shape.contains(pts)], v])  # interior samples and the corners
+    ell = covering_ellipses(shape)
+    assert inside_some_ellipse(pts, ell).all()
+
+
+def test_collision_tests_on_hand_made_cases():
+    box = rectangle([1, 1], [2, 2])
+    assert box.contains([1.5, 1.5])[0] and box.contains([1, 1.5])[0] and not box.contains([0.9, 1.5])[0]
+    assert box.segment_intersects([0, 1.5], [3, 1.5])          # straight through
+    assert box.segment_intersects([0, 0], [3, 3])              # through the corners
+    assert not box.segment_intersects([0, 0], [3, 0.9])         # below
+    assert box.segment_intersects([1.5, 1.5], [1.6, 1.6])       # wholly inside
+    assert not box.segment_intersects([0, 2.5], [2.5, 2.1])     # passes above
+    assert path_collisions([[0, 0], [0, 3], [3, 3]], [box]) == []
+    assert path_collisions([[0, 0], [1.5, 1.5], [3, 3]], [box]) == [(0, 0), (1, 0)]
+    with pytest.raises(ValueError, match="convex"):
+        ConvexPolygon([[0, 0], [2, 0], [1, 0.2], [1, 2]])
+    with pytest.raises(ValueError, match="min < max"):
+        rectangle([0, 0], [0, 1])
+
+
+def test_two_phase_solve_goes_around_the_box():
+    sc = bp.load_scenario("light-dark-obstacle")
+    b = sc.initial_belief(1000, seed=0)
+    r = bp.plan(sc, b)
+    assert r.success and r.phase == "obstacle"
+    assert path_collisions(r.convex_states, sc.obstacles), "the convex plan crosses the box"
+    assert r.collision_free and not path_collisions(r.states, sc.obstacles)
+    assert np.abs(r.states[-1] - sc.goal).max() <= 1e-8
+
+
+def test_closed_loop_with_the_box_counts_collisions():
+    r = bp.run("light-dark-obstacle", seed=0)
+    assert r.reached
+    assert r.collisions == 0 and r.success
+
+
+def write(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text('extends = "light-dark-obstacle"\n' + text)
+    return p
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[obstacles]\nthickness = 1\n", "unknown key 'thickness'"),
+    ("[[obstacles.rectangles]]\nmin = [5.0, 5.0]\nmax = [5.0, 6.0]\n", "min < max"),
+    ("[[obstacles.rectangles]]\nmin = [-0.2, -0.2]\nmax = [0.2, 0.2]\n", "goal .* inside obstacle"),
+    ("[[obstacles.rectangles]]\nmin = [1.5, -0.2]\nmax = [2.0, 0.2]\n", "start .* inside obstacle"),
+    ("[[obstacles.polygons]]\nvertices = [[5, 5], [7, 5], [6, 5.1], [6, 7]]\n", "convex"),
+    ("[obstacles]\nmargin = 0.0\n", "margin"),
+    ("[[obstacles.rectangles]]\nmin = [5.0]\nmax = [6.0, 6.0]\n", "2 entries"),
+])
+def test_loader_errors_name_the_problem(tmp_path, text, match):
+    with pytest.raises(bp.ScenarioError, match=match):
+        bp.load_scenario(write(tmp_path, text))
+
+
+def test_range_and_bearing_sensors_from_toml(tmp_path):
+    for kind in ("range", "bearing"):
+        p = tmp_path / f"{kind}.toml"
+        p.write_text(f'''extends = "light-dark"
+[sensor]
+kind = "{kind}"
+landmarks = [[2.0, 2.0], [3.0, -1.0]]
+sigma0 = 0.05
+sigma1 = [0.1, 0.2]
+weight = 0.1
+''')
+        sc = bp.load_scenario(p)
+        r = bp.plan(sc, sc.initial_belief(500, seed=1))
+        assert r.success, r.message
+        assert np.abs(r.states[-1] - sc.goal).max() <= 1e-8
+    bad = tmp_path / "bad.toml"
+    bad.write_text('extends = "light-dark"\n[sensor]\nkind = "range"\n')
+    with pytest.raises(bp.ScenarioError, match="landmarks"):
+        bp.load_scenario(bad)
