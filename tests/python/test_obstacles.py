@@ -103,3 +103,14 @@ weight = 0.1
     bad.write_text('extends = "light-dark"\n[sensor]\nkind = "range"\n')
     with pytest.raises(bp.ScenarioError, match="landmarks"):
         bp.load_scenario(bad)
+
+
+def test_two_walls_convex_plan_collides_and_obstacle_plan_does_not():
+    sc = bp.load_scenario("two-walls")
+    b = sc.initial_belief(1000, seed=0)
+    r = bp.plan(sc, b)
+    assert r.success, r.message
+    hits = path_collisions(r.convex_states, sc.obstacles)
+    assert {i for _, i in hits} == {0, 1}, "the convex plan runs through both walls"
+    assert r.collision_free
+    assert np.abs(r.states[-1] - sc.goal).max() <= 1e-8
