@@ -151,6 +151,10 @@ class Planner:
         if self._convex is None:
             return PlanResult(**self._core.plan(belief._core, int(k), u0, s))
         convex = None
+        if u0 is None and self.scenario.initial_path is not None:
+            # The scenario's initial trajectory (the paper's house): straight to the obstacle problem.
+            start_state = belief.map_estimate() if s is None else s
+            u0 = self.scenario.path_controls(start_state, int(k))
         if u0 is None:
             convex = PlanResult(**self._convex.plan(belief._core, int(k), None, s), phase="convex")
             if np.all(np.isfinite(convex.controls)):

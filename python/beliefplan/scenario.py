@@ -41,7 +41,8 @@ _SCHEMA: dict[str, dict[str, Any]] = {
                "weight": (int, float), "power": int, "position": list, "heading": int},
     "goal": {"state": list, "radius": (int, float), "threshold": (int, float)},
     "planner": {"horizon": int, "control_weight": (int, float, list), "u_max": (int, float),
-                "control_lower": list, "control_upper": list, "information_scale": (int, float)},
+                "control_lower": list, "control_upper": list, "information_scale": (int, float),
+                "initial_path": list},
     "initial_belief": {"kind": str, "particles": int, "components": list},
     "initial_belief.components": {"weight": (int, float), "mean": list, "covariance": (int, float, list)},
 }
@@ -235,6 +236,22 @@ class Scenario:
     data: dict = field(repr=False)
     obstacles: list = field(default_factory=list, repr=False)
     penalty: Any = field(default=None, repr=False)
+    initial_path: np.ndarray | None = field(default=None, repr=False)
+
+    def path_controls(self, start, horizon: int) -> np.ndarray | None:
+        """Controls that follow ``initial_path`` (waypoints between the start and
+        the goal) in ``horizon`` equal steps, for holonomic models x' = x + u;
+        None when the scenario has no initial path."""
+        if self.initial_path is None:
+            return None
+        pts = np.vstack([np.asarray(start, float)[None, :], self.initial_path, self.goal[None, :]])
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        if s[-1] <= 0:
+            return np.zeros((horizon, self.control_dim))
+        targets = np.linspace(0.0, s[-1], horizon + 1)
+        xs = np.column_stack([np.interp(targets, s, pts[:, j]) for j in range(pts.shape[1])])
+        return np.diff(xs, axis=0)
 
     @property
     def state_dim(self) -> int:
@@ -414,6 +431,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if j is not None:
             raise ScenarioError(f"{path}: the start (initial_belief.components[{i}].mean = {m.tolist()}) "
                                 f"is inside obstacle {j}")
+    initial_path = None
+    if "initial_path" in pl:
+        initial_path = _matrix(path, "planner.initial_path", pl["initial_path"], None, n)
+        if not np.allclose(b, np.eye(n)) if b.shape == (n, n) else True:
+            raise ScenarioError(f"{path}: key 'planner.initial_path' needs holonomic dynamics (B = I)")
+        for i, w in enumerate(initial_path):
+            j = point_inside(w[:2], shapes) if shapes else None
+            if j is not None:
+                raise ScenarioError(f"{path}: waypoint {i} of 'planner.initial_path' is inside obstacle {j}")
     particles = ib.get("particles", 1000)
     if particles < 1:
         raise ScenarioError(f"{path}: key 'initial_belief.particles' must be >= 1, got {particles}")
@@ -423,5 +449,5 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         dynamics=dynamics, sensor=sensor, goal=goal, goal_radius=radius, goal_threshold=threshold,
         horizon=horizon, control_weight=v, u_max=None if u_max is None else float(u_max),
         mixture_weights=weights / weights.sum(), mixture_means=means, mixture_covariances=covs,
-        default_particles=particles, data=data, obstacles=shapes, penalty=penalty,
+        default_particles=particles, data=data, obstacles=shapes, penalty=penalty, initial_path=initial_path,
     )

@@ -10,9 +10,9 @@
 //! the ellipsoid's boundary and at most eps everywhere outside the ellipsoid
 //! inflated by delta, for kappa = ln(P_b / eps) / (r^2 - 1), r = min_j (a_j + delta) / a_j.
 //!
-//! The penalty is not convex; its Hessian is replaced by the PSD part
-//! 4 f (A d)(A d)^T (d = x - c; the exact Hessian adds -2 f A), so the SQP's QP
-//! stays convex and the line search judges the true function.
+//! The penalty is not convex; its exact Hessian f (4 A d d^T A - 2 A)
+//! (d = x - c) is projected onto the PSD cone, so the SQP's QP stays convex
+//! and the line search judges the true function.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -184,10 +184,13 @@ impl StatePenalty for ObstaclePenalty {
                 let (f, ad) = Self::term(e, x);
                 if f > 0.0 {
                     grad.axpy(-2.0 * f, &ad, 1.0);
+                    // Exact Hessian f (4 A d d^T A - 2 A); projected onto the PSD cone below.
                     hess.ger(4.0 * f, &ad, &ad, 1.0);
+                    *hess -= 2.0 * f * &e.shape;
                     total += f;
                 }
             }
+            crate::models::project_psd(hess);
             return total;
         }
         let Some((i, lv)) = self.active(x) else {
@@ -201,6 +204,8 @@ impl StatePenalty for ObstaclePenalty {
         let ad = &e.shape * (x - &e.center);
         grad.axpy(-2.0 * f, &ad, 0.0);
         hess.ger(4.0 * f, &ad, &ad, 0.0);
+        *hess -= 2.0 * f * &e.shape;
+        crate::models::project_psd(hess);
         f
     }
 }
@@ -266,7 +271,7 @@ mod tests {
                 assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: {} vs {fd}", g[k]);
             }
             p.penalty(&x, &mut g, &mut h);
-            assert!(h.clone().symmetric_eigenvalues().min() >= -1e-12);
+            assert!(h.clone().symmetric_eigenvalues().min() >= -1e-9 * h.amax().max(1.0));
         }
         // The max picks the larger ellipsoid's penalty; the sum adds the other's.
         let x = v(&[0.1, 0.1]);

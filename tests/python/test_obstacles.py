@@ -114,3 +114,17 @@ def test_two_walls_convex_plan_collides_and_obstacle_plan_does_not():
     assert {i for _, i in hits} == {0, 1}, "the convex plan runs through both walls"
     assert r.collision_free
     assert np.abs(r.states[-1] - sc.goal).max() <= 1e-8
+
+
+def test_house_plans_through_the_doors_near_the_beacons():
+    sc = bp.load_scenario("house")
+    b = sc.initial_belief(1000, seed=0)
+    r = bp.plan(sc, b)
+    assert r.collision_free, "the plan stays off every wall"
+    assert np.abs(r.states[-1] - sc.goal).max() <= 1e-8
+    beacons = np.array([[1.5, 1.5], [5.0, 3.0], [8.5, 4.5]])
+    closest = np.linalg.norm(r.states[:, None, :] - beacons[None], axis=2).min(axis=0)
+    assert np.all(closest < 0.5), f"passes near every room's beacon: {closest}"
+    room = bp.load_scenario("house-room")
+    rr = bp.plan(room, room.initial_belief(1000, seed=0))
+    assert rr.success and rr.collision_free and rr.horizon == 30
