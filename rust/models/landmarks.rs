@@ -59,6 +59,16 @@ fn check_layout(dim: usize, position: [usize; 2], heading: Option<usize>, landma
     Ok(())
 }
 
+/// Writes a diagonal n_z x n_z matrix with entry k = `entry(landmark k, r_k^2)`,
+/// r_k the distance of the position (indices `position`) to landmark k.
+fn fill_diagonal(x: &DVector<f64>, position: [usize; 2], landmarks: &[Landmark], r: &mut DMatrix<f64>, entry: impl Fn(&Landmark, f64) -> f64) {
+    r.fill(0.0);
+    for (k, l) in landmarks.iter().enumerate() {
+        let (dx, dy) = (x[position[0]] - l.position[0], x[position[1]] - l.position[1]);
+        r[(k, k)] = entry(l, dx * dx + dy * dy);
+    }
+}
+
 /// Ranges to landmarks: z_k = |p - L_k| + v_k.
 #[derive(Debug, Clone)]
 pub struct RangeSensor {
@@ -105,18 +115,10 @@ impl InformationModel for RangeSensor {
         }
     }
     fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
-        r.fill(0.0);
-        for (k, l) in self.landmarks.iter().enumerate() {
-            let d = self.offset(x, l);
-            r[(k, k)] = l.variance(d[0] * d[0] + d[1] * d[1]);
-        }
+        fill_diagonal(x, self.position, &self.landmarks, r, |l, r2| l.variance(r2));
     }
     fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
-        r.fill(0.0);
-        for (k, l) in self.landmarks.iter().enumerate() {
-            let d = self.offset(x, l);
-            r[(k, k)] = self.weight * (d[0] * d[0] + d[1] * d[1]);
-        }
+        fill_diagonal(x, self.position, &self.landmarks, r, |_, r2| self.weight * r2);
     }
     /// W = w sum_k d_k d_k^T on the position block.
     fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
@@ -247,18 +249,10 @@ impl InformationModel for BearingSensor {
         }
     }
     fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
-        r.fill(0.0);
-        for (k, l) in self.landmarks.iter().enumerate() {
-            let d = self.offset(x, l);
-            r[(k, k)] = l.variance(d[0] * d[0] + d[1] * d[1]);
-        }
+        fill_diagonal(x, self.position, &self.landmarks, r, |l, r2| l.variance(r2));
     }
     fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
-        r.fill(0.0);
-        for (k, l) in self.landmarks.iter().enumerate() {
-            let d = self.offset(x, l);
-            r[(k, k)] = self.weight * (d[0] * d[0] + d[1] * d[1]).powi(self.power / 2);
-        }
+        fill_diagonal(x, self.position, &self.landmarks, r, |_, r2| self.weight * r2.powi(self.power / 2));
     }
     /// W = sum_k l_k l_k^T.
     fn information_weight(&self, x: &DVector<f64>, w: &mut DMatrix<f64>) {
