@@ -38,3 +38,28 @@ fn two_phase_solve_leaves_the_obstacle() {
     // Its cost with beta = 0 is higher than the convex optimum (it gave something up).
     assert!(second.cost >= first.cost);
 }
+
+#[test]
+fn exact_curvature_reaches_the_same_optimum_as_the_projection() {
+    let belief = GaussianMixture::light_dark().sample(1000, 7).unwrap();
+    let k = 20;
+    let mut convex = SqpSolver::new(PlanningProblem::light_dark().unwrap(), SqpSettings::default()).unwrap();
+    let first = convex.plan(&belief, k, None).unwrap();
+    let c = DVector::from_column_slice(first.state(6));
+    let mut pen = ObstaclePenalty::new(2).unwrap();
+    pen.add_from_geometry(c, &[0.4, 0.3], None, 0.2, 100.0, 1e-6).unwrap();
+    let problem = PlanningProblem::light_dark().unwrap().with_penalty(Arc::new(pen)).unwrap().with_penalty_weight(1.0).unwrap();
+    let solve = |exact: bool| {
+        let settings = SqpSettings::builder().exact_curvature(exact).max_iterations(1000).build().unwrap();
+        SqpSolver::new(problem.clone(), settings).unwrap().plan(&belief, k, Some(&first.controls)).unwrap()
+    };
+    let (with, without) = (solve(true), solve(false));
+    assert_eq!(with.status, SqpStatus::Solved, "{}", with.message);
+    assert_eq!(without.status, SqpStatus::Solved, "{}", without.message);
+    assert!(with.exact_curvature_steps > 0);
+    assert_eq!(without.exact_curvature_steps, 0);
+    assert!(with.iterations <= without.iterations, "{} vs {}", with.iterations, without.iterations);
+    assert!((with.cost - without.cost).abs() <= 1e-8 * without.cost.abs().max(1.0));
+    let gap = with.controls.iter().zip(&without.controls).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(gap < 1e-4, "same controls (gap {gap})");
+}

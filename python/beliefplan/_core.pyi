@@ -76,6 +76,7 @@ class SqpSettings:
     armijo: float
     qp_form: str
     bound_screening: bool
+    exact_curvature: bool
     reuse_qp_solver: bool
     qp_tolerance: float
     qp_max_iterations: int

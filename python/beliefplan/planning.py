@@ -40,6 +40,9 @@ class PlanResult:
     clarabel_solves, bound_free_solves : int
         QP steps solved by Clarabel, and those whose bound-free solution
         (Riccati) already met the control bounds (so Clarabel was not needed).
+    exact_curvature_steps : int
+        Of the bound-free steps, those taken with the obstacle penalty's exact
+        (indefinite) curvature rather than its PSD projection.
     kkt_residual, constraint_violation, complementarity : float
     solve_time : float
         Seconds in the solver (the belief's MAP and scatter excluded).
@@ -59,6 +62,7 @@ class PlanResult:
     qp_iterations: int
     clarabel_solves: int
     bound_free_solves: int
+    exact_curvature_steps: int
     kkt_residual: float
     constraint_violation: float
     complementarity: float
@@ -165,6 +169,9 @@ class Planner:
             res.solve_time += convex.solve_time
             res.belief_time += convex.belief_time
             res.iterations += convex.iterations
+            res.bound_free_solves += convex.bound_free_solves
+            res.clarabel_solves += convex.clarabel_solves
+            res.qp_iterations += convex.qp_iterations
         res.collision_free = not path_collisions(res.states, self.scenario.obstacles)
         return res
 

@@ -68,6 +68,13 @@ pub struct Trajectory {
     /// Gradient and PSD Hessian of the stage cost at x_t, t = 1..K (index t-1).
     pub stage_grad: Vec<DVector<f64>>,
     pub stage_hess: Vec<DMatrix<f64>>,
+    /// The stage Hessians before the PSD projection (the penalties' exact,
+    /// possibly indefinite curvature), written only when a penalty is active
+    /// (`curvature_differs`); the SQP's bound-free step uses them when the
+    /// reduced problem stays convex.
+    pub stage_hess_exact: Vec<DMatrix<f64>>,
+    /// True when some `stage_hess_exact[t]` differs from `stage_hess[t]`.
+    pub curvature_differs: bool,
     /// Adjoint lambda_t, t = 1..K (index t-1).
     pub(crate) adjoint: Vec<DVector<f64>>,
     /// Set once constant Jacobians (linear dynamics) have been written.
@@ -87,6 +94,8 @@ impl Trajectory {
             b: vec![DMatrix::zeros(nx, nu); horizon],
             stage_grad: vec![DVector::zeros(nx); horizon],
             stage_hess: vec![DMatrix::zeros(nx, nx); horizon],
+            stage_hess_exact: vec![DMatrix::zeros(nx, nx); horizon],
+            curvature_differs: false,
             adjoint: vec![DVector::zeros(nx); horizon],
             jacobians_fixed: false,
             scratch_g: DVector::zeros(nx),
@@ -185,7 +194,8 @@ impl<'p> BeliefCost<'p> {
     }
 
     /// Stage t's uncertainty and penalty terms at x_t: value returned, and
-    /// gradient and PSD Hessian written to the stage buffers.
+    /// gradient and PSD Hessian written to the stage buffers (and the
+    /// unprojected Hessian to `stage_hess_exact` when a penalty is active).
     fn stage(&self, t: usize, traj: &mut Trajectory) -> f64 {
         let p = self.problem;
         let rho = p.information_scale();
@@ -202,12 +212,19 @@ impl<'p> BeliefCost<'p> {
             g.axpy(rho, &traj.scratch_g, 1.0);
             *h += rho * &traj.scratch_h;
         }
-        if beta > 0.0 {
+        if beta > 0.0 && !p.penalties().is_empty() {
             for pen in p.penalties() {
                 let v = pen.penalty(x, &mut traj.scratch_g, &mut traj.scratch_h);
                 total += beta * v;
                 g.axpy(beta, &traj.scratch_g, 1.0);
                 *h += beta * &traj.scratch_h;
+            }
+            // Keep the exact curvature, hand the QP its PSD projection.
+            let he = &mut traj.stage_hess_exact[t - 1];
+            he.copy_from(h);
+            crate::models::project_psd(h);
+            if (&*he - &*h).amax() > 0.0 {
+                traj.curvature_differs = true;
             }
         }
         total
@@ -248,6 +265,7 @@ impl<'p> BeliefCost<'p> {
     /// gradients and PSD Hessians and the Jacobians A_t, B_t.
     pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {
         let mut total = 0.0;
+        traj.curvature_differs = false;
         for t in 1..self.horizon {
             total += self.stage(t, traj);
         }
@@ -256,6 +274,7 @@ impl<'p> BeliefCost<'p> {
         } else {
             traj.stage_grad[self.horizon - 1].fill(0.0);
             traj.stage_hess[self.horizon - 1].fill(0.0);
+            traj.stage_hess_exact[self.horizon - 1].fill(0.0);
         }
         total += self.control_cost(traj);
         if derivatives {

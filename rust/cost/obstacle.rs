@@ -11,8 +11,11 @@
 //! inflated by delta, for kappa = ln(P_b / eps) / (r^2 - 1), r = min_j (a_j + delta) / a_j.
 //!
 //! The penalty is not convex; its exact Hessian f (4 A d d^T A - 2 A)
-//! (d = x - c) is projected onto the PSD cone, so the SQP's QP stays convex
-//! and the line search judges the true function.
+//! (d = x - c) is returned as it is. The cost projects each stage's Hessian
+//! onto the PSD cone for the QP (which must stay convex); the SQP's
+//! bound-free step uses the exact curvature when the reduced problem stays
+//! convex with it (Newton's local rate where the projection gave a linear
+//! one), and the line search judges the true function.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -146,8 +149,7 @@ impl ObstaclePenalty {
     fn active(&self, x: &DVector<f64>) -> Option<(usize, f64)> {
         let mut best: Option<(usize, f64)> = None;
         for (i, e) in self.ellipsoids.iter().enumerate() {
-            let d = x - &e.center;
-            let lv = e.log_scale - d.dot(&(&e.shape * &d));
+            let lv = e.log_scale - Self::quadratic(e, x);
             if best.is_none_or(|(_, b)| lv > b) {
                 best = Some((i, lv));
             }
@@ -159,17 +161,56 @@ impl ObstaclePenalty {
     pub fn value(&self, x: &DVector<f64>) -> f64 {
         match self.combination {
             Combination::Max => self.active(x).map_or(0.0, |(_, lv)| lv.exp()),
-            Combination::Sum => self.ellipsoids.iter().map(|e| Self::term(e, x).0).sum(),
+            Combination::Sum => self.ellipsoids.iter().map(|e| (e.log_scale - Self::quadratic(e, x)).exp()).sum(),
         }
     }
 
-    /// One ellipsoid's penalty and A (x - c).
-    fn term(e: &PenaltyEllipsoid, x: &DVector<f64>) -> (f64, DVector<f64>) {
-        let d = x - &e.center;
-        let ad = &e.shape * &d;
-        ((e.log_scale - d.dot(&ad)).exp(), ad)
+    /// (x - c)^T A (x - c), without allocating.
+    fn quadratic(e: &PenaltyEllipsoid, x: &DVector<f64>) -> f64 {
+        let n = x.len();
+        let mut q = 0.0;
+        for j in 0..n {
+            let dj = x[j] - e.center[j];
+            let mut adj = 0.0;
+            for i in 0..n {
+                adj += e.shape[(j, i)] * (x[i] - e.center[i]);
+            }
+            q += dj * adj;
+        }
+        q
+    }
+
+    /// Adds w f_e(x) times (gradient, exact Hessian) of one ellipsoid's
+    /// exponent to `grad`, `hess`: grad -= 2 f A d, hess += f (4 A d d^T A - 2 A).
+    fn accumulate(e: &PenaltyEllipsoid, x: &DVector<f64>, f: f64, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) {
+        let n = x.len();
+        // A d, on the stack for the usual small state dimensions.
+        let mut stack = [0.0f64; 16];
+        let mut heap = Vec::new();
+        let ad: &mut [f64] = if n <= 16 {
+            &mut stack[..n]
+        } else {
+            heap.resize(n, 0.0);
+            &mut heap
+        };
+        for (i, adi) in ad.iter_mut().enumerate() {
+            let mut v = 0.0;
+            for j in 0..n {
+                v += e.shape[(i, j)] * (x[j] - e.center[j]);
+            }
+            *adi = v;
+        }
+        for i in 0..n {
+            grad[i] -= 2.0 * f * ad[i];
+            for j in 0..n {
+                hess[(i, j)] += f * (4.0 * ad[i] * ad[j] - 2.0 * e.shape[(i, j)]);
+            }
+        }
     }
 }
+
+/// Below this log-penalty a term is skipped (e^-700 ~ 1e-304: nothing in double precision).
+const NEGLIGIBLE_LOG: f64 = -700.0;
 
 impl StatePenalty for ObstaclePenalty {
     fn state_dim(&self) -> usize {
@@ -181,31 +222,23 @@ impl StatePenalty for ObstaclePenalty {
         if self.combination == Combination::Sum {
             let mut total = 0.0;
             for e in &self.ellipsoids {
-                let (f, ad) = Self::term(e, x);
-                if f > 0.0 {
-                    grad.axpy(-2.0 * f, &ad, 1.0);
-                    // Exact Hessian f (4 A d d^T A - 2 A); projected onto the PSD cone below.
-                    hess.ger(4.0 * f, &ad, &ad, 1.0);
-                    *hess -= 2.0 * f * &e.shape;
+                let lv = e.log_scale - Self::quadratic(e, x);
+                if lv > NEGLIGIBLE_LOG {
+                    let f = lv.exp();
+                    Self::accumulate(e, x, f, grad, hess);
                     total += f;
                 }
             }
-            crate::models::project_psd(hess);
             return total;
         }
         let Some((i, lv)) = self.active(x) else {
             return 0.0;
         };
-        let f = lv.exp();
-        if f == 0.0 {
+        if lv <= NEGLIGIBLE_LOG {
             return 0.0;
         }
-        let e = &self.ellipsoids[i];
-        let ad = &e.shape * (x - &e.center);
-        grad.axpy(-2.0 * f, &ad, 0.0);
-        hess.ger(4.0 * f, &ad, &ad, 0.0);
-        *hess -= 2.0 * f * &e.shape;
-        crate::models::project_psd(hess);
+        let f = lv.exp();
+        Self::accumulate(&self.ellipsoids[i], x, f, grad, hess);
         f
     }
 }
@@ -249,7 +282,7 @@ mod tests {
     }
 
     #[test]
-    fn gradient_matches_finite_differences_and_hessian_is_psd() {
+    fn gradient_and_hessian_match_finite_differences() {
       for comb in [Combination::Max, Combination::Sum] {
         let mut p = ObstaclePenalty::new(2).unwrap().with_combination(comb);
         p.add_axis_aligned(v(&[0.0, 0.0]), &[2.0, 0.5], 10.0).unwrap();
@@ -270,8 +303,23 @@ mod tests {
                 let fd = (fp - fm) / (2.0 * eps);
                 assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: {} vs {fd}", g[k]);
             }
+            // The Hessian is the exact one (indefinite away from the centre):
+            // central differences of the gradient.
             p.penalty(&x, &mut g, &mut h);
-            assert!(h.clone().symmetric_eigenvalues().min() >= -1e-9 * h.amax().max(1.0));
+            for k in 0..2 {
+                let eps = 1e-6;
+                let mut xp = x.clone();
+                xp[k] += eps;
+                p.penalty(&xp, &mut gd, &mut hd);
+                let gp = gd.clone();
+                xp[k] -= 2.0 * eps;
+                p.penalty(&xp, &mut gd, &mut hd);
+                for i in 0..2 {
+                    let fd = (gp[i] - gd[i]) / (2.0 * eps);
+                    assert!((fd - h[(i, k)]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: H[{i},{k}] {} vs {fd}", h[(i, k)]);
+                }
+            }
+            assert!((h[(0, 1)] - h[(1, 0)]).abs() <= 1e-12 * h.amax().max(1.0));
         }
         // The max picks the larger ellipsoid's penalty; the sum adds the other's.
         let x = v(&[0.1, 0.1]);

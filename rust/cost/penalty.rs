@@ -5,12 +5,14 @@ use nalgebra::{DMatrix, DVector};
 
 /// A smooth penalty pen(x) >= 0 of the MAP state.
 ///
-/// `penalty` returns the value and writes the gradient and a positive
-/// semi-definite Hessian approximation (the SQP's QP must stay convex even
-/// where pen is not).
+/// `penalty` returns the value and writes the gradient and the symmetric
+/// Hessian, exact and possibly indefinite: the cost hands the QP the PSD
+/// projection of each stage's Hessian (the QP must stay convex where pen is
+/// not), and the SQP's bound-free step uses the exact curvature whenever the
+/// reduced problem stays convex with it (`SqpSettings::exact_curvature`).
 pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     /// n_x.
     fn state_dim(&self) -> usize;
-    /// pen(x), with `grad` (n_x) and a PSD `hess` (n_x x n_x) written.
+    /// pen(x), with `grad` (n_x) and the symmetric `hess` (n_x x n_x) written.
     fn penalty(&self, x: &DVector<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64;
 }

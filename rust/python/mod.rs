@@ -594,6 +594,7 @@ impl PySqpSettings {
             "armijo" => s.armijo.into_pyobject(py)?.into_any().unbind(),
             "qp_form" => s.qp_form.name().into_pyobject(py)?.into_any().unbind(),
             "bound_screening" => s.bound_screening.into_pyobject(py)?.to_owned().into_any().unbind(),
+            "exact_curvature" => s.exact_curvature.into_pyobject(py)?.to_owned().into_any().unbind(),
             "reuse_qp_solver" => s.reuse_qp_solver.into_pyobject(py)?.to_owned().into_any().unbind(),
             "qp_tolerance" => s.qp_tolerance.into_pyobject(py)?.into_any().unbind(),
             "qp_max_iterations" => s.qp_max_iterations.into_pyobject(py)?.into_any().unbind(),
@@ -611,7 +612,7 @@ impl PySqpSettings {
         let s = &self.inner;
         format!(
             "SqpSettings(max_iterations={}, tol_stationarity={:e}, tol_feasibility={:e}, tol_complementarity={:e}, \
-             line_search_max_steps={}, armijo={}, qp_form='{}', bound_screening={}, reuse_qp_solver={}, qp_tolerance={:e}, \
+             line_search_max_steps={}, armijo={}, qp_form='{}', bound_screening={}, exact_curvature={}, reuse_qp_solver={}, qp_tolerance={:e}, \
              qp_max_iterations={}, time_limit={}, verbose={})",
             s.max_iterations,
             s.tol_stationarity,
@@ -621,6 +622,7 @@ impl PySqpSettings {
             s.armijo,
             s.qp_form.name(),
             if s.bound_screening { "True" } else { "False" },
+            if s.exact_curvature { "True" } else { "False" },
             if s.reuse_qp_solver { "True" } else { "False" },
             s.qp_tolerance,
             s.qp_max_iterations,
@@ -633,7 +635,7 @@ impl PySqpSettings {
     }
 }
 
-const FIELDS: [&str; 13] = [
+const FIELDS: [&str; 14] = [
     "max_iterations",
     "tol_stationarity",
     "tol_feasibility",
@@ -642,6 +644,7 @@ const FIELDS: [&str; 13] = [
     "armijo",
     "qp_form",
     "bound_screening",
+    "exact_curvature",
     "reuse_qp_solver",
     "qp_tolerance",
     "qp_max_iterations",
@@ -672,6 +675,7 @@ impl PySqpSettings {
             "armijo" => s.armijo = v.extract()?,
             "qp_form" => s.qp_form = v.extract::<String>()?.parse::<QpForm>().map_err(to_py)?,
             "bound_screening" => s.bound_screening = v.extract()?,
+            "exact_curvature" => s.exact_curvature = v.extract()?,
             "reuse_qp_solver" => s.reuse_qp_solver = v.extract()?,
             "qp_tolerance" => s.qp_tolerance = v.extract()?,
             "qp_max_iterations" => s.qp_max_iterations = v.extract()?,
@@ -716,6 +720,7 @@ fn solution_dict<'py>(py: Python<'py>, s: &SqpSolution) -> PyResult<Bound<'py, P
     d.set_item("qp_iterations", s.qp_iterations)?;
     d.set_item("clarabel_solves", s.clarabel_solves)?;
     d.set_item("bound_free_solves", s.bound_free_solves)?;
+    d.set_item("exact_curvature_steps", s.exact_curvature_steps)?;
     d.set_item("kkt_residual", s.kkt_residual)?;
     d.set_item("constraint_violation", s.constraint_violation)?;
     d.set_item("complementarity", s.complementarity)?;

@@ -22,14 +22,24 @@ use nalgebra::{DMatrix, DVector};
 use crate::cost::Trajectory;
 use crate::problem::PlanningProblem;
 
-/// Controls and terminal multiplier of the bound-free QP, or `None` when the
-/// recursion breaks down (singular F_K: the goal is not reachable through the
+/// Controls and terminal multiplier of the bound-free QP with the stage
+/// Hessians `hess` (`traj.stage_hess`, PSD, or `traj.stage_hess_exact`), or
+/// `None` when the recursion breaks down: some Q_uu not positive definite
+/// (possible only with indefinite `hess`: the reduced problem is then not
+/// convex), or singular F_K (the goal is not reachable through the
 /// linearised dynamics without the bounds either; Clarabel then decides).
-pub(crate) fn solve_without_bounds(problem: &PlanningProblem, traj: &Trajectory, u: &[f64]) -> Option<(Vec<f64>, DVector<f64>)> {
+pub(crate) fn solve_without_bounds(
+    problem: &PlanningProblem,
+    traj: &Trajectory,
+    hess: &[DMatrix<f64>],
+    u: &[f64],
+) -> Option<(Vec<f64>, DVector<f64>)> {
     let nx = problem.state_dim();
     let nu = problem.control_dim();
     let k = traj.horizon();
     let r = 2.0 * problem.control_weight();
+    // Smallest pivot accepted: a fraction of the control weight's smallest diagonal.
+    let pivot_floor = 1e-10 * r.diagonal().iter().fold(f64::INFINITY, |m, v| m.min(v.abs()));
     // Offsets c_t.
     let mut c = Vec::with_capacity(k);
     for t in 0..k {
@@ -40,8 +50,8 @@ pub(crate) fn solve_without_bounds(problem: &PlanningProblem, traj: &Trajectory,
         c.push(ct);
     }
     // Backward pass: S, s, Z at t+1 give the policy at t.
-    let mut s_mat = traj.stage_hess[k - 1].clone();
-    let mut s_vec = &traj.stage_grad[k - 1] - &traj.stage_hess[k - 1] * &traj.states[k];
+    let mut s_mat = hess[k - 1].clone();
+    let mut s_vec = &traj.stage_grad[k - 1] - &hess[k - 1] * &traj.states[k];
     let mut z_mat = DMatrix::<f64>::identity(nx, nx);
     let mut gain_x = vec![DMatrix::zeros(nu, nx); k];
     let mut gain_0 = vec![DVector::zeros(nu); k];
@@ -56,12 +66,17 @@ pub(crate) fn solve_without_bounds(problem: &PlanningProblem, traj: &Trajectory,
         let qu = b.transpose() * &lin;
         let zu = b.transpose() * &z_mat;
         let chol = quu.cholesky()?;
+        // Positive definite by a margin (relative to the control weight), so
+        // an indefinite model cannot slip through on round-off.
+        if chol.l_dirty().diagonal().iter().any(|d| !(d * d >= pivot_floor)) {
+            return None;
+        }
         let kx = -chol.solve(&qux);
         let k0 = -chol.solve(&qu);
         let kl = -chol.solve(&zu);
         if t > 0 {
             // V_t: S_t = H_t + A^T S A + Q_ux^T K_x (K_x = -Q_uu^{-1} Q_ux), etc.
-            let h = &traj.stage_hess[t - 1];
+            let h = &hess[t - 1];
             let hterm = &traj.stage_grad[t - 1] - h * &traj.states[t];
             let at = a.transpose();
             let mut s_next = h + &at * &s_mat * a + qux.transpose() * &kx;

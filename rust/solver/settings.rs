@@ -44,6 +44,7 @@ impl std::str::FromStr for QpForm {
 /// | `armijo` | 1e-4 | sufficient-decrease constant of the l1 merit |
 /// | `qp_form` | `Sparse` | condensed or sparse QP |
 /// | `bound_screening` | true | solve each QP without the bounds first (Riccati); keep it when it meets them, else Clarabel |
+/// | `exact_curvature` | true | in that bound-free step, use the penalties' exact (indefinite) Hessians when every stage's Q_uu stays positive definite with them; else their PSD projection |
 /// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
 /// | `qp_tolerance` | 1e-8 | Clarabel's feasibility and gap tolerances |
 /// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
@@ -59,6 +60,7 @@ pub struct SqpSettings {
     pub armijo: f64,
     pub qp_form: QpForm,
     pub bound_screening: bool,
+    pub exact_curvature: bool,
     pub reuse_qp_solver: bool,
     pub qp_tolerance: f64,
     pub qp_max_iterations: u32,
@@ -77,6 +79,7 @@ impl Default for SqpSettings {
             armijo: 1e-4,
             qp_form: QpForm::Sparse,
             bound_screening: true,
+            exact_curvature: true,
             reuse_qp_solver: true,
             qp_tolerance: 1e-8,
             qp_max_iterations: 200,
@@ -149,6 +152,7 @@ impl SqpSettingsBuilder {
     setter!(armijo: f64);
     setter!(qp_form: QpForm);
     setter!(bound_screening: bool);
+    setter!(exact_curvature: bool);
     setter!(reuse_qp_solver: bool);
     setter!(qp_tolerance: f64);
     setter!(qp_max_iterations: u32);

@@ -81,6 +81,8 @@ pub struct SqpSolution {
     /// QP steps whose bound-free solution (Riccati) already met the bounds,
     /// so it is the QP's solution and Clarabel was not needed.
     pub bound_free_solves: usize,
+    /// Of those, the steps taken with the penalties' exact (indefinite) curvature.
+    pub exact_curvature_steps: usize,
     /// KKT stationarity, inf-norm of grad J + C^T lambda + A_c^T z.
     pub kkt_residual: f64,
     /// max(|x_K - goal|_inf, control bound violation).

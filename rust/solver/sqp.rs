@@ -31,6 +31,8 @@ struct Workspace {
     grad: Vec<f64>,
     u: Vec<f64>,
     u_trial: Vec<f64>,
+    /// Stage Hessians between the projected and the exact ones (curvature steps).
+    blend: Vec<nalgebra::DMatrix<f64>>,
 }
 
 /// The planner. Owns the problem, the settings and a workspace reused across
@@ -151,6 +153,7 @@ impl SqpSolver {
                 grad: vec![0.0; horizon * nu],
                 u: vec![0.0; horizon * nu],
                 u_trial: vec![0.0; horizon * nu],
+                blend: vec![nalgebra::DMatrix::zeros(nx, nx); horizon],
             },
         };
         ws.u.copy_from_slice(&u0);
@@ -189,6 +192,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
     let mut have_duals = false;
     let mut bound_free_solves = 0usize;
     let mut clarabel_solves = 0usize;
+    let mut exact_curvature_steps = 0usize;
 
     if !j.is_finite() || ws.grad.iter().any(|g| !g.is_finite()) {
         status = SqpStatus::NumericalError;
@@ -205,9 +209,35 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             iterations = iter;
             // The QP without bounds first: its solution is the QP's when it meets them.
             let mut solved_without_bounds = false;
+            let mut step_kind = "qp";
             if settings.bound_screening {
                 let tq = Instant::now();
-                let direct = solve_without_bounds(problem, &ws.traj, &ws.u).filter(|(v, _)| within_bounds(problem, v));
+                // With the exact curvature first (Newton's step where the
+                // projection's model is too stiff), when the reduced QP stays convex.
+                // H_psd + tau (H_exact - H_psd): the largest tau of a few
+                // for which every stage's Q_uu stays positive definite.
+                let mut exact = None;
+                if settings.exact_curvature && ws.traj.curvature_differs {
+                    for tau in [1.0, 0.5, 0.25, 0.1] {
+                        for t in 0..k {
+                            let (hp, he) = (&ws.traj.stage_hess[t], &ws.traj.stage_hess_exact[t]);
+                            let b = &mut ws.blend[t];
+                            b.copy_from(hp);
+                            *b += tau * (he - hp);
+                        }
+                        exact = solve_without_bounds(problem, &ws.traj, &ws.blend, &ws.u).filter(|(v, _)| within_bounds(problem, v));
+                        if exact.is_some() {
+                            break;
+                        }
+                    }
+                }
+                if exact.is_some() {
+                    exact_curvature_steps += 1;
+                }
+                step_kind = if exact.is_some() { "exact" } else { "psd" };
+                let direct = exact.or_else(|| {
+                    solve_without_bounds(problem, &ws.traj, &ws.traj.stage_hess, &ws.u).filter(|(v, _)| within_bounds(problem, v))
+                });
                 timings.qp += tq.elapsed().as_secs_f64();
                 if let Some((v, lambda)) = direct {
                     ws.qp.set_bound_free_solution(&v, &lambda);
@@ -332,8 +362,8 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             let scale = inf_norm(&ws.grad).max(1.0);
             if settings.verbose {
                 eprintln!(
-                    "sqp {iter:3}  cost {j:.10e}  kkt {kkt:.2e}  feas {feas:.2e}  comp {comp:.2e}  step {step:.2e}  alpha {alpha:.3}  qp_it {}",
-                    ws.qp.iterations
+                    "sqp {iter:3}  cost {j:.10e}  kkt {kkt:.2e}  feas {feas:.2e}  comp {comp:.2e}  step {step:.2e}  alpha {alpha:.3}  {step_kind}  qp_it {}",
+                    if solved_without_bounds { 0 } else { ws.qp.iterations }
                 );
             }
             let finite = j.is_finite() && ws.traj.terminal().iter().all(|v| v.is_finite()) && ws.grad.iter().all(|g| g.is_finite());
@@ -384,6 +414,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
         qp_iterations,
         clarabel_solves,
         bound_free_solves,
+        exact_curvature_steps,
         kkt_residual: if have_duals { kkt } else { f64::NAN },
         constraint_violation: feas.max(bound_violation.max(0.0)),
         complementarity: if have_duals { comp } else { f64::NAN },

@@ -120,6 +120,7 @@ def test_house_plans_through_the_doors_near_the_beacons():
     sc = bp.load_scenario("house")
     b = sc.initial_belief(1000, seed=0)
     r = bp.plan(sc, b)
+    assert r.success, r.message
     assert r.collision_free, "the plan stays off every wall"
     assert np.abs(r.states[-1] - sc.goal).max() <= 1e-8
     beacons = np.array([[1.5, 1.5], [5.0, 3.0], [8.5, 4.5]])
@@ -128,3 +129,17 @@ def test_house_plans_through_the_doors_near_the_beacons():
     room = bp.load_scenario("house-room")
     rr = bp.plan(room, room.initial_belief(1000, seed=0))
     assert rr.success and rr.collision_free and rr.horizon == 30
+
+
+def test_exact_curvature_gives_the_same_optimum_in_fewer_iterations():
+    # The penalty's PSD-projected Hessian alone converges linearly on the house
+    # (hundreds of iterations); the exact curvature, when the step's QP stays convex, does not.
+    sc = bp.load_scenario("house")
+    b = sc.initial_belief(1000, seed=0)
+    fast = bp.plan(sc, b)
+    slow = bp.plan(sc, b, settings={"exact_curvature": False, "max_iterations": 2000})
+    assert fast.success and slow.success, (fast.message, slow.message)
+    assert fast.exact_curvature_steps > 0 and slow.exact_curvature_steps == 0
+    assert fast.iterations * 5 < slow.iterations, (fast.iterations, slow.iterations)
+    assert abs(fast.cost - slow.cost) <= 1e-6 * abs(slow.cost)
+    assert np.abs(fast.controls - slow.controls).max() < 1e-3
