@@ -60,4 +60,4 @@ pub use error::{BeliefPlanError, Result};
 pub use filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem};
 pub use models::{BearingSensor, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 pub use problem::PlanningProblem;
-pub use solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, SqpStatus};
+pub use solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, SqpStatus, TwoPhaseSolution};

@@ -153,6 +153,15 @@ impl PlanningProblem {
         Ok(self)
     }
 
+    /// Sets beta in place (the two-phase solve and its continuation).
+    pub fn set_penalty_weight(&mut self, beta: f64) -> Result<()> {
+        if !(beta >= 0.0 && beta.is_finite()) {
+            return Err(BeliefPlanError::param("penalty weight beta", beta, "must be finite and >= 0"));
+        }
+        self.penalty_weight = beta;
+        Ok(())
+    }
+
     pub fn dynamics(&self) -> &dyn Dynamics {
         self.dynamics.as_ref()
     }

@@ -77,6 +77,10 @@ class PlanResult:
     collision_free: bool | None = None
     #: Phase 1's MAP trajectory (the convex problem, beta = 0), when there was one.
     convex_states: np.ndarray | None = None
+    #: The betas phase 2 solved for (a continuation when its start ran deep into an obstacle; last = beta).
+    penalty_weights: list = field(default_factory=list)
+    #: SQP iterations of each of phase 2's solves.
+    stage_iterations: list = field(default_factory=list)
 
     @property
     def horizon(self) -> int:
@@ -128,9 +132,7 @@ class Planner:
             problem = problem.with_information_scale(float(information_scale))
         s = _settings(settings)
         self._core = _core.Planner(problem, s)
-        # The paper's two-phase solve: the convex problem (beta = 0) first, then
-        # the obstacle problem (beta = 1) from its solution.
-        self._convex = _core.Planner(problem.with_penalty_weight(0.0), s) if problem.has_penalty else None
+        self._two_phase = problem.has_penalty and problem.penalty_weight > 0.0
 
     @property
     def settings(self) -> _core.SqpSettings:
@@ -152,26 +154,26 @@ class Planner:
                 raise ValueError(f"initial_controls must have shape ({k}, {self.scenario.control_dim}), "
                                  f"got {u0.shape}")
         s = None if start is None else _as_float_array("start", start, 1)
-        if self._convex is None:
+        if not self._two_phase:
             return PlanResult(**self._core.plan(belief._core, int(k), u0, s))
-        convex = None
         if u0 is None and self.scenario.initial_path is not None:
             # The scenario's initial trajectory (the paper's house): straight to the obstacle problem.
             start_state = belief.map_estimate() if s is None else s
             u0 = self.scenario.path_controls(start_state, int(k))
-        if u0 is None:
-            convex = PlanResult(**self._convex.plan(belief._core, int(k), None, s), phase="convex")
-            if np.all(np.isfinite(convex.controls)):
-                u0 = convex.controls
-        res = PlanResult(**self._core.plan(belief._core, int(k), u0, s), phase="obstacle")
+        # The paper's two-phase solve (in the Rust core): the convex problem
+        # (beta = 0) unless a start is given, then the obstacle problem from
+        # its solution, through a penalty continuation when that start runs deep into an obstacle.
+        d = self._core.plan_two_phase(belief._core, int(k), u0, s)
+        res = PlanResult(**d["solution"], belief_time=d["belief_time"], phase="obstacle")
+        res.penalty_weights = list(d["penalty_weights"])
+        res.stage_iterations = list(d["stage_iterations"])
+        convex = d["convex"]
         if convex is not None:
-            res.convex_states = convex.states
-            res.solve_time += convex.solve_time
-            res.belief_time += convex.belief_time
-            res.iterations += convex.iterations
-            res.bound_free_solves += convex.bound_free_solves
-            res.clarabel_solves += convex.clarabel_solves
-            res.qp_iterations += convex.qp_iterations
+            res.convex_states = convex["states"]
+            for key in ("iterations", "bound_free_solves", "clarabel_solves", "qp_iterations"):
+                setattr(res, key, getattr(res, key) + convex[key])
+        res.iterations = d["total_iterations"]
+        res.solve_time = d["total_time"]
         res.collision_free = not path_collisions(res.states, self.scenario.obstacles)
         return res
 

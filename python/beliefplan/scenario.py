@@ -32,7 +32,7 @@ _SCHEMA: dict[str, dict[str, Any]] = {
     "": {"name": str, "description": str, "extends": str, "dynamics": dict, "sensor": dict,
          "goal": dict, "planner": dict, "initial_belief": dict, "obstacles": dict},
     "obstacles": {"margin": (int, float), "boundary_value": (int, float), "margin_value": (int, float),
-                  "max_aspect": (int, float), "rectangles": list, "polygons": list},
+                  "max_aspect": (int, float), "covariance_scale": (int, float), "rectangles": list, "polygons": list},
     "obstacles.rectangles": {"min": list, "max": list},
     "obstacles.polygons": {"vertices": list},
     "dynamics": {"kind": str, "A": list, "B": list, "G": list, "process_noise": (int, float, list)},
@@ -367,6 +367,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if i is not None:
             raise ScenarioError(f"{path}: the goal {goal.tolist()} is inside obstacle {i}")
         penalty = _core.ObstaclePenalty(n)
+        spread = obstacles_t.get("covariance_scale", 0.0)
+        if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (0 <= spread < float("inf")):
+            raise ScenarioError(f"{path}: key 'obstacles.covariance_scale' must be a number >= 0, got {spread!r}")
+        penalty.covariance_scale = float(spread)
         for shape in shapes:
             for center, semi, axes in covering_ellipses(shape, float(obstacles_t.get("max_aspect", 2.0))):
                 c = np.zeros(n)

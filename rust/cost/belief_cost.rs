@@ -14,6 +14,9 @@ use crate::belief::{MapEstimator, ParticleBelief};
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::dynamics::check_psd;
 use crate::problem::PlanningProblem;
+use std::sync::Arc;
+
+use super::penalty::StatePenalty;
 
 /// What the planner needs of a belief: its MAP state and the scatter of the
 /// particles about it.
@@ -131,6 +134,9 @@ pub struct BeliefCost<'p> {
     phis: Vec<DMatrix<f64>>,
     /// Whether the stage at t = K enters [`Self::stage_costs`].
     terminal_stage: bool,
+    /// Per-stage penalties when some penalty depends on the spread
+    /// ([`StatePenalty::under_covariance`]); `None`: the problem's, at every stage.
+    stage_penalties: Option<Vec<Vec<Arc<dyn StatePenalty>>>>,
 }
 
 impl<'p> BeliefCost<'p> {
@@ -174,7 +180,45 @@ impl<'p> BeliefCost<'p> {
             dyn_.step(&x, &u, &mut xn);
             std::mem::swap(&mut x, &mut xn);
         }
-        Ok(Self { problem, x0: moments.map.clone(), horizon, sigmas, phis, terminal_stage: true })
+        let stage_penalties = Self::spread_penalties(problem, &sigmas);
+        Ok(Self { problem, x0: moments.map.clone(), horizon, sigmas, phis, terminal_stage: true, stage_penalties })
+    }
+
+    fn spread_penalties(problem: &PlanningProblem, sigmas: &[DMatrix<f64>]) -> Option<Vec<Vec<Arc<dyn StatePenalty>>>> {
+        if problem.penalty_weight() == 0.0 || problem.penalties().is_empty() {
+            return None;
+        }
+        let mut any = false;
+        let mut stages: Vec<Vec<Arc<dyn StatePenalty>>> = Vec::with_capacity(sigmas.len());
+        for (t, sigma) in sigmas.iter().enumerate() {
+            if t > 0 && sigmas[t - 1] == *sigma {
+                // Same spread (linear dynamics with A = I): share the stage before's.
+                let prev = stages[t - 1].clone();
+                stages.push(prev);
+                continue;
+            }
+            let v = problem
+                .penalties()
+                .iter()
+                .map(|p| match p.under_covariance(sigma) {
+                    Some(q) => {
+                        any = true;
+                        q
+                    }
+                    None => p.clone(),
+                })
+                .collect();
+            stages.push(v);
+        }
+        any.then_some(stages)
+    }
+
+    /// The penalties of stage t (1..=K).
+    fn penalties_at(&self, t: usize) -> &[Arc<dyn StatePenalty>] {
+        match &self.stage_penalties {
+            Some(s) => &s[t - 1],
+            None => self.problem.penalties(),
+        }
     }
 
     /// Leaves the stage at t = K out of [`Self::stage_costs`] (value and
@@ -213,7 +257,7 @@ impl<'p> BeliefCost<'p> {
             *h += rho * &traj.scratch_h;
         }
         if beta > 0.0 && !p.penalties().is_empty() {
-            for pen in p.penalties() {
+            for pen in self.penalties_at(t) {
                 let v = pen.penalty(x, &mut traj.scratch_g, &mut traj.scratch_h);
                 total += beta * v;
                 g.axpy(beta, &traj.scratch_g, 1.0);
@@ -377,7 +421,7 @@ impl<'p> BeliefCost<'p> {
             }
             total += rho * term;
             if beta > 0.0 {
-                for pen in p.penalties() {
+                for pen in self.penalties_at(t) {
                     let mut pg = DVector::zeros(nx);
                     let mut ph = DMatrix::zeros(nx, nx);
                     total += beta * pen.penalty(&x, &mut pg, &mut ph);

@@ -48,6 +48,7 @@ pub struct ObstaclePenalty {
     dim: usize,
     ellipsoids: Vec<PenaltyEllipsoid>,
     combination: Combination,
+    covariance_scale: f64,
 }
 
 impl ObstaclePenalty {
@@ -56,7 +57,53 @@ impl ObstaclePenalty {
         if dim == 0 {
             return Err(BeliefPlanError::param("obstacle penalty dimension", 0, "must be >= 1"));
         }
-        Ok(Self { dim, ellipsoids: Vec::new(), combination: Combination::default() })
+        Ok(Self { dim, ellipsoids: Vec::new(), combination: Combination::default(), covariance_scale: 0.0 })
+    }
+
+    /// Penalise the expectation of the penalty under the belief's spread
+    /// rather than its value at the MAP: at a stage with predicted spread
+    /// Sigma_t the planner uses E[f(x)], x ~ N(x_map, s Sigma_t), in closed
+    /// form per ellipsoid (below). `s = 0` (the default) is the paper's MAP
+    /// penalty; `s = 1` the belief's Gaussian approximation about the MAP.
+    /// The plan then keeps a clearance that grows with the uncertainty, so
+    /// the true state (not only the estimate) stays out of the obstacles.
+    pub fn with_covariance_scale(mut self, s: f64) -> Result<Self> {
+        if !(s >= 0.0 && s.is_finite()) {
+            return Err(BeliefPlanError::param("obstacle covariance scale", s, "must be finite and >= 0"));
+        }
+        self.covariance_scale = s;
+        Ok(self)
+    }
+
+    pub fn covariance_scale(&self) -> f64 {
+        self.covariance_scale
+    }
+
+    /// The penalty's expectation under x ~ N(m, C) as a penalty of m:
+    /// E[M e^{-(x-c)^T A (x-c)}] = M det(I + 2 A C)^{-1/2} e^{-(m-c)^T A' (m-c)},
+    /// A' = (I + 2 A C)^{-1} A = (A^{-1} + 2 C)^{-1}: each ellipsoid widens by
+    /// the spread and its peak drops. Exact for the sum; for the max, the max
+    /// of the expectations.
+    pub fn expected_under(&self, c: &DMatrix<f64>) -> Result<Self> {
+        let n = self.dim;
+        if c.nrows() != n || c.ncols() != n {
+            return Err(BeliefPlanError::shape("covariance", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
+        }
+        check_finite("covariance", c.as_slice())?;
+        let mut out = Self { dim: n, ellipsoids: Vec::with_capacity(self.ellipsoids.len()), combination: self.combination, covariance_scale: 0.0 };
+        let eye = DMatrix::<f64>::identity(n, n);
+        for e in &self.ellipsoids {
+            let m = &eye + 2.0 * &e.shape * c;
+            let lu = m.clone().lu();
+            let det = lu.determinant();
+            let shape = lu.solve(&e.shape).ok_or_else(|| BeliefPlanError::param("covariance", "I + 2 A C singular", "must be positive semi-definite"))?;
+            let shape = 0.5 * (&shape + shape.transpose());
+            if !(det > 0.0) || check_pd("expected obstacle shape", &shape).is_err() {
+                return Err(BeliefPlanError::param("covariance", "indefinite", "must be positive semi-definite"));
+            }
+            out.ellipsoids.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale - 0.5 * det.ln() });
+        }
+        Ok(out)
     }
 
     /// Chooses max (the paper) or sum (smooth; the default).
@@ -241,6 +288,14 @@ impl StatePenalty for ObstaclePenalty {
         Self::accumulate(&self.ellipsoids[i], x, f, grad, hess);
         f
     }
+
+    fn under_covariance(&self, sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
+        if self.covariance_scale == 0.0 || self.ellipsoids.is_empty() {
+            return None;
+        }
+        // A spread that is not PSD (round-off) falls back to the MAP penalty.
+        self.expected_under(&(self.covariance_scale * sigma)).ok().map(|p| std::sync::Arc::new(p) as std::sync::Arc<dyn StatePenalty>)
+    }
 }
 
 #[cfg(test)]
@@ -330,6 +385,44 @@ mod tests {
             assert!(p.value(&x) > a && p.value(&x) < a * (1.0 + 1e-6));
         }
       }
+    }
+
+    #[test]
+    fn expectation_under_a_gaussian_matches_quadrature() {
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        p.add_from_geometry(v(&[0.0, 0.0]), &[0.5, 0.3], None, 0.2, 100.0, 1e-6).unwrap();
+        p.add_from_geometry(v(&[1.0, 0.5]), &[0.4, 0.4], None, 0.2, 100.0, 1e-6).unwrap();
+        let c = DMatrix::from_row_slice(2, 2, &[0.04, 0.01, 0.01, 0.02]);
+        let e = p.expected_under(&c).unwrap();
+        let ci = c.clone().try_inverse().unwrap();
+        let norm = 1.0 / (std::f64::consts::TAU * c.determinant().sqrt());
+        // E f(x) = integral of f times the Gaussian density, on a fine grid
+        // (the penalty is heavy-tailed: sampling would need millions of draws).
+        let (lo, n) = (-1.6, 801);
+        let h = 3.2 / (n - 1) as f64;
+        for m in [[0.6, 0.0], [0.5, 0.6], [0.0, 0.0], [-0.4, 0.3]] {
+            let mut acc = 0.0;
+            for i in 0..n {
+                for j in 0..n {
+                    let x = v(&[lo + i as f64 * h, lo + j as f64 * h]);
+                    let d = &x - v(&m);
+                    acc += p.value(&x) * norm * (-0.5 * d.dot(&(&ci * &d))).exp();
+                }
+            }
+            let quad = acc * h * h;
+            let exact = e.value(&v(&m));
+            assert!((quad - exact).abs() <= 1e-6 * exact, "at {m:?}: quadrature {quad}, closed form {exact}");
+        }
+        // Outside the margin the expected penalty is far above the MAP penalty: a wider berth.
+        let x = v(&[0.75, -0.4]);
+        assert!(e.value(&x) > 1e3 * p.value(&x).max(1e-300));
+        // Zero spread: the penalty itself.
+        let z = p.expected_under(&DMatrix::zeros(2, 2)).unwrap();
+        assert!((z.value(&x) - p.value(&x)).abs() <= 1e-12 * p.value(&x).max(1e-300));
+        assert!(p.expected_under(&DMatrix::zeros(3, 3)).is_err());
+        assert!(p.clone().with_covariance_scale(-1.0).is_err());
+        assert!(p.under_covariance(&c).is_none(), "scale 0: the paper's MAP penalty");
+        assert!(p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c).is_some());
     }
 
     #[test]

@@ -15,4 +15,13 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     fn state_dim(&self) -> usize;
     /// pen(x), with `grad` (n_x) and the symmetric `hess` (n_x x n_x) written.
     fn penalty(&self, x: &DVector<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64;
+
+    /// The penalty to use at a stage whose predicted spread about the MAP is
+    /// `sigma` (Sigma_t = Phi_t S Phi_t^T), as a penalty of the MAP state;
+    /// `None` (the default): this penalty itself, at the MAP, as the paper does.
+    /// [`crate::cost::ObstaclePenalty`] returns its expectation under
+    /// N(x_map, s Sigma_t) when given a covariance scale s > 0.
+    fn under_covariance(&self, _sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
+        None
+    }
 }

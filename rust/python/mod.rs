@@ -18,7 +18,7 @@ use crate::filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem
 use crate::cost::ObstaclePenalty;
 use crate::models::{BearingSensor, DarkExtension, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 use crate::problem::PlanningProblem;
-use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver};
+use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, TwoPhaseSolution};
 
 fn to_py(e: BeliefPlanError) -> PyErr {
     match e {
@@ -446,6 +446,32 @@ impl PyObstaclePenalty {
     fn n_ellipsoids(&self) -> usize {
         self.inner.ellipsoids().len()
     }
+    /// s in E[f(x)], x ~ N(x_map, s Sigma_t): 0 is the paper's MAP penalty.
+    #[getter]
+    fn covariance_scale(&self) -> f64 {
+        self.inner.covariance_scale()
+    }
+    #[setter]
+    fn set_covariance_scale(&mut self, s: f64) -> PyResult<()> {
+        self.inner = self.inner.clone().with_covariance_scale(s).map_err(to_py)?;
+        Ok(())
+    }
+    /// The penalty's expectation under x ~ N(m, covariance), as a penalty of m.
+    fn expected_under(&self, covariance: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        Ok(Self { inner: self.inner.expected_under(&mat(&covariance)).map_err(to_py)? })
+    }
+    fn __len__(&self) -> usize {
+        self.inner.ellipsoids().len()
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "ObstaclePenalty(dim={}, ellipsoids={}, combination={:?}, covariance_scale={})",
+            crate::cost::StatePenalty::state_dim(&self.inner),
+            self.inner.ellipsoids().len(),
+            self.inner.combination(),
+            self.inner.covariance_scale()
+        )
+    }
 }
 
 fn dynamics_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Dynamics>> {
@@ -595,6 +621,9 @@ impl PySqpSettings {
             "qp_form" => s.qp_form.name().into_pyobject(py)?.into_any().unbind(),
             "bound_screening" => s.bound_screening.into_pyobject(py)?.to_owned().into_any().unbind(),
             "exact_curvature" => s.exact_curvature.into_pyobject(py)?.to_owned().into_any().unbind(),
+            "penalty_continuation" => s.penalty_continuation.into_pyobject(py)?.to_owned().into_any().unbind(),
+            "continuation_growth" => s.continuation_growth.into_pyobject(py)?.into_any().unbind(),
+            "continuation_ratio" => s.continuation_ratio.into_pyobject(py)?.into_any().unbind(),
             "reuse_qp_solver" => s.reuse_qp_solver.into_pyobject(py)?.to_owned().into_any().unbind(),
             "qp_tolerance" => s.qp_tolerance.into_pyobject(py)?.into_any().unbind(),
             "qp_max_iterations" => s.qp_max_iterations.into_pyobject(py)?.into_any().unbind(),
@@ -612,7 +641,7 @@ impl PySqpSettings {
         let s = &self.inner;
         format!(
             "SqpSettings(max_iterations={}, tol_stationarity={:e}, tol_feasibility={:e}, tol_complementarity={:e}, \
-             line_search_max_steps={}, armijo={}, qp_form='{}', bound_screening={}, exact_curvature={}, reuse_qp_solver={}, qp_tolerance={:e}, \
+             line_search_max_steps={}, armijo={}, qp_form='{}', bound_screening={}, exact_curvature={}, penalty_continuation={}, continuation_growth={}, continuation_ratio={}, reuse_qp_solver={}, qp_tolerance={:e}, \
              qp_max_iterations={}, time_limit={}, verbose={})",
             s.max_iterations,
             s.tol_stationarity,
@@ -623,6 +652,9 @@ impl PySqpSettings {
             s.qp_form.name(),
             if s.bound_screening { "True" } else { "False" },
             if s.exact_curvature { "True" } else { "False" },
+            if s.penalty_continuation { "True" } else { "False" },
+            s.continuation_growth,
+            s.continuation_ratio,
             if s.reuse_qp_solver { "True" } else { "False" },
             s.qp_tolerance,
             s.qp_max_iterations,
@@ -635,7 +667,7 @@ impl PySqpSettings {
     }
 }
 
-const FIELDS: [&str; 14] = [
+const FIELDS: [&str; 17] = [
     "max_iterations",
     "tol_stationarity",
     "tol_feasibility",
@@ -645,6 +677,9 @@ const FIELDS: [&str; 14] = [
     "qp_form",
     "bound_screening",
     "exact_curvature",
+    "penalty_continuation",
+    "continuation_growth",
+    "continuation_ratio",
     "reuse_qp_solver",
     "qp_tolerance",
     "qp_max_iterations",
@@ -676,6 +711,9 @@ impl PySqpSettings {
             "qp_form" => s.qp_form = v.extract::<String>()?.parse::<QpForm>().map_err(to_py)?,
             "bound_screening" => s.bound_screening = v.extract()?,
             "exact_curvature" => s.exact_curvature = v.extract()?,
+            "penalty_continuation" => s.penalty_continuation = v.extract()?,
+            "continuation_growth" => s.continuation_growth = v.extract()?,
+            "continuation_ratio" => s.continuation_ratio = v.extract()?,
             "reuse_qp_solver" => s.reuse_qp_solver = v.extract()?,
             "qp_tolerance" => s.qp_tolerance = v.extract()?,
             "qp_max_iterations" => s.qp_max_iterations = v.extract()?,
@@ -777,6 +815,45 @@ impl PyPlanner {
             .map_err(to_py)?;
         let d = solution_dict(py, &sol.0)?;
         d.set_item("belief_time", sol.1)?;
+        Ok(d)
+    }
+
+    /// The two-phase solve (convex problem, then the obstacle problem from its
+    /// solution, with the penalty continuation): a dict with `convex` (a
+    /// solution dict or None), `solution`, `penalty_weights`,
+    /// `stage_iterations`, `total_iterations`, `total_time`, `belief_time`.
+    #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
+    fn plan_two_phase<'py>(
+        &mut self,
+        py: Python<'py>,
+        belief: &PyParticleBelief,
+        horizon: usize,
+        initial_controls: Option<PyReadonlyArray2<'_, f64>>,
+        start: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let u0 = initial_controls.map(|u| rows(&u));
+        let start = start.map(|s| vecn(&s));
+        let b = &belief.inner;
+        let solver = &mut self.inner;
+        let t0 = std::time::Instant::now();
+        let (sol, prep) = py
+            .detach(|| -> crate::error::Result<(TwoPhaseSolution, f64)> {
+                let moments = moments_of(b, solver.problem().state_dim(), start)?;
+                let prep = t0.elapsed().as_secs_f64();
+                Ok((solver.solve_two_phase(&moments, horizon, u0.as_deref())?, prep))
+            })
+            .map_err(to_py)?;
+        let d = PyDict::new(py);
+        match &sol.convex {
+            Some(c) => d.set_item("convex", solution_dict(py, c)?)?,
+            None => d.set_item("convex", py.None())?,
+        }
+        d.set_item("solution", solution_dict(py, &sol.solution)?)?;
+        d.set_item("penalty_weights", sol.penalty_weights.clone())?;
+        d.set_item("stage_iterations", sol.stage_iterations.clone())?;
+        d.set_item("total_iterations", sol.total_iterations)?;
+        d.set_item("total_time", sol.total_time)?;
+        d.set_item("belief_time", prep)?;
         Ok(d)
     }
 

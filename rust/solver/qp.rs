@@ -91,6 +91,8 @@ pub(crate) struct QpWorkspace {
     pub x: Vec<f64>,
     pub z: Vec<f64>,
     pub iterations: u32,
+    /// Clarabel's status of the last solve, as it names it.
+    pub last_status: String,
     pub solve_time: f64,
 }
 
@@ -289,6 +291,7 @@ impl QpWorkspace {
             x: vec![0.0; nz],
             z: vec![0.0; m],
             iterations: 0,
+            last_status: String::new(),
             solve_time: 0.0,
         };
         ws.write_constant_a_entries();
@@ -346,25 +349,27 @@ impl QpWorkspace {
     }
 
     /// Assembles the QP at the current iterate (`traj` rolled out with
-    /// derivatives, `grad` = dJ/du there, `u` the controls).
-    pub fn assemble(&mut self, problem: &PlanningProblem, traj: &Trajectory, grad: &[f64], u: &[f64]) {
+    /// derivatives, `grad` = dJ/du there, `u` the controls) with the stage
+    /// Hessians `hess` (`traj.stage_hess`, PSD; the condensed form also takes
+    /// indefinite ones whose reduced Hessian is positive definite).
+    pub fn assemble(&mut self, problem: &PlanningProblem, traj: &Trajectory, hess: &[DMatrix<f64>], grad: &[f64], u: &[f64]) {
         self.terminal_jacobian(traj);
         match self.form {
-            QpForm::Sparse => self.assemble_sparse(problem, traj, u),
-            _ => self.assemble_condensed(problem, traj, grad, u),
+            QpForm::Sparse => self.assemble_sparse(problem, traj, hess, u),
+            _ => self.assemble_condensed(problem, traj, hess, grad, u),
         }
     }
 
-    fn assemble_condensed(&mut self, problem: &PlanningProblem, traj: &Trajectory, grad: &[f64], u: &[f64]) {
+    fn assemble_condensed(&mut self, problem: &PlanningProblem, traj: &Trajectory, hess: &[DMatrix<f64>], grad: &[f64], u: &[f64]) {
         let (nx, nu, k, nv) = (self.nx, self.nu, self.horizon, self.nv);
         let v2 = 2.0 * problem.control_weight();
         // P_s backward, L_s = B_s^T P_s.
-        self.ps[k - 1].copy_from(&traj.stage_hess[k - 1]);
+        self.ps[k - 1].copy_from(&hess[k - 1]);
         for s in (0..k - 1).rev() {
             // P_s = H_{s+1} + A_{s+1}^T P_{s+1} A_{s+1}
             let (head, tail) = self.ps.split_at_mut(s + 1);
             self.mbuf.gemm(1.0, &tail[0], &traj.a[s + 1], 0.0);
-            head[s].copy_from(&traj.stage_hess[s]);
+            head[s].copy_from(&hess[s]);
             head[s].gemm_tr(1.0, &traj.a[s + 1], &self.mbuf, 1.0);
         }
         for s in 0..k {
@@ -423,7 +428,7 @@ impl QpWorkspace {
         }
     }
 
-    fn assemble_sparse(&mut self, problem: &PlanningProblem, traj: &Trajectory, u: &[f64]) {
+    fn assemble_sparse(&mut self, problem: &PlanningProblem, traj: &Trajectory, hess: &[DMatrix<f64>], u: &[f64]) {
         let (nx, nu, k, nv) = (self.nx, self.nu, self.horizon, self.nv);
         let v2 = 2.0 * problem.control_weight();
         // P.
@@ -437,7 +442,7 @@ impl QpWorkspace {
             }
         }
         for t in 0..k {
-            let h = &traj.stage_hess[t];
+            let h = &hess[t];
             for i in 0..nx {
                 for r in 0..=i {
                     self.p.nzval[idx] = 0.5 * (h[(r, i)] + h[(i, r)]);
@@ -450,7 +455,7 @@ impl QpWorkspace {
             self.q[j] = 0.0;
         }
         for t in 1..=k {
-            let hx = &traj.stage_hess[t - 1] * &traj.states[t];
+            let hx = &hess[t - 1] * &traj.states[t];
             for i in 0..nx {
                 self.q[nv + (t - 1) * nx + i] = traj.stage_grad[t - 1][i] - hx[i];
             }
@@ -516,6 +521,7 @@ impl QpWorkspace {
         s.solve();
         self.iterations = s.solution.iterations;
         self.solve_time = s.solution.solve_time;
+        self.last_status = format!("{:?}", s.solution.status);
         let outcome = match s.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved,
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,

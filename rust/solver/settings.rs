@@ -45,8 +45,11 @@ impl std::str::FromStr for QpForm {
 /// | `qp_form` | `Sparse` | condensed or sparse QP |
 /// | `bound_screening` | true | solve each QP without the bounds first (Riccati); keep it when it meets them, else Clarabel |
 /// | `exact_curvature` | true | in that bound-free step, use the penalties' exact (indefinite) Hessians when every stage's Q_uu stays positive definite with them; else their PSD projection |
+/// | `penalty_continuation` | true | two-phase solve: when the start's weighted penalty exceeds `continuation_ratio` times its belief cost, phase 2 raises beta geometrically to its value instead of starting there |
+/// | `continuation_growth` | 100 | factor between successive betas of the continuation |
+/// | `continuation_ratio` | 10 | the first beta makes the start's penalty this many times its belief cost |
 /// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
-/// | `qp_tolerance` | 1e-8 | Clarabel's feasibility and gap tolerances |
+/// | `qp_tolerance` | 1e-10 | Clarabel's feasibility and gap tolerances (below the SQP's own: a QP solved only to 1e-8 stalls the line search near the optimum) |
 /// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
 /// | `time_limit` | None | wall-clock limit in seconds (the outcome then depends on machine load) |
 /// | `verbose` | false | print one line per iteration |
@@ -61,6 +64,9 @@ pub struct SqpSettings {
     pub qp_form: QpForm,
     pub bound_screening: bool,
     pub exact_curvature: bool,
+    pub penalty_continuation: bool,
+    pub continuation_growth: f64,
+    pub continuation_ratio: f64,
     pub reuse_qp_solver: bool,
     pub qp_tolerance: f64,
     pub qp_max_iterations: u32,
@@ -80,8 +86,11 @@ impl Default for SqpSettings {
             qp_form: QpForm::Sparse,
             bound_screening: true,
             exact_curvature: true,
+            penalty_continuation: true,
+            continuation_growth: 100.0,
+            continuation_ratio: 10.0,
             reuse_qp_solver: true,
-            qp_tolerance: 1e-8,
+            qp_tolerance: 1e-10,
             qp_max_iterations: 200,
             time_limit: None,
             verbose: false,
@@ -117,6 +126,10 @@ impl SqpSettings {
         if !(self.armijo > 0.0 && self.armijo < 0.5) {
             return Err(BeliefPlanError::param("armijo", self.armijo, "must be in (0, 0.5)"));
         }
+        if !(self.continuation_growth > 1.0 && self.continuation_growth.is_finite()) {
+            return Err(BeliefPlanError::param("continuation_growth", self.continuation_growth, "must be finite and > 1"));
+        }
+        pos("continuation_ratio", self.continuation_ratio)?;
         if self.qp_max_iterations == 0 {
             return Err(BeliefPlanError::param("qp_max_iterations", 0, "must be >= 1"));
         }
@@ -153,6 +166,9 @@ impl SqpSettingsBuilder {
     setter!(qp_form: QpForm);
     setter!(bound_screening: bool);
     setter!(exact_curvature: bool);
+    setter!(penalty_continuation: bool);
+    setter!(continuation_growth: f64);
+    setter!(continuation_ratio: f64);
     setter!(reuse_qp_solver: bool);
     setter!(qp_tolerance: f64);
     setter!(qp_max_iterations: u32);
@@ -180,6 +196,8 @@ mod tests {
         assert!(SqpSettings::builder().tol_stationarity(-1.0).build().is_err());
         assert!(SqpSettings::builder().armijo(0.7).build().is_err());
         assert!(SqpSettings::builder().time_limit(Some(0.0)).build().is_err());
+        assert!(SqpSettings::builder().continuation_growth(1.0).build().is_err());
+        assert!(SqpSettings::builder().continuation_ratio(0.0).build().is_err());
         assert!("dense".parse::<QpForm>().is_err());
     }
 }

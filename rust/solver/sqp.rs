@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use super::qp::{QpOutcome, QpWorkspace};
 use super::riccati::{solve_without_bounds, within_bounds};
-use super::settings::SqpSettings;
+use super::settings::{QpForm, SqpSettings};
 use super::solution::{SqpSolution, SqpStatus, SqpTimings};
 use crate::belief::{MapEstimator, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments, Trajectory};
@@ -33,6 +33,11 @@ struct Workspace {
     u_trial: Vec<f64>,
     /// Stage Hessians between the projected and the exact ones (curvature steps).
     blend: Vec<nalgebra::DMatrix<f64>>,
+    /// A condensed QP for exact-curvature steps whose bounds are active (its
+    /// Hessian is the reduced one, positive definite where the lifted one is
+    /// not PSD); swapped with `qp` for the iterations that use it.
+    alt: Option<QpWorkspace>,
+    swapped: bool,
 }
 
 /// The planner. Owns the problem, the settings and a workspace reused across
@@ -77,6 +82,13 @@ impl SqpSolver {
         self.settings = settings;
         self.ws = None;
         Ok(())
+    }
+    /// Changes beta without dropping the workspace (the QP's pattern does not depend on it).
+    pub(crate) fn set_penalty_weight_in_place(&mut self, beta: f64) -> Result<()> {
+        self.problem.set_penalty_weight(beta)
+    }
+    pub fn map_estimator(&self) -> &MapEstimator {
+        &self.map_estimator
     }
     pub fn set_map_estimator(&mut self, estimator: MapEstimator) {
         self.map_estimator = estimator;
@@ -154,6 +166,8 @@ impl SqpSolver {
                 u: vec![0.0; horizon * nu],
                 u_trial: vec![0.0; horizon * nu],
                 blend: vec![nalgebra::DMatrix::zeros(nx, nx); horizon],
+                alt: None,
+                swapped: false,
             },
         };
         ws.u.copy_from_slice(&u0);
@@ -193,6 +207,10 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
     let mut bound_free_solves = 0usize;
     let mut clarabel_solves = 0usize;
     let mut exact_curvature_steps = 0usize;
+    // Exact-curvature QPs with active bounds go to Clarabel condensed; off for
+    // the rest of the solve once one of them needs a short step (its model
+    // was no better than the projection's there).
+    let mut exact_qp_enabled = true;
 
     if !j.is_finite() || ws.grad.iter().any(|g| !g.is_finite()) {
         status = SqpStatus::NumericalError;
@@ -210,6 +228,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             // The QP without bounds first: its solution is the QP's when it meets them.
             let mut solved_without_bounds = false;
             let mut step_kind = "qp";
+            let mut blend_convex = false;
             if settings.bound_screening {
                 let tq = Instant::now();
                 // With the exact curvature first (Newton's step where the
@@ -217,6 +236,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 // H_psd + tau (H_exact - H_psd): the largest tau of a few
                 // for which every stage's Q_uu stays positive definite.
                 let mut exact = None;
+                blend_convex = false;
                 if settings.exact_curvature && ws.traj.curvature_differs {
                     for tau in [1.0, 0.5, 0.25, 0.1] {
                         for t in 0..k {
@@ -225,8 +245,13 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                             b.copy_from(hp);
                             *b += tau * (he - hp);
                         }
-                        exact = solve_without_bounds(problem, &ws.traj, &ws.blend, &ws.u).filter(|(v, _)| within_bounds(problem, v));
-                        if exact.is_some() {
+                        if let Some(sol) = solve_without_bounds(problem, &ws.traj, &ws.blend, &ws.u) {
+                            if within_bounds(problem, &sol.0) {
+                                exact = Some(sol);
+                            } else {
+                                // Convex with this blend, but a bound is active: Clarabel, condensed.
+                                blend_convex = true;
+                            }
                             break;
                         }
                     }
@@ -249,19 +274,62 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 QpOutcome::Solved
             } else {
                 clarabel_solves += 1;
-                let ta = Instant::now();
-                ws.qp.assemble(problem, &ws.traj, &ws.grad, &ws.u);
-                timings.assembly += ta.elapsed().as_secs_f64();
-                let tq = Instant::now();
-                let solved = ws.qp.solve();
-                timings.qp += tq.elapsed().as_secs_f64();
-                qp_iterations += ws.qp.iterations;
-                match solved {
-                    Ok(o) => o,
-                    Err(e) => {
-                        status = SqpStatus::NumericalError;
-                        message = e.to_string();
-                        break;
+                let condensed_ok = k * nu <= MAX_CONDENSED_VARIABLES;
+                let mut outcome = None;
+                if blend_convex && exact_qp_enabled && condensed_ok {
+                    // The exact-curvature QP with the bounds, condensed (its P is the reduced Hessian).
+                    if ws.qp.form != QpForm::Condensed {
+                        if ws.alt.is_none() {
+                            match QpWorkspace::new(problem, k, QpForm::Condensed, settings) {
+                                Ok(q) => ws.alt = Some(q),
+                                Err(_) => {}
+                            }
+                        }
+                        if let Some(alt) = ws.alt.as_mut() {
+                            std::mem::swap(&mut ws.qp, alt);
+                            ws.swapped = !ws.swapped;
+                        }
+                    }
+                    if ws.qp.form == QpForm::Condensed {
+                        let ta = Instant::now();
+                        ws.qp.assemble(problem, &ws.traj, &ws.blend, &ws.grad, &ws.u);
+                        timings.assembly += ta.elapsed().as_secs_f64();
+                        let tq = Instant::now();
+                        let solved = ws.qp.solve();
+                        timings.qp += tq.elapsed().as_secs_f64();
+                        qp_iterations += ws.qp.iterations;
+                        if let Ok(QpOutcome::Solved) = solved {
+                            outcome = Some(QpOutcome::Solved);
+                            exact_curvature_steps += 1;
+                            step_kind = "exact-qp";
+                        }
+                    }
+                }
+                match outcome {
+                    Some(o) => o,
+                    None => {
+                        // The projected QP in the form the settings chose.
+                        if ws.swapped {
+                            if let Some(alt) = ws.alt.as_mut() {
+                                std::mem::swap(&mut ws.qp, alt);
+                            }
+                            ws.swapped = false;
+                        }
+                        let ta = Instant::now();
+                        ws.qp.assemble(problem, &ws.traj, &ws.traj.stage_hess, &ws.grad, &ws.u);
+                        timings.assembly += ta.elapsed().as_secs_f64();
+                        let tq = Instant::now();
+                        let solved = ws.qp.solve();
+                        timings.qp += tq.elapsed().as_secs_f64();
+                        qp_iterations += ws.qp.iterations;
+                        match solved {
+                            Ok(o) => o,
+                            Err(e) => {
+                                status = SqpStatus::NumericalError;
+                                message = e.to_string();
+                                break;
+                            }
+                        }
                     }
                 }
             };
@@ -283,7 +351,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 }
                 QpOutcome::Failed => {
                     status = SqpStatus::NumericalError;
-                    message = format!("the QP solver failed at iteration {iter}");
+                    message = format!("the QP solver failed at iteration {iter} (Clarabel: {})", ws.qp.last_status);
                     break;
                 }
             }
@@ -328,6 +396,9 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 );
                 break;
             };
+            if step_kind == "exact-qp" && alpha < 0.25 {
+                exact_qp_enabled = false;
+            }
             let step = inf_norm(&ws.u.iter().zip(&ws.u_trial).map(|(a, b)| a - b).collect::<Vec<_>>());
             std::mem::swap(&mut ws.u, &mut ws.u_trial);
             std::mem::swap(&mut ws.traj, &mut ws.trial);
@@ -401,7 +472,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
     // The objective reported includes the terminal stage the iteration left out.
     let cost_value = j + cost.terminal_stage_cost(&mut ws.traj);
     timings.total = t0.elapsed().as_secs_f64();
-    SqpSolution {
+    let solution = SqpSolution {
         status,
         message,
         controls: ws.u.clone(),
@@ -419,7 +490,15 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
         constraint_violation: feas.max(bound_violation.max(0.0)),
         complementarity: if have_duals { comp } else { f64::NAN },
         terminal_multiplier: if have_duals { ws.qp.terminal_multiplier().to_vec() } else { vec![f64::NAN; nx] },
-        qp_form: ws.qp.form,
+        qp_form: settings.qp_form,
         timings,
+    };
+    // The workspace keeps the settings' QP form between solves.
+    if ws.swapped {
+        if let Some(alt) = ws.alt.as_mut() {
+            std::mem::swap(&mut ws.qp, alt);
+        }
+        ws.swapped = false;
     }
+    solution
 }

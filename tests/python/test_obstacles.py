@@ -143,3 +143,40 @@ def test_exact_curvature_gives_the_same_optimum_in_fewer_iterations():
     assert fast.iterations * 5 < slow.iterations, (fast.iterations, slow.iterations)
     assert abs(fast.cost - slow.cost) <= 1e-6 * abs(slow.cost)
     assert np.abs(fast.controls - slow.controls).max() < 1e-3
+
+
+def test_two_walls_phase_two_continues_the_penalty_and_closed_loop_plans_never_fail():
+    sc = bp.load_scenario("two-walls")
+    r = bp.plan(sc, sc.initial_belief(1000, seed=0))
+    assert r.success, r.message
+    # The convex plan runs through both walls: phase 2 raises beta to 1 in steps.
+    assert len(r.penalty_weights) > 1 and r.penalty_weights[-1] == 1.0
+    assert all(a < b for a, b in zip(r.penalty_weights, r.penalty_weights[1:]))
+    assert len(r.stage_iterations) == len(r.penalty_weights)
+    # Without the continuation the first QPs are too badly scaled for some
+    # starts (Clarabel: InsufficientProgress); with it no run's plan fails.
+    for i in range(4):
+        run = bp.run(sc, seed=bp.run_seed(0, i))
+        assert run.status == "goal_reached", run.message
+
+
+def test_covariance_scale_keeps_a_wider_berth(tmp_path):
+    base = bp.load_scenario("two-walls")
+    f = tmp_path / "wide.toml"
+    f.write_text('extends = "two-walls"\n[obstacles]\ncovariance_scale = 0\n')
+    narrow = bp.load_scenario(f)
+    wide = base
+    assert wide.penalty.covariance_scale == 0.5 and narrow.penalty.covariance_scale == 0.0
+    b = base.initial_belief(1000, seed=0)
+    r0 = bp.plan(narrow, b)
+    r1 = bp.plan(wide, b)
+    assert r0.collision_free and r1.collision_free
+    # Measured with the MAP penalty (zero spread), the wider plan sits lower on the walls' penalty.
+    map_pen = base.penalty.expected_under(np.zeros((2, 2)))
+    p0 = max(map_pen.value(x) for x in r0.states)
+    p1 = max(map_pen.value(x) for x in r1.states)
+    assert p1 < p0, (p0, p1)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('extends = "two-walls"\n[obstacles]\ncovariance_scale = -1\n')
+    with pytest.raises(bp.ScenarioError, match="covariance_scale"):
+        bp.load_scenario(bad)

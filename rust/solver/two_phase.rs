@@ -1,0 +1,156 @@
+//! The paper's two-phase solve for problems with obstacle penalties: the
+//! convex problem (beta = 0) from an arbitrary start, then the obstacle
+//! problem (beta = 1) from its solution.
+//!
+//! A convex plan that runs deep through an obstacle starts phase 2 where the
+//! penalty is astronomically larger than the belief cost (its peak M = P_b
+//! e^kappa is 1e8 for the two-walls covering), and the first QPs are too
+//! badly scaled for an interior-point method. With `penalty_continuation`
+//! phase 2 then raises beta geometrically, from the value that makes the
+//! start's penalty `continuation_ratio` times its belief cost up to beta,
+//! each solve warm-started from the last: every stage starts where the
+//! penalty and the cost are of comparable size.
+
+use std::time::Instant;
+
+use super::solution::SqpSolution;
+use super::sqp::SqpSolver;
+use crate::belief::ParticleBelief;
+use crate::cost::{BeliefCost, BeliefMoments};
+use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+
+/// The outcome of [`SqpSolver::solve_two_phase`].
+#[derive(Debug, Clone)]
+pub struct TwoPhaseSolution {
+    /// Phase 1 (beta = 0); `None` when phase 2 started from given controls.
+    pub convex: Option<SqpSolution>,
+    /// Phase 2's last solve, at the problem's beta: the plan.
+    pub solution: SqpSolution,
+    /// The betas phase 2 solved for, in order (the last is the problem's).
+    pub penalty_weights: Vec<f64>,
+    /// SQP iterations of each of phase 2's solves.
+    pub stage_iterations: Vec<usize>,
+    /// SQP iterations over both phases.
+    pub total_iterations: usize,
+    /// Seconds over both phases.
+    pub total_time: f64,
+}
+
+impl SqpSolver {
+    /// [`Self::solve_two_phase`] from a particle belief's MAP and scatter.
+    pub fn plan_two_phase(&mut self, belief: &ParticleBelief, horizon: usize, initial_controls: Option<&[f64]>) -> Result<TwoPhaseSolution> {
+        check_len("belief dimension", self.problem().state_dim(), belief.dim())?;
+        let moments = BeliefMoments::from_belief(belief, self.map_estimator());
+        self.solve_two_phase(&moments, horizon, initial_controls)
+    }
+
+    /// The two-phase solve. Phase 1 (the convex problem) runs only when
+    /// `initial_controls` is `None`; given controls (a warm start, an initial
+    /// path) go to phase 2 directly. A problem without penalties, or with
+    /// beta = 0, is one ordinary solve.
+    ///
+    /// Errors only for bad input; the outcome of the solves is in their statuses.
+    pub fn solve_two_phase(&mut self, moments: &BeliefMoments, horizon: usize, initial_controls: Option<&[f64]>) -> Result<TwoPhaseSolution> {
+        let t0 = Instant::now();
+        let target = self.problem().penalty_weight();
+        if self.problem().penalties().is_empty() || target == 0.0 {
+            let solution = self.solve(moments, horizon, initial_controls)?;
+            let it = solution.iterations;
+            return Ok(TwoPhaseSolution {
+                convex: None,
+                solution,
+                penalty_weights: vec![target],
+                stage_iterations: vec![it],
+                total_iterations: it,
+                total_time: t0.elapsed().as_secs_f64(),
+            });
+        }
+        let result = self.two_phase_inner(moments, horizon, initial_controls, target, t0);
+        // beta is restored whatever happened.
+        self.set_penalty_weight_in_place(target).expect("the problem's own beta is valid");
+        result
+    }
+
+    fn two_phase_inner(
+        &mut self,
+        moments: &BeliefMoments,
+        horizon: usize,
+        initial_controls: Option<&[f64]>,
+        target: f64,
+        t0: Instant,
+    ) -> Result<TwoPhaseSolution> {
+        let nu = self.problem().control_dim();
+        let mut total_iterations = 0;
+        let (convex, start) = match initial_controls {
+            Some(u) => {
+                if u.len() != horizon * nu {
+                    return Err(BeliefPlanError::shape(
+                        "initial controls",
+                        format!("{horizon}x{nu} ({} values)", horizon * nu),
+                        format!("{} values", u.len()),
+                    ));
+                }
+                check_finite("initial controls", u)?;
+                (None, u.to_vec())
+            }
+            None => {
+                self.set_penalty_weight_in_place(0.0)?;
+                let c = self.solve(moments, horizon, None)?;
+                total_iterations += c.iterations;
+                let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
+                (Some(c), u)
+            }
+        };
+        let mut betas = Vec::new();
+        if self.settings().penalty_continuation {
+            let (belief_cost, penalty) = self.cost_parts(moments, horizon, &start)?;
+            let ratio = self.settings().continuation_ratio;
+            let growth = self.settings().continuation_growth;
+            let floor = belief_cost.abs().max(1e-12);
+            if penalty.is_finite() && target * penalty > ratio * floor {
+                let mut b = ratio * floor / penalty;
+                while b < target / growth.sqrt() {
+                    betas.push(b);
+                    b *= growth;
+                }
+            }
+        }
+        betas.push(target);
+        let mut u = start;
+        let mut stage_iterations = Vec::with_capacity(betas.len());
+        let mut last = None;
+        for (i, &b) in betas.iter().enumerate() {
+            self.set_penalty_weight_in_place(b)?;
+            let sol = self.solve(moments, horizon, Some(&u))?;
+            stage_iterations.push(sol.iterations);
+            total_iterations += sol.iterations;
+            if i + 1 < betas.len() && sol.controls.iter().all(|v| v.is_finite()) {
+                // The stage's best iterate, solved or not: the next stage starts there.
+                u.copy_from_slice(&sol.controls);
+            }
+            last = Some(sol);
+        }
+        Ok(TwoPhaseSolution {
+            convex,
+            solution: last.expect("at least the target beta"),
+            penalty_weights: betas,
+            stage_iterations,
+            total_iterations,
+            total_time: t0.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// (belief cost with beta = 0, sum of the penalties over x_1..x_K) at `controls`.
+    fn cost_parts(&mut self, moments: &BeliefMoments, horizon: usize, controls: &[f64]) -> Result<(f64, f64)> {
+        let value = |s: &mut Self, beta: f64| -> Result<f64> {
+            s.set_penalty_weight_in_place(beta)?;
+            let cost = BeliefCost::new(s.problem(), moments, horizon, controls)?;
+            let mut traj = cost.trajectory();
+            cost.rollout(controls, &mut traj);
+            Ok(cost.stage_costs(&mut traj, false))
+        };
+        let j0 = value(self, 0.0)?;
+        let j1 = value(self, 1.0)?;
+        Ok((j0, j1 - j0))
+    }
+}
