@@ -38,6 +38,7 @@
 //! assert!(plan.state(20).iter().all(|v| v.abs() < 1e-8));
 //! ```
 
+pub mod baseline;
 pub mod belief;
 pub mod cost;
 pub mod error;
@@ -54,6 +55,7 @@ mod python;
 #[doc = include_str!("../README.md")]
 pub struct ReadmeDoctests;
 
+pub use baseline::{PlattModel, PlattPlanner, PlattSettings, PlattSolution, PlattStatus};
 pub use belief::{GaussianMixture, MapEstimator, ParticleBelief};
 pub use cost::{BeliefCost, BeliefMoments, ObstaclePenalty, StatePenalty};
 pub use error::{BeliefPlanError, Result};

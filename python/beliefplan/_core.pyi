@@ -133,9 +133,12 @@ class BearingSensor:
         """`W(x) = H^T R H` (n_x x n_x)."""
 
 class ObstaclePenalty:
-    """The obstacle penalty over ellipsoids M exp(-(x - c)^T A (x - c)), combined by their sum (the Rust default; the paper's max is not exposed)."""
-    def __init__(self, dim: int) -> None:
-        """An empty penalty over n_x-dimensional states (value 0 until ellipsoids are added)."""
+    """The obstacle penalty over ellipsoids M exp(-(x - c)^T A (x - c)): their sum (`combination="sum"`, the default: smooth) or the paper's max."""
+    def __init__(self, dim: int, combination: str = "sum") -> None:
+        """An empty penalty over n_x-dimensional states (value 0 until ellipsoids are added); combination "sum" or "max"."""
+    @property
+    def combination(self) -> str:
+        """"sum" or "max"."""
     def add_from_geometry(self, center: F64, semi_axes: F64, margin: float, axes: Optional[F64] = None,
                           boundary_value: float = 100.0, margin_value: float = 1e-6) -> None:
         """An ellipsoid from centre, semi-axes (along the columns of `axes`, or the coordinate axes), safety margin and the penalty on the boundary / outside the margin."""
@@ -238,6 +241,19 @@ class Planner:
     @property
     def settings(self) -> SqpSettings:
         """A copy of the planner's settings."""
+
+# ---------------------------------------------------------------- Platt baseline
+
+class PlattPlanner:
+    """Platt's convex receding-horizon planner (WAFR 2012, Problem 1), the comparison method of the paper's Table I, on the light-dark domain (A = B = I, precision 1 + 2 x_1, domain x_1 >= 0)."""
+    def __init__(self, goal: Optional[F64] = None, u_max: Optional[float] = 3.16, alpha: float = 0.4,
+                 tolerance: float = 1e-8, max_iterations: int = 200, max_variables: int = 20000000,
+                 time_limit: Optional[float] = None) -> None:
+        """A planner; `max_variables` refuses larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
+    def counts(self, n: int, k: int) -> tuple[int, int, int, int]:
+        """(variables, equality rows, inequality rows, cone rows) of the QP for N points over K steps."""
+    def plan(self, belief: ParticleBelief, horizon: int, hypothesis: Optional[F64] = None) -> dict[str, Any]:
+        """Plans from `belief` (the hypothesis its MAP, or `hypothesis`); a dict of the solution."""
 
 def evaluate_cost(problem: Problem, belief: ParticleBelief, controls: F64, start: Optional[F64] = None,
                   reference: bool = False) -> tuple[float, F64]:

@@ -154,6 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--policy", choices=POLICIES, default=None, help="evaluate one policy only (default: both)")
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     s.set_defaults(func=_cmd_evaluate)
+
+    from . import table as _table
+
+    s = sub.add_parser("table", help="the paper's Table I: our planner against Platt's convex RHC, with peers",
+                       description=_table.__doc__.split("\n\n")[0])
+    _table.add_arguments(s)
+    s.set_defaults(func=_table.run_from_args)
     return p
 
 

@@ -15,9 +15,11 @@ use crate::belief::{GaussianMixture, MapEstimator, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::BeliefPlanError;
 use crate::filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem, UpdateReport};
+use crate::cost::Combination;
 use crate::cost::ObstaclePenalty;
 use crate::models::{BearingSensor, DarkExtension, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 use crate::problem::PlanningProblem;
+use crate::baseline::{PlattModel, PlattPlanner, PlattSettings};
 use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, TwoPhaseSolution};
 
 fn to_py(e: BeliefPlanError) -> PyErr {
@@ -410,7 +412,8 @@ fn info_weight<'py>(py: Python<'py>, s: &dyn InformationModel, x: &PyReadonlyArr
     Ok(dmat_to_py(py, &w))
 }
 
-/// The obstacle penalty: max over ellipsoids of M exp(-(x - c)^T A (x - c)).
+/// The obstacle penalty over ellipsoids M exp(-(x - c)^T A (x - c)): their
+/// sum (`combination="sum"`, the default: smooth) or the paper's max.
 #[pyclass(name = "ObstaclePenalty", module = "beliefplan._core", from_py_object)]
 #[derive(Clone)]
 pub struct PyObstaclePenalty {
@@ -420,8 +423,22 @@ pub struct PyObstaclePenalty {
 #[pymethods]
 impl PyObstaclePenalty {
     #[new]
-    fn new(dim: usize) -> PyResult<Self> {
-        Ok(Self { inner: ObstaclePenalty::new(dim).map_err(to_py)? })
+    #[pyo3(signature = (dim, combination="sum"))]
+    fn new(dim: usize, combination: &str) -> PyResult<Self> {
+        let c = match combination {
+            "sum" => Combination::Sum,
+            "max" => Combination::Max,
+            other => return Err(PyValueError::new_err(format!("combination must be 'sum' or 'max', got {other:?}"))),
+        };
+        Ok(Self { inner: ObstaclePenalty::new(dim).map_err(to_py)?.with_combination(c) })
+    }
+    /// "sum" or "max".
+    #[getter]
+    fn combination(&self) -> &'static str {
+        match self.inner.combination() {
+            Combination::Sum => "sum",
+            Combination::Max => "max",
+        }
     }
     /// An ellipsoid from centre, semi-axes (along the columns of `axes`, or the
     /// coordinate axes), safety margin and the penalty on the boundary / outside the margin.
@@ -730,6 +747,75 @@ impl PySqpSettings {
     }
 }
 
+// ---------------------------------------------------------------- Platt baseline
+
+/// Platt's convex receding-horizon planner (WAFR 2012, Problem 1), the
+/// comparison method of the paper's Table I, on the light-dark domain
+/// (A = B = I, precision 1 + 2 x_1, domain x_1 >= 0).
+#[pyclass(name = "PlattPlanner", module = "beliefplan._core")]
+pub struct PyPlattPlanner {
+    inner: PlattPlanner,
+}
+
+#[pymethods]
+impl PyPlattPlanner {
+    #[new]
+    #[pyo3(signature = (goal=None, u_max=Some(3.16), alpha=0.4, tolerance=1e-8, max_iterations=200, max_variables=20_000_000, time_limit=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(goal: Option<PyReadonlyArray1<'_, f64>>, u_max: Option<f64>, alpha: f64, tolerance: f64, max_iterations: u32, max_variables: usize, time_limit: Option<f64>) -> PyResult<Self> {
+        let mut model = PlattModel::light_dark();
+        if let Some(g) = goal {
+            model.goal = vecn(&g);
+        }
+        model.u_max = u_max;
+        let settings = PlattSettings { alpha, tolerance, max_iterations, max_variables, time_limit };
+        Ok(Self { inner: PlattPlanner::new(model, settings).map_err(to_py)? })
+    }
+
+    /// (variables, equality rows, inequality rows, cone rows) of the QP for N points over K steps.
+    fn counts(&self, n: usize, k: usize) -> (usize, usize, usize, usize) {
+        self.inner.counts(n, k)
+    }
+
+    /// Plans from `belief` (the hypothesis its MAP, or `hypothesis`); a dict of the solution.
+    #[pyo3(signature = (belief, horizon, hypothesis=None))]
+    fn plan<'py>(&self, py: Python<'py>, belief: &PyParticleBelief, horizon: usize, hypothesis: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Bound<'py, PyDict>> {
+        let h = hypothesis.map(|v| vecn(&v));
+        let b = &belief.inner;
+        let planner = &self.inner;
+        let s = py
+            .detach(|| match h {
+                Some(h) => planner.solve(b, &h, horizon),
+                None => planner.plan(b, horizon),
+            })
+            .map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("status", s.status.name())?;
+        d.set_item("success", s.is_success())?;
+        d.set_item("solver_status", &s.solver_status)?;
+        d.set_item("controls", array2(py, s.controls.clone(), s.horizon, s.control_dim))?;
+        d.set_item("states", array2(py, s.hypothesis_states.clone(), s.horizon + 1, s.state_dim))?;
+        d.set_item("objective", s.objective)?;
+        d.set_item("iterations", s.iterations)?;
+        d.set_item("variables", s.variables)?;
+        d.set_item("constraint_rows", s.constraint_rows)?;
+        d.set_item("equality_constraints", s.equality_constraints)?;
+        d.set_item("inequality_constraints", s.inequality_constraints)?;
+        d.set_item("cone_rows", s.cone_rows)?;
+        d.set_item("nonzeros", s.nonzeros)?;
+        d.set_item("paper_variables", s.paper_variables)?;
+        d.set_item("paper_constraints", s.paper_constraints)?;
+        d.set_item("primal_residual", s.primal_residual)?;
+        d.set_item("dual_residual", s.dual_residual)?;
+        d.set_item("gap", s.gap)?;
+        d.set_item("max_violation", s.max_violation)?;
+        d.set_item("matrix_bytes", s.matrix_bytes)?;
+        d.set_item("setup_time", s.setup_time)?;
+        d.set_item("solve_time", s.solve_time)?;
+        Ok(d)
+    }
+}
+
 // ---------------------------------------------------------------- planner
 
 /// The planner's view of a belief: its MAP and scatter, or the scatter about `start`.
@@ -914,6 +1000,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPlanner>()?;
     m.add_class::<PyParticleFilter>()?;
     m.add_class::<PyTrueSystem>()?;
+    m.add_class::<PyPlattPlanner>()?;
     m.add_function(wrap_pyfunction!(evaluate_cost, m)?)?;
     Ok(())
 }
