@@ -248,8 +248,9 @@ class PlattPlanner:
     """Platt's convex receding-horizon planner (WAFR 2012, Problem 1), the comparison method of the paper's Table I, on the light-dark domain (A = B = I, precision 1 + 2 x_1, domain x_1 >= 0)."""
     def __init__(self, goal: Optional[F64] = None, u_max: Optional[float] = 3.16, alpha: float = 0.4,
                  tolerance: float = 1e-8, max_iterations: int = 200, max_variables: int = 20000000,
-                 time_limit: Optional[float] = None) -> None:
-        """A planner; `max_variables` refuses larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
+                 time_limit: Optional[float] = None, a: Optional[F64] = None, b: Optional[F64] = None,
+                 axis: int = 0, gain: float = 2.0, offset: float = 0.0) -> None:
+        """A planner for x' = A x + B u with the light-dark precision 1 + gain max(x[axis] - offset, 0) (affine on the domain x[axis] >= offset); `max_variables` refuses larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
     def counts(self, n: int, k: int) -> tuple[int, int, int, int]:
         """(variables, equality rows, inequality rows, cone rows) of the QP for N points over K steps."""
     def plan(self, belief: ParticleBelief, horizon: int, hypothesis: Optional[F64] = None) -> dict[str, Any]:

@@ -56,7 +56,10 @@ def _cmd_evaluate(args) -> int:
     from .evaluation import default_executor
 
     sc = load_scenario(args.scenario)
-    policies = [args.policy] if args.policy else list(POLICIES)
+    policies = args.policy.split(",") if args.policy else ["belief", "baseline"]
+    bad = [p for p in policies if p not in POLICIES]
+    if bad:
+        raise ValueError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)} (comma-separated)")
     summaries = []
     with default_executor(args.workers) as ex:
         for pol in policies:
@@ -74,8 +77,9 @@ def _cmd_evaluate(args) -> int:
     print("|" + "|".join("---" for _ in cols) + "|")
     for s in summaries:
         print("| " + " | ".join(fmt.format(s[key]) for _, key, fmt in cols) + " |")
-    if len(summaries) == 2 and summaries[1]["final_true_error_mean"] > 0:
-        ratio = summaries[0]["final_true_error_mean"] / summaries[1]["final_true_error_mean"]
+    by = {s["policy"]: s for s in summaries}
+    if "belief" in by and "baseline" in by and by["baseline"]["final_true_error_mean"] > 0:
+        ratio = by["belief"]["final_true_error_mean"] / by["baseline"]["final_true_error_mean"]
         print(f"final true error, belief / baseline: {ratio:.2f}")
     if args.json:
         with open(args.json, "w") as f:
@@ -151,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("evaluate", help="Monte Carlo evaluation: many seeded runs, with and without the belief cost")
     loop_args(s)
     s.add_argument("--runs", type=int, default=100, help="runs per policy (default 100)")
-    s.add_argument("--policy", choices=POLICIES, default=None, help="evaluate one policy only (default: both)")
+    s.add_argument("--policy", default=None,
+                   help="comma-separated policies among belief, baseline, platt (Platt's Problem 1 with its "
+                        "Algorithm 1; light-dark scenarios); default: belief,baseline")
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     s.set_defaults(func=_cmd_evaluate)
 

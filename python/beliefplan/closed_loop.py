@@ -15,10 +15,10 @@ from .filter import ParticleFilter, TrueSystem
 from .planning import Planner
 from .scenario import Scenario, load_scenario
 
-__all__ = ["RunResult", "run", "FilterConfig", "HORIZON_POLICIES", "POLICIES"]
+__all__ = ["RunResult", "run", "FilterConfig", "HORIZON_POLICIES", "POLICIES", "platt_information"]
 
 HORIZON_POLICIES = ("shrinking", "receding", "deviation")
-POLICIES = ("belief", "baseline")
+POLICIES = ("belief", "baseline", "platt")
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,37 @@ class RunResult:
                 f"wall_time={self.wall_time * 1e3:.1f} ms)")
 
 
+def _platt_planner(sc: Scenario, settings):
+    """Platt's planner for a light-dark scenario (the model its Problem 1 needs)."""
+    from . import _core
+
+    sen = sc.data.get("sensor", {})
+    if sen.get("kind") != "light-dark" or sc.obstacles:
+        raise ValueError("the platt policy needs a light-dark sensor and no obstacles (its Problem 1 is a QP "
+                         f"only for an affine precision); scenario {sc.name!r} has a {sen.get('kind')!r} sensor"
+                         + (" and obstacles" if sc.obstacles else ""))
+    kw = dict(settings or {})
+    return _core.PlattPlanner(goal=sc.goal, u_max=sc.u_max, a=np.asarray(sc.data["dynamics"]["A"], dtype=float),
+                              b=np.asarray(sc.data["dynamics"]["B"], dtype=float),
+                              axis=int(sen.get("axis", 0)), gain=float(sen.get("gain", 2.0)),
+                              offset=float(sen.get("offset", 0.0)), **kw)
+
+
+def platt_information(belief, controls, axis: int = 0, gain: float = 2.0, offset: float = 0.0) -> float:
+    """The information term of Platt's objective for the remaining plan,
+    per step: (1/T) sum_i w_i |x^1 - x^i|^2 sum_tau (1 + gain (x^1_tau[axis] - offset)),
+    x^1 the belief's MAP (A = B = I). Algorithm 1 replans when it falls
+    below a fraction of its value when the plan was made."""
+    controls = np.asarray(controls, dtype=float)
+    if controls.shape[0] == 0:
+        return 0.0
+    x1 = belief.map_estimate()
+    d2 = np.sum((belief.particles - x1) ** 2, axis=1)
+    path = x1 + np.cumsum(controls, axis=0)
+    prec = 1.0 + gain * np.maximum(path[:, axis] - offset, 0.0)
+    return float(belief.weights @ d2) * float(prec.sum()) / controls.shape[0]
+
+
 def _check_choice(name: str, value: str, allowed) -> str:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
@@ -116,14 +147,22 @@ def _check_choice(name: str, value: str, allowed) -> str:
 def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | None = None, seed: int = 0,
         horizon: int | None = None, horizon_policy: str = "shrinking", max_steps: int = 200,
         deviation_tolerance: float = 0.1, settings=None, filter: FilterConfig | None = None,
-        goal_radius: float | None = None, goal_threshold: float | None = None) -> RunResult:
+        goal_radius: float | None = None, goal_threshold: float | None = None,
+        platt_replan_ratio: float = 0.5) -> RunResult:
     """One closed-loop episode.
 
     Parameters
     ----------
     scenario : Scenario or str
-    policy : ``"belief"`` (the paper's cost) or ``"baseline"`` (the belief term
-        switched off: a minimum-energy path to the believed goal).
+    policy : ``"belief"`` (the paper's cost), ``"baseline"`` (the belief term
+        switched off: a minimum-energy path to the believed goal) or
+        ``"platt"`` (the comparison method: Platt's Problem 1 with its
+        Algorithm 1, light-dark scenarios only; ``horizon_policy`` does not
+        apply: it executes a plan until the remaining plan's expected
+        information per step, :func:`platt_information`, falls below
+        ``platt_replan_ratio`` times its value when planned, then replans
+        over the plan's remaining steps; a plan used up is followed by one
+        over K).
     n_particles, seed : the belief's size; ``seed`` drives the initial particles,
         the true initial state, the process and sensor noise and the filter.
     horizon : K (the scenario's by default).
@@ -153,6 +192,8 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
     threshold = sc.goal_threshold if goal_threshold is None else float(goal_threshold)
     if not (0 < threshold < 1):
         raise ValueError(f"goal_threshold must be in (0, 1), got {threshold}")
+    if not (0 < platt_replan_ratio < 1):
+        raise ValueError(f"platt_replan_ratio must be in (0, 1), got {platt_replan_ratio}")
     if not (deviation_tolerance > 0):
         raise ValueError(f"deviation_tolerance must be > 0, got {deviation_tolerance}")
     fc = FilterConfig() if filter is None else filter
@@ -164,7 +205,17 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
     truth = TrueSystem(sc, seed + 1_000_003)
     pf = ParticleFilter(sc, seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme,
                         roughening=fc.roughening)
-    planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
+    platt = None
+    if policy == "platt":
+        # Platt's Algorithm 1: plan by Problem 1, execute while the remaining
+        # plan still expects to gather information, then replan.
+        platt = _platt_planner(sc, None)
+        sen = sc.data.get("sensor", {})
+        platt_args = (int(sen.get("axis", 0)), float(sen.get("gain", 2.0)), float(sen.get("offset", 0.0)))
+        platt_at_plan = 0.0
+        planner = None
+    else:
+        planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
 
     true_states = [truth.state]
     maps = [belief.map_estimate()]
@@ -182,7 +233,29 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
             break
         # Decide the plan for this step.
         replan, k, warm = True, k_full, None
-        if horizon_policy == "shrinking":
+        if platt is not None:
+            if current is not None and used < len(current):
+                info = platt_information(belief, current[used:], *platt_args)
+                replan = info < platt_replan_ratio * platt_at_plan
+            if replan:
+                # Over the rest of the current plan's horizon (its hypothesis
+                # arrives on time), the full K once a plan is used up.
+                k_platt = len(current) - used if current is not None and used < len(current) else k_full
+                try:
+                    d = platt.plan(belief._core, k_platt)
+                except ValueError as e:
+                    status, message = "plan_failed", f"plan at step {t}: {e}"
+                    break
+                if not d["success"] or not np.all(np.isfinite(d["controls"])):
+                    status, message = "plan_failed", f"plan at step {t}: {d['status']} ({d['solver_status']})"
+                    break
+                current, used = d["controls"], 0
+                platt_at_plan = platt_information(belief, current, *platt_args)
+                plans.append(d["states"])
+                plan_times.append(d["setup_time"] + d["solve_time"])
+                plan_steps.append(t)
+            replan = False
+        elif horizon_policy == "shrinking":
             if current is None or k_now <= 1:
                 k, warm = k_full, None
             else:

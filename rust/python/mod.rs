@@ -760,13 +760,44 @@ pub struct PyPlattPlanner {
 #[pymethods]
 impl PyPlattPlanner {
     #[new]
-    #[pyo3(signature = (goal=None, u_max=Some(3.16), alpha=0.4, tolerance=1e-8, max_iterations=200, max_variables=20_000_000, time_limit=None))]
+    #[pyo3(signature = (goal=None, u_max=Some(3.16), alpha=0.4, tolerance=1e-8, max_iterations=200, max_variables=20_000_000, time_limit=None, a=None, b=None, axis=0, gain=2.0, offset=0.0))]
     #[allow(clippy::too_many_arguments)]
-    fn new(goal: Option<PyReadonlyArray1<'_, f64>>, u_max: Option<f64>, alpha: f64, tolerance: f64, max_iterations: u32, max_variables: usize, time_limit: Option<f64>) -> PyResult<Self> {
+    fn new(
+        goal: Option<PyReadonlyArray1<'_, f64>>,
+        u_max: Option<f64>,
+        alpha: f64,
+        tolerance: f64,
+        max_iterations: u32,
+        max_variables: usize,
+        time_limit: Option<f64>,
+        a: Option<PyReadonlyArray2<'_, f64>>,
+        b: Option<PyReadonlyArray2<'_, f64>>,
+        axis: usize,
+        gain: f64,
+        offset: f64,
+    ) -> PyResult<Self> {
+        // Light-dark's precision 1 + gain max(x[axis] - offset, 0): affine,
+        // 1 - gain offset + gain x[axis], on the domain x[axis] >= offset.
         let mut model = PlattModel::light_dark();
+        if let Some(a) = a {
+            model.a = mat(&a);
+        }
+        if let Some(b) = b {
+            model.b = mat(&b);
+        }
+        let nx = model.a.nrows();
         if let Some(g) = goal {
             model.goal = vecn(&g);
+        } else {
+            model.goal = DVector::zeros(nx);
         }
+        if axis >= nx {
+            return Err(PyValueError::new_err(format!("axis must be < n_x = {nx}, got {axis}")));
+        }
+        model.precision_offset = 1.0 - gain * offset;
+        model.precision_slope = DVector::zeros(nx);
+        model.precision_slope[axis] = gain;
+        model.domain = vec![(axis, offset)];
         model.u_max = u_max;
         let settings = PlattSettings { alpha, tolerance, max_iterations, max_variables, time_limit };
         Ok(Self { inner: PlattPlanner::new(model, settings).map_err(to_py)? })

@@ -220,3 +220,36 @@ def test_bad_input_is_value_error(kwargs, match):
 def test_unknown_scenario():
     with pytest.raises(ValueError, match="unknown scenario"):
         bp.run("no-such-scenario")
+
+
+def test_platt_policy_runs_algorithm_1_to_the_goal(sc):
+    # Platt's Problem 1 planned with its maximum-likelihood hypothesis, executed
+    # until the remaining plan's expected information halves, then replanned.
+    for i in range(2):
+        r = bp.run(sc, "platt", seed=bp.run_seed(0, i), n_particles=300)
+        assert r.status == "goal_reached", r.message
+        assert r.success, r.final_true_error
+        assert 1 < len(r.plans) < r.steps, "it executes several steps of a plan before replanning"
+        assert np.max(np.linalg.norm(r.controls, axis=1)) <= 3.16 + 1e-6
+        # Its first plan heads into the light (x_1 grows) before the goal, as the paper's Fig. 2 shows.
+        assert r.plans[0][:, 0].max() > r.plans[0][0, 0] + 0.3
+    again = bp.run(sc, "platt", seed=bp.run_seed(0, 0), n_particles=300)
+    first = bp.run(sc, "platt", seed=bp.run_seed(0, 0), n_particles=300)
+    assert np.array_equal(again.true_states, first.true_states), "same seed, same run"
+
+
+def test_platt_policy_needs_light_dark_and_a_valid_ratio(sc):
+    with pytest.raises(ValueError, match="light-dark"):
+        bp.run("two-walls", "platt")
+    with pytest.raises(ValueError, match="platt_replan_ratio"):
+        bp.run(sc, "platt", platt_replan_ratio=1.5)
+
+
+def test_platt_information_falls_as_the_belief_concentrates(sc):
+    from beliefplan.closed_loop import platt_information
+
+    wide = sc.initial_belief(500, seed=0)
+    u = np.zeros((10, 2))
+    narrow = bp.ParticleBelief(wide.map_estimate() + 0.1 * (wide.particles - wide.map_estimate()))
+    assert platt_information(narrow, u) < 0.05 * platt_information(wide, u)
+    assert platt_information(wide, u[:0]) == 0.0
