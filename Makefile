@@ -33,6 +33,7 @@ test: install
 bench:
 	cargo bench --bench planner
 	cargo bench --bench filter
+	cargo bench --bench platt
 
 clean:
 	rm -rf $(VENV) target/wheels

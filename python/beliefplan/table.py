@@ -164,8 +164,15 @@ def measure_ours(k: int, n: int, repeats: int = 20) -> dict:
     sc, b, _ = _belief_problem(k, n)
     planner = Planner(sc)
     planner.plan(b, k)  # warm the workspace, as the receding-horizon loop does
-    t, r, reps = _median_time(lambda: planner.plan(b, k), repeats)
-    return {"time": t, "repeats": reps, "status": r.status, "iterations": r.iterations, "cost": r.cost,
+    solve_times = []
+
+    def once():
+        res = planner.plan(b, k)
+        solve_times.append(res.solve_time)
+        return res
+
+    t, r, reps = _median_time(once, repeats)
+    return {"time": t, "solve_time": statistics.median(solve_times), "repeats": reps, "status": r.status, "iterations": r.iterations, "cost": r.cost,
             "kkt": r.kkt_residual, "violation": r.constraint_violation, "variables": k * 2,
             "constraints": 2 + k, "constraint_note": "2 terminal rows + K control cones"}
 
@@ -206,10 +213,23 @@ def _child_memory(method: str, k: int, n: int, time_limit: float | None) -> None
         f = lambda: solve_slsqp(p)  # noqa: E731
     else:
         f = lambda: solve_ipopt(p)  # noqa: E731
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _peak_rss_kb()
     f()
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    after = _peak_rss_kb()
     print(json.dumps({"peak_mb": max(0, after - before) / 1024.0}))
+
+
+def _peak_rss_kb() -> int:
+    """The process's peak RSS in kB: VmHWM on Linux (ru_maxrss survives
+    fork and exec, so a child would report its parent's peak), else ru_maxrss."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
 def peak_memory_mb(method: str, k: int, n: int, time_limit: float | None = 120.0) -> float | None:
@@ -265,12 +285,14 @@ def markdown(rows: list[dict]) -> str:
            "|" + "---|" * 19]
     for r in rows:
         o, p = r["ours"], r.get("platt") or {}
-        ratio = "-" if not p.get("time") else f"{p['time'] / o['time']:.0f}x"
-        pm = lambda d: "-" if d.get("peak_mb") is None else f"{d['peak_mb']:.1f}"  # noqa: E731
+        ratio = "-" if not p.get("time") else (f"{p['time'] / o['time']:.0f}x"
+                                                 + ("" if p.get("status") == "solved" else " (at least)"))
+        pm = lambda d: "-" if d.get("peak_mb") is None else (f"{d['peak_mb']:.1f}" if d["peak_mb"] >= 0.1 else "< 0.1")  # noqa: E731
         paper = r.get("paper") or {}
         pp = r.get("paper_platt_time")
         pps = "out of memory" if pp is None else ("-" if pp == "n/a" else f"{pp:g}")
-        pst = "" if not p else ("" if p.get("status") == "solved" else f" ({p.get('status')})")
+        pst = "" if not p else ("" if p.get("status") == "solved" else
+                                ("; time limit" if p.get("status") == "max_iterations" else f" ({p.get('status')})"))
         out.append(
             f"| {r['K']} | {r['N']} | {_ms(o['time'])} | {o['iterations']} | {o['kkt']:.1e} | {o['violation']:.1e} "
             f"| {o['variables']} | {o['constraints']} | {pm(o)} "
@@ -282,7 +304,10 @@ def markdown(rows: list[dict]) -> str:
             f"| {'-' if not paper else format(paper['time'] * 1e3, 'g')} | {pps} |")
     peers = [k for k in ("slsqp", "ipopt") if any(k in r for r in rows)]
     if peers:
-        out += ["", "| K | N | ours: ms, cost | " + " | ".join(f"{p}: ms, cost, iters | {p} / ours" for p in peers) + " |",
+        out += ["", "Peers solve our problem from the scatter S and MAP we hand them, so their times"
+                " exclude the O(N) MAP and scatter pass; the ratios compare solve times (ours: the SQP alone).", "",
+                "| K | N | ours: solve ms (plan ms), cost | "
+                + " | ".join(f"{p}: ms, cost, iters | {p} / ours" for p in peers) + " |",
                 "|" + "---|" * (3 + 2 * len(peers))]
         for r in rows:
             o = r["ours"]
@@ -293,8 +318,10 @@ def markdown(rows: list[dict]) -> str:
                     cells += [d.get("message", "-"), "-"]
                     continue
                 ok = "" if d.get("success") else f" ({d.get('message')})"
-                cells += [f"{_ms(d['time'])}, {d['cost']:.8g}, {d['iterations']}{ok}", f"{d['time'] / o['time']:.0f}x"]
-            out.append(f"| {r['K']} | {r['N']} | {_ms(o['time'])}, {o['cost']:.8g} | " + " | ".join(cells) + " |")
+                cells += [f"{_ms(d['time'])}, {d['cost']:.8g}, {d['iterations']}{ok}",
+                          f"{d['time'] / o['solve_time']:.0f}x"]
+            out.append(f"| {r['K']} | {r['N']} | {_ms(o['solve_time'])} ({_ms(o['time'])}), {o['cost']:.8g} | "
+                       + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
