@@ -389,7 +389,6 @@ impl PlattPlanner {
             }
         }
         debug_assert_eq!(r, rows);
-        let (built_vars, built_rows) = (q.len(), b.len());
         if r != rows {
             return Err(BeliefPlanError::QpSetup(format!("Platt QP: {r} rows written, {rows} counted")));
         }
@@ -397,6 +396,14 @@ impl PlattPlanner {
         let matrix_bytes = nonzeros * 16 + (2 * nvar + rows) * 8 + rows * 8;
         let pm = CscMatrix::new_from_triplets(nvar, nvar, p.i, p.j, p.v);
         let am = CscMatrix::new_from_triplets(rows, nvar, a.i, a.j, a.v);
+        // The counts reported are the built matrices' own dimensions.
+        let (built_vars, built_rows) = (am.n, am.m);
+        if pm.n != built_vars || q.len() != built_vars || b.len() != built_rows {
+            return Err(BeliefPlanError::QpSetup(format!(
+                "Platt QP: P {}x{}, A {}x{}, q {}, b {} do not agree",
+                pm.m, pm.n, am.m, am.n, q.len(), b.len()
+            )));
+        }
         let mut cones = vec![SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(nineq)];
         if m.u_max.is_some() {
             for _ in 0..k {
