@@ -116,6 +116,11 @@ def _platt_planner(sc: Scenario, settings):
         raise ValueError("the platt policy needs a light-dark sensor and no obstacles (its Problem 1 is a QP "
                          f"only for an affine precision); scenario {sc.name!r} has a {sen.get('kind')!r} sensor"
                          + (" and obstacles" if sc.obstacles else ""))
+    a = np.asarray(sc.data["dynamics"]["A"], dtype=float)
+    b = np.asarray(sc.data["dynamics"]["B"], dtype=float)
+    if a.shape != b.shape or not (np.array_equal(a, np.eye(len(a))) and np.array_equal(b, np.eye(len(b)))):
+        raise ValueError("the platt policy needs A = B = I (its replanning rule propagates the support points "
+                         f"by the controls alone); scenario {sc.name!r} has other dynamics")
     kw = dict(settings or {})
     return _core.PlattPlanner(goal=sc.goal, u_max=sc.u_max, a=np.asarray(sc.data["dynamics"]["A"], dtype=float),
                               b=np.asarray(sc.data["dynamics"]["B"], dtype=float),
@@ -241,13 +246,19 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
                 # Over the rest of the current plan's horizon (its hypothesis
                 # arrives on time), the full K once a plan is used up.
                 k_platt = len(current) - used if current is not None and used < len(current) else k_full
-                try:
-                    d = platt.plan(belief._core, k_platt)
-                except ValueError as e:
-                    status, message = "plan_failed", f"plan at step {t}: {e}"
-                    break
-                if not d["success"] or not np.all(np.isfinite(d["controls"])):
-                    status, message = "plan_failed", f"plan at step {t}: {d['status']} ({d['solver_status']})"
+                d, why = None, ""
+                # The shrunk horizon can be infeasible after the MAP jumps: then over K.
+                for k_try in dict.fromkeys([k_platt, k_full]):
+                    try:
+                        d = platt.plan(belief._core, k_try)
+                    except ValueError as e:
+                        d, why = None, str(e)
+                        continue
+                    if d["success"] and np.all(np.isfinite(d["controls"])):
+                        break
+                    why, d = f"{d['status']} ({d['solver_status']})", None
+                if d is None:
+                    status, message = "plan_failed", f"plan at step {t}: {why}"
                     break
                 current, used = d["controls"], 0
                 platt_at_plan = platt_information(belief, current, *platt_args)

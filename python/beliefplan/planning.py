@@ -41,8 +41,8 @@ class PlanResult:
         QP steps solved by Clarabel, and those whose bound-free solution
         (Riccati) already met the control bounds (so Clarabel was not needed).
     exact_curvature_steps : int
-        Of the bound-free steps, those taken with the obstacle penalty's exact
-        (indefinite) curvature rather than its PSD projection.
+        Steps taken with the obstacle penalty's exact (indefinite) curvature,
+        blended toward its PSD projection as far as convexity needed.
     kkt_residual, constraint_violation, complementarity : float
     solve_time : float
         Seconds in the solver (the belief's MAP and scatter excluded).
@@ -170,9 +170,9 @@ class Planner:
         convex = d["convex"]
         if convex is not None:
             res.convex_states = convex["states"]
-            for key in ("iterations", "bound_free_solves", "clarabel_solves", "qp_iterations"):
-                setattr(res, key, getattr(res, key) + convex[key])
-        res.iterations = d["total_iterations"]
+        # Counts over every solve of both phases.
+        for key, total in d["totals"].items():
+            setattr(res, key, total)
         res.solve_time = d["total_time"]
         res.collision_free = not path_collisions(res.states, self.scenario.obstacles)
         return res

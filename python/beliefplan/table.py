@@ -10,8 +10,8 @@ light-dark belief of N particles, median of ``repeats``. Platt: its QP built
 and solved by Clarabel (sparse), median of up to 3 (1 when a solve takes
 over 5 s). Peers (optional extras, ``pip install scipy casadi``): SciPy's
 SLSQP and IPOPT (through CasADi) on *our* problem, written in NumPy/CasADi
-with exact derivatives, from the same start (zero controls) and checked to
-reach the same cost. Peak memory: the growth of a fresh child process's peak
+with exact derivatives, from the same start (zero controls); a cost that
+differs from ours by more than 1e-6 (relative) is flagged in the table. Peak memory: the growth of a fresh child process's peak
 RSS during one solve (``--memory``).
 """
 
@@ -184,12 +184,12 @@ def measure_platt(k: int, n: int, repeats: int = 3, time_limit: float | None = 1
     pp = _core.PlattPlanner(time_limit=time_limit)
     try:
         t, d, reps = _median_time(lambda: pp.plan(b._core, k), repeats)
-    except ValueError as e:
+    except (ValueError, RuntimeError) as e:
         v, e_, i_, c_ = pp.counts(n, k)
         return {"time": None, "status": "refused", "message": str(e), "variables": v,
                 "constraints": e_ + i_ + c_, "paper_variables": 2 * k + n, "paper_constraints": n * (k - 1) + 1}
-    return {"time": t, "repeats": reps, "status": d["status"], "iterations": d["iterations"],
-            "objective": d["objective"], "gap": d["gap"], "primal_residual": d["primal_residual"],
+    return {"time": t, "repeats": reps, "status": d["status"], "solver_status": d["solver_status"],
+            "iterations": d["iterations"], "objective": d["objective"], "gap": d["gap"], "primal_residual": d["primal_residual"],
             "violation": d["max_violation"], "variables": d["variables"], "constraints": d["constraint_rows"],
             "inequalities": d["inequality_constraints"], "nonzeros": d["nonzeros"],
             "paper_variables": d["paper_variables"], "paper_constraints": d["paper_constraints"],
@@ -213,10 +213,22 @@ def _child_memory(method: str, k: int, n: int, time_limit: float | None) -> None
         f = lambda: solve_slsqp(p)  # noqa: E731
     else:
         f = lambda: solve_ipopt(p)  # noqa: E731
-    before = _peak_rss_kb()
+    before = _reset_peak_rss_kb()
     f()
     after = _peak_rss_kb()
     print(json.dumps({"peak_mb": max(0, after - before) / 1024.0}))
+
+
+def _reset_peak_rss_kb() -> int:
+    """Resets the peak-RSS mark to the current RSS where Linux allows it
+    (/proc/self/clear_refs, 5) and returns the mark, so that the growth
+    measured after is the solve's own, not hidden by an earlier peak."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+    return _peak_rss_kb()
 
 
 def _peak_rss_kb() -> int:
@@ -229,7 +241,8 @@ def _peak_rss_kb() -> int:
                     return int(line.split()[1])
     except OSError:
         pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak // 1024 if sys.platform == "darwin" else peak  # bytes on macOS
 
 
 def peak_memory_mb(method: str, k: int, n: int, time_limit: float | None = 120.0) -> float | None:
@@ -285,16 +298,17 @@ def markdown(rows: list[dict]) -> str:
            "|" + "---|" * 19]
     for r in rows:
         o, p = r["ours"], r.get("platt") or {}
-        ratio = "-" if not p.get("time") else (f"{p['time'] / o['time']:.0f}x"
-                                                 + ("" if p.get("status") == "solved" else " (at least)"))
+        limited = p.get("solver_status") in ("MaxTime", "MaxIterations")
+        ratio = "-" if not p.get("time") else (f"{p['time'] / o['time']:.0f}x" + (" (at least)" if limited else ""))
         pm = lambda d: "-" if d.get("peak_mb") is None else (f"{d['peak_mb']:.1f}" if d["peak_mb"] >= 0.1 else "< 0.1")  # noqa: E731
         paper = r.get("paper") or {}
         pp = r.get("paper_platt_time")
         pps = "out of memory" if pp is None else ("-" if pp == "n/a" else f"{pp:g}")
         pst = "" if not p else ("" if p.get("status") == "solved" else
-                                ("; time limit" if p.get("status") == "max_iterations" else f" ({p.get('status')})"))
+                                ("; time limit" if p.get("solver_status") == "MaxTime" else f" ({p.get('status')})"))
+        ost = "" if o["status"] == "solved" else f" ({o['status']})"
         out.append(
-            f"| {r['K']} | {r['N']} | {_ms(o['time'])} | {o['iterations']} | {o['kkt']:.1e} | {o['violation']:.1e} "
+            f"| {r['K']} | {r['N']} | {_ms(o['time'])}{ost} | {o['iterations']} | {o['kkt']:.1e} | {o['violation']:.1e} "
             f"| {o['variables']} | {o['constraints']} | {pm(o)} "
             f"| {_ms(p.get('time'))}{pst} | {p.get('iterations', '-')} | "
             f"{'-' if p.get('gap') is None else format(p['gap'], '.1e')} | "
@@ -318,6 +332,8 @@ def markdown(rows: list[dict]) -> str:
                     cells += [d.get("message", "-"), "-"]
                     continue
                 ok = "" if d.get("success") else f" ({d.get('message')})"
+                if abs(d["cost"] - o["cost"]) > 1e-6 * max(1.0, abs(o["cost"])):
+                    ok += " (a different optimum)"
                 cells += [f"{_ms(d['time'])}, {d['cost']:.8g}, {d['iterations']}{ok}",
                           f"{d['time'] / o['solve_time']:.0f}x"]
             out.append(f"| {r['K']} | {r['N']} | {_ms(o['solve_time'])} ({_ms(o['time'])}), {o['cost']:.8g} | "

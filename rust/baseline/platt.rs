@@ -308,7 +308,9 @@ impl PlattPlanner {
             apow[t] = &m.a * &apow[t - 1];
         }
         let d: Vec<DVector<f64>> = (0..n).map(|i| hypothesis - DVector::from_column_slice(belief.particle(i))).collect();
-        let logw = belief.log_weights();
+        // A zero weight (log -inf) would leave that particle's chain unbounded
+        // below; e^-1000 is as good as zero and keeps the QP bounded.
+        let logw: Vec<f64> = belief.log_weights().iter().map(|v| v.max(-1000.0)).collect();
         // Objective: alpha |u|^2 -> P = 2 alpha I on u (upper triangle); q = 1/N on y^i_K.
         let mut p = Triplets::with_capacity(k * nu);
         for t in 0..k {

@@ -267,7 +267,9 @@ impl<'p> BeliefCost<'p> {
             let he = &mut traj.stage_hess_exact[t - 1];
             he.copy_from(h);
             crate::models::project_psd(h);
-            if (&*he - &*h).amax() > 0.0 {
+            // Only curvature that matters at the stage's scale counts: a
+            // far-away ellipsoid's e^-600 makes every Hessian "indefinite".
+            if (&*he - &*h).amax() > 1e-8 * h.amax().max(he.amax()).max(1.0) {
                 traj.curvature_differs = true;
             }
         }

@@ -969,6 +969,13 @@ impl PyPlanner {
         d.set_item("penalty_weights", sol.penalty_weights.clone())?;
         d.set_item("stage_iterations", sol.stage_iterations.clone())?;
         d.set_item("total_iterations", sol.total_iterations)?;
+        let totals = PyDict::new(py);
+        totals.set_item("iterations", sol.total_iterations)?;
+        totals.set_item("qp_iterations", sol.total_qp_iterations)?;
+        totals.set_item("clarabel_solves", sol.total_clarabel_solves)?;
+        totals.set_item("bound_free_solves", sol.total_bound_free_solves)?;
+        totals.set_item("exact_curvature_steps", sol.total_exact_curvature_steps)?;
+        d.set_item("totals", totals)?;
         d.set_item("total_time", sol.total_time)?;
         d.set_item("belief_time", prep)?;
         Ok(d)

@@ -81,7 +81,9 @@ pub struct SqpSolution {
     /// QP steps whose bound-free solution (Riccati) already met the bounds,
     /// so it is the QP's solution and Clarabel was not needed.
     pub bound_free_solves: usize,
-    /// Of those, the steps taken with the penalties' exact (indefinite) curvature.
+    /// Steps taken with the penalties' exact (indefinite) curvature, blended
+    /// toward the projection as far as convexity needed: bound-free (Riccati)
+    /// ones, and condensed Clarabel ones when a bound was active.
     pub exact_curvature_steps: usize,
     /// KKT stationarity, inf-norm of grad J + C^T lambda + A_c^T z.
     pub kkt_residual: f64,

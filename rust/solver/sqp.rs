@@ -22,6 +22,9 @@ use crate::problem::PlanningProblem;
 pub const MAX_HORIZON: usize = 100_000;
 /// The most controls K n_u the condensed (dense) QP form accepts.
 pub const MAX_CONDENSED_VARIABLES: usize = 4_000;
+/// The most controls for which an exact-curvature step with active bounds is
+/// posed as a condensed QP when the settings chose the sparse form.
+pub const MAX_EXACT_QP_VARIABLES: usize = 400;
 
 /// Buffers for one (horizon, QP form); kept between solves.
 struct Workspace {
@@ -211,6 +214,9 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
     // the rest of the solve once one of them needs a short step (its model
     // was no better than the projection's there).
     let mut exact_qp_enabled = true;
+    // Set when an exact-curvature step failed its line search: the next
+    // iteration uses the projected model only.
+    let mut force_psd = false;
 
     if !j.is_finite() || ws.grad.iter().any(|g| !g.is_finite()) {
         status = SqpStatus::NumericalError;
@@ -229,6 +235,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             let mut solved_without_bounds = false;
             let mut step_kind = "qp";
             let mut blend_convex = false;
+            let psd_only = std::mem::replace(&mut force_psd, false);
             if settings.bound_screening {
                 let tq = Instant::now();
                 // With the exact curvature first (Newton's step where the
@@ -237,7 +244,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 // for which every stage's Q_uu stays positive definite.
                 let mut exact = None;
                 blend_convex = false;
-                if settings.exact_curvature && ws.traj.curvature_differs {
+                if settings.exact_curvature && ws.traj.curvature_differs && !psd_only {
                     for tau in [1.0, 0.5, 0.25, 0.1] {
                         for t in 0..k {
                             let (hp, he) = (&ws.traj.stage_hess[t], &ws.traj.stage_hess_exact[t]);
@@ -274,7 +281,12 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                 QpOutcome::Solved
             } else {
                 clarabel_solves += 1;
-                let condensed_ok = k * nu <= MAX_CONDENSED_VARIABLES;
+                // The dense condensed QP only where it is cheap, or where the settings chose it.
+                let condensed_ok = if settings.qp_form == QpForm::Condensed {
+                    k * nu <= MAX_CONDENSED_VARIABLES
+                } else {
+                    k * nu <= MAX_EXACT_QP_VARIABLES
+                };
                 let mut outcome = None;
                 if blend_convex && exact_qp_enabled && condensed_ok {
                     // The exact-curvature QP with the bounds, condensed (its P is the reduced Hessian).
@@ -389,6 +401,16 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             }
             let Some(_) = accepted else {
                 timings.evaluation += te.elapsed().as_secs_f64();
+                if step_kind.starts_with("exact") {
+                    // The exact model's step found no decrease: redo the
+                    // iteration with the projected (convex) model.
+                    force_psd = true;
+                    exact_qp_enabled = false;
+                    if iter == settings.max_iterations {
+                        message = format!("{} iterations without meeting the tolerances (kkt {kkt:.2e})", settings.max_iterations);
+                    }
+                    continue;
+                }
                 status = SqpStatus::LineSearchFailed;
                 message = format!(
                     "no sufficient decrease of the merit function along the QP step at iteration {iter} \

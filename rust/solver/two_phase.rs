@@ -32,8 +32,24 @@ pub struct TwoPhaseSolution {
     pub stage_iterations: Vec<usize>,
     /// SQP iterations over both phases.
     pub total_iterations: usize,
+    /// QP interior-point iterations, Clarabel and bound-free solves and
+    /// exact-curvature steps over both phases.
+    pub total_qp_iterations: u32,
+    pub total_clarabel_solves: usize,
+    pub total_bound_free_solves: usize,
+    pub total_exact_curvature_steps: usize,
     /// Seconds over both phases.
     pub total_time: f64,
+}
+
+impl TwoPhaseSolution {
+    fn add(&mut self, s: &SqpSolution) {
+        self.total_iterations += s.iterations;
+        self.total_qp_iterations += s.qp_iterations;
+        self.total_clarabel_solves += s.clarabel_solves;
+        self.total_bound_free_solves += s.bound_free_solves;
+        self.total_exact_curvature_steps += s.exact_curvature_steps;
+    }
 }
 
 impl SqpSolver {
@@ -55,15 +71,22 @@ impl SqpSolver {
         let target = self.problem().penalty_weight();
         if self.problem().penalties().is_empty() || target == 0.0 {
             let solution = self.solve(moments, horizon, initial_controls)?;
-            let it = solution.iterations;
-            return Ok(TwoPhaseSolution {
+            let mut out = TwoPhaseSolution {
                 convex: None,
-                solution,
                 penalty_weights: vec![target],
-                stage_iterations: vec![it],
-                total_iterations: it,
-                total_time: t0.elapsed().as_secs_f64(),
-            });
+                stage_iterations: vec![solution.iterations],
+                total_iterations: 0,
+                total_qp_iterations: 0,
+                total_clarabel_solves: 0,
+                total_bound_free_solves: 0,
+                total_exact_curvature_steps: 0,
+                total_time: 0.0,
+                solution,
+            };
+            let s = out.solution.clone();
+            out.add(&s);
+            out.total_time = t0.elapsed().as_secs_f64();
+            return Ok(out);
         }
         let result = self.two_phase_inner(moments, horizon, initial_controls, target, t0);
         // beta is restored whatever happened.
@@ -80,8 +103,8 @@ impl SqpSolver {
         t0: Instant,
     ) -> Result<TwoPhaseSolution> {
         let nu = self.problem().control_dim();
-        let mut total_iterations = 0;
-        let (convex, start) = match initial_controls {
+        let mut solves: Vec<SqpSolution> = Vec::new();
+        let (convex, mut start) = match initial_controls {
             Some(u) => {
                 if u.len() != horizon * nu {
                     return Err(BeliefPlanError::shape(
@@ -96,11 +119,16 @@ impl SqpSolver {
             None => {
                 self.set_penalty_weight_in_place(0.0)?;
                 let c = self.solve(moments, horizon, None)?;
-                total_iterations += c.iterations;
                 let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
+                solves.push(c.clone());
                 (Some(c), u)
             }
         };
+        // The start the solves will use (projected onto the bounds), so the
+        // continuation's first beta is judged on it.
+        for t in 0..horizon {
+            self.problem().project_control(&mut start[t * nu..(t + 1) * nu]);
+        }
         let mut betas = Vec::new();
         if self.settings().penalty_continuation {
             let (belief_cost, penalty) = self.cost_parts(moments, horizon, &start)?;
@@ -123,21 +151,30 @@ impl SqpSolver {
             self.set_penalty_weight_in_place(b)?;
             let sol = self.solve(moments, horizon, Some(&u))?;
             stage_iterations.push(sol.iterations);
-            total_iterations += sol.iterations;
             if i + 1 < betas.len() && sol.controls.iter().all(|v| v.is_finite()) {
                 // The stage's best iterate, solved or not: the next stage starts there.
                 u.copy_from_slice(&sol.controls);
             }
+            solves.push(sol.clone());
             last = Some(sol);
         }
-        Ok(TwoPhaseSolution {
+        let mut out = TwoPhaseSolution {
             convex,
             solution: last.expect("at least the target beta"),
             penalty_weights: betas,
             stage_iterations,
-            total_iterations,
-            total_time: t0.elapsed().as_secs_f64(),
-        })
+            total_iterations: 0,
+            total_qp_iterations: 0,
+            total_clarabel_solves: 0,
+            total_bound_free_solves: 0,
+            total_exact_curvature_steps: 0,
+            total_time: 0.0,
+        };
+        for s in &solves {
+            out.add(s);
+        }
+        out.total_time = t0.elapsed().as_secs_f64();
+        Ok(out)
     }
 
     /// (belief cost with beta = 0, sum of the penalties over x_1..x_K) at `controls`.
