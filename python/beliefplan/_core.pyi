@@ -237,7 +237,7 @@ class Planner:
         """Plans from a belief (its MAP and scatter), or from `start` with the belief's scatter about it; returns a dict of the solution's fields."""
     def plan_two_phase(self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None,
                        start: Optional[F64] = None) -> dict[str, Any]:
-        """The two-phase solve (convex problem, then the obstacle problem from its solution, with the penalty continuation); returns {convex (None when initial_controls are given, or without a penalty or with beta = 0), solution, penalty_weights, stage_iterations, total_iterations, total_time, belief_time}."""
+        """The two-phase solve (convex problem, then the obstacle problem from its solution, with the penalty continuation); returns {convex (None when initial_controls are given, or without a penalty or with beta = 0), solution, penalty_weights, stage_iterations, total_iterations, totals (iterations, qp_iterations, clarabel_solves, bound_free_solves, exact_curvature_steps over every solve), total_time, belief_time}."""
     @property
     def settings(self) -> SqpSettings:
         """A copy of the planner's settings."""

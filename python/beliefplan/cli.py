@@ -49,6 +49,9 @@ def _cmd_run(args) -> int:
         with open(args.json, "w") as f:
             json.dump(out, f)
         print(f"wrote {args.json}")
+    if args.plot:
+        _save_plot(args.plot, lambda ax: (_plots().plot_scenario(sc, ax, extra_points=[r.true_states, r.map_estimates]),
+                                          _plots().plot_run(r, ax, plans=True), ax.legend(loc="best", fontsize=7)))
     return 0 if r.success else 1
 
 
@@ -115,7 +118,48 @@ def _cmd_plan(args) -> int:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)
         print(f"wrote {args.json}")
+    if args.plot:
+        _save_plot(args.plot, lambda ax: (_plots().plot_scenario(sc, ax, extra_points=[res.states]),
+                                          _plots().plot_plan(res, ax, belief=belief),
+                                          ax.legend(loc="best", fontsize=7)))
     return 0 if res.success else 1
+
+
+def _plots():
+    from . import plots
+
+    return plots
+
+
+def _save_plot(path, draw) -> None:
+    """Draws on a fresh figure and saves it (PNG, PDF or SVG by the file's extension)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ValueError("--plot needs matplotlib: pip install 'beliefplan[plot]'") from None
+    fig, ax = plt.subplots(figsize=(7, 5))
+    draw(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def _cmd_figures(args) -> int:
+    from .figures import paper_figures
+
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ValueError("figures need matplotlib: pip install 'beliefplan[plot]'") from None
+    if args.particles < 1:
+        raise ValueError(f"--particles must be >= 1, got {args.particles}")
+    for p in paper_figures(args.out, particles=args.particles, seed=args.seed):
+        print(f"wrote {p}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -132,6 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     s.add_argument("--show-trajectory", action="store_true", help="print the MAP trajectory and controls")
     s.add_argument("--verbose", action="store_true", help="print one line per SQP iteration")
+    s.add_argument("--plot", metavar="FILE", help="draw the plan over the scenario's map (PNG/PDF/SVG)")
     s.set_defaults(func=_cmd_plan)
 
     def loop_args(s):
@@ -148,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("run", help="one closed-loop episode: plan, act, observe, filter, replan until the "
                                    "belief is at the goal")
     loop_args(s)
+    s.add_argument("--plot", metavar="FILE", help="draw the true and MAP paths and the plans over the map")
     s.add_argument("--policy", choices=POLICIES, default="belief",
                    help="belief (the paper's cost; default) or baseline (belief term off)")
     s.set_defaults(func=_cmd_run)
@@ -160,6 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "Algorithm 1; light-dark scenarios); default: belief,baseline")
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     s.set_defaults(func=_cmd_evaluate)
+
+    s = sub.add_parser("figures", help="the paper's three figures as PNG (light-dark, two walls, house)")
+    s.add_argument("--out", default=".", help="directory to write them into (default: the current one)")
+    s.add_argument("--particles", type=int, default=1000, help="particles of the initial beliefs (default 1000)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the initial particles (default 0)")
+    s.set_defaults(func=_cmd_figures)
 
     from . import table as _table
 

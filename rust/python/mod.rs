@@ -938,7 +938,8 @@ impl PyPlanner {
     /// The two-phase solve (convex problem, then the obstacle problem from its
     /// solution, with the penalty continuation): a dict with `convex` (a
     /// solution dict or None), `solution`, `penalty_weights`,
-    /// `stage_iterations`, `total_iterations`, `total_time`, `belief_time`.
+    /// `stage_iterations`, `total_iterations`, `totals` (counts over every
+    /// solve), `total_time`, `belief_time`.
     #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
     fn plan_two_phase<'py>(
         &mut self,

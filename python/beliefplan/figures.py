@@ -1,0 +1,114 @@
+"""The paper's three figures, regenerated (``beliefplan figures``).
+
+- ``fig2_light_dark.png``: light-dark, shaded by the information weight
+  (lighter = more information), our plan and Platt's (its hypothesis path)
+  from the same two-mode belief.
+- ``fig3_two_walls.png``: two walls, three beacons; the convex plan (phase 1)
+  through the walls and the obstacle plan (phase 2) around them, over the
+  information field and over the obstacle penalty.
+- ``fig4_house.png``: the house, across it at K = 100 and within room 1 at K = 30.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["figure_light_dark", "figure_two_walls", "figure_house", "paper_figures"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure_light_dark(particles: int = 1000, seed: int = 0, horizon: int = 20):
+    """Fig. 2: ours and Platt's plan over the light-dark shading. Returns the figure."""
+    from . import _core
+    from .planning import plan
+    from .plots import plot_plan, plot_scenario
+    from .scenario import load_scenario
+
+    plt = _plt()
+    sc = load_scenario("light-dark")
+    b = sc.initial_belief(particles, seed=seed)
+    ours = plan(sc, b, horizon)
+    theirs = _core.PlattPlanner(goal=sc.goal, u_max=sc.u_max).plan(b._core, horizon)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    far = float(theirs["states"][:, 0].max())
+    plot_scenario(sc, ax, xlim=(-1.0, 7.0), ylim=(-1.5, 2.0))
+    plot_plan(ours, ax, belief=b, label=f"ours (SQP, {ours.solve_time * 1e3:.2f} ms)")
+    ax.plot(theirs["states"][:, 0], theirs["states"][:, 1], "-", color="tab:blue", lw=2, marker="s", ms=3,
+            zorder=8, label=f"Platt Problem 1 ({(theirs['setup_time'] + theirs['solve_time']) * 1e3:.0f} ms)")
+    if far > 7.0:
+        ax.annotate(f"Platt's plan runs on to $x_1$ = {far:.1f}\n(its reward grows without bound in the light)",
+                    xy=(6.9, float(theirs["states"][np.argmax(theirs["states"][:, 0] > 6.9), 1])), xytext=(3.6, 1.4),
+                    fontsize=8, color="black", arrowprops={"arrowstyle": "->", "color": "black"})
+    ax.set_title(f"Light-dark: N = {particles}, K = {horizon}")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def figure_two_walls(particles: int = 1000, seed: int = 0):
+    """Fig. 3: the two phases over the information field and over the penalty. Returns the figure."""
+    from .planning import plan
+    from .plots import plot_plan, plot_scenario
+    from .scenario import load_scenario
+
+    plt = _plt()
+    sc = load_scenario("two-walls")
+    b = sc.initial_belief(particles, seed=seed)
+    r = plan(sc, b)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    for ax, field, title in [(axes[0], "information", "information (lighter = more)"),
+                             (axes[1], "penalty", "obstacle penalty (log10)")]:
+        drawn = plot_scenario(sc, ax, field=field, extra_points=[r.states, r.convex_states])
+        plot_plan(r, ax, belief=b, label="obstacle plan (phase 2, beta = 1)")
+        ax.set_title(f"Two walls: {title}")
+        if field == "penalty":
+            fig.colorbar(drawn["field"], ax=ax, shrink=0.8)
+    axes[0].legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def figure_house(particles: int = 1000, seed: int = 0):
+    """Fig. 4: across the house at K = 100 and within room 1 at K = 30. Returns the figure."""
+    from .planning import plan
+    from .plots import plot_plan, plot_scenario
+    from .scenario import load_scenario
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    for ax, name in zip(axes, ["house", "house-room"]):
+        sc = load_scenario(name)
+        b = sc.initial_belief(particles, seed=seed)
+        r = plan(sc, b)
+        plot_scenario(sc, ax, ellipses=False, extra_points=[r.states])
+        plot_plan(r, ax, belief=b, label=f"plan, K = {r.horizon} ({r.solve_time * 1e3:.1f} ms, {r.status})")
+        ax.set_title(f"{name}: collision-free {r.collision_free}")
+        ax.legend(loc="lower right", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def paper_figures(out_dir=".", particles: int = 1000, seed: int = 0) -> list[Path]:
+    """Writes the three figures as PNG into ``out_dir``; returns their paths."""
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, make in [("fig2_light_dark.png", figure_light_dark), ("fig3_two_walls.png", figure_two_walls),
+                       ("fig4_house.png", figure_house)]:
+        fig = make(particles=particles, seed=seed)
+        p = out / name
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths

@@ -1,0 +1,216 @@
+"""Plots of scenarios, plans, closed-loop runs and evaluations (matplotlib).
+
+Every function takes ``ax=`` (a new figure when omitted), draws only on it
+(no global state, no ``plt.show``) and returns a dict of what it drew, so a
+caller can restyle or remove artists. matplotlib is an optional dependency
+(``pip install beliefplan[plot]``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["information_field", "penalty_field", "plot_scenario", "plot_plan", "plot_run", "plot_run_history",
+           "plot_evaluation", "animate_run"]
+
+
+def _axes(ax):
+    if ax is not None:
+        return ax
+    import matplotlib.pyplot as plt
+
+    _, ax = plt.subplots(figsize=(6, 4.5))
+    return ax
+
+
+def _bounds(scenario, extra=()):
+    """A frame around the start, goal, obstacles, landmarks and ``extra`` points."""
+    pts = [np.atleast_2d(scenario.goal[:2])]
+    pts.append(np.atleast_2d(np.asarray(scenario.mixture_means)[:, :2]))
+    for o in scenario.obstacles:
+        pts.append(o.vertices)
+    lm = scenario.data.get("sensor", {}).get("landmarks")
+    if lm is not None:
+        pts.append(np.asarray(lm, float))
+    for e in extra:
+        if e is not None and len(e):
+            pts.append(np.atleast_2d(np.asarray(e, float))[:, :2])
+    p = np.vstack(pts)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    pad = 0.08 * max(hi - lo) + 0.3
+    return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
+
+
+def information_field(scenario, xlim, ylim, resolution: int = 160):
+    """-log10 trace W(x) on a grid of the first two state coordinates (the
+    others 0): (X, Y, values). W is the cost's weight on the spread, small
+    where the sensors localise, so larger values mean more information
+    (lighter in :func:`plot_scenario`, as the paper shades it)."""
+    xs = np.linspace(*xlim, resolution)
+    ys = np.linspace(*ylim, resolution)
+    X, Y = np.meshgrid(xs, ys)
+    n = scenario.state_dim
+    vals = np.empty_like(X)
+    x = np.zeros(n)
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            x[0], x[1] = X[i, j], Y[i, j]
+            vals[i, j] = -np.log10(max(float(np.trace(scenario.sensor.information_weight(x))), 1e-300))
+    return X, Y, vals
+
+
+def penalty_field(scenario, xlim, ylim, resolution: int = 160):
+    """The obstacle penalty (as the planner sees it at the MAP) on a grid: (X, Y, values)."""
+    xs = np.linspace(*xlim, resolution)
+    ys = np.linspace(*ylim, resolution)
+    X, Y = np.meshgrid(xs, ys)
+    vals = np.zeros_like(X)
+    if scenario.penalty is None:
+        return X, Y, vals
+    x = np.zeros(scenario.state_dim)
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            x[0], x[1] = X[i, j], Y[i, j]
+            vals[i, j] = scenario.penalty.value(x)
+    return X, Y, vals
+
+
+def plot_scenario(scenario, ax=None, *, field: str | None = "information", xlim=None, ylim=None,
+                  ellipses: bool = True, resolution: int = 160, extra_points=()):
+    """The map: a heat map of the information (``field="information"``,
+    lighter = more, see :func:`information_field`)
+    or of the obstacle penalty (``"penalty"``, log scale), obstacles as their
+    true geometry and (``ellipses``) their covering ellipses, landmarks, the
+    initial belief's component means, the goal region. Returns the artists."""
+    from matplotlib.patches import Circle, Ellipse, Polygon
+
+    from .geometry import covering_ellipses
+
+    ax = _axes(ax)
+    if xlim is None or ylim is None:
+        bx, by = _bounds(scenario, extra_points)
+        xlim = bx if xlim is None else xlim
+        ylim = by if ylim is None else ylim
+    out: dict = {"field": None, "obstacles": [], "ellipses": [], "landmarks": None, "start": None, "goal": None}
+    if field == "information":
+        X, Y, V = information_field(scenario, xlim, ylim, resolution)
+        out["field"] = ax.pcolormesh(X, Y, V, cmap="gray", shading="auto")
+    elif field == "penalty":
+        X, Y, V = penalty_field(scenario, xlim, ylim, resolution)
+        out["field"] = ax.pcolormesh(X, Y, np.log10(np.maximum(V, 1e-6)), cmap="magma", shading="auto")
+    elif field is not None:
+        raise ValueError(f"field must be 'information', 'penalty' or None, got {field!r}")
+    max_aspect = float(scenario.data.get("obstacles", {}).get("max_aspect", 2.0))
+    for shape in scenario.obstacles:
+        out["obstacles"].append(ax.add_patch(Polygon(shape.vertices, closed=True, facecolor="#8b5a2b",
+                                                     edgecolor="black", lw=0.8, alpha=0.9, zorder=3)))
+        if ellipses:
+            for c, semi, axes in covering_ellipses(shape, max_aspect):
+                ang = np.degrees(np.arctan2(axes[1, 0], axes[0, 0]))
+                out["ellipses"].append(ax.add_patch(Ellipse(c, 2 * semi[0], 2 * semi[1], angle=ang, fill=False,
+                                                            edgecolor="tab:orange", lw=0.6, ls="--", zorder=4)))
+    lm = scenario.data.get("sensor", {}).get("landmarks")
+    if lm is not None:
+        lm = np.asarray(lm, float)
+        out["landmarks"] = ax.scatter(lm[:, 0], lm[:, 1], marker="*", s=160, c="gold", edgecolors="black",
+                                      zorder=6, label="landmarks")
+    means = np.asarray(scenario.mixture_means)
+    out["start"] = ax.scatter(means[:, 0], means[:, 1], marker="x", c="tab:blue", s=50, zorder=6,
+                              label="initial belief modes")
+    out["goal"] = ax.add_patch(Circle(scenario.goal[:2], scenario.goal_radius, fill=False, edgecolor="tab:green",
+                                      lw=1.5, zorder=6, label="goal region"))
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x_1$")
+    ax.set_ylabel("$x_2$")
+    return out
+
+
+def plot_plan(result, ax=None, *, belief=None, label: str = "plan (MAP)", color="tab:red", convex: bool = True,
+              max_particles: int = 400):
+    """A plan's MAP trajectory, phase 1's (convex) trajectory when there was
+    one, and a sample of the initial particles. Returns the artists."""
+    ax = _axes(ax)
+    out: dict = {"plan": None, "convex": None, "particles": None}
+    s = np.asarray(result.states)
+    if belief is not None:
+        p = belief.particles
+        step = max(1, len(p) // max_particles)
+        out["particles"] = ax.scatter(p[::step, 0], p[::step, 1], s=3, c="tab:cyan", alpha=0.5, zorder=5,
+                                      label="initial particles")
+    conv = getattr(result, "convex_states", None)
+    if convex and conv is not None:
+        (out["convex"],) = ax.plot(conv[:, 0], conv[:, 1], "--", color="tab:purple", lw=1.5, marker=".", ms=4,
+                                   zorder=7, label="convex plan (phase 1, beta = 0)")
+    (out["plan"],) = ax.plot(s[:, 0], s[:, 1], "-", color=color, lw=2, marker="o", ms=3, zorder=8, label=label)
+    return out
+
+
+def plot_run(run, ax=None, *, plans: bool = False):
+    """A closed-loop run: the true path, the MAP path and (``plans``) every
+    plan made. Returns the artists."""
+    ax = _axes(ax)
+    out: dict = {"true": None, "map": None, "plans": []}
+    if plans:
+        for p in run.plans:
+            (line,) = ax.plot(p[:, 0], p[:, 1], "-", color="tab:gray", lw=0.6, alpha=0.6, zorder=6)
+            out["plans"].append(line)
+    t, m = run.true_states, run.map_estimates
+    (out["true"],) = ax.plot(t[:, 0], t[:, 1], "-", color="tab:red", lw=2, zorder=8, label="true path")
+    (out["map"],) = ax.plot(m[:, 0], m[:, 1], "--", color="tab:blue", lw=1.5, zorder=8, label="MAP estimate")
+    return out
+
+
+def plot_run_history(run, ax=None):
+    """P(b, r, goal) and ESS / N against the step. Returns the artists."""
+    ax = _axes(ax)
+    steps = np.arange(len(run.goal_probability))
+    (gp,) = ax.plot(steps, run.goal_probability, "-", color="tab:green", label="P(b, r, goal)")
+    (es,) = ax.plot(steps, run.ess, "-", color="tab:orange", label="ESS / N")
+    ax.set_xlabel("step")
+    ax.set_ylim(0, 1.05)
+    ax.legend(loc="best", fontsize=8)
+    return {"goal_probability": gp, "ess": es}
+
+
+def plot_evaluation(evaluations, ax=None, bins: int = 20):
+    """Distribution of the final true distance to the goal, one histogram per
+    evaluation (policy), labelled with its success rate. Returns the artists."""
+    ax = _axes(ax)
+    evs = list(evaluations) if isinstance(evaluations, (list, tuple)) else [evaluations]
+    errs = [np.array([r["final_true_error"] for r in e.records]) for e in evs]
+    hi = max((e.max() for e in errs if len(e)), default=1.0)
+    edges = np.linspace(0, hi * 1.05 + 1e-9, bins + 1)
+    out = {"histograms": []}
+    for e, v in zip(evs, errs):
+        _, _, patches = ax.hist(v, bins=edges, alpha=0.55, label=f"{e.policy}: success {e.success_rate:.0%}")
+        out["histograms"].append(patches)
+    ax.set_xlabel("final true distance to the goal")
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    return out
+
+
+def animate_run(run, scenario, path, *, fps: int = 5, field: str | None = "information"):
+    """A GIF of a run (true and MAP paths growing step by step) through
+    matplotlib's Pillow writer. Returns the path written."""
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    plot_scenario(scenario, ax, field=field, extra_points=[run.true_states, run.map_estimates])
+    (true_line,) = ax.plot([], [], "-", color="tab:red", lw=2, zorder=8, label="true path")
+    (map_line,) = ax.plot([], [], "--", color="tab:blue", lw=1.5, zorder=8, label="MAP estimate")
+    ax.legend(loc="upper right", fontsize=7)
+
+    def frame(i):
+        true_line.set_data(run.true_states[: i + 1, 0], run.true_states[: i + 1, 1])
+        map_line.set_data(run.map_estimates[: i + 1, 0], run.map_estimates[: i + 1, 1])
+        ax.set_title(f"step {i}: P(goal) = {run.goal_probability[i]:.2f}")
+        return true_line, map_line
+
+    anim = FuncAnimation(fig, frame, frames=len(run.true_states), blit=False)
+    anim.save(str(path), writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path

@@ -1,0 +1,83 @@
+"""Plot functions take ax=, draw only on it and return their artists; the
+figures command writes the paper's three figures; --plot on plan and run."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import beliefplan as bp  # noqa: E402
+from beliefplan import plots  # noqa: E402
+from beliefplan.cli import main  # noqa: E402
+
+
+@pytest.fixture()
+def ax():
+    fig, ax = plt.subplots()
+    yield ax
+    plt.close(fig)
+
+
+def test_information_field_is_lighter_where_the_sensor_localises():
+    ld = bp.load_scenario("light-dark")
+    X, Y, V = plots.information_field(ld, (-1, 4), (-1, 1), 20)
+    assert V.shape == (20, 20)
+    assert V[10, -1] > V[10, 0], "more information in the light (x1 large)"
+    walls = bp.load_scenario("two-walls")
+    X, Y, V = plots.information_field(walls, (-1, 7), (-3, 3), 40)
+    near = np.unravel_index(np.argmax(V), V.shape)
+    assert abs(X[near] - 3.0) < 1.0 and abs(Y[near]) < 1.0, "lightest near the beacons' centroid"
+
+
+def test_plot_scenario_draws_obstacles_ellipses_landmarks_goal(ax):
+    sc = bp.load_scenario("two-walls")
+    out = plots.plot_scenario(sc, ax=ax, field="penalty", resolution=30)
+    assert out["field"] is not None and len(out["obstacles"]) == 2 and len(out["ellipses"]) == sc.penalty.n_ellipsoids
+    assert out["landmarks"] is not None and out["goal"] in ax.patches
+    assert all(p in ax.patches for p in out["obstacles"])
+    with pytest.raises(ValueError, match="field"):
+        plots.plot_scenario(sc, ax=ax, field="heat")
+
+
+def test_plot_plan_and_run_and_history(ax):
+    sc = bp.load_scenario("two-walls")
+    b = sc.initial_belief(300, seed=0)
+    r = bp.plan(sc, b)
+    out = plots.plot_plan(r, ax=ax, belief=b)
+    assert out["plan"] in ax.lines and out["convex"] in ax.lines and out["particles"] is not None
+    assert np.allclose(out["plan"].get_xydata(), r.states[:, :2])
+    run = bp.run("light-dark", seed=0, n_particles=300)
+    o2 = plots.plot_run(run, ax=ax, plans=True)
+    assert o2["true"] in ax.lines and len(o2["plans"]) == len(run.plans)
+    fig2, ax2 = plt.subplots()
+    h = plots.plot_run_history(run, ax=ax2)
+    assert np.allclose(h["goal_probability"].get_ydata(), run.goal_probability)
+    plt.close(fig2)
+
+
+def test_plot_evaluation(ax):
+    ev = bp.evaluate("light-dark", "belief", runs=3, seed=0, progress=False,
+                     executor=__import__("concurrent.futures").futures.ThreadPoolExecutor(1), n_particles=200)
+    out = plots.plot_evaluation([ev], ax=ax)
+    assert len(out["histograms"]) == 1 and sum(p.get_height() for p in out["histograms"][0]) == 3
+
+
+def test_animation_writes_a_gif(tmp_path):
+    pytest.importorskip("PIL")
+    sc = bp.load_scenario("light-dark")
+    run = bp.run(sc, seed=0, n_particles=200)
+    p = plots.animate_run(run, sc, tmp_path / "run.gif", field=None)
+    assert p.stat().st_size > 1000
+
+
+def test_figures_and_plot_options(tmp_path, capsys):
+    assert main(["figures", "--out", str(tmp_path), "--particles", "300"]) == 0
+    for name in ["fig2_light_dark.png", "fig3_two_walls.png", "fig4_house.png"]:
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert main(["plan", "light-dark-obstacle", "--particles", "200", "--plot", str(tmp_path / "p.png")]) == 0
+    assert main(["run", "light-dark", "--particles", "200", "--plot", str(tmp_path / "r.png")]) == 0
+    assert (tmp_path / "p.png").exists() and (tmp_path / "r.png").exists()
+    assert main(["figures", "--particles", "0"]) == 2
