@@ -235,6 +235,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             let mut solved_without_bounds = false;
             let mut step_kind = "qp";
             let mut blend_convex = false;
+            let mut tau_used = 0.0;
             let psd_only = std::mem::replace(&mut force_psd, false);
             if settings.bound_screening {
                 let tq = Instant::now();
@@ -253,6 +254,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
                             *b += tau * (he - hp);
                         }
                         if let Some(sol) = solve_without_bounds(problem, &ws.traj, &ws.blend, &ws.u) {
+                            tau_used = tau;
                             if within_bounds(problem, &sol.0) {
                                 exact = Some(sol);
                             } else {
@@ -455,7 +457,7 @@ fn run_sqp(cost: &BeliefCost<'_>, settings: &SqpSettings, ws: &mut Workspace, t0
             let scale = inf_norm(&ws.grad).max(1.0);
             if settings.verbose {
                 eprintln!(
-                    "sqp {iter:3}  cost {j:.10e}  kkt {kkt:.2e}  feas {feas:.2e}  comp {comp:.2e}  step {step:.2e}  alpha {alpha:.3}  {step_kind}  qp_it {}",
+                    "sqp {iter:3}  cost {j:.10e}  kkt {kkt:.2e}  feas {feas:.2e}  comp {comp:.2e}  step {step:.2e}  alpha {alpha:.3}  {step_kind} (tau {tau_used})  qp_it {}",
                     if solved_without_bounds { 0 } else { ws.qp.iterations }
                 );
             }
