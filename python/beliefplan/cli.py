@@ -63,13 +63,16 @@ def _cmd_evaluate(args) -> int:
     bad = [p for p in policies if p not in POLICIES]
     if bad:
         raise ValueError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)} (comma-separated)")
-    summaries = []
+    if args.runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {args.runs}")
+    summaries, evaluations = [], []
     with default_executor(args.workers) as ex:
         for pol in policies:
             ev = evaluate(sc, pol, runs=args.runs, seed=args.seed, executor=ex, progress=None,
                           n_particles=args.particles, horizon=args.horizon, horizon_policy=args.horizon_policy,
                           max_steps=args.max_steps)
             summaries.append(ev.summary())
+            evaluations.append(ev)
     print(f"scenario {sc.name}: {args.runs} runs per policy, seed {args.seed}, horizon policy {args.horizon_policy}")
     cols = [("policy", "policy", "{}"), ("success", "success_rate", "{:.1%}"), ("reached", "reached_rate", "{:.1%}"),
             ("steps", "steps_mean", "{:.1f}"), ("true err", "final_true_error_mean", "{:.4f}"),
@@ -88,6 +91,8 @@ def _cmd_evaluate(args) -> int:
         with open(args.json, "w") as f:
             json.dump(_to_json(summaries), f, indent=2)
         print(f"wrote {args.json}")
+    if args.plot:
+        _save_plot(args.plot, lambda ax: _plots().plot_evaluation(evaluations, ax))
     return 0
 
 
@@ -205,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated policies among belief, baseline, platt (Platt's Problem 1 with its "
                         "Algorithm 1; light-dark scenarios); default: belief,baseline")
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
+    s.add_argument("--plot", metavar="FILE", help="histograms of the final true error, one per policy")
     s.set_defaults(func=_cmd_evaluate)
 
     s = sub.add_parser("figures", help="the paper's three figures as PNG (light-dark, two walls, house)")

@@ -81,3 +81,27 @@ def test_figures_and_plot_options(tmp_path, capsys):
     assert main(["run", "light-dark", "--particles", "200", "--plot", str(tmp_path / "r.png")]) == 0
     assert (tmp_path / "p.png").exists() and (tmp_path / "r.png").exists()
     assert main(["figures", "--particles", "0"]) == 2
+
+
+def test_every_subcommand_has_help_and_runs_on_every_builtin_scenario(tmp_path, capsys):
+    from beliefplan.scenario import builtin_scenarios
+
+    for cmd in ["scenarios", "plan", "run", "evaluate", "table", "figures"]:
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0
+        assert "usage" in capsys.readouterr().out
+    for name in builtin_scenarios():
+        assert main(["plan", name, "--particles", "200", "--json", str(tmp_path / f"{name}.json")]) in (0, 1)
+        assert (tmp_path / f"{name}.json").exists()
+        assert main(["run", name, "--particles", "200", "--max-steps", "5"]) in (0, 1)
+    assert main(["evaluate", "light-dark", "--runs", "2", "--particles", "200", "--workers", "1",
+                 "--plot", str(tmp_path / "e.png")]) == 0
+    assert (tmp_path / "e.png").stat().st_size > 1000
+    # Bad arguments fail cleanly with exit code 2 and a message.
+    assert main(["plan", "no-such-scenario"]) == 2
+    assert main(["evaluate", "light-dark", "--runs", "0"]) == 2
+    assert main(["evaluate", "light-dark", "--policy", "nope", "--runs", "1"]) == 2
+    assert main(["run", "two-walls", "--policy", "platt"]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-scenario" in err and "--runs" in err and "nope" in err and "light-dark" in err
