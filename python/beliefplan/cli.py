@@ -28,8 +28,10 @@ def _to_json(obj):
 
 def _cmd_run(args) -> int:
     sc = load_scenario(args.scenario)
+    every = max(1, (sc.horizon if args.horizon is None else args.horizon) // 2)
     r = run(sc, args.policy, n_particles=args.particles, seed=args.seed, horizon=args.horizon,
-            horizon_policy=args.horizon_policy, max_steps=args.max_steps)
+            horizon_policy=args.horizon_policy, max_steps=args.max_steps,
+            record_particles=range(0, args.max_steps + 1, every) if args.plot else ())
     print(f"scenario {sc.name}: policy {r.policy}, horizon policy {r.horizon_policy}, seed {r.seed}")
     print(f"  status               {r.status}" + (f" ({r.message})" if r.message else ""))
     print(f"  steps                {r.steps}  (plans {len(r.plans)})")

@@ -62,6 +62,8 @@ class RunResult:
     goal_radius: float = 0.0
     wall_time: float = 0.0
     obstacles: list = field(default_factory=list, repr=False)
+    #: {step: (particles (N, n_x), weights (N,))} at the steps asked for by ``record_particles``.
+    particle_snapshots: dict = field(default_factory=dict, repr=False)
 
     @property
     def steps(self) -> int:
@@ -153,7 +155,7 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
         horizon: int | None = None, horizon_policy: str = "shrinking", max_steps: int = 200,
         deviation_tolerance: float = 0.1, settings=None, filter: FilterConfig | None = None,
         goal_radius: float | None = None, goal_threshold: float | None = None,
-        platt_replan_ratio: float = 0.5) -> RunResult:
+        platt_replan_ratio: float = 0.5, record_particles=()) -> RunResult:
     """One closed-loop episode.
 
     Parameters
@@ -179,6 +181,9 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
     settings : SqpSettings or dict for the planner.
     filter : FilterConfig.
     goal_radius, goal_threshold : override the scenario's r and w_th.
+    record_particles : steps at which to keep a copy of the belief's particles
+        and weights (``RunResult.particle_snapshots``; step 0 is the initial
+        belief, step t the belief after t filter updates).
     """
     import time
 
@@ -206,7 +211,15 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
 
+    record = set()
+    for step in record_particles:
+        if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
+            raise ValueError(f"record_particles must hold step numbers >= 0, got {step!r}")
+        record.add(int(step))
+    snapshots = {}
     belief = sc.initial_belief(n_particles, seed=seed)
+    if 0 in record:
+        snapshots[0] = (belief.particles.copy(), belief.weights.copy())
     truth = TrueSystem(sc, seed + 1_000_003)
     pf = ParticleFilter(sc, seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme,
                         roughening=fc.roughening)
@@ -324,6 +337,8 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
         maps.append(belief.map_estimate())
         probs.append(belief.goal_probability(sc.goal, radius))
         ess.append(report["ess_fraction"])
+        if t + 1 in record:
+            snapshots[t + 1] = (belief.particles.copy(), belief.weights.copy())
     else:
         if probs[-1] >= threshold:
             status, message = "goal_reached", ""
@@ -335,5 +350,5 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
         controls=np.array(controls).reshape(-1, nu), goal_probability=np.array(probs), ess=np.array(ess),
         plan_times=np.array(plan_times), plan_steps=np.array(plan_steps, dtype=int), plans=plans,
         goal=sc.goal.copy(), goal_radius=radius, wall_time=time.perf_counter() - t_start,
-        obstacles=list(sc.obstacles),
+        obstacles=list(sc.obstacles), particle_snapshots=snapshots,
     )

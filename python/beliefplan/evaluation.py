@@ -156,12 +156,19 @@ def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, 
     records = [None] * runs
     own = executor is None
     ex = default_executor() if own else executor
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
     try:
         futures = {ex.submit(_one_run, job): i for i, job in enumerate(jobs)}
-        from concurrent.futures import as_completed
         for f in as_completed(futures):
             records[futures[f]] = f.result()
             bar.tick()
+    except BrokenProcessPool as e:
+        raise RuntimeError(
+            "a worker process of the evaluation died. Worker processes import the main module again: "
+            "in a script, call evaluate() under `if __name__ == \"__main__\":` (or pass "
+            "executor=concurrent.futures.ThreadPoolExecutor(1) to run in this process)") from e
     finally:
         if own:
             ex.shutdown()

@@ -147,11 +147,24 @@ def plot_plan(result, ax=None, *, belief=None, label: str = "plan (MAP)", color=
     return out
 
 
-def plot_run(run, ax=None, *, plans: bool = False):
-    """A closed-loop run: the true path, the MAP path and (``plans``) every
-    plan made. Returns the artists."""
+def plot_run(run, ax=None, *, plans: bool = False, clouds: bool = True, max_particles: int = 300):
+    """A closed-loop run: the true path, the MAP path, (``plans``) every plan
+    made and (``clouds``) the particle clouds the run recorded
+    (``run(..., record_particles=[...])``), shaded from early to late.
+    Returns the artists."""
+    import matplotlib
+
     ax = _axes(ax)
-    out: dict = {"true": None, "map": None, "plans": []}
+    out: dict = {"true": None, "map": None, "plans": [], "clouds": {}}
+    snaps = getattr(run, "particle_snapshots", {}) or {}
+    if clouds and snaps:
+        cmap = matplotlib.colormaps["viridis"]
+        last = max(snaps) or 1
+        for step in sorted(snaps):
+            p, _ = snaps[step]
+            k = max(1, len(p) // max_particles)
+            out["clouds"][step] = ax.scatter(p[::k, 0], p[::k, 1], s=4, color=cmap(step / last), alpha=0.6,
+                                             zorder=5, label=f"particles, step {step}")
     if plans:
         for p in run.plans:
             (line,) = ax.plot(p[:, 0], p[:, 1], "-", color="tab:gray", lw=0.6, alpha=0.6, zorder=6)

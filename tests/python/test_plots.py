@@ -49,9 +49,15 @@ def test_plot_plan_and_run_and_history(ax):
     out = plots.plot_plan(r, ax=ax, belief=b)
     assert out["plan"] in ax.lines and out["convex"] in ax.lines and out["particles"] is not None
     assert np.allclose(out["plan"].get_xydata(), r.states[:, :2])
-    run = bp.run("light-dark", seed=0, n_particles=300)
+    run = bp.run("light-dark", seed=0, n_particles=300, record_particles=[0, 10])
+    assert set(run.particle_snapshots) == {0, 10} and run.particle_snapshots[0][0].shape == (300, 2)
     o2 = plots.plot_run(run, ax=ax, plans=True)
-    assert o2["true"] in ax.lines and len(o2["plans"]) == len(run.plans)
+    assert o2["true"] in ax.lines and len(o2["plans"]) == len(run.plans) and set(o2["clouds"]) == {0, 10}
+    # The cloud shrinks once the robot has been in the light.
+    spread = {k: np.trace(np.cov(p.T)) for k, (p, _) in run.particle_snapshots.items()}
+    assert spread[10] < 0.5 * spread[0]
+    with pytest.raises(ValueError, match="record_particles"):
+        bp.run("light-dark", record_particles=[-1])
     fig2, ax2 = plt.subplots()
     h = plots.plot_run_history(run, ax=ax2)
     assert np.allclose(h["goal_probability"].get_ydata(), run.goal_probability)
