@@ -28,6 +28,7 @@ run: install
 
 test: install
 	cargo test --release
+	RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
 	$(PY) -m pytest tests/python -q
 
 bench:

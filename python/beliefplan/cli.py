@@ -54,6 +54,14 @@ def _cmd_run(args) -> int:
     if args.plot:
         _save_plot(args.plot, lambda ax: (_plots().plot_scenario(sc, ax, extra_points=[r.true_states, r.map_estimates]),
                                           _plots().plot_run(r, ax, plans=True), ax.legend(loc="best", fontsize=7)))
+    if args.gif:
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+        except ImportError:
+            raise ValueError("--gif needs matplotlib and Pillow: pip install 'beliefplan[plot]'") from None
+        print(f"wrote {_plots().animate_run(r, sc, args.gif)}")
     return 0 if r.success else 1
 
 
@@ -201,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "belief is at the goal")
     loop_args(s)
     s.add_argument("--plot", metavar="FILE", help="draw the true and MAP paths and the plans over the map")
+    s.add_argument("--gif", metavar="FILE", help="an animation of the run (GIF, matplotlib's Pillow writer)")
     s.add_argument("--policy", choices=POLICIES, default="belief",
                    help="belief (the paper's cost; default) or baseline (belief term off)")
     s.set_defaults(func=_cmd_run)

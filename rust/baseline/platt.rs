@@ -46,7 +46,7 @@ pub struct PlattModel {
     /// Q(x)^-1 = (precision_offset + precision_slope^T x) I.
     pub precision_offset: f64,
     pub precision_slope: DVector<f64>,
-    /// (coordinate, lower bound) pairs: the domain x^i[j] >= lower on the support points.
+    /// (coordinate, lower bound) pairs: the domain x^i_j >= lower on the support points.
     pub domain: Vec<(usize, f64)>,
     pub goal: DVector<f64>,
     /// |u_t|_2 <= u_max (the same bound as our planner's), or none.

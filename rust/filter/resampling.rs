@@ -1,4 +1,4 @@
-//! Resampling schemes: each draws N indices with E[count_i] = N w_i in O(N).
+//! Resampling schemes: each draws N indices with E(count_i) = N w_i in O(N).
 
 use rand::Rng;
 

@@ -111,3 +111,17 @@ def test_every_subcommand_has_help_and_runs_on_every_builtin_scenario(tmp_path, 
     assert main(["run", "two-walls", "--policy", "platt"]) == 2
     err = capsys.readouterr().err
     assert "no-such-scenario" in err and "--runs" in err and "nope" in err and "light-dark" in err
+
+
+def test_run_gif_and_public_docstrings(tmp_path):
+    pytest.importorskip("PIL")
+    assert main(["run", "light-dark", "--particles", "200", "--gif", str(tmp_path / "r.gif")]) == 0
+    assert (tmp_path / "r.gif").stat().st_size > 1000
+    import inspect
+
+    for name in bp.__all__:
+        obj = getattr(bp, name)
+        if inspect.isfunction(obj) or inspect.isclass(obj):
+            assert (obj.__doc__ or "").strip(), f"beliefplan.{name} has no docstring"
+    for name in plots.__all__:
+        assert (getattr(plots, name).__doc__ or "").strip(), f"plots.{name} has no docstring"
