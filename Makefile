@@ -29,6 +29,8 @@ run: install
 test: install
 	cargo test --release
 	RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
+	cargo run --release --quiet --example plan_light_dark -- 200 10
+	cargo run --release --quiet --example platt_vs_ours -- 200 10
 	$(PY) -m pytest tests/python -q
 
 bench:

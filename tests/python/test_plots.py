@@ -101,6 +101,8 @@ def test_every_subcommand_has_help_and_runs_on_every_builtin_scenario(tmp_path, 
         assert main(["plan", name, "--particles", "200", "--json", str(tmp_path / f"{name}.json")]) in (0, 1)
         assert (tmp_path / f"{name}.json").exists()
         assert main(["run", name, "--particles", "200", "--max-steps", "5"]) in (0, 1)
+        assert main(["evaluate", name, "--runs", "1", "--particles", "200", "--max-steps", "3",
+                     "--workers", "1"]) == 0
     assert main(["evaluate", "light-dark", "--runs", "2", "--particles", "200", "--workers", "1",
                  "--plot", str(tmp_path / "e.png")]) == 0
     assert (tmp_path / "e.png").stat().st_size > 1000
