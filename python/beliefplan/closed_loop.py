@@ -36,12 +36,23 @@ class FilterConfig:
 class RunResult:
     """History of one closed-loop run (arrays over time steps).
 
-    ``true_states``, ``map_estimates`` (T+1, n_x); ``controls`` (T, n_u);
-    ``plans``: the MAP trajectory of each plan made (list of (K+1, n_x));
-    ``plan_steps``: the time step of each plan; ``goal_probability``, ``ess``
-    (T+1,) with ess = ESS / N after each update; ``plan_times`` seconds per
-    plan; ``status``: ``goal_reached`` (the stopping rule fired),
-    ``step_limit``, ``plan_failed`` or ``filter_failed``; ``message``.
+    Attributes
+    ----------
+    status : str
+        ``goal_reached`` (the stopping rule fired), ``step_limit``,
+        ``plan_failed`` or ``filter_failed``; ``message`` says why.
+    true_states, map_estimates : ndarray, shape (T + 1, n_x)
+        The simulated robot's state and the belief's MAP at each step.
+    controls : ndarray, shape (T, n_u)
+    goal_probability, ess : ndarray, shape (T + 1,)
+        P(b, r, goal) and ESS / N after each filter update.
+    plans : list of ndarray, shape (K + 1, n_x)
+        The MAP trajectory of every plan made; ``plan_steps`` the step each
+        was made at, ``plan_times`` its time in seconds.
+    particle_snapshots : dict
+        ``{step: (particles, weights)}`` at the steps ``run(record_particles=...)`` asked for.
+    success, reached, collisions, final_true_error, final_estimate_error, control_effort
+        Derived properties (see each).
     """
 
     scenario: str

@@ -18,7 +18,18 @@ __all__ = ["Evaluation", "evaluate", "run_seed", "default_executor"]
 
 
 def run_seed(base_seed: int, index: int) -> int:
-    """The seed of run ``index`` of an evaluation seeded with ``base_seed``."""
+    """The seed of run ``index`` of an evaluation seeded with ``base_seed``
+    (independent streams through ``numpy.random.SeedSequence``).
+
+    Parameters
+    ----------
+    base_seed, index : int
+
+    Returns
+    -------
+    int
+        The seed :func:`evaluate` passes to :func:`beliefplan.run` for that run.
+    """
     return int(np.random.SeedSequence([base_seed, index]).generate_state(1, dtype=np.uint32)[0])
 
 
@@ -50,7 +61,23 @@ def _one_run(args):
 
 @dataclass(repr=False)
 class Evaluation:
-    """Per-run records (``records``: list of dicts) and their summary."""
+    """The outcome of :func:`evaluate`.
+
+    Attributes
+    ----------
+    scenario, policy : str
+    runs, seed : int
+    records : list of dict
+        One per run, in run order: ``seed``, ``status``, ``success``,
+        ``reached``, ``steps``, ``final_true_error``, ``final_estimate_error``,
+        ``control_effort``, ``plans``, ``collisions``, ``plan_times``, ...
+    success_rate, reached_rate : float
+
+    Methods
+    -------
+    summary()
+        The table ``beliefplan evaluate`` prints, as a dict.
+    """
 
     scenario: str
     policy: str
@@ -132,14 +159,35 @@ def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, 
              executor: Executor | None = None, progress: bool | None = None, **run_kwargs) -> Evaluation:
     """Runs ``runs`` independent closed-loop episodes.
 
-    Run i uses seed ``run_seed(seed, i)``, so results do not depend on the
-    executor or the order runs finish in. ``executor`` is any
-    ``concurrent.futures.Executor`` (Dask's and Ray's work too); by default a
-    process pool with one worker per CPU, started with ``forkserver`` (a forked
-    copy of a process whose Rust thread pool is running would hang). Workers
-    load the scenario from its file: pass a scenario file, not an object
-    changed after loading. ``progress``: a bar on a terminal
-    (None: only when stderr is a terminal). ``run_kwargs`` go to :func:`run`.
+    Parameters
+    ----------
+    scenario : Scenario or str
+        Workers load the scenario from its file: pass a scenario file or
+        name, not an object changed after loading.
+    policy : str
+        ``"belief"``, ``"baseline"`` or ``"platt"`` (see :func:`beliefplan.run`).
+    runs : int
+        Number of episodes; run i uses seed ``run_seed(seed, i)``, so the
+        results do not depend on the executor or the order runs finish in.
+    seed : int
+    executor : concurrent.futures.Executor, optional
+        Any executor (Dask's and Ray's work too). By default a process pool
+        with one worker per CPU, started with ``forkserver`` (a forked copy of
+        a process whose Rust thread pool is running would hang). Its workers
+        import the main module again: in a script, call ``evaluate`` under
+        ``if __name__ == "__main__":``.
+    progress : bool, optional
+        A progress bar on stderr (None: only when stderr is a terminal).
+    **run_kwargs
+        Passed to :func:`beliefplan.run` (``n_particles``, ``horizon``,
+        ``horizon_policy``, ``max_steps``, ...).
+
+    Returns
+    -------
+    Evaluation
+        Per-run records and ``summary()``: success and reach rates, steps,
+        final true and estimate errors, control effort, collisions, plan-time
+        percentiles.
     """
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
         raise ValueError(f"runs must be a positive integer, got {runs!r}")

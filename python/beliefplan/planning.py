@@ -123,7 +123,27 @@ def _check_belief(belief) -> ParticleBelief:
 
 class Planner:
     """An SQP planner bound to a scenario; keeps its workspace between plans
-    (the receding-horizon loop replans with one)."""
+    (the receding-horizon loop replans with one).
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+    settings : SqpSettings or dict, optional
+        Solver settings (``SqpSettings.fields()`` lists them with the Rust
+        defaults: tolerances, iteration and time limits, QP form, the
+        exact-curvature and penalty-continuation switches).
+    information_scale : float, optional
+        Overrides the scenario's weight of the belief term (0: the
+        minimum-energy baseline).
+
+    Notes
+    -----
+    With obstacles, :meth:`plan` runs the paper's two-phase solve in the core:
+    the convex problem (beta = 0), then the obstacle problem (beta = 1) from
+    its solution, through a continuation on beta when that start runs deep
+    into an obstacle; a given start (``initial_controls`` or the scenario's
+    ``planner.initial_path``) goes to phase 2 directly.
+    """
 
     def __init__(self, scenario: Scenario | str, settings=None, *, information_scale: float | None = None):
         self.scenario = load_scenario(scenario)
@@ -142,7 +162,24 @@ class Planner:
 
     def plan(self, belief: ParticleBelief, horizon: int | None = None, initial_controls=None,
              start=None) -> PlanResult:
-        """Plans from ``belief`` (its MAP, or ``start``) over ``horizon`` steps."""
+        """Plans from ``belief`` (its MAP, or ``start``) over ``horizon`` steps.
+
+        Parameters
+        ----------
+        belief : ParticleBelief
+        horizon : int, optional
+            K; the scenario's when omitted.
+        initial_controls : array_like, shape (K, n_u), optional
+            A warm start (for example the last plan shifted by one step).
+        start : array_like, shape (n_x,), optional
+            Plan from this state instead of the belief's MAP.
+
+        Returns
+        -------
+        PlanResult
+            Also when the solve did not succeed (see ``status``); bad input
+            raises ``ValueError`` naming the problem.
+        """
         belief = _check_belief(belief)
         k = self.scenario.horizon if horizon is None else horizon
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
@@ -206,10 +243,24 @@ def plan(scenario: Scenario | str, belief: ParticleBelief, horizon: int | None =
 
 def evaluate_cost(scenario: Scenario | str, belief: ParticleBelief, controls, start=None, *,
                   reference: bool = False) -> tuple[float, np.ndarray]:
-    """The belief cost of ``controls`` (K, n_u) and its gradient (K, n_u).
+    """The belief cost of ``controls`` and its gradient.
 
-    ``start`` replaces the belief's MAP as x_0. ``reference=True`` evaluates the
-    literal per-particle sum (O(N K)) instead of the scatter-matrix fast path.
+    Parameters
+    ----------
+    scenario : Scenario or str
+    belief : ParticleBelief
+    controls : array_like, shape (K, n_u)
+    start : array_like, shape (n_x,), optional
+        Replaces the belief's MAP as x_0.
+    reference : bool
+        Evaluate the literal per-particle sum (O(N K)) instead of the
+        scatter-matrix fast path (O(K), after one O(N) pass); the two agree
+        to round-off (tested).
+
+    Returns
+    -------
+    cost : float
+    gradient : ndarray, shape (K, n_u)
     """
     sc = load_scenario(scenario)
     belief = _check_belief(belief)

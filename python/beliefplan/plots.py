@@ -77,7 +77,34 @@ def penalty_field(scenario, xlim, ylim, resolution: int = 160):
 
 def plot_scenario(scenario, ax=None, *, field: str | None = "information", xlim=None, ylim=None,
                   ellipses: bool = True, resolution: int = 160, extra_points=()):
-    """The map: a heat map of the information (``field="information"``,
+    """The map of a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    ax : matplotlib Axes, optional
+        Drawn on; a new figure's when omitted.
+    field : {"information", "penalty", None}
+        The heat map: the information (lighter = more, see
+        :func:`information_field`), the obstacle penalty (log10), or none.
+    xlim, ylim : (float, float), optional
+        The frame; by default one around everything drawn and ``extra_points``.
+    ellipses : bool
+        Draw the covering ellipses of the obstacles too.
+    resolution : int
+        Grid points per side of the heat map.
+    extra_points : sequence of arrays
+        Points (paths) the default frame must contain.
+
+    Returns
+    -------
+    dict
+        ``field``, ``obstacles``, ``ellipses``, ``landmarks``, ``start``,
+        ``goal``: the artists drawn.
+
+    Notes
+    -----
+    The map shows a heat map of the information (``field="information"``,
     lighter = more, see :func:`information_field`)
     or of the obstacle penalty (``"penalty"``, log scale), obstacles as their
     true geometry and (``ellipses``) their covering ellipses, landmarks, the

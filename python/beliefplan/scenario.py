@@ -215,7 +215,29 @@ def _sensor(path: Path, sen: dict, n: int):
 @dataclass
 class Scenario:
     """A planning scenario: the core problem plus what the loop and the
-    initial belief need. Build it with :func:`load_scenario`."""
+    initial belief need. Build it with :func:`load_scenario`.
+
+    Attributes
+    ----------
+    name, description : str
+    path : Path
+        The TOML file it was loaded from.
+    problem : _core.Problem
+        Dynamics, sensor, goal, weights, bounds and the obstacle penalty, as the planner sees them.
+    dynamics, sensor, penalty
+        The core models (``penalty`` is None without obstacles).
+    goal : ndarray, shape (n_x,)
+    goal_radius, goal_threshold : float
+        r and w_th of the stopping rule P(b, r, goal) >= w_th.
+    horizon : int
+    u_max : float or None
+    obstacles : list of ConvexPolygon
+        The true geometry (collision tests); the penalty covers it by ellipses.
+    initial_path : ndarray or None
+        Waypoints the first plan starts from (``path_controls``).
+    data : dict
+        The merged TOML (after ``extends``).
+    """
 
     name: str
     description: str
@@ -284,10 +306,25 @@ class Scenario:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Loads a built-in scenario by name (``"light-dark"``) or a TOML file by path.
+    """Loads a built-in scenario by name or a TOML file by path.
 
-    Raises :class:`ScenarioError` (a ``ValueError``) naming the file, the key
-    and the problem for unknown keys, wrong types, bad shapes or values.
+    Parameters
+    ----------
+    name_or_path : str, Path or Scenario
+        A built-in name (``beliefplan scenarios`` lists them, e.g.
+        ``"light-dark"``), a path to a TOML file (docs/scenarios.md documents
+        every key), or an already loaded :class:`Scenario` (returned as is).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        A ``ValueError`` naming the file, the key and the problem: an unknown
+        key, a wrong type, a bad shape or value, an obstacle with a
+        non-positive axis, a start or goal inside an obstacle.
     """
     if isinstance(name_or_path, Scenario):
         return name_or_path
