@@ -157,7 +157,24 @@ def plot_scenario(scenario, ax=None, *, field: str | None = "information", xlim=
 def plot_plan(result, ax=None, *, belief=None, label: str = "plan (MAP)", color="tab:red", convex: bool = True,
               max_particles: int = 400):
     """A plan's MAP trajectory, phase 1's (convex) trajectory when there was
-    one, and a sample of the initial particles. Returns the artists."""
+    one, and a sample of the initial particles.
+
+    Parameters
+    ----------
+    result : PlanResult
+    ax : matplotlib Axes, optional
+    belief : ParticleBelief, optional
+        Its particles are drawn (at most ``max_particles``).
+    label, color : str
+        Of the plan's line.
+    convex : bool
+        Draw phase 1's trajectory when the result has one.
+
+    Returns
+    -------
+    dict
+        ``plan``, ``convex`` (Line2D or None), ``particles`` (PathCollection or None).
+    """
     ax = _axes(ax)
     out: dict = {"plan": None, "convex": None, "particles": None}
     s = np.asarray(result.states)
@@ -175,10 +192,26 @@ def plot_plan(result, ax=None, *, belief=None, label: str = "plan (MAP)", color=
 
 
 def plot_run(run, ax=None, *, plans: bool = False, clouds: bool = True, max_particles: int = 300):
-    """A closed-loop run: the true path, the MAP path, (``plans``) every plan
-    made and (``clouds``) the particle clouds the run recorded
-    (``run(..., record_particles=[...])``), shaded from early to late.
-    Returns the artists."""
+    """A closed-loop run: the true path, the MAP path, every plan made and
+    the particle clouds the run recorded.
+
+    Parameters
+    ----------
+    run : RunResult
+    ax : matplotlib Axes, optional
+    plans : bool
+        Draw every plan's MAP trajectory (thin grey).
+    clouds : bool
+        Draw the clouds of ``run.particle_snapshots`` (``run(...,
+        record_particles=[...])``), coloured from early to late.
+    max_particles : int
+        At most this many particles per cloud.
+
+    Returns
+    -------
+    dict
+        ``true``, ``map`` (Line2D), ``plans`` (list), ``clouds`` ({step: PathCollection}).
+    """
     import matplotlib
 
     ax = _axes(ax)
@@ -203,7 +236,18 @@ def plot_run(run, ax=None, *, plans: bool = False, clouds: bool = True, max_part
 
 
 def plot_run_history(run, ax=None):
-    """P(b, r, goal) and ESS / N against the step. Returns the artists."""
+    """P(b, r, goal) and ESS / N against the step.
+
+    Parameters
+    ----------
+    run : RunResult
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    dict
+        ``goal_probability``, ``ess``: the two Line2D.
+    """
     ax = _axes(ax)
     steps = np.arange(len(run.goal_probability))
     (gp,) = ax.plot(steps, run.goal_probability, "-", color="tab:green", label="P(b, r, goal)")
@@ -216,7 +260,20 @@ def plot_run_history(run, ax=None):
 
 def plot_evaluation(evaluations, ax=None, bins: int = 20):
     """Distribution of the final true distance to the goal, one histogram per
-    evaluation (policy), labelled with its success rate. Returns the artists."""
+    evaluation (policy), labelled with its success rate.
+
+    Parameters
+    ----------
+    evaluations : Evaluation or list of Evaluation
+        For example the belief and the baseline policy on one scenario.
+    ax : matplotlib Axes, optional
+    bins : int
+
+    Returns
+    -------
+    dict
+        ``histograms``: the bar containers, one per evaluation.
+    """
     ax = _axes(ax)
     evs = list(evaluations) if isinstance(evaluations, (list, tuple)) else [evaluations]
     errs = [np.array([r["final_true_error"] for r in e.records]) for e in evs]
@@ -234,7 +291,24 @@ def plot_evaluation(evaluations, ax=None, bins: int = 20):
 
 def animate_run(run, scenario, path, *, fps: int = 5, field: str | None = "information"):
     """A GIF of a run (true and MAP paths growing step by step) through
-    matplotlib's Pillow writer. Returns the path written."""
+    matplotlib's Pillow writer.
+
+    Parameters
+    ----------
+    run : RunResult
+    scenario : Scenario
+        The map drawn under the paths.
+    path : str or Path
+        The GIF to write.
+    fps : int
+    field : {"information", "penalty", None}
+        The map's heat map (see :func:`plot_scenario`).
+
+    Returns
+    -------
+    path
+        The path written.
+    """
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
