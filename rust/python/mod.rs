@@ -20,7 +20,7 @@ use crate::cost::ObstaclePenalty;
 use crate::models::{BearingSensor, DarkExtension, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 use crate::problem::PlanningProblem;
 use crate::baseline::{PlattModel, PlattPlanner, PlattSettings};
-use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, TwoPhaseSolution};
+use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver};
 
 fn to_py(e: BeliefPlanError) -> PyErr {
     match e {
@@ -863,6 +863,26 @@ fn moments_of(b: &ParticleBelief, state_dim: usize, start: Option<DVector<f64>>)
     }
 }
 
+/// The belief's MAP and scatter (or its scatter about `start`), then `plan`
+/// on them, with the GIL released; returns the plan and the seconds the
+/// O(N) belief pass took.
+fn plan_released<T: Send>(
+    py: Python<'_>,
+    solver: &mut SqpSolver,
+    belief: &ParticleBelief,
+    start: Option<PyReadonlyArray1<'_, f64>>,
+    plan: impl FnOnce(&mut SqpSolver, &BeliefMoments) -> crate::error::Result<T> + Send,
+) -> PyResult<(T, f64)> {
+    let start = start.map(|s| vecn(&s));
+    let t0 = std::time::Instant::now();
+    py.detach(|| -> crate::error::Result<(T, f64)> {
+        let moments = moments_of(belief, solver.problem().state_dim(), start)?;
+        let prep = t0.elapsed().as_secs_f64();
+        Ok((plan(solver, &moments)?, prep))
+    })
+    .map_err(to_py)
+}
+
 fn solution_dict<'py>(py: Python<'py>, s: &SqpSolution) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("controls", array2(py, s.controls.clone(), s.horizon, s.control_dim))?;
@@ -919,19 +939,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let start = start.map(|s| vecn(&s));
-        let b = &belief.inner;
-        let solver = &mut self.inner;
-        let t0 = std::time::Instant::now();
-        let sol = py
-            .detach(|| -> crate::error::Result<(SqpSolution, f64)> {
-                let moments = moments_of(b, solver.problem().state_dim(), start)?;
-                let prep = t0.elapsed().as_secs_f64();
-                Ok((solver.solve(&moments, horizon, u0.as_deref())?, prep))
-            })
-            .map_err(to_py)?;
-        let d = solution_dict(py, &sol.0)?;
-        d.set_item("belief_time", sol.1)?;
+        let (sol, prep) = plan_released(py, &mut self.inner, &belief.inner, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))?;
+        let d = solution_dict(py, &sol)?;
+        d.set_item("belief_time", prep)?;
         Ok(d)
     }
 
@@ -950,17 +960,8 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let start = start.map(|s| vecn(&s));
-        let b = &belief.inner;
-        let solver = &mut self.inner;
-        let t0 = std::time::Instant::now();
-        let (sol, prep) = py
-            .detach(|| -> crate::error::Result<(TwoPhaseSolution, f64)> {
-                let moments = moments_of(b, solver.problem().state_dim(), start)?;
-                let prep = t0.elapsed().as_secs_f64();
-                Ok((solver.solve_two_phase(&moments, horizon, u0.as_deref())?, prep))
-            })
-            .map_err(to_py)?;
+        let (sol, prep) =
+            plan_released(py, &mut self.inner, &belief.inner, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))?;
         let d = PyDict::new(py);
         match &sol.convex {
             Some(c) => d.set_item("convex", solution_dict(py, c)?)?,

@@ -58,6 +58,18 @@ impl std::fmt::Debug for SqpSolver {
     }
 }
 
+/// Initial controls must be K x n_u finite values.
+pub(crate) fn check_initial_controls(u: &[f64], horizon: usize, nu: usize) -> Result<()> {
+    if u.len() != horizon * nu {
+        return Err(BeliefPlanError::shape(
+            "initial controls",
+            format!("{horizon}x{nu} ({} values)", horizon * nu),
+            format!("{} values", u.len()),
+        ));
+    }
+    check_finite("initial controls", u)
+}
+
 fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
 }
@@ -130,14 +142,7 @@ impl SqpSolver {
         check_finite("MAP state", moments.map.as_slice())?;
         let mut u0 = match initial_controls {
             Some(u) => {
-                if u.len() != horizon * nu {
-                    return Err(BeliefPlanError::shape(
-                        "initial controls",
-                        format!("{horizon}x{nu} ({} values)", horizon * nu),
-                        format!("{} values", u.len()),
-                    ));
-                }
-                check_finite("initial controls", u)?;
+                check_initial_controls(u, horizon, nu)?;
                 u.to_vec()
             }
             None => vec![0.0; horizon * nu],

@@ -17,7 +17,8 @@ use super::solution::SqpSolution;
 use super::sqp::SqpSolver;
 use crate::belief::ParticleBelief;
 use crate::cost::{BeliefCost, BeliefMoments};
-use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use super::sqp::check_initial_controls;
+use crate::error::{check_len, Result};
 
 /// The outcome of [`SqpSolver::solve_two_phase`].
 #[derive(Debug, Clone)]
@@ -42,13 +43,47 @@ pub struct TwoPhaseSolution {
     pub total_time: f64,
 }
 
-impl TwoPhaseSolution {
+/// SQP counts summed over solves.
+#[derive(Default)]
+struct Counts {
+    iterations: usize,
+    qp_iterations: u32,
+    clarabel_solves: usize,
+    bound_free_solves: usize,
+    exact_curvature_steps: usize,
+}
+
+impl Counts {
     fn add(&mut self, s: &SqpSolution) {
-        self.total_iterations += s.iterations;
-        self.total_qp_iterations += s.qp_iterations;
-        self.total_clarabel_solves += s.clarabel_solves;
-        self.total_bound_free_solves += s.bound_free_solves;
-        self.total_exact_curvature_steps += s.exact_curvature_steps;
+        self.iterations += s.iterations;
+        self.qp_iterations += s.qp_iterations;
+        self.clarabel_solves += s.clarabel_solves;
+        self.bound_free_solves += s.bound_free_solves;
+        self.exact_curvature_steps += s.exact_curvature_steps;
+    }
+}
+
+impl TwoPhaseSolution {
+    fn new(
+        convex: Option<SqpSolution>,
+        solution: SqpSolution,
+        penalty_weights: Vec<f64>,
+        stage_iterations: Vec<usize>,
+        counts: Counts,
+        t0: Instant,
+    ) -> Self {
+        Self {
+            convex,
+            solution,
+            penalty_weights,
+            stage_iterations,
+            total_iterations: counts.iterations,
+            total_qp_iterations: counts.qp_iterations,
+            total_clarabel_solves: counts.clarabel_solves,
+            total_bound_free_solves: counts.bound_free_solves,
+            total_exact_curvature_steps: counts.exact_curvature_steps,
+            total_time: t0.elapsed().as_secs_f64(),
+        }
     }
 }
 
@@ -71,22 +106,10 @@ impl SqpSolver {
         let target = self.problem().penalty_weight();
         if self.problem().penalties().is_empty() || target == 0.0 {
             let solution = self.solve(moments, horizon, initial_controls)?;
-            let mut out = TwoPhaseSolution {
-                convex: None,
-                penalty_weights: vec![target],
-                stage_iterations: vec![solution.iterations],
-                total_iterations: 0,
-                total_qp_iterations: 0,
-                total_clarabel_solves: 0,
-                total_bound_free_solves: 0,
-                total_exact_curvature_steps: 0,
-                total_time: 0.0,
-                solution,
-            };
-            let s = out.solution.clone();
-            out.add(&s);
-            out.total_time = t0.elapsed().as_secs_f64();
-            return Ok(out);
+            let mut counts = Counts::default();
+            counts.add(&solution);
+            let iterations = solution.iterations;
+            return Ok(TwoPhaseSolution::new(None, solution, vec![target], vec![iterations], counts, t0));
         }
         let result = self.two_phase_inner(moments, horizon, initial_controls, target, t0);
         // beta is restored whatever happened.
@@ -103,24 +126,15 @@ impl SqpSolver {
         t0: Instant,
     ) -> Result<TwoPhaseSolution> {
         let nu = self.problem().control_dim();
-        let mut solves: Vec<SqpSolution> = Vec::new();
         let (convex, mut start) = match initial_controls {
             Some(u) => {
-                if u.len() != horizon * nu {
-                    return Err(BeliefPlanError::shape(
-                        "initial controls",
-                        format!("{horizon}x{nu} ({} values)", horizon * nu),
-                        format!("{} values", u.len()),
-                    ));
-                }
-                check_finite("initial controls", u)?;
+                check_initial_controls(u, horizon, nu)?;
                 (None, u.to_vec())
             }
             None => {
                 self.set_penalty_weight_in_place(0.0)?;
                 let c = self.solve(moments, horizon, None)?;
                 let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
-                solves.push(c.clone());
                 (Some(c), u)
             }
         };
@@ -146,6 +160,11 @@ impl SqpSolver {
         betas.push(target);
         let mut u = start;
         let mut stage_iterations = Vec::with_capacity(betas.len());
+        // Counts over every solve, kept as the stages run (no copies of their solutions).
+        let mut counts = Counts::default();
+        if let Some(c) = &convex {
+            counts.add(c);
+        }
         let mut last = None;
         for (i, &b) in betas.iter().enumerate() {
             self.set_penalty_weight_in_place(b)?;
@@ -155,26 +174,10 @@ impl SqpSolver {
                 // The stage's best iterate, solved or not: the next stage starts there.
                 u.copy_from_slice(&sol.controls);
             }
-            solves.push(sol.clone());
+            counts.add(&sol);
             last = Some(sol);
         }
-        let mut out = TwoPhaseSolution {
-            convex,
-            solution: last.expect("at least the target beta"),
-            penalty_weights: betas,
-            stage_iterations,
-            total_iterations: 0,
-            total_qp_iterations: 0,
-            total_clarabel_solves: 0,
-            total_bound_free_solves: 0,
-            total_exact_curvature_steps: 0,
-            total_time: 0.0,
-        };
-        for s in &solves {
-            out.add(s);
-        }
-        out.total_time = t0.elapsed().as_secs_f64();
-        Ok(out)
+        Ok(TwoPhaseSolution::new(convex, last.expect("at least the target beta"), betas, stage_iterations, counts, t0))
     }
 
     /// (belief cost with beta = 0, sum of the penalties over x_1..x_K) at `controls`.
