@@ -243,6 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except BrokenPipeError:
+        # Output piped into a reader that stopped (`beliefplan run ... | head`): end quietly.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except (ScenarioError, ValueError) as e:
         print(f"beliefplan: error: {e}", file=sys.stderr)
         return 2

@@ -101,3 +101,16 @@ def test_module_subprocess():
     )
     assert proc.returncode == 0, proc.stderr
     assert "solved" in proc.stdout
+
+
+def test_output_into_a_closed_pipe_ends_quietly():
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "beliefplan.cli", "run", "light-dark", "--particles", "200"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.readline()
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    p.wait(timeout=60)
+    assert "Traceback" not in err, err
