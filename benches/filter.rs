@@ -17,13 +17,9 @@ fn step(c: &mut Criterion) {
     for &n in &[1_000usize, 10_000, 100_000] {
         let belief = GaussianMixture::light_dark().sample(n, 1).unwrap();
         let settings = FilterSettings { ess_threshold: 1.0, ..Default::default() };
-        let mut pf = ParticleFilter::new(
-            Arc::new(LinearDynamics::light_dark(1e-4).unwrap()),
-            Arc::new(LightDarkSensor::paper()),
-            settings,
-            7,
-        )
-        .unwrap();
+        let mut pf =
+            ParticleFilter::new(Arc::new(LinearDynamics::light_dark(1e-4).unwrap()), Arc::new(LightDarkSensor::paper()), settings, 7)
+                .unwrap();
         // As in the closed loop: one belief, stepped again and again.
         let mut bel = belief.clone();
         g.bench_with_input(BenchmarkId::new("step_with_map", n), &n, |b, _| {

@@ -49,8 +49,12 @@ def measure(name: str, n: int, repeats: int) -> dict:
     if sc.initial_path is None:
         convex = _core.Planner(sc.problem.with_penalty_weight(0.0), settings)
         ms, c = median_ms(lambda: convex.plan(b._core, k), repeats)
-        row["phase1"] = {"ms": ms, "status": c["status"], "iterations": c["iterations"],
-                         "collides": bool(path_collisions(c["states"], sc.obstacles))}
+        row["phase1"] = {
+            "ms": ms,
+            "status": c["status"],
+            "iterations": c["iterations"],
+            "collides": bool(path_collisions(c["states"], sc.obstacles)),
+        }
         start = c["controls"]
     else:
         start = sc.path_controls(b.map_estimate(), k)
@@ -58,25 +62,37 @@ def measure(name: str, n: int, repeats: int) -> dict:
     obstacle = _core.Planner(sc.problem, settings)
     ms, d = median_ms(lambda: obstacle.plan_two_phase(b._core, k, start), repeats)
     s = d["solution"]
-    row["phase2"] = {"ms": ms, "status": s["status"], "iterations": d["total_iterations"],
-                     "betas": len(d["penalty_weights"]), "kkt": s["kkt_residual"],
-                     "terminal_error": float(np.abs(s["states"][-1] - sc.goal).max()),
-                     "collision_free": not path_collisions(s["states"], sc.obstacles)}
+    row["phase2"] = {
+        "ms": ms,
+        "status": s["status"],
+        "iterations": d["total_iterations"],
+        "betas": len(d["penalty_weights"]),
+        "kkt": s["kkt_residual"],
+        "terminal_error": float(np.abs(s["states"][-1] - sc.goal).max()),
+        "collision_free": not path_collisions(s["states"], sc.obstacles),
+    }
     return row
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| scenario | K | N | ellipses | phase 1: status, iterations, ms, crosses an obstacle "
-           "| phase 2: status, iterations (betas), ms | collision-free | terminal error |",
-           "|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| scenario | K | N | ellipses | phase 1: status, iterations, ms, crosses an obstacle "
+        "| phase 2: status, iterations (betas), ms | collision-free | terminal error |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         p1 = r["phase1"]
-        p1s = "initial path" if p1 is None else (
-            f"{p1['status']}, {p1['iterations']}, {p1['ms']:.2f} ms, {'yes' if p1['collides'] else 'no'}")
+        p1s = (
+            "initial path"
+            if p1 is None
+            else (f"{p1['status']}, {p1['iterations']}, {p1['ms']:.2f} ms, {'yes' if p1['collides'] else 'no'}")
+        )
         p2 = r["phase2"]
-        out.append(f"| {r['scenario']} | {r['K']} | {r['N']} | {r['ellipses']} | {p1s} | "
-                   f"{p2['status']}, {p2['iterations']} ({p2['betas']}), {p2['ms']:.2f} ms | "
-                   f"{p2['collision_free']} | {p2['terminal_error']:.1e} |")
+        out.append(
+            f"| {r['scenario']} | {r['K']} | {r['N']} | {r['ellipses']} | {p1s} | "
+            f"{p2['status']}, {p2['iterations']} ({p2['betas']}), {p2['ms']:.2f} ms | "
+            f"{p2['collision_free']} | {p2['terminal_error']:.1e} |"
+        )
     return "\n".join(out)
 
 

@@ -10,8 +10,15 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "target" / "criterion"
-PAPER = {(20, 100): 0.24, (20, 1000): 0.33, (20, 10000): 1.11, (20, 100000): 10.37,
-         (10, 1000): 0.16, (50, 1000): 2.30, (100, 1000): 9.22}
+PAPER = {
+    (20, 100): 0.24,
+    (20, 1000): 0.33,
+    (20, 10000): 1.11,
+    (20, 100000): 10.37,
+    (10, 1000): 0.16,
+    (50, 1000): 2.30,
+    (100, 1000): 9.22,
+}
 GRID = [(20, 100), (20, 1000), (20, 10000), (20, 100000), (10, 1000), (50, 1000), (100, 1000)]
 VARIANTS = ["default", "clarabel_sparse", "clarabel_condensed"]
 
@@ -29,17 +36,21 @@ def fmt(v: float | None) -> str:
 
 
 def main() -> int:
-    rows = ["| K | N | ours, default (ms) | every QP by Clarabel, sparse (ms) | every QP by Clarabel, condensed (ms) "
-            "| paper, MATLAB (ms) | paper / ours |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| K | N | ours, default (ms) | every QP by Clarabel, sparse (ms) | every QP by Clarabel, condensed (ms) "
+        "| paper, MATLAB (ms) | paper / ours |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for k, n in GRID:
         vals = [median_ms("plan", f"{v}/K{k}", n) for v in VARIANTS]
         paper = PAPER[(k, n)] * 1e3
         ratio = "n/a" if vals[0] is None else f"{paper / vals[0]:.0f}x"
         rows.append(f"| {k} | {n} | " + " | ".join(fmt(v) for v in vals) + f" | {paper:.0f} | {ratio} |")
     rows.append("")
-    rows.append("| N | cost + gradient, fast (us) | literal per-particle sum (us) | ratio | scatter pass (us) "
-                "| MAP estimate (us) |")
+    rows.append(
+        "| N | cost + gradient, fast (us) | literal per-particle sum (us) | ratio | scatter pass (us) "
+        "| MAP estimate (us) |"
+    )
     rows.append("|---|---|---|---|---|---|")
     for n in [100, 1000, 10000, 100000]:
         f = median_ms("cost", "fast_gradient", n)

@@ -1,6 +1,6 @@
 """The paper's Table I (ours vs Platt's convex RHC, with peers): the same as `beliefplan table`.
 
-    .venv/bin/python benches/table1.py [--quick] [--peers slsqp,ipopt] [--memory] [--json F] [--markdown F] [--plot F]
+.venv/bin/python benches/table1.py [--quick] [--peers slsqp,ipopt] [--memory] [--json F] [--markdown F] [--plot F]
 """
 
 import sys

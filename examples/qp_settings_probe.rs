@@ -1,7 +1,7 @@
 //! Probe: plan time of light-dark under several QP settings (a quick look, not a benchmark).
-use std::sync::Arc;
 use beliefplan::*;
 use nalgebra::{DMatrix, DVector};
+use std::sync::Arc;
 
 fn main() -> Result<()> {
     let belief = GaussianMixture::light_dark().sample(1000, 0)?;
@@ -14,7 +14,8 @@ fn main() -> Result<()> {
                         Arc::new(LightDarkSensor::paper()),
                         DVector::zeros(2),
                         DMatrix::identity(2, 2) * 0.065,
-                    )?.with_control_bound(3.16)?;
+                    )?
+                    .with_control_bound(3.16)?;
                     let s = SqpSettings::builder().qp_form(form).reuse_qp_solver(reuse).qp_tolerance(tol).build()?;
                     let mut solver = SqpSolver::new(problem, s)?;
                     let mut times = Vec::new();

@@ -14,11 +14,7 @@ pub enum BeliefPlanError {
 
     /// A vector or matrix of the wrong size.
     #[error("{what} has the wrong shape: expected {expected}, got {found}")]
-    Shape {
-        what: String,
-        expected: String,
-        found: String,
-    },
+    Shape { what: String, expected: String, found: String },
 
     /// NaN or infinity where a finite number is needed.
     #[error("{what} contains a non-finite value (NaN or infinity) at index {index}")]
@@ -38,11 +34,7 @@ pub enum BeliefPlanError {
 
     /// A parameter outside its valid range.
     #[error("invalid {name} = {value}: {reason}")]
-    InvalidParameter {
-        name: String,
-        value: String,
-        reason: String,
-    },
+    InvalidParameter { name: String, value: String, reason: String },
 
     /// The goal cannot be reached in the horizon with the control bound
     /// (proved before solving, from the model's reach bound).
@@ -50,12 +42,7 @@ pub enum BeliefPlanError {
         "goal unreachable: it is {distance:.6} away from the start but {horizon} steps with \
          |u| <= {u_max} can move at most {reach:.6}; raise the horizon or the control bound"
     )]
-    GoalUnreachable {
-        distance: f64,
-        reach: f64,
-        horizon: usize,
-        u_max: f64,
-    },
+    GoalUnreachable { distance: f64, reach: f64, horizon: usize, u_max: f64 },
 
     /// Every particle gives the observation zero likelihood (or the update
     /// would produce non-finite weights): the belief is left as it was.
@@ -73,29 +60,18 @@ pub type Result<T> = std::result::Result<T, BeliefPlanError>;
 
 impl BeliefPlanError {
     pub(crate) fn shape(what: impl Into<String>, expected: impl ToString, found: impl ToString) -> Self {
-        Self::Shape {
-            what: what.into(),
-            expected: expected.to_string(),
-            found: found.to_string(),
-        }
+        Self::Shape { what: what.into(), expected: expected.to_string(), found: found.to_string() }
     }
 
     pub(crate) fn param(name: impl Into<String>, value: impl ToString, reason: impl Into<String>) -> Self {
-        Self::InvalidParameter {
-            name: name.into(),
-            value: value.to_string(),
-            reason: reason.into(),
-        }
+        Self::InvalidParameter { name: name.into(), value: value.to_string(), reason: reason.into() }
     }
 }
 
 /// Checks that every value is finite; names `what` and the first bad index.
 pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(BeliefPlanError::NonFinite {
-            what: what.to_string(),
-            index,
-        }),
+        Some(index) => Err(BeliefPlanError::NonFinite { what: what.to_string(), index }),
         None => Ok(()),
     }
 }

@@ -42,11 +42,7 @@ impl PlanningProblem {
         let nx = dynamics.state_dim();
         let nu = dynamics.control_dim();
         if information.state_dim() != nx {
-            return Err(BeliefPlanError::shape(
-                "observation model state dimension",
-                nx,
-                information.state_dim(),
-            ));
+            return Err(BeliefPlanError::shape("observation model state dimension", nx, information.state_dim()));
         }
         check_len("goal", nx, goal.len())?;
         check_finite("goal", goal.as_slice())?;

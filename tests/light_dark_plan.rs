@@ -179,9 +179,7 @@ fn unreachable_goal_is_an_error_and_infeasible_box_a_status() {
         other => panic!("expected GoalUnreachable, got {other:?}"),
     }
     // Reach bound passes, but the box forbids moving left: the QP is infeasible.
-    let problem = light_dark_problem(3.16)
-        .with_control_box(DVector::from_vec(vec![0.0, -1.0]), DVector::from_vec(vec![1.0, 1.0]))
-        .unwrap();
+    let problem = light_dark_problem(3.16).with_control_box(DVector::from_vec(vec![0.0, -1.0]), DVector::from_vec(vec![1.0, 1.0])).unwrap();
     let mut solver = SqpSolver::new(problem, SqpSettings::default()).unwrap();
     let plan = solver.plan(&belief, 20, None).unwrap();
     assert_eq!(plan.status, SqpStatus::Infeasible);
@@ -235,7 +233,8 @@ fn infinite_box_sides_keep_the_bound_free_path() {
     assert_eq!(plan.status, SqpStatus::Solved, "{}", plan.message);
     assert_eq!(plan.clarabel_solves, 0, "inactive bounds with infinite sides need no Clarabel solve");
     // A lower bound of +inf (or an upper bound of -inf) is a named error.
-    let bad = light_dark_problem(3.16).with_control_box(DVector::from_vec(vec![f64::INFINITY, 0.0]), DVector::from_vec(vec![f64::INFINITY, 1.0]));
+    let bad =
+        light_dark_problem(3.16).with_control_box(DVector::from_vec(vec![f64::INFINITY, 0.0]), DVector::from_vec(vec![f64::INFINITY, 1.0]));
     assert!(matches!(bad, Err(BeliefPlanError::InvalidParameter { .. })));
 }
 

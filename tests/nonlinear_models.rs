@@ -181,9 +181,7 @@ fn unicycle_plans_to_the_goal_pose_and_toward_the_landmark() {
     let plain = blind.plan(&b, k, Some(&forward_guess(k))).unwrap();
     assert_eq!(plain.status, SqpStatus::Solved, "{}", plain.message);
     let closest = |s: &SqpSolution| {
-        (0..=k)
-            .map(|t| ((s.state(t)[0] - 1.0).powi(2) + (s.state(t)[1] - 2.5).powi(2)).sqrt())
-            .fold(f64::INFINITY, f64::min)
+        (0..=k).map(|t| ((s.state(t)[0] - 1.0).powi(2) + (s.state(t)[1] - 2.5).powi(2)).sqrt()).fold(f64::INFINITY, f64::min)
     };
     assert!(closest(&plan) < closest(&plain) - 0.2, "{} vs {}", closest(&plan), closest(&plain));
 }

@@ -8,9 +8,7 @@ use nalgebra::DVector;
 
 /// Distance from x to the obstacle disc's centre.
 fn clearance(s: &SqpSolution, c: [f64; 2]) -> f64 {
-    (0..=s.horizon)
-        .map(|t| ((s.state(t)[0] - c[0]).powi(2) + (s.state(t)[1] - c[1]).powi(2)).sqrt())
-        .fold(f64::INFINITY, f64::min)
+    (0..=s.horizon).map(|t| ((s.state(t)[0] - c[0]).powi(2) + (s.state(t)[1] - c[1]).powi(2)).sqrt()).fold(f64::INFINITY, f64::min)
 }
 
 #[test]

@@ -19,8 +19,10 @@ ours = bp.plan(sc, belief)
 t_ours = time.perf_counter() - t
 theirs = _core.PlattPlanner().plan(belief._core, 20)
 print(f"ours:  {ours.status}, {t_ours * 1e3:.2f} ms, cost {ours.cost:.6f}, {ours.controls.size} variables")
-print(f"Platt: {theirs['status']}, {(theirs['setup_time'] + theirs['solve_time']) * 1e3:.1f} ms, "
-      f"{theirs['variables']} variables, {theirs['constraint_rows']} rows, max violation {theirs['max_violation']:.1e}")
+print(
+    f"Platt: {theirs['status']}, {(theirs['setup_time'] + theirs['solve_time']) * 1e3:.1f} ms, "
+    f"{theirs['variables']} variables, {theirs['constraint_rows']} rows, max violation {theirs['max_violation']:.1e}"
+)
 try:
     s = solve_slsqp(problem)
     print(f"SLSQP: {s['message']}, {s['time'] * 1e3:.2f} ms, cost {s['cost']:.6f} (ours {ours.cost:.6f})")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import beliefplan as bp
 
-text = '''
+text = """
 extends = "light-dark"
 name = "light-dark-wide"
 description = "Light-dark with a wider initial belief and a tighter goal."
@@ -28,7 +28,7 @@ covariance = 0.1
 weight = 0.5
 mean = [2.5, 1.0]
 covariance = 0.1
-'''
+"""
 
 with tempfile.TemporaryDirectory() as d:
     path = Path(d) / "light-dark-wide.toml"

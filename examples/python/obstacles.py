@@ -14,8 +14,10 @@ def main(runs: int) -> None:
     sc = bp.load_scenario("two-walls")
     b = sc.initial_belief(1000, seed=0)
     r = bp.plan(sc, b)
-    print(f"convex plan hits {len(path_collisions(r.convex_states, sc.obstacles))} wall segments; "
-          f"obstacle plan collision-free: {r.collision_free}; betas {r.penalty_weights}; {r.solve_time * 1e3:.1f} ms")
+    print(
+        f"convex plan hits {len(path_collisions(r.convex_states, sc.obstacles))} wall segments; "
+        f"obstacle plan collision-free: {r.collision_free}; betas {r.penalty_weights}; {r.solve_time * 1e3:.1f} ms"
+    )
     # Worker processes import this file again: evaluate() runs under the main guard below.
     ev = bp.evaluate(sc, "belief", runs=runs, seed=0, progress=False)
     s = ev.summary()

@@ -1,6 +1,6 @@
 """Plan once on light-dark, run the closed loop, draw both.
 
-    python examples/python/quickstart.py [OUT_DIR]
+python examples/python/quickstart.py [OUT_DIR]
 """
 
 import sys
@@ -9,10 +9,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-import beliefplan as bp  # noqa: E402
-from beliefplan import plots  # noqa: E402
+import beliefplan as bp
+from beliefplan import plots
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 sc = bp.load_scenario("light-dark")

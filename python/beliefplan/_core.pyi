@@ -53,8 +53,16 @@ class ParticleBelief:
 
 class ParticleFilter:
     """The bootstrap particle filter; updates a ParticleBelief in place."""
-    def __init__(self, dynamics: LinearDynamics, sensor: _Sensor, seed: int = 0, ess_threshold: float = 0.5,
-                 scheme: str = "systematic", roughening: float = 0.0, parallel_threshold: int = 20000) -> None:
+    def __init__(
+        self,
+        dynamics: LinearDynamics,
+        sensor: _Sensor,
+        seed: int = 0,
+        ess_threshold: float = 0.5,
+        scheme: str = "systematic",
+        roughening: float = 0.0,
+        parallel_threshold: int = 20000,
+    ) -> None:
         """Filter with `seed`; `scheme` is 'systematic', 'stratified', 'residual' or 'multinomial'."""
     def predict(self, belief: ParticleBelief, u: F64) -> None:
         """x_i <- f(x_i, u, w_i) for every particle."""
@@ -108,8 +116,9 @@ class LinearDynamics:
 
 class LightDarkSensor:
     """The light-dark sensor: z = x + v, v ~ N(0, I / (1 + gain max(x_axis - offset, 0)))."""
-    def __init__(self, dim: int = 2, axis: int = 0, gain: float = 2.0, offset: float = 0.0,
-                 dark_extension: str = "clamp") -> None:
+    def __init__(
+        self, dim: int = 2, axis: int = 0, gain: float = 2.0, offset: float = 0.0, dark_extension: str = "clamp"
+    ) -> None:
         """`dim`: state dimension; `axis`: where the light grows; `gain`: slope; `offset`: start of the light; `dark_extension`: 'clamp' or 'tangent'."""
     def noise_covariance(self, x: F64) -> F64:
         """Observation noise covariance at x."""
@@ -118,16 +127,32 @@ class LightDarkSensor:
 
 class RangeSensor:
     """Ranges to landmarks, z_k = |p - L_k| + v_k, Var v_k = sigma0_k^2 + sigma1_k^2 r_k^2; designed weight w r_k^2."""
-    def __init__(self, landmarks: F64, sigma0: F64, sigma1: F64, dim: int = 2, position: tuple[int, int] = (0, 1),
-                 weight: float = 1.0) -> None:
+    def __init__(
+        self,
+        landmarks: F64,
+        sigma0: F64,
+        sigma1: F64,
+        dim: int = 2,
+        position: tuple[int, int] = (0, 1),
+        weight: float = 1.0,
+    ) -> None:
         """`landmarks` (K, 2) with one sigma0, sigma1 each; `weight` w scales the designed R_k = w r_k^2."""
     def information_weight(self, x: F64) -> F64:
         """`W(x) = H^T R H` (n_x x n_x)."""
 
 class BearingSensor:
     """Bearings to landmarks (minus a heading when given); designed weight w r_k^power (4: convex on the position)."""
-    def __init__(self, landmarks: F64, sigma0: F64, sigma1: F64, dim: int = 2, position: tuple[int, int] = (0, 1),
-                 heading: Optional[int] = None, weight: float = 1.0, power: int = 4) -> None:
+    def __init__(
+        self,
+        landmarks: F64,
+        sigma0: F64,
+        sigma1: F64,
+        dim: int = 2,
+        position: tuple[int, int] = (0, 1),
+        heading: Optional[int] = None,
+        weight: float = 1.0,
+        power: int = 4,
+    ) -> None:
         """`weight` w and `power` (4: the convex R_k = w r_k^4; 2: the paper's printed R_k = w r_k^2, not convex)."""
     def information_weight(self, x: F64) -> F64:
         """`W(x) = H^T R H` (n_x x n_x)."""
@@ -138,9 +163,16 @@ class ObstaclePenalty:
         """An empty penalty over n_x-dimensional states (value 0 until ellipsoids are added); combination "sum" or "max"."""
     @property
     def combination(self) -> str:
-        """"sum" or "max"."""
-    def add_from_geometry(self, center: F64, semi_axes: F64, margin: float, axes: Optional[F64] = None,
-                          boundary_value: float = 100.0, margin_value: float = 1e-6) -> None:
+        """ "sum" or "max"."""
+    def add_from_geometry(
+        self,
+        center: F64,
+        semi_axes: F64,
+        margin: float,
+        axes: Optional[F64] = None,
+        boundary_value: float = 100.0,
+        margin_value: float = 1e-6,
+    ) -> None:
         """An ellipsoid from centre, semi-axes (along the columns of `axes`, or the coordinate axes), safety margin and the penalty on the boundary / outside the margin."""
     def add_ellipsoid(self, center: F64, shape: F64, scale: float) -> None:
         """M exp(-(x - c)^T A (x - c)) with A positive definite."""
@@ -164,10 +196,19 @@ class ObstaclePenalty:
 
 class Problem:
     """The planning problem (models, goal, weights, bounds)."""
-    def __init__(self, dynamics: LinearDynamics, sensor: _Sensor, goal: F64, control_weight: F64,
-                 u_max: Optional[float] = None, control_lower: Optional[F64] = None,
-                 control_upper: Optional[F64] = None, information_scale: float = 1.0,
-                 penalty: Optional[ObstaclePenalty] = None, penalty_weight: float = 1.0) -> None:
+    def __init__(
+        self,
+        dynamics: LinearDynamics,
+        sensor: _Sensor,
+        goal: F64,
+        control_weight: F64,
+        u_max: Optional[float] = None,
+        control_lower: Optional[F64] = None,
+        control_upper: Optional[F64] = None,
+        information_scale: float = 1.0,
+        penalty: Optional[ObstaclePenalty] = None,
+        penalty_weight: float = 1.0,
+    ) -> None:
         """A problem with control cost `u^T V u` (V symmetric positive definite); give both control_lower and control_upper, or neither."""
     @property
     def state_dim(self) -> int:
@@ -198,6 +239,7 @@ class Problem:
 
 class SqpSettings:
     """SQP settings; every keyword is a field of the Rust `SqpSettings`."""
+
     # The fields are read and written through __getattr__ / __setattr__ (an
     # unknown or invalid value raises ValueError and leaves the settings as
     # they were); SqpSettings.fields() lists them.
@@ -232,11 +274,13 @@ class Planner:
     """The SQP planner for one problem; keeps its workspace between plans."""
     def __init__(self, problem: Problem, settings: Optional[SqpSettings] = None) -> None:
         """A solver for `problem` (settings validated here)."""
-    def plan(self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None,
-             start: Optional[F64] = None) -> dict[str, Any]:
+    def plan(
+        self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None, start: Optional[F64] = None
+    ) -> dict[str, Any]:
         """Plans from a belief (its MAP and scatter), or from `start` with the belief's scatter about it; returns a dict of the solution's fields."""
-    def plan_two_phase(self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None,
-                       start: Optional[F64] = None) -> dict[str, Any]:
+    def plan_two_phase(
+        self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None, start: Optional[F64] = None
+    ) -> dict[str, Any]:
         """The two-phase solve (convex problem, then the obstacle problem from its solution, with the penalty continuation); returns {convex (None when initial_controls are given, or without a penalty or with beta = 0), solution, penalty_weights, stage_iterations, total_iterations, totals (iterations, qp_iterations, clarabel_solves, bound_free_solves, exact_curvature_steps over every solve), total_time, belief_time}."""
     @property
     def settings(self) -> SqpSettings:
@@ -246,16 +290,28 @@ class Planner:
 
 class PlattPlanner:
     """Platt's convex receding-horizon planner (WAFR 2012, Problem 1), the comparison method of the paper's Table I, on the light-dark domain (A = B = I, precision 1 + 2 x_1, domain x_1 >= 0)."""
-    def __init__(self, goal: Optional[F64] = None, u_max: Optional[float] = 3.16, alpha: float = 0.4,
-                 tolerance: float = 1e-8, max_iterations: int = 200, max_variables: int = 20000000,
-                 time_limit: Optional[float] = None, a: Optional[F64] = None, b: Optional[F64] = None,
-                 axis: int = 0, gain: float = 2.0, offset: float = 0.0) -> None:
+    def __init__(
+        self,
+        goal: Optional[F64] = None,
+        u_max: Optional[float] = 3.16,
+        alpha: float = 0.4,
+        tolerance: float = 1e-8,
+        max_iterations: int = 200,
+        max_variables: int = 20000000,
+        time_limit: Optional[float] = None,
+        a: Optional[F64] = None,
+        b: Optional[F64] = None,
+        axis: int = 0,
+        gain: float = 2.0,
+        offset: float = 0.0,
+    ) -> None:
         """A planner for x' = A x + B u with the light-dark precision 1 + gain max(x[axis] - offset, 0) (affine on the domain x[axis] >= offset); `max_variables` refuses larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
     def counts(self, n: int, k: int) -> tuple[int, int, int, int]:
         """(variables, equality rows, inequality rows, cone rows) of the QP for N points over K steps."""
     def plan(self, belief: ParticleBelief, horizon: int, hypothesis: Optional[F64] = None) -> dict[str, Any]:
         """Plans from `belief` (the hypothesis its MAP, or `hypothesis`); a dict of the solution."""
 
-def evaluate_cost(problem: Problem, belief: ParticleBelief, controls: F64, start: Optional[F64] = None,
-                  reference: bool = False) -> tuple[float, F64]:
+def evaluate_cost(
+    problem: Problem, belief: ParticleBelief, controls: F64, start: Optional[F64] = None, reference: bool = False
+) -> tuple[float, F64]:
     """Cost and gradient of `controls` (K x n_u) from the belief's MAP (or `start`); `reference=True` evaluates the literal per-particle sum."""

@@ -46,7 +46,7 @@ class ParticleBelief:
         self._core = _core.ParticleBelief(p, w, lw)
 
     @classmethod
-    def _wrap(cls, core: _core.ParticleBelief) -> "ParticleBelief":
+    def _wrap(cls, core: _core.ParticleBelief) -> ParticleBelief:
         obj = cls.__new__(cls)
         obj._core = core
         return obj
@@ -103,5 +103,7 @@ class ParticleBelief:
 
     def __repr__(self) -> str:
         m = self.map_estimate()
-        return (f"ParticleBelief(n_particles={self.n_particles}, dim={self.dim}, "
-                f"map={np.array2string(m, precision=4)}, ess={self.effective_sample_size():.1f})")
+        return (
+            f"ParticleBelief(n_particles={self.n_particles}, dim={self.dim}, "
+            f"map={np.array2string(m, precision=4)}, ess={self.effective_sample_size():.1f})"
+        )

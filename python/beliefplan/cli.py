@@ -29,9 +29,16 @@ def _to_json(obj):
 def _cmd_run(args) -> int:
     sc = load_scenario(args.scenario)
     every = max(1, (sc.horizon if args.horizon is None else args.horizon) // 2)
-    r = run(sc, args.policy, n_particles=args.particles, seed=args.seed, horizon=args.horizon,
-            horizon_policy=args.horizon_policy, max_steps=args.max_steps,
-            record_particles=range(0, args.max_steps + 1, every) if args.plot else ())
+    r = run(
+        sc,
+        args.policy,
+        n_particles=args.particles,
+        seed=args.seed,
+        horizon=args.horizon,
+        horizon_policy=args.horizon_policy,
+        max_steps=args.max_steps,
+        record_particles=range(0, args.max_steps + 1, every) if args.plot else (),
+    )
     print(f"scenario {sc.name}: policy {r.policy}, horizon policy {r.horizon_policy}, seed {r.seed}")
     print(f"  status               {r.status}" + (f" ({r.message})" if r.message else ""))
     print(f"  steps                {r.steps}  (plans {len(r.plans)})")
@@ -42,18 +49,25 @@ def _cmd_run(args) -> int:
     if r.obstacles:
         print(f"  collisions           {r.collisions}  (segments of the true path touching an obstacle)")
     if len(r.plan_times):
-        print(f"  plan time            median {np.median(r.plan_times) * 1e3:.3f} ms, max {np.max(r.plan_times) * 1e3:.3f} ms")
+        print(
+            f"  plan time            median {np.median(r.plan_times) * 1e3:.3f} ms, max {np.max(r.plan_times) * 1e3:.3f} ms"
+        )
     print(f"  wall time            {r.wall_time * 1e3:.1f} ms")
     if args.json:
         out = {k: _to_json(v) for k, v in vars(r).items()}
-        out.update(success=r.success, final_true_error=r.final_true_error,
-                   final_estimate_error=r.final_estimate_error)
+        out.update(success=r.success, final_true_error=r.final_true_error, final_estimate_error=r.final_estimate_error)
         with open(args.json, "w") as f:
             json.dump(out, f)
         print(f"wrote {args.json}")
     if args.plot:
-        _save_plot(args.plot, lambda ax: (_plots().plot_scenario(sc, ax, extra_points=[r.true_states, r.map_estimates]),
-                                          _plots().plot_run(r, ax, plans=True), ax.legend(loc="best", fontsize=7)))
+        _save_plot(
+            args.plot,
+            lambda ax: (
+                _plots().plot_scenario(sc, ax, extra_points=[r.true_states, r.map_estimates]),
+                _plots().plot_run(r, ax, plans=True),
+                ax.legend(loc="best", fontsize=7),
+            ),
+        )
     if args.gif:
         try:
             import matplotlib
@@ -78,17 +92,34 @@ def _cmd_evaluate(args) -> int:
     summaries, evaluations = [], []
     with default_executor(args.workers) as ex:
         for pol in policies:
-            ev = evaluate(sc, pol, runs=args.runs, seed=args.seed, executor=ex, progress=None,
-                          n_particles=args.particles, horizon=args.horizon, horizon_policy=args.horizon_policy,
-                          max_steps=args.max_steps)
+            ev = evaluate(
+                sc,
+                pol,
+                runs=args.runs,
+                seed=args.seed,
+                executor=ex,
+                progress=None,
+                n_particles=args.particles,
+                horizon=args.horizon,
+                horizon_policy=args.horizon_policy,
+                max_steps=args.max_steps,
+            )
             summaries.append(ev.summary())
             evaluations.append(ev)
     print(f"scenario {sc.name}: {args.runs} runs per policy, seed {args.seed}, horizon policy {args.horizon_policy}")
-    cols = [("policy", "policy", "{}"), ("success", "success_rate", "{:.1%}"), ("reached", "reached_rate", "{:.1%}"),
-            ("steps", "steps_mean", "{:.1f}"), ("true err", "final_true_error_mean", "{:.4f}"),
-            ("est err", "final_estimate_error_mean", "{:.4f}"), ("effort", "control_effort_mean", "{:.3f}"),
-            ("plan p50 ms", "plan_time_ms_p50", "{:.3f}"), ("plan p99 ms", "plan_time_ms_p99", "{:.3f}"),
-            ("run ms", "run_time_ms_mean", "{:.1f}"), ("collided", "runs_with_collision", "{}")]
+    cols = [
+        ("policy", "policy", "{}"),
+        ("success", "success_rate", "{:.1%}"),
+        ("reached", "reached_rate", "{:.1%}"),
+        ("steps", "steps_mean", "{:.1f}"),
+        ("true err", "final_true_error_mean", "{:.4f}"),
+        ("est err", "final_estimate_error_mean", "{:.4f}"),
+        ("effort", "control_effort_mean", "{:.3f}"),
+        ("plan p50 ms", "plan_time_ms_p50", "{:.3f}"),
+        ("plan p99 ms", "plan_time_ms_p99", "{:.3f}"),
+        ("run ms", "run_time_ms_mean", "{:.1f}"),
+        ("collided", "runs_with_collision", "{}"),
+    ]
     print("| " + " | ".join(c[0] for c in cols) + " |")
     print("|" + "|".join("---" for _ in cols) + "|")
     for s in summaries:
@@ -134,9 +165,14 @@ def _cmd_plan(args) -> int:
             json.dump(out, f, indent=2)
         print(f"wrote {args.json}")
     if args.plot:
-        _save_plot(args.plot, lambda ax: (_plots().plot_scenario(sc, ax, extra_points=[res.states]),
-                                          _plots().plot_plan(res, ax, belief=belief),
-                                          ax.legend(loc="best", fontsize=7)))
+        _save_plot(
+            args.plot,
+            lambda ax: (
+                _plots().plot_scenario(sc, ax, extra_points=[res.states]),
+                _plots().plot_plan(res, ax, belief=belief),
+                ax.legend(loc="best", fontsize=7),
+            ),
+        )
     return 0 if res.success else 1
 
 
@@ -178,8 +214,9 @@ def _cmd_figures(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="beliefplan",
-                                description="Feedback motion planning under non-Gaussian uncertainty.")
+    p = argparse.ArgumentParser(
+        prog="beliefplan", description="Feedback motion planning under non-Gaussian uncertainty."
+    )
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=_cmd_scenarios)
@@ -198,28 +235,40 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
         s.add_argument("--particles", type=int, default=None, help="number of particles (default: the scenario's)")
         s.add_argument("--horizon", type=int, default=None, help="planning horizon K (default: the scenario's)")
-        s.add_argument("--horizon-policy", choices=HORIZON_POLICIES, default="shrinking",
-                       help="shrinking (K, K-1, ...; default), receding (K every step) or deviation (replan when "
-                            "the MAP leaves the plan)")
+        s.add_argument(
+            "--horizon-policy",
+            choices=HORIZON_POLICIES,
+            default="shrinking",
+            help="shrinking (K, K-1, ...; default), receding (K every step) or deviation (replan when "
+            "the MAP leaves the plan)",
+        )
         s.add_argument("--max-steps", type=int, default=200, help="step limit (default 200)")
         s.add_argument("--seed", type=int, default=0, help="seed (default 0)")
         s.add_argument("--json", metavar="FILE", help="also write the result as JSON")
 
-    s = sub.add_parser("run", help="one closed-loop episode: plan, act, observe, filter, replan until the "
-                                   "belief is at the goal")
+    s = sub.add_parser(
+        "run", help="one closed-loop episode: plan, act, observe, filter, replan until the belief is at the goal"
+    )
     loop_args(s)
     s.add_argument("--plot", metavar="FILE", help="draw the true and MAP paths and the plans over the map")
     s.add_argument("--gif", metavar="FILE", help="an animation of the run (GIF, matplotlib's Pillow writer)")
-    s.add_argument("--policy", choices=POLICIES, default="belief",
-                   help="belief (the paper's cost; default) or baseline (belief term off)")
+    s.add_argument(
+        "--policy",
+        choices=POLICIES,
+        default="belief",
+        help="belief (the paper's cost; default) or baseline (belief term off)",
+    )
     s.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("evaluate", help="Monte Carlo evaluation: many seeded runs, with and without the belief cost")
     loop_args(s)
     s.add_argument("--runs", type=int, default=100, help="runs per policy (default 100)")
-    s.add_argument("--policy", default=None,
-                   help="comma-separated policies among belief, baseline, platt (Platt's Problem 1 with its "
-                        "Algorithm 1; light-dark scenarios); default: belief,baseline")
+    s.add_argument(
+        "--policy",
+        default=None,
+        help="comma-separated policies among belief, baseline, platt (Platt's Problem 1 with its "
+        "Algorithm 1; light-dark scenarios); default: belief,baseline",
+    )
     s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     s.add_argument("--plot", metavar="FILE", help="histograms of the final true error, one per policy")
     s.set_defaults(func=_cmd_evaluate)
@@ -232,8 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import table as _table
 
-    s = sub.add_parser("table", help="the paper's Table I: our planner against Platt's convex RHC, with peers",
-                       description=_table.__doc__.split("\n\n")[0])
+    s = sub.add_parser(
+        "table",
+        help="the paper's Table I: our planner against Platt's convex RHC, with peers",
+        description=_table.__doc__.split("\n\n")[0],
+    )
     _table.add_arguments(s)
     s.set_defaults(func=_table.run_from_args)
     return p

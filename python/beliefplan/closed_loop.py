@@ -15,7 +15,7 @@ from .filter import ParticleFilter, TrueSystem
 from .planning import Planner
 from .scenario import Scenario, load_scenario
 
-__all__ = ["RunResult", "run", "FilterConfig", "HORIZON_POLICIES", "POLICIES", "platt_information"]
+__all__ = ["HORIZON_POLICIES", "POLICIES", "FilterConfig", "RunResult", "platt_information", "run"]
 
 HORIZON_POLICIES = ("shrinking", "receding", "deviation")
 POLICIES = ("belief", "baseline", "platt")
@@ -111,13 +111,15 @@ class RunResult:
     @property
     def control_effort(self) -> float:
         """sum_t |u_t|^2."""
-        return float(np.sum(self.controls ** 2))
+        return float(np.sum(self.controls**2))
 
     def __repr__(self) -> str:
-        return (f"RunResult(scenario={self.scenario!r}, policy={self.policy!r}, status={self.status!r}, "
-                f"steps={self.steps}, success={self.success}, final_true_error={self.final_true_error:.4f}, "
-                f"final_estimate_error={self.final_estimate_error:.4f}, plans={len(self.plans)}, "
-                f"wall_time={self.wall_time * 1e3:.1f} ms)")
+        return (
+            f"RunResult(scenario={self.scenario!r}, policy={self.policy!r}, status={self.status!r}, "
+            f"steps={self.steps}, success={self.success}, final_true_error={self.final_true_error:.4f}, "
+            f"final_estimate_error={self.final_estimate_error:.4f}, plans={len(self.plans)}, "
+            f"wall_time={self.wall_time * 1e3:.1f} ms)"
+        )
 
 
 def _platt_planner(sc: Scenario, settings):
@@ -126,19 +128,29 @@ def _platt_planner(sc: Scenario, settings):
 
     sen = sc.data.get("sensor", {})
     if sen.get("kind") != "light-dark" or sc.obstacles:
-        raise ValueError("the platt policy needs a light-dark sensor and no obstacles (its Problem 1 is a QP "
-                         f"only for an affine precision); scenario {sc.name!r} has a {sen.get('kind')!r} sensor"
-                         + (" and obstacles" if sc.obstacles else ""))
+        raise ValueError(
+            "the platt policy needs a light-dark sensor and no obstacles (its Problem 1 is a QP "
+            f"only for an affine precision); scenario {sc.name!r} has a {sen.get('kind')!r} sensor"
+            + (" and obstacles" if sc.obstacles else "")
+        )
     a = np.asarray(sc.data["dynamics"]["A"], dtype=float)
     b = np.asarray(sc.data["dynamics"]["B"], dtype=float)
     if a.shape != b.shape or not (np.array_equal(a, np.eye(len(a))) and np.array_equal(b, np.eye(len(b)))):
-        raise ValueError("the platt policy needs A = B = I (its replanning rule propagates the support points "
-                         f"by the controls alone); scenario {sc.name!r} has other dynamics")
+        raise ValueError(
+            "the platt policy needs A = B = I (its replanning rule propagates the support points "
+            f"by the controls alone); scenario {sc.name!r} has other dynamics"
+        )
     kw = dict(settings or {})
-    return _core.PlattPlanner(goal=sc.goal, u_max=sc.u_max, a=np.asarray(sc.data["dynamics"]["A"], dtype=float),
-                              b=np.asarray(sc.data["dynamics"]["B"], dtype=float),
-                              axis=int(sen.get("axis", 0)), gain=float(sen.get("gain", 2.0)),
-                              offset=float(sen.get("offset", 0.0)), **kw)
+    return _core.PlattPlanner(
+        goal=sc.goal,
+        u_max=sc.u_max,
+        a=np.asarray(sc.data["dynamics"]["A"], dtype=float),
+        b=np.asarray(sc.data["dynamics"]["B"], dtype=float),
+        axis=int(sen.get("axis", 0)),
+        gain=float(sen.get("gain", 2.0)),
+        offset=float(sen.get("offset", 0.0)),
+        **kw,
+    )
 
 
 def platt_information(belief, controls, axis: int = 0, gain: float = 2.0, offset: float = 0.0) -> float:
@@ -162,11 +174,23 @@ def _check_choice(name: str, value: str, allowed) -> str:
     return value
 
 
-def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | None = None, seed: int = 0,
-        horizon: int | None = None, horizon_policy: str = "shrinking", max_steps: int = 200,
-        deviation_tolerance: float = 0.1, settings=None, filter: FilterConfig | None = None,
-        goal_radius: float | None = None, goal_threshold: float | None = None,
-        platt_replan_ratio: float = 0.5, record_particles=()) -> RunResult:
+def run(
+    scenario: Scenario | str,
+    policy: str = "belief",
+    *,
+    n_particles: int | None = None,
+    seed: int = 0,
+    horizon: int | None = None,
+    horizon_policy: str = "shrinking",
+    max_steps: int = 200,
+    deviation_tolerance: float = 0.1,
+    settings=None,
+    filter: FilterConfig | None = None,
+    goal_radius: float | None = None,
+    goal_threshold: float | None = None,
+    platt_replan_ratio: float = 0.5,
+    record_particles=(),
+) -> RunResult:
     """One closed-loop episode.
 
     Parameters
@@ -232,8 +256,9 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
     if 0 in record:
         snapshots[0] = (belief.particles.copy(), belief.weights.copy())
     truth = TrueSystem(sc, seed + 1_000_003)
-    pf = ParticleFilter(sc, seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme,
-                        roughening=fc.roughening)
+    pf = ParticleFilter(
+        sc, seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening
+    )
     platt = None
     if policy == "platt":
         # Platt's Algorithm 1: plan by Problem 1, execute while the remaining
@@ -252,9 +277,9 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
     ess = [min(1.0, belief.effective_sample_size() / belief.n_particles)]
     controls, plans, plan_times, plan_steps = [], [], [], []
     status, message = "step_limit", f"{max_steps} steps without reaching P(b, r, goal) >= {threshold}"
-    current = None      # controls of the plan being executed
-    used = 0            # how many of them have been applied
-    k_now = k_full      # the shrinking horizon's current length
+    current = None  # controls of the plan being executed
+    used = 0  # how many of them have been applied
+    k_now = k_full  # the shrinking horizon's current length
 
     for t in range(max_steps):
         if probs[-1] >= threshold:
@@ -314,7 +339,7 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
             for k_try, warm_try in attempts:
                 try:
                     res = planner.plan(belief, k_try, initial_controls=warm_try)
-                except ValueError as e:   # e.g. the goal is out of reach in k_try steps
+                except ValueError as e:  # e.g. the goal is out of reach in k_try steps
                     errors.append(str(e))
                     res = None
                     continue
@@ -356,10 +381,23 @@ def run(scenario: Scenario | str, policy: str = "belief", *, n_particles: int | 
 
     nu = sc.control_dim
     return RunResult(
-        scenario=sc.name, policy=policy, horizon_policy=horizon_policy, seed=seed, status=status,
-        message=message, true_states=np.array(true_states), map_estimates=np.array(maps),
-        controls=np.array(controls).reshape(-1, nu), goal_probability=np.array(probs), ess=np.array(ess),
-        plan_times=np.array(plan_times), plan_steps=np.array(plan_steps, dtype=int), plans=plans,
-        goal=sc.goal.copy(), goal_radius=radius, wall_time=time.perf_counter() - t_start,
-        obstacles=list(sc.obstacles), particle_snapshots=snapshots,
+        scenario=sc.name,
+        policy=policy,
+        horizon_policy=horizon_policy,
+        seed=seed,
+        status=status,
+        message=message,
+        true_states=np.array(true_states),
+        map_estimates=np.array(maps),
+        controls=np.array(controls).reshape(-1, nu),
+        goal_probability=np.array(probs),
+        ess=np.array(ess),
+        plan_times=np.array(plan_times),
+        plan_steps=np.array(plan_steps, dtype=int),
+        plans=plans,
+        goal=sc.goal.copy(),
+        goal_radius=radius,
+        wall_time=time.perf_counter() - t_start,
+        obstacles=list(sc.obstacles),
+        particle_snapshots=snapshots,
     )

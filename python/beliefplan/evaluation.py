@@ -14,7 +14,7 @@ import numpy as np
 from .closed_loop import run
 from .scenario import Scenario, load_scenario
 
-__all__ = ["Evaluation", "evaluate", "run_seed", "default_executor"]
+__all__ = ["Evaluation", "default_executor", "evaluate", "run_seed"]
 
 
 def run_seed(base_seed: int, index: int) -> int:
@@ -51,11 +51,21 @@ def _one_run(args):
     scenario_ref, policy, seed, kwargs = args
     r = run(scenario_ref, policy, seed=seed, **kwargs)
     return {
-        "seed": seed, "policy": policy, "status": r.status, "reached": r.reached, "success": r.success,
-        "steps": r.steps, "final_true_error": r.final_true_error, "final_estimate_error": r.final_estimate_error,
-        "control_effort": r.control_effort, "plans": len(r.plans), "collisions": r.collisions,
+        "seed": seed,
+        "policy": policy,
+        "status": r.status,
+        "reached": r.reached,
+        "success": r.success,
+        "steps": r.steps,
+        "final_true_error": r.final_true_error,
+        "final_estimate_error": r.final_estimate_error,
+        "control_effort": r.control_effort,
+        "plans": len(r.plans),
+        "collisions": r.collisions,
         "plan_time_mean": float(np.mean(r.plan_times)) if len(r.plan_times) else float("nan"),
-        "plan_times": r.plan_times.tolist(), "wall_time": r.wall_time, "message": r.message,
+        "plan_times": r.plan_times.tolist(),
+        "wall_time": r.wall_time,
+        "message": r.message,
     }
 
 
@@ -101,28 +111,36 @@ class Evaluation:
         belief's error at the stop (MAP vs true state), control effort, plan
         time percentiles (ms)."""
         pt = np.concatenate([np.array(r["plan_times"]) for r in self.records]) if self.records else np.zeros(0)
-        q = (lambda a, p: float(np.percentile(a, p)) if len(a) else float("nan"))
+        q = lambda a, p: float(np.percentile(a, p)) if len(a) else float("nan")
         return {
-            "scenario": self.scenario, "policy": self.policy, "runs": self.runs, "seed": self.seed,
-            "success_rate": self.success_rate, "reached_rate": self.reached_rate,
+            "scenario": self.scenario,
+            "policy": self.policy,
+            "runs": self.runs,
+            "seed": self.seed,
+            "success_rate": self.success_rate,
+            "reached_rate": self.reached_rate,
             "steps_mean": float(np.mean(self._col("steps"))),
             "final_true_error_mean": float(np.mean(self._col("final_true_error"))),
             "final_true_error_median": float(np.median(self._col("final_true_error"))),
             "final_estimate_error_mean": float(np.mean(self._col("final_estimate_error"))),
             "control_effort_mean": float(np.mean(self._col("control_effort"))),
             "runs_with_collision": int(np.sum(self._col("collisions") > 0)),
-            "plan_time_ms_p50": q(pt, 50) * 1e3, "plan_time_ms_p90": q(pt, 90) * 1e3,
+            "plan_time_ms_p50": q(pt, 50) * 1e3,
+            "plan_time_ms_p90": q(pt, 90) * 1e3,
             "plan_time_ms_p99": q(pt, 99) * 1e3,
             "run_time_ms_mean": float(np.mean(self._col("wall_time"))) * 1e3,
-            "statuses": {s: sum(r["status"] == s for r in self.records) for s in
-                         sorted({r["status"] for r in self.records})},
+            "statuses": {
+                s: sum(r["status"] == s for r in self.records) for s in sorted({r["status"] for r in self.records})
+            },
         }
 
     def __repr__(self) -> str:
         s = self.summary()
-        return (f"Evaluation({self.scenario!r}, policy={self.policy!r}, runs={self.runs}: "
-                f"success {s['success_rate']:.1%}, final true error {s['final_true_error_mean']:.4f}, "
-                f"steps {s['steps_mean']:.1f}, plan p50 {s['plan_time_ms_p50']:.3f} ms)")
+        return (
+            f"Evaluation({self.scenario!r}, policy={self.policy!r}, runs={self.runs}: "
+            f"success {s['success_rate']:.1%}, final true error {s['final_true_error_mean']:.4f}, "
+            f"steps {s['steps_mean']:.1f}, plan p50 {s['plan_time_ms_p50']:.3f} ms)"
+        )
 
 
 def default_executor(max_workers: int | None = None) -> ProcessPoolExecutor:
@@ -131,8 +149,11 @@ def default_executor(max_workers: int | None = None) -> ProcessPoolExecutor:
     import multiprocessing
 
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context(method), initializer=_worker_init)
+    return ProcessPoolExecutor(
+        max_workers=max_workers or os.cpu_count() or 1,
+        mp_context=multiprocessing.get_context(method),
+        initializer=_worker_init,
+    )
 
 
 class _Progress:
@@ -148,15 +169,23 @@ class _Progress:
             w = 30
             filled = int(w * self.done / self.total)
             rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
-            sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (w - filled)}] {self.done}/{self.total} "
-                             f"({rate:.1f} runs/s)")
+            sys.stderr.write(
+                f"\r{self.label} [{'#' * filled}{'.' * (w - filled)}] {self.done}/{self.total} ({rate:.1f} runs/s)"
+            )
             if self.done == self.total:
                 sys.stderr.write("\n")
             sys.stderr.flush()
 
 
-def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, seed: int = 0,
-             executor: Executor | None = None, progress: bool | None = None, **run_kwargs) -> Evaluation:
+def evaluate(
+    scenario: Scenario | str,
+    policy: str = "belief",
+    runs: int = 100,
+    seed: int = 0,
+    executor: Executor | None = None,
+    progress: bool | None = None,
+    **run_kwargs,
+) -> Evaluation:
     """Runs ``runs`` independent closed-loop episodes.
 
     Parameters
@@ -215,8 +244,9 @@ def evaluate(scenario: Scenario | str, policy: str = "belief", runs: int = 100, 
     except BrokenProcessPool as e:
         raise RuntimeError(
             "a worker process of the evaluation died. Worker processes import the main module again: "
-            "in a script, call evaluate() under `if __name__ == \"__main__\":` (or pass "
-            "executor=concurrent.futures.ThreadPoolExecutor(1) to run in this process)") from e
+            'in a script, call evaluate() under `if __name__ == "__main__":` (or pass '
+            "executor=concurrent.futures.ThreadPoolExecutor(1) to run in this process)"
+        ) from e
     finally:
         if own:
             ex.shutdown()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["figure_light_dark", "figure_two_walls", "figure_house", "paper_figures"]
+__all__ = ["figure_house", "figure_light_dark", "figure_two_walls", "paper_figures"]
 
 
 def _plt():
@@ -43,12 +43,26 @@ def figure_light_dark(particles: int = 1000, seed: int = 0, horizon: int = 20):
     far = float(theirs["states"][:, 0].max())
     plot_scenario(sc, ax, xlim=(-1.0, 7.0), ylim=(-1.5, 2.0))
     plot_plan(ours, ax, belief=b, label=f"ours (SQP, {ours.solve_time * 1e3:.2f} ms)")
-    ax.plot(theirs["states"][:, 0], theirs["states"][:, 1], "-", color="tab:blue", lw=2, marker="s", ms=3,
-            zorder=8, label=f"Platt Problem 1 ({(theirs['setup_time'] + theirs['solve_time']) * 1e3:.0f} ms)")
+    ax.plot(
+        theirs["states"][:, 0],
+        theirs["states"][:, 1],
+        "-",
+        color="tab:blue",
+        lw=2,
+        marker="s",
+        ms=3,
+        zorder=8,
+        label=f"Platt Problem 1 ({(theirs['setup_time'] + theirs['solve_time']) * 1e3:.0f} ms)",
+    )
     if far > 7.0:
-        ax.annotate(f"Platt's plan runs on to $x_1$ = {far:.1f}\n(its reward grows without bound in the light)",
-                    xy=(6.9, float(theirs["states"][np.argmax(theirs["states"][:, 0] > 6.9), 1])), xytext=(3.6, 1.4),
-                    fontsize=8, color="black", arrowprops={"arrowstyle": "->", "color": "black"})
+        ax.annotate(
+            f"Platt's plan runs on to $x_1$ = {far:.1f}\n(its reward grows without bound in the light)",
+            xy=(6.9, float(theirs["states"][np.argmax(theirs["states"][:, 0] > 6.9), 1])),
+            xytext=(3.6, 1.4),
+            fontsize=8,
+            color="black",
+            arrowprops={"arrowstyle": "->", "color": "black"},
+        )
     ax.set_title(f"Light-dark: N = {particles}, K = {horizon}")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
@@ -66,8 +80,10 @@ def figure_two_walls(particles: int = 1000, seed: int = 0):
     b = sc.initial_belief(particles, seed=seed)
     r = plan(sc, b)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
-    for ax, field, title in [(axes[0], "information", "information (lighter = more)"),
-                             (axes[1], "penalty", "obstacle penalty (log10)")]:
+    for ax, field, title in [
+        (axes[0], "information", "information (lighter = more)"),
+        (axes[1], "penalty", "obstacle penalty (log10)"),
+    ]:
         drawn = plot_scenario(sc, ax, field=field, extra_points=[r.states, r.convex_states])
         plot_plan(r, ax, belief=b, label="obstacle plan (phase 2, beta = 1)")
         ax.set_title(f"Two walls: {title}")
@@ -104,8 +120,11 @@ def paper_figures(out_dir=".", particles: int = 1000, seed: int = 0) -> list[Pat
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, make in [("fig2_light_dark.png", figure_light_dark), ("fig3_two_walls.png", figure_two_walls),
-                       ("fig4_house.png", figure_house)]:
+    for name, make in [
+        ("fig2_light_dark.png", figure_light_dark),
+        ("fig3_two_walls.png", figure_two_walls),
+        ("fig4_house.png", figure_house),
+    ]:
         fig = make(particles=particles, seed=seed)
         p = out / name
         fig.savefig(p, dpi=110)

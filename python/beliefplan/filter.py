@@ -14,6 +14,7 @@ def _seed(seed) -> int:
         raise ValueError(f"seed must be an integer in [0, 2**64), got {seed!r}")
     return int(seed)
 
+
 __all__ = ["ParticleFilter", "TrueSystem"]
 
 
@@ -37,12 +38,20 @@ class ParticleFilter:
     ``ValueError`` ("particle depletion") and is left unchanged.
     """
 
-    def __init__(self, scenario: Scenario | str, seed: int = 0, *, ess_threshold: float = 0.5,
-                 scheme: str = "systematic", roughening: float = 0.0):
+    def __init__(
+        self,
+        scenario: Scenario | str,
+        seed: int = 0,
+        *,
+        ess_threshold: float = 0.5,
+        scheme: str = "systematic",
+        roughening: float = 0.0,
+    ):
         sc = load_scenario(scenario)
         self.scenario = sc
-        self._core = _core.ParticleFilter(sc.dynamics, sc.sensor, _seed(seed), float(ess_threshold), scheme,
-                                          float(roughening))
+        self._core = _core.ParticleFilter(
+            sc.dynamics, sc.sensor, _seed(seed), float(ess_threshold), scheme, float(roughening)
+        )
 
     @staticmethod
     def _belief(belief) -> ParticleBelief:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ConvexPolygon", "rectangle", "covering_ellipses", "path_collisions", "point_inside"]
+__all__ = ["ConvexPolygon", "covering_ellipses", "path_collisions", "point_inside", "rectangle"]
 
 
 def _cross(o, a, b) -> float:

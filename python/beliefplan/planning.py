@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -12,7 +11,7 @@ from .belief import ParticleBelief, _as_float_array
 from .geometry import path_collisions
 from .scenario import Scenario, load_scenario
 
-__all__ = ["SqpSettings", "PlanResult", "Planner", "plan", "evaluate_cost"]
+__all__ = ["PlanResult", "Planner", "SqpSettings", "evaluate_cost", "plan"]
 
 SqpSettings = _core.SqpSettings
 
@@ -97,8 +96,8 @@ class PlanResult:
             f"        kkt: {self.kkt_residual:.3e}",
             f"  violation: {self.constraint_violation:.3e}",
             f" solve_time: {self.solve_time * 1e3:.3f} ms (+ {self.belief_time * 1e3:.3f} ms MAP and scatter)",
-            f"      phase: {self.phase}" + ("" if self.collision_free is None else
-                                                f" (collision-free: {self.collision_free})"),
+            f"      phase: {self.phase}"
+            + ("" if self.collision_free is None else f" (collision-free: {self.collision_free})"),
             f"      start: {np.array2string(self.states[0], precision=4)}",
             f"        end: {np.array2string(self.states[-1], precision=4)}",
         ]
@@ -160,8 +159,7 @@ class Planner:
         planner: build a new Planner with the new settings)."""
         return self._core.settings
 
-    def plan(self, belief: ParticleBelief, horizon: int | None = None, initial_controls=None,
-             start=None) -> PlanResult:
+    def plan(self, belief: ParticleBelief, horizon: int | None = None, initial_controls=None, start=None) -> PlanResult:
         """Plans from ``belief`` (its MAP, or ``start``) over ``horizon`` steps.
 
         Parameters
@@ -188,8 +186,7 @@ class Planner:
         if initial_controls is not None:
             u0 = _as_float_array("initial_controls", initial_controls, 2)
             if u0.shape != (k, self.scenario.control_dim):
-                raise ValueError(f"initial_controls must have shape ({k}, {self.scenario.control_dim}), "
-                                 f"got {u0.shape}")
+                raise ValueError(f"initial_controls must have shape ({k}, {self.scenario.control_dim}), got {u0.shape}")
         s = None if start is None else _as_float_array("start", start, 1)
         if not self._two_phase:
             return PlanResult(**self._core.plan(belief._core, int(k), u0, s))
@@ -215,8 +212,15 @@ class Planner:
         return res
 
 
-def plan(scenario: Scenario | str, belief: ParticleBelief, horizon: int | None = None, settings=None,
-         initial_controls=None, *, start=None) -> PlanResult:
+def plan(
+    scenario: Scenario | str,
+    belief: ParticleBelief,
+    horizon: int | None = None,
+    settings=None,
+    initial_controls=None,
+    *,
+    start=None,
+) -> PlanResult:
     """Plans one control sequence for ``belief`` in ``scenario``.
 
     Parameters
@@ -241,8 +245,9 @@ def plan(scenario: Scenario | str, belief: ParticleBelief, horizon: int | None =
     return Planner(scenario, settings).plan(belief, horizon, initial_controls, start)
 
 
-def evaluate_cost(scenario: Scenario | str, belief: ParticleBelief, controls, start=None, *,
-                  reference: bool = False) -> tuple[float, np.ndarray]:
+def evaluate_cost(
+    scenario: Scenario | str, belief: ParticleBelief, controls, start=None, *, reference: bool = False
+) -> tuple[float, np.ndarray]:
     """The belief cost of ``controls`` and its gradient.
 
     Parameters

@@ -10,8 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["information_field", "penalty_field", "plot_scenario", "plot_plan", "plot_run", "plot_run_history",
-           "plot_evaluation", "animate_run"]
+__all__ = [
+    "animate_run",
+    "information_field",
+    "penalty_field",
+    "plot_evaluation",
+    "plot_plan",
+    "plot_run",
+    "plot_run_history",
+    "plot_scenario",
+]
 
 
 def _axes(ax):
@@ -75,8 +83,17 @@ def penalty_field(scenario, xlim, ylim, resolution: int = 160):
     return X, Y, vals
 
 
-def plot_scenario(scenario, ax=None, *, field: str | None = "information", xlim=None, ylim=None,
-                  ellipses: bool = True, resolution: int = 160, extra_points=()):
+def plot_scenario(
+    scenario,
+    ax=None,
+    *,
+    field: str | None = "information",
+    xlim=None,
+    ylim=None,
+    ellipses: bool = True,
+    resolution: int = 160,
+    extra_points=(),
+):
     """The map of a scenario.
 
     Parameters
@@ -129,23 +146,52 @@ def plot_scenario(scenario, ax=None, *, field: str | None = "information", xlim=
         raise ValueError(f"field must be 'information', 'penalty' or None, got {field!r}")
     max_aspect = float(scenario.data.get("obstacles", {}).get("max_aspect", 2.0))
     for shape in scenario.obstacles:
-        out["obstacles"].append(ax.add_patch(Polygon(shape.vertices, closed=True, facecolor="#8b5a2b",
-                                                     edgecolor="black", lw=0.8, alpha=0.9, zorder=3)))
+        out["obstacles"].append(
+            ax.add_patch(
+                Polygon(
+                    shape.vertices, closed=True, facecolor="#8b5a2b", edgecolor="black", lw=0.8, alpha=0.9, zorder=3
+                )
+            )
+        )
         if ellipses:
             for c, semi, axes in covering_ellipses(shape, max_aspect):
                 ang = np.degrees(np.arctan2(axes[1, 0], axes[0, 0]))
-                out["ellipses"].append(ax.add_patch(Ellipse(c, 2 * semi[0], 2 * semi[1], angle=ang, fill=False,
-                                                            edgecolor="tab:orange", lw=0.6, ls="--", zorder=4)))
+                out["ellipses"].append(
+                    ax.add_patch(
+                        Ellipse(
+                            c,
+                            2 * semi[0],
+                            2 * semi[1],
+                            angle=ang,
+                            fill=False,
+                            edgecolor="tab:orange",
+                            lw=0.6,
+                            ls="--",
+                            zorder=4,
+                        )
+                    )
+                )
     lm = scenario.data.get("sensor", {}).get("landmarks")
     if lm is not None:
         lm = np.asarray(lm, float)
-        out["landmarks"] = ax.scatter(lm[:, 0], lm[:, 1], marker="*", s=160, c="gold", edgecolors="black",
-                                      zorder=6, label="landmarks")
+        out["landmarks"] = ax.scatter(
+            lm[:, 0], lm[:, 1], marker="*", s=160, c="gold", edgecolors="black", zorder=6, label="landmarks"
+        )
     means = np.asarray(scenario.mixture_means)
-    out["start"] = ax.scatter(means[:, 0], means[:, 1], marker="x", c="tab:blue", s=50, zorder=6,
-                              label="initial belief modes")
-    out["goal"] = ax.add_patch(Circle(scenario.goal[:2], scenario.goal_radius, fill=False, edgecolor="tab:green",
-                                      lw=1.5, zorder=6, label="goal region"))
+    out["start"] = ax.scatter(
+        means[:, 0], means[:, 1], marker="x", c="tab:blue", s=50, zorder=6, label="initial belief modes"
+    )
+    out["goal"] = ax.add_patch(
+        Circle(
+            scenario.goal[:2],
+            scenario.goal_radius,
+            fill=False,
+            edgecolor="tab:green",
+            lw=1.5,
+            zorder=6,
+            label="goal region",
+        )
+    )
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal")
@@ -154,8 +200,16 @@ def plot_scenario(scenario, ax=None, *, field: str | None = "information", xlim=
     return out
 
 
-def plot_plan(result, ax=None, *, belief=None, label: str = "plan (MAP)", color="tab:red", convex: bool = True,
-              max_particles: int = 400):
+def plot_plan(
+    result,
+    ax=None,
+    *,
+    belief=None,
+    label: str = "plan (MAP)",
+    color="tab:red",
+    convex: bool = True,
+    max_particles: int = 400,
+):
     """A plan's MAP trajectory, phase 1's (convex) trajectory when there was
     one, and a sample of the initial particles.
 
@@ -181,12 +235,22 @@ def plot_plan(result, ax=None, *, belief=None, label: str = "plan (MAP)", color=
     if belief is not None:
         p = belief.particles
         step = max(1, len(p) // max_particles)
-        out["particles"] = ax.scatter(p[::step, 0], p[::step, 1], s=3, c="tab:cyan", alpha=0.5, zorder=5,
-                                      label="initial particles")
+        out["particles"] = ax.scatter(
+            p[::step, 0], p[::step, 1], s=3, c="tab:cyan", alpha=0.5, zorder=5, label="initial particles"
+        )
     conv = getattr(result, "convex_states", None)
     if convex and conv is not None:
-        (out["convex"],) = ax.plot(conv[:, 0], conv[:, 1], "--", color="tab:purple", lw=1.5, marker=".", ms=4,
-                                   zorder=7, label="convex plan (phase 1, beta = 0)")
+        (out["convex"],) = ax.plot(
+            conv[:, 0],
+            conv[:, 1],
+            "--",
+            color="tab:purple",
+            lw=1.5,
+            marker=".",
+            ms=4,
+            zorder=7,
+            label="convex plan (phase 1, beta = 0)",
+        )
     (out["plan"],) = ax.plot(s[:, 0], s[:, 1], "-", color=color, lw=2, marker="o", ms=3, zorder=8, label=label)
     return out
 
@@ -223,8 +287,9 @@ def plot_run(run, ax=None, *, plans: bool = False, clouds: bool = True, max_part
         for step in sorted(snaps):
             p, _ = snaps[step]
             k = max(1, len(p) // max_particles)
-            out["clouds"][step] = ax.scatter(p[::k, 0], p[::k, 1], s=4, color=cmap(step / last), alpha=0.6,
-                                             zorder=5, label=f"particles, step {step}")
+            out["clouds"][step] = ax.scatter(
+                p[::k, 0], p[::k, 1], s=4, color=cmap(step / last), alpha=0.6, zorder=5, label=f"particles, step {step}"
+            )
     if plans:
         for p in run.plans:
             (line,) = ax.plot(p[:, 0], p[:, 1], "-", color="tab:gray", lw=0.6, alpha=0.6, zorder=6)

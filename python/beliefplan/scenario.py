@@ -9,18 +9,18 @@ and override any key (tables merge, other values replace).
 from __future__ import annotations
 
 import copy
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomllib
 
 from . import _core
 from .belief import ParticleBelief
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios"]
+__all__ = ["Scenario", "ScenarioError", "builtin_scenarios", "load_scenario"]
 
 
 class ScenarioError(ValueError):
@@ -29,20 +29,53 @@ class ScenarioError(ValueError):
 
 # Allowed keys per table: key -> expected type(s) description.
 _SCHEMA: dict[str, dict[str, Any]] = {
-    "": {"name": str, "description": str, "extends": str, "dynamics": dict, "sensor": dict,
-         "goal": dict, "planner": dict, "initial_belief": dict, "obstacles": dict},
-    "obstacles": {"margin": (int, float), "boundary_value": (int, float), "margin_value": (int, float),
-                  "max_aspect": (int, float), "covariance_scale": (int, float), "rectangles": list, "polygons": list},
+    "": {
+        "name": str,
+        "description": str,
+        "extends": str,
+        "dynamics": dict,
+        "sensor": dict,
+        "goal": dict,
+        "planner": dict,
+        "initial_belief": dict,
+        "obstacles": dict,
+    },
+    "obstacles": {
+        "margin": (int, float),
+        "boundary_value": (int, float),
+        "margin_value": (int, float),
+        "max_aspect": (int, float),
+        "covariance_scale": (int, float),
+        "rectangles": list,
+        "polygons": list,
+    },
     "obstacles.rectangles": {"min": list, "max": list},
     "obstacles.polygons": {"vertices": list},
     "dynamics": {"kind": str, "A": list, "B": list, "G": list, "process_noise": (int, float, list)},
-    "sensor": {"kind": str, "axis": int, "gain": (int, float), "offset": (int, float),
-               "dark_extension": str, "landmarks": list, "sigma0": (int, float, list), "sigma1": (int, float, list),
-               "weight": (int, float), "power": int, "position": list, "heading": int},
+    "sensor": {
+        "kind": str,
+        "axis": int,
+        "gain": (int, float),
+        "offset": (int, float),
+        "dark_extension": str,
+        "landmarks": list,
+        "sigma0": (int, float, list),
+        "sigma1": (int, float, list),
+        "weight": (int, float),
+        "power": int,
+        "position": list,
+        "heading": int,
+    },
     "goal": {"state": list, "radius": (int, float), "threshold": (int, float)},
-    "planner": {"horizon": int, "control_weight": (int, float, list), "u_max": (int, float),
-                "control_lower": list, "control_upper": list, "information_scale": (int, float),
-                "initial_path": list},
+    "planner": {
+        "horizon": int,
+        "control_weight": (int, float, list),
+        "u_max": (int, float),
+        "control_lower": list,
+        "control_upper": list,
+        "information_scale": (int, float),
+        "initial_path": list,
+    },
     "initial_belief": {"kind": str, "particles": int, "components": list},
     "initial_belief.components": {"weight": (int, float), "mean": list, "covariance": (int, float, list)},
 }
@@ -118,12 +151,11 @@ def _check_table(path: Path, table: str, data: dict) -> None:
     where = f"[{table}]" if table else "top level"
     for key, value in data.items():
         if key not in schema:
-            raise ScenarioError(
-                f"{path}: unknown key {key!r} in {where}; allowed: {', '.join(sorted(schema))}"
-            )
+            raise ScenarioError(f"{path}: unknown key {key!r} in {where}; allowed: {', '.join(sorted(schema))}")
         expected = schema[key]
-        ok = isinstance(value, expected) and not (isinstance(value, bool) and bool not in
-                                                   (expected if isinstance(expected, tuple) else (expected,)))
+        ok = isinstance(value, expected) and not (
+            isinstance(value, bool) and bool not in (expected if isinstance(expected, tuple) else (expected,))
+        )
         if not ok:
             names = expected.__name__ if isinstance(expected, type) else " or ".join(t.__name__ for t in expected)
             raise ScenarioError(
@@ -142,8 +174,10 @@ def _matrix(path: Path, key: str, value: Any, n: int | None = None, m: int | Non
     if a.ndim != 2:
         raise ScenarioError(f"{path}: key {key!r} must be a matrix (list of rows), got shape {a.shape}")
     if (n is not None and a.shape[0] != n) or (m is not None and a.shape[1] != m):
-        raise ScenarioError(f"{path}: key {key!r} must have shape ({n if n is not None else 'n'}, "
-                            f"{m if m is not None else 'm'}), got {a.shape}")
+        raise ScenarioError(
+            f"{path}: key {key!r} must have shape ({n if n is not None else 'n'}, "
+            f"{m if m is not None else 'm'}), got {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise ScenarioError(f"{path}: key {key!r} contains a non-finite value")
     return a
@@ -186,8 +220,13 @@ def _sensor(path: Path, sen: dict, n: int):
         raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
     try:
         if kind == "light-dark":
-            return _core.LightDarkSensor(n, sen.get("axis", 0), float(sen.get("gain", 2.0)),
-                                         float(sen.get("offset", 0.0)), sen.get("dark_extension", "clamp"))
+            return _core.LightDarkSensor(
+                n,
+                sen.get("axis", 0),
+                float(sen.get("gain", 2.0)),
+                float(sen.get("offset", 0.0)),
+                sen.get("dark_extension", "clamp"),
+            )
         if kind in ("range", "bearing"):
             if "landmarks" not in sen:
                 raise ScenarioError(f"{path}: a {kind} sensor needs key 'sensor.landmarks'")
@@ -287,8 +326,9 @@ class Scenario:
     def initial_mixture(self) -> _core.GaussianMixture:
         """The initial belief's distribution (the true initial state is drawn from it too)."""
         k, d = self.mixture_means.shape
-        return _core.GaussianMixture(self.mixture_weights, self.mixture_means,
-                                     self.mixture_covariances.reshape(k * d, d))
+        return _core.GaussianMixture(
+            self.mixture_weights, self.mixture_means, self.mixture_covariances.reshape(k * d, d)
+        )
 
     def initial_belief(self, n_particles: int | None = None, seed: int = 0) -> ParticleBelief:
         """N particles from the scenario's initial mixture (same seed, same particles)."""
@@ -300,9 +340,11 @@ class Scenario:
         return ParticleBelief._wrap(self.initial_mixture.sample(int(n), int(seed)))
 
     def __repr__(self) -> str:
-        return (f"Scenario(name={self.name!r}, state_dim={self.state_dim}, control_dim={self.control_dim}, "
-                f"horizon={self.horizon}, goal={self.goal.tolist()}, radius={self.goal_radius}, "
-                f"threshold={self.goal_threshold}, u_max={self.u_max})")
+        return (
+            f"Scenario(name={self.name!r}, state_dim={self.state_dim}, control_dim={self.control_dim}, "
+            f"horizon={self.horizon}, goal={self.goal.tolist()}, radius={self.goal_radius}, "
+            f"threshold={self.goal_threshold}, u_max={self.u_max})"
+        )
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -434,6 +476,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     hi = pl.get("control_upper")
     if (lo is None) != (hi is None):
         raise ScenarioError(f"{path}: give both 'planner.control_lower' and 'planner.control_upper', or neither")
+
     def bound(key, value):  # infinite sides allowed (TOML inf), NaN not
         try:
             a = np.array(value, dtype=float)
@@ -442,11 +485,22 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if a.shape != (nu,) or np.any(np.isnan(a)):
             raise ScenarioError(f"{path}: key {key!r} must be {nu} numbers (inf allowed, NaN not), got {value!r}")
         return a
+
     lo_a = None if lo is None else bound("planner.control_lower", lo)
     hi_a = None if hi is None else bound("planner.control_upper", hi)
     try:
-        problem = _core.Problem(dynamics, sensor, goal, v, None if u_max is None else float(u_max),
-                                lo_a, hi_a, float(pl.get("information_scale", 1.0)), penalty, 1.0)
+        problem = _core.Problem(
+            dynamics,
+            sensor,
+            goal,
+            v,
+            None if u_max is None else float(u_max),
+            lo_a,
+            hi_a,
+            float(pl.get("information_scale", 1.0)),
+            penalty,
+            1.0,
+        )
     except ValueError as e:
         raise ScenarioError(f"{path}: [planner]: {e}") from None
 
@@ -459,19 +513,21 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     weights = np.array([float(c.get("weight", 1.0)) for c in comps])
     if not np.all(np.isfinite(weights)) or np.any(weights < 0) or not np.any(weights > 0):
         raise ScenarioError(f"{path}: initial_belief component weights must be >= 0 and not all zero")
-    means = np.stack([_vector(path, f"initial_belief.components[{i}].mean", c["mean"], n)
-                      for i, c in enumerate(comps)])
-    covs = np.stack([_square(path, f"initial_belief.components[{i}].covariance", c["covariance"], n)
-                     for i, c in enumerate(comps)])
+    means = np.stack([_vector(path, f"initial_belief.components[{i}].mean", c["mean"], n) for i, c in enumerate(comps)])
+    covs = np.stack(
+        [_square(path, f"initial_belief.components[{i}].covariance", c["covariance"], n) for i, c in enumerate(comps)]
+    )
     for i, c in enumerate(covs):
         if not np.allclose(c, c.T) or np.linalg.eigvalsh(c).min() < -1e-12:
-            raise ScenarioError(f"{path}: key 'initial_belief.components[{i}].covariance' must be "
-                                "symmetric positive semi-definite")
+            raise ScenarioError(
+                f"{path}: key 'initial_belief.components[{i}].covariance' must be symmetric positive semi-definite"
+            )
     for i, m in enumerate(means):
         j = point_inside(m[:2], shapes) if shapes else None
         if j is not None:
-            raise ScenarioError(f"{path}: the start (initial_belief.components[{i}].mean = {m.tolist()}) "
-                                f"is inside obstacle {j}")
+            raise ScenarioError(
+                f"{path}: the start (initial_belief.components[{i}].mean = {m.tolist()}) is inside obstacle {j}"
+            )
     initial_path = None
     if "initial_path" in pl:
         initial_path = _matrix(path, "planner.initial_path", pl["initial_path"], None, n)
@@ -486,9 +542,24 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: key 'initial_belief.particles' must be >= 1, got {particles}")
 
     return Scenario(
-        name=data["name"], description=data.get("description", ""), path=path, problem=problem,
-        dynamics=dynamics, sensor=sensor, goal=goal, goal_radius=radius, goal_threshold=threshold,
-        horizon=horizon, control_weight=v, u_max=None if u_max is None else float(u_max),
-        mixture_weights=weights / weights.sum(), mixture_means=means, mixture_covariances=covs,
-        default_particles=particles, data=data, obstacles=shapes, penalty=penalty, initial_path=initial_path,
+        name=data["name"],
+        description=data.get("description", ""),
+        path=path,
+        problem=problem,
+        dynamics=dynamics,
+        sensor=sensor,
+        goal=goal,
+        goal_radius=radius,
+        goal_threshold=threshold,
+        horizon=horizon,
+        control_weight=v,
+        u_max=None if u_max is None else float(u_max),
+        mixture_weights=weights / weights.sum(),
+        mixture_means=means,
+        mixture_covariances=covs,
+        default_particles=particles,
+        data=data,
+        obstacles=shapes,
+        penalty=penalty,
+        initial_path=initial_path,
     )

@@ -18,7 +18,6 @@ RSS during one solve (``--memory``).
 from __future__ import annotations
 
 import json
-import math
 import resource
 import statistics
 import subprocess
@@ -28,16 +27,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GRID", "QUICK_GRID", "PAPER_OURS", "PAPER_PLATT", "table1", "markdown", "plot_table",
-           "LightDarkProblem", "solve_slsqp", "solve_ipopt"]
+__all__ = [
+    "GRID",
+    "PAPER_OURS",
+    "PAPER_PLATT",
+    "QUICK_GRID",
+    "LightDarkProblem",
+    "markdown",
+    "plot_table",
+    "solve_ipopt",
+    "solve_slsqp",
+    "table1",
+]
 
 #: The paper's grid: (K, N).
 GRID = [(20, 100), (20, 1000), (20, 10000), (20, 100000), (10, 1000), (50, 1000), (100, 1000)]
 QUICK_GRID = [(20, 100), (20, 1000), (10, 1000)]
 #: The paper's Table I for its own method (MATLAB, 2.9 GHz i7): seconds, iterations, variables, constraints.
-PAPER_OURS = {(20, 100): (0.24, 288, 40, 1), (20, 1000): (0.33, 288, 40, 1), (20, 10000): (1.11, 288, 40, 1),
-              (20, 100000): (10.37, 288, 40, 1), (10, 1000): (0.16, 170, 20, 1), (50, 1000): (2.30, 1013, 100, 1),
-              (100, 1000): (9.22, 2215, 200, 1)}
+PAPER_OURS = {
+    (20, 100): (0.24, 288, 40, 1),
+    (20, 1000): (0.33, 288, 40, 1),
+    (20, 10000): (1.11, 288, 40, 1),
+    (20, 100000): (10.37, 288, 40, 1),
+    (10, 1000): (0.16, 170, 20, 1),
+    (50, 1000): (2.30, 1013, 100, 1),
+    (100, 1000): (9.22, 2215, 200, 1),
+}
 #: The paper's figures for Platt's method (its MATLAB implementation): seconds; None = out of memory.
 PAPER_PLATT = {(20, 100): 49.0, (20, 1000): 311.0, (20, 10000): None, (20, 100000): None}
 
@@ -69,7 +84,7 @@ class LightDarkProblem:
         z = 1.0 + 2.0 * np.maximum(x[:, 0], 0.0)
         f = float(np.sum(self.tr / z)) + self.v * float(u @ u)
         # d/dx_t1 of tr / z = -2 tr / z^2 where x_t1 > 0; x_t depends on u_s, s < t.
-        dx1 = np.where(x[:, 0] > 0.0, -2.0 * self.tr / z ** 2, 0.0)
+        dx1 = np.where(x[:, 0] > 0.0, -2.0 * self.tr / z**2, 0.0)
         g = np.zeros((self.horizon, 2))
         g[:, 0] = np.cumsum(dx1[::-1])[::-1]
         return f, g.ravel() + 2.0 * self.v * u
@@ -95,24 +110,38 @@ def solve_slsqp(p: LightDarkProblem, tol: float = 1e-10, max_iterations: int = 2
 
     def bound(u):
         u = u.reshape(k, 2)
-        return p.u_max ** 2 - np.sum(u * u, axis=1)
+        return p.u_max**2 - np.sum(u * u, axis=1)
 
     def bound_jac(u):
         u = u.reshape(k, 2)
         j = np.zeros((k, 2 * k))
         for t in range(k):
-            j[t, 2 * t:2 * t + 2] = -2.0 * u[t]
+            j[t, 2 * t : 2 * t + 2] = -2.0 * u[t]
         return j
 
-    cons = [{"type": "eq", "fun": lambda u: p.states(u)[-1] - p.goal, "jac": lambda u: jac_eq},
-            {"type": "ineq", "fun": bound, "jac": bound_jac}]
+    cons = [
+        {"type": "eq", "fun": lambda u: p.states(u)[-1] - p.goal, "jac": lambda u: jac_eq},
+        {"type": "ineq", "fun": bound, "jac": bound_jac},
+    ]
     t = time.perf_counter()
-    r = minimize(p.cost_grad, np.zeros(2 * k), jac=True, method="SLSQP", constraints=cons,
-                 options={"ftol": tol, "maxiter": max_iterations})
+    r = minimize(
+        p.cost_grad,
+        np.zeros(2 * k),
+        jac=True,
+        method="SLSQP",
+        constraints=cons,
+        options={"ftol": tol, "maxiter": max_iterations},
+    )
     dt = time.perf_counter() - t
     viol = max(float(np.abs(p.states(r.x)[-1] - p.goal).max()), float(max(0.0, -bound(r.x).min())))
-    return {"time": dt, "cost": float(r.fun), "iterations": int(r.nit), "success": bool(r.success),
-            "violation": viol, "message": str(r.message)}
+    return {
+        "time": dt,
+        "cost": float(r.fun),
+        "iterations": int(r.nit),
+        "success": bool(r.success),
+        "violation": viol,
+        "message": str(r.message),
+    }
 
 
 def solve_ipopt(p: LightDarkProblem, tol: float = 1e-8, repeats: int = 1) -> dict:
@@ -126,15 +155,19 @@ def solve_ipopt(p: LightDarkProblem, tol: float = 1e-8, repeats: int = 1) -> dic
     f = 0
     g = []
     for t in range(k):
-        ut = u[2 * t:2 * t + 2]
+        ut = u[2 * t : 2 * t + 2]
         x = x + ut
         f = f + p.tr / (1 + 2 * ca.fmax(x[0], 0)) + p.v * ca.dot(ut, ut)
         g.append(ca.dot(ut, ut))
     g = ca.vertcat(x - ca.DM(p.goal), *g)
-    solver = ca.nlpsol("s", "ipopt", {"x": u, "f": f, "g": g},
-                       {"print_time": False, "ipopt": {"print_level": 0, "tol": tol, "sb": "yes"}})
+    solver = ca.nlpsol(
+        "s",
+        "ipopt",
+        {"x": u, "f": f, "g": g},
+        {"print_time": False, "ipopt": {"print_level": 0, "tol": tol, "sb": "yes"}},
+    )
     lbg = np.concatenate([np.zeros(2), np.full(k, -np.inf)])
-    ubg = np.concatenate([np.zeros(2), np.full(k, p.u_max ** 2)])
+    ubg = np.concatenate([np.zeros(2), np.full(k, p.u_max**2)])
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -143,8 +176,14 @@ def solve_ipopt(p: LightDarkProblem, tol: float = 1e-8, repeats: int = 1) -> dic
     st = solver.stats()
     uo = np.array(r["x"]).ravel()
     viol = float(np.abs(p.states(uo)[-1] - p.goal).max())
-    return {"time": statistics.median(times), "cost": float(r["f"]), "iterations": int(st.get("iter_count", -1)),
-            "success": bool(st.get("success", False)), "violation": viol, "message": str(st.get("return_status"))}
+    return {
+        "time": statistics.median(times),
+        "cost": float(r["f"]),
+        "iterations": int(st.get("iter_count", -1)),
+        "success": bool(st.get("success", False)),
+        "violation": viol,
+        "message": str(st.get("return_status")),
+    }
 
 
 def _median_time(f, repeats: int):
@@ -172,9 +211,19 @@ def measure_ours(k: int, n: int, repeats: int = 20) -> dict:
         return res
 
     t, r, reps = _median_time(once, repeats)
-    return {"time": t, "solve_time": statistics.median(solve_times), "repeats": reps, "status": r.status, "iterations": r.iterations, "cost": r.cost,
-            "kkt": r.kkt_residual, "violation": r.constraint_violation, "variables": k * 2,
-            "constraints": 2 + k, "constraint_note": "2 terminal rows + K control cones"}
+    return {
+        "time": t,
+        "solve_time": statistics.median(solve_times),
+        "repeats": reps,
+        "status": r.status,
+        "iterations": r.iterations,
+        "cost": r.cost,
+        "kkt": r.kkt_residual,
+        "violation": r.constraint_violation,
+        "variables": k * 2,
+        "constraints": 2 + k,
+        "constraint_note": "2 terminal rows + K control cones",
+    }
 
 
 def measure_platt(k: int, n: int, repeats: int = 3, time_limit: float | None = 120.0) -> dict:
@@ -186,14 +235,33 @@ def measure_platt(k: int, n: int, repeats: int = 3, time_limit: float | None = 1
         t, d, reps = _median_time(lambda: pp.plan(b._core, k), repeats)
     except (ValueError, RuntimeError) as e:
         v, e_, i_, c_ = pp.counts(n, k)
-        return {"time": None, "status": "refused", "message": str(e), "variables": v,
-                "constraints": e_ + i_ + c_, "paper_variables": 2 * k + n, "paper_constraints": n * (k - 1) + 1}
-    return {"time": t, "repeats": reps, "status": d["status"], "solver_status": d["solver_status"],
-            "iterations": d["iterations"], "objective": d["objective"], "gap": d["gap"], "primal_residual": d["primal_residual"],
-            "violation": d["max_violation"], "variables": d["variables"], "constraints": d["constraint_rows"],
-            "inequalities": d["inequality_constraints"], "nonzeros": d["nonzeros"],
-            "paper_variables": d["paper_variables"], "paper_constraints": d["paper_constraints"],
-            "matrix_mb": d["matrix_bytes"] / 1e6}
+        return {
+            "time": None,
+            "status": "refused",
+            "message": str(e),
+            "variables": v,
+            "constraints": e_ + i_ + c_,
+            "paper_variables": 2 * k + n,
+            "paper_constraints": n * (k - 1) + 1,
+        }
+    return {
+        "time": t,
+        "repeats": reps,
+        "status": d["status"],
+        "solver_status": d["solver_status"],
+        "iterations": d["iterations"],
+        "objective": d["objective"],
+        "gap": d["gap"],
+        "primal_residual": d["primal_residual"],
+        "violation": d["max_violation"],
+        "variables": d["variables"],
+        "constraints": d["constraint_rows"],
+        "inequalities": d["inequality_constraints"],
+        "nonzeros": d["nonzeros"],
+        "paper_variables": d["paper_variables"],
+        "paper_constraints": d["paper_constraints"],
+        "matrix_mb": d["matrix_bytes"] / 1e6,
+    }
 
 
 def _child_memory(method: str, k: int, n: int, time_limit: float | None) -> None:
@@ -246,18 +314,31 @@ def _peak_rss_kb() -> int:
 
 
 def peak_memory_mb(method: str, k: int, n: int, time_limit: float | None = 120.0) -> float | None:
-    code = ("import sys; from beliefplan.table import _child_memory; "
-            f"_child_memory({method!r}, {k}, {n}, {time_limit!r})")
+    code = (
+        f"import sys; from beliefplan.table import _child_memory; _child_memory({method!r}, {k}, {n}, {time_limit!r})"
+    )
     try:
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             timeout=None if time_limit is None else 10 * time_limit + 60)
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            timeout=None if time_limit is None else 10 * time_limit + 60,
+        )
         return float(json.loads(out.stdout.strip().splitlines()[-1])["peak_mb"])
     except Exception:  # a child that ran out of memory or time: no figure
         return None
 
 
-def table1(grid=GRID, *, repeats: int = 20, platt: bool = True, peers=(), memory: bool = False,
-           platt_time_limit: float | None = 120.0, progress=None) -> list[dict]:
+def table1(
+    grid=GRID,
+    *,
+    repeats: int = 20,
+    platt: bool = True,
+    peers=(),
+    memory: bool = False,
+    platt_time_limit: float | None = 120.0,
+    progress=None,
+) -> list[dict]:
     """Measures every cell of ``grid``; returns one row per (K, N)."""
     rows = []
     for k, n in grid:
@@ -292,10 +373,12 @@ def _ms(t):
 
 def markdown(rows: list[dict]) -> str:
     """The paper's layout, ours and Platt's side by side, then the peers."""
-    out = ["| K | N | ours: ms | iters | KKT | violation | vars | cons | peak MB "
-           "| Platt: ms | iters | gap | violation | vars (paper) | cons (paper) | peak MB "
-           "| Platt / ours | paper, ours: ms | paper, Platt: s |",
-           "|" + "---|" * 19]
+    out = [
+        "| K | N | ours: ms | iters | KKT | violation | vars | cons | peak MB "
+        "| Platt: ms | iters | gap | violation | vars (paper) | cons (paper) | peak MB "
+        "| Platt / ours | paper, ours: ms | paper, Platt: s |",
+        "|" + "---|" * 19,
+    ]
     for r in rows:
         o, p = r["ours"], r.get("platt") or {}
         limited = p.get("solver_status") in ("MaxTime", "MaxIterations")
@@ -304,8 +387,15 @@ def markdown(rows: list[dict]) -> str:
         paper = r.get("paper") or {}
         pp = r.get("paper_platt_time")
         pps = "out of memory" if pp is None else ("-" if pp == "n/a" else f"{pp:g}")
-        pst = "" if not p else ("" if p.get("status") == "solved" else
-                                ("; time limit" if p.get("solver_status") == "MaxTime" else f" ({p.get('status')})"))
+        pst = (
+            ""
+            if not p
+            else (
+                ""
+                if p.get("status") == "solved"
+                else ("; time limit" if p.get("solver_status") == "MaxTime" else f" ({p.get('status')})")
+            )
+        )
         ost = "" if o["status"] == "solved" else f" ({o['status']})"
         out.append(
             f"| {r['K']} | {r['N']} | {_ms(o['time'])}{ost} | {o['iterations']} | {o['kkt']:.1e} | {o['violation']:.1e} "
@@ -315,14 +405,20 @@ def markdown(rows: list[dict]) -> str:
             f"{'-' if p.get('violation') is None else format(p['violation'], '.1e')} | "
             f"{p.get('variables', '-')} ({p.get('paper_variables', '-')}) | "
             f"{p.get('constraints', '-')} ({p.get('paper_constraints', '-')}) | {pm(p)} | {ratio} "
-            f"| {'-' if not paper else format(paper['time'] * 1e3, 'g')} | {pps} |")
+            f"| {'-' if not paper else format(paper['time'] * 1e3, 'g')} | {pps} |"
+        )
     peers = [k for k in ("slsqp", "ipopt") if any(k in r for r in rows)]
     if peers:
-        out += ["", "Peers solve our problem from the scatter S and MAP we hand them, so their times"
-                " exclude the O(N) MAP and scatter pass; the ratios compare solve times (ours: the SQP alone).", "",
-                "| K | N | ours: solve ms (plan ms), cost | "
-                + " | ".join(f"{p}: ms, cost, iters | {p} / ours" for p in peers) + " |",
-                "|" + "---|" * (3 + 2 * len(peers))]
+        out += [
+            "",
+            "Peers solve our problem from the scatter S and MAP we hand them, so their times"
+            " exclude the O(N) MAP and scatter pass; the ratios compare solve times (ours: the SQP alone).",
+            "",
+            "| K | N | ours: solve ms (plan ms), cost | "
+            + " | ".join(f"{p}: ms, cost, iters | {p} / ours" for p in peers)
+            + " |",
+            "|" + "---|" * (3 + 2 * len(peers)),
+        ]
         for r in rows:
             o = r["ours"]
             cells = []
@@ -334,10 +430,15 @@ def markdown(rows: list[dict]) -> str:
                 ok = "" if d.get("success") else f" ({d.get('message')})"
                 if abs(d["cost"] - o["cost"]) > 1e-6 * max(1.0, abs(o["cost"])):
                     ok += " (a different optimum)"
-                cells += [f"{_ms(d['time'])}, {d['cost']:.8g}, {d['iterations']}{ok}",
-                          f"{d['time'] / o['solve_time']:.0f}x"]
-            out.append(f"| {r['K']} | {r['N']} | {_ms(o['solve_time'])} ({_ms(o['time'])}), {o['cost']:.8g} | "
-                       + " | ".join(cells) + " |")
+                cells += [
+                    f"{_ms(d['time'])}, {d['cost']:.8g}, {d['iterations']}{ok}",
+                    f"{d['time'] / o['solve_time']:.0f}x",
+                ]
+            out.append(
+                f"| {r['K']} | {r['N']} | {_ms(o['solve_time'])} ({_ms(o['time'])}), {o['cost']:.8g} | "
+                + " | ".join(cells)
+                + " |"
+            )
     return "\n".join(out)
 
 
@@ -353,8 +454,12 @@ def plot_table(rows: list[dict], path=None, axes=None):
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     else:
         fig = axes[0].figure
-    methods = [("ours", "ours (Rust SQP)"), ("platt", "Platt Problem 1 (Clarabel)"), ("slsqp", "SLSQP on our problem"),
-               ("ipopt", "IPOPT on our problem")]
+    methods = [
+        ("ours", "ours (Rust SQP)"),
+        ("platt", "Platt Problem 1 (Clarabel)"),
+        ("slsqp", "SLSQP on our problem"),
+        ("ipopt", "IPOPT on our problem"),
+    ]
     for ax, (fixed, var, label) in zip(axes, [("K", "N", "particles N (K = 20)"), ("N", "K", "horizon K (N = 1000)")]):
         sel = [r for r in rows if r[fixed] == (20 if fixed == "K" else 1000)]
         sel.sort(key=lambda r: r[var])
@@ -385,7 +490,9 @@ def main(argv=None) -> int:
 
 def add_arguments(ap) -> None:
     ap.add_argument("--quick", action="store_true", help="a small grid (K=20 N<=1000, K=10) for a first look")
-    ap.add_argument("--grid", metavar="K:N,...", help="cells to measure instead of the paper's grid, e.g. 20:100,10:1000")
+    ap.add_argument(
+        "--grid", metavar="K:N,...", help="cells to measure instead of the paper's grid, e.g. 20:100,10:1000"
+    )
     ap.add_argument("--repeats", type=int, default=20, help="repeats of our plan per cell (median; default 20)")
     ap.add_argument("--no-platt", action="store_true", help="leave Platt's method out")
     ap.add_argument("--platt-time-limit", type=float, default=120.0, help="seconds per Platt solve (default 120)")
@@ -414,9 +521,15 @@ def run_from_args(a) -> int:
         except ValueError:
             print(f"error: --grid must be K:N pairs >= 1 separated by commas, got {a.grid!r}", file=sys.stderr)
             return 2
-    rows = table1(grid, repeats=a.repeats, platt=not a.no_platt, peers=peers,
-                  memory=a.memory, platt_time_limit=a.platt_time_limit,
-                  progress=lambda s: print(s, file=sys.stderr, flush=True))
+    rows = table1(
+        grid,
+        repeats=a.repeats,
+        platt=not a.no_platt,
+        peers=peers,
+        memory=a.memory,
+        platt_time_limit=a.platt_time_limit,
+        progress=lambda s: print(s, file=sys.stderr, flush=True),
+    )
     text = markdown(rows)
     print(text)
     if a.json:

@@ -87,7 +87,11 @@ impl PlattModel {
         }
         for &(j, lo) in &self.domain {
             if j >= nx || !lo.is_finite() {
-                return Err(BeliefPlanError::param("domain", format!("({j}, {lo})"), format!("needs a coordinate < {nx} and a finite bound")));
+                return Err(BeliefPlanError::param(
+                    "domain",
+                    format!("({j}, {lo})"),
+                    format!("needs a coordinate < {nx} and a finite bound"),
+                ));
             }
         }
         if let Some(u) = self.u_max {
@@ -302,7 +306,7 @@ impl PlattPlanner {
         let iu = |t: usize, j: usize| t * nu + j;
         let ip = |t: usize, j: usize| k * nu + (t - 1) * nx + j; // t = 1..K
         let iy = |i: usize, t: usize| k * nu + k * nx + i * k + (t - 1); // t = 1..K
-        // Deviations A^tau d_i and their squared norms.
+                                                                         // Deviations A^tau d_i and their squared norms.
         let mut apow = vec![DMatrix::<f64>::identity(nx, nx); k + 1];
         for t in 1..=k {
             apow[t] = &m.a * &apow[t - 1];
@@ -403,7 +407,12 @@ impl PlattPlanner {
         if pm.n != built_vars || q.len() != built_vars || b.len() != built_rows {
             return Err(BeliefPlanError::QpSetup(format!(
                 "Platt QP: P {}x{}, A {}x{}, q {}, b {} do not agree",
-                pm.m, pm.n, am.m, am.n, q.len(), b.len()
+                pm.m,
+                pm.n,
+                am.m,
+                am.n,
+                q.len(),
+                b.len()
             )));
         }
         let mut cones = vec![SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(nineq)];
@@ -469,8 +478,8 @@ impl PlattPlanner {
                 viol = viol.max(norm - umax);
             }
         }
-        let objective = (0..n).map(|i| z[iy(i, k)]).sum::<f64>() / n as f64
-            + self.settings.alpha * controls.iter().map(|v| v * v).sum::<f64>();
+        let objective =
+            (0..n).map(|i| z[iy(i, k)]).sum::<f64>() / n as f64 + self.settings.alpha * controls.iter().map(|v| v * v).sum::<f64>();
         Ok(PlattSolution {
             status,
             solver_status: format!("{:?}", sol.status),

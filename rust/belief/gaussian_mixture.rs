@@ -42,7 +42,11 @@ impl GaussianMixture {
             check_len(&format!("mixture mean {k}"), dim, m.len())?;
             check_finite(&format!("mixture mean {k}"), m.as_slice())?;
             if c.nrows() != dim || c.ncols() != dim {
-                return Err(BeliefPlanError::shape(format!("mixture covariance {k}"), format!("{dim}x{dim}"), format!("{}x{}", c.nrows(), c.ncols())));
+                return Err(BeliefPlanError::shape(
+                    format!("mixture covariance {k}"),
+                    format!("{dim}x{dim}"),
+                    format!("{}x{}", c.nrows(), c.ncols()),
+                ));
             }
             check_finite(&format!("mixture covariance {k}"), c.as_slice())?;
             crate::models::dynamics::check_psd(&format!("mixture covariance {k}"), &c)?;
@@ -67,11 +71,8 @@ impl GaussianMixture {
     /// and N((2, 0.5), 0.0625 I).
     pub fn light_dark() -> Self {
         let c = DMatrix::identity(2, 2) * 0.0625;
-        Self::new(vec![
-            (0.5, DVector::from_vec(vec![1.75, 0.0]), c.clone()),
-            (0.5, DVector::from_vec(vec![2.0, 0.5]), c),
-        ])
-        .expect("valid constants")
+        Self::new(vec![(0.5, DVector::from_vec(vec![1.75, 0.0]), c.clone()), (0.5, DVector::from_vec(vec![2.0, 0.5]), c)])
+            .expect("valid constants")
     }
 
     pub fn dim(&self) -> usize {

@@ -43,14 +43,7 @@ pub struct MapEstimator {
 
 impl Default for MapEstimator {
     fn default() -> Self {
-        Self {
-            candidates: 16,
-            density_sample: 2048,
-            refine: 2,
-            subsample_iterations: 200,
-            full_iterations: 0,
-            bandwidth_scale: 1.0,
-        }
+        Self { candidates: 16, density_sample: 2048, refine: 2, subsample_iterations: 200, full_iterations: 0, bandwidth_scale: 1.0 }
     }
 }
 
@@ -211,11 +204,7 @@ impl MapEstimator {
         if n == 1 {
             return DVector::from_column_slice(belief.particle(0));
         }
-        let all = Cloud {
-            dim: d,
-            points: std::borrow::Cow::Borrowed(belief.particles()),
-            weights: std::borrow::Cow::Borrowed(w),
-        };
+        let all = Cloud { dim: d, points: std::borrow::Cow::Borrowed(belief.particles()), weights: std::borrow::Cow::Borrowed(w) };
         // Density subsample.
         let s_count = self.density_sample.max(1);
         let sub = if n <= s_count {
@@ -226,11 +215,7 @@ impl MapEstimator {
             for &i in &idx {
                 pts.extend_from_slice(belief.particle(i));
             }
-            Cloud {
-                dim: d,
-                points: std::borrow::Cow::Owned(pts),
-                weights: std::borrow::Cow::Owned(vec![1.0 / s_count as f64; s_count]),
-            }
+            Cloud { dim: d, points: std::borrow::Cow::Owned(pts), weights: std::borrow::Cow::Owned(vec![1.0 / s_count as f64; s_count]) }
         };
         // Bandwidth, from the subsample's spread (it represents the belief; when
         // N > S this saves two passes over all particles).

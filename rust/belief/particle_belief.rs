@@ -74,7 +74,11 @@ impl ParticleBelief {
             return Err(BeliefPlanError::EmptyBelief);
         }
         if particles.len() % dim != 0 {
-            return Err(BeliefPlanError::shape("particles", format!("a multiple of dim = {dim} values"), format!("{} values", particles.len())));
+            return Err(BeliefPlanError::shape(
+                "particles",
+                format!("a multiple of dim = {dim} values"),
+                format!("{} values", particles.len()),
+            ));
         }
         check_finite("particles", particles)?;
         Ok(particles.len() / dim)
@@ -356,7 +360,10 @@ mod tests {
         assert_eq!(ParticleBelief::new(vec![], 2, None).unwrap_err(), BeliefPlanError::EmptyBelief);
         assert!(matches!(ParticleBelief::new(vec![1.0, 2.0, 3.0], 2, None), Err(BeliefPlanError::Shape { .. })));
         assert!(matches!(ParticleBelief::new(vec![1.0, f64::NAN], 2, None), Err(BeliefPlanError::NonFinite { index: 1, .. })));
-        assert!(matches!(ParticleBelief::new(vec![1.0, 2.0], 1, Some(vec![1.0, -1.0])), Err(BeliefPlanError::NegativeWeight { index: 1, .. })));
+        assert!(matches!(
+            ParticleBelief::new(vec![1.0, 2.0], 1, Some(vec![1.0, -1.0])),
+            Err(BeliefPlanError::NegativeWeight { index: 1, .. })
+        ));
         assert_eq!(ParticleBelief::new(vec![1.0, 2.0], 1, Some(vec![0.0, 0.0])).unwrap_err(), BeliefPlanError::ZeroTotalWeight);
         assert!(ParticleBelief::new(vec![1.0, 2.0], 1, Some(vec![1.0])).is_err());
         assert!(ParticleBelief::from_log_weights(vec![1.0, 2.0], 1, vec![f64::NEG_INFINITY; 2]).is_err());

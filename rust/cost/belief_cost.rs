@@ -155,7 +155,11 @@ impl<'p> BeliefCost<'p> {
         }
         check_len("MAP state", nx, moments.map.len())?;
         if moments.scatter.nrows() != nx || moments.scatter.ncols() != nx {
-            return Err(BeliefPlanError::shape("scatter", format!("{nx}x{nx}"), format!("{}x{}", moments.scatter.nrows(), moments.scatter.ncols())));
+            return Err(BeliefPlanError::shape(
+                "scatter",
+                format!("{nx}x{nx}"),
+                format!("{}x{}", moments.scatter.nrows(), moments.scatter.ncols()),
+            ));
         }
         check_finite("MAP state", moments.map.as_slice())?;
         check_finite("scatter", moments.scatter.as_slice())?;
@@ -401,9 +405,7 @@ impl<'p> BeliefCost<'p> {
         self.rollout(u, &mut traj);
         let mut w = DMatrix::zeros(nx, nx);
         let mut dw = vec![DMatrix::zeros(nx, nx); nx];
-        let mut devs: Vec<DVector<f64>> = (0..belief.len())
-            .map(|i| DVector::from_column_slice(belief.particle(i)) - &self.x0)
-            .collect();
+        let mut devs: Vec<DVector<f64>> = (0..belief.len()).map(|i| DVector::from_column_slice(belief.particle(i)) - &self.x0).collect();
         let d0 = devs.clone();
         let mut total = 0.0;
         for t in 1..=self.horizon {
@@ -441,7 +443,11 @@ impl<'p> BeliefCost<'p> {
     fn check_controls(&self, u: &[f64]) -> Result<()> {
         let nu = self.problem.control_dim();
         if u.len() != self.horizon * nu {
-            return Err(BeliefPlanError::shape("controls", format!("{}x{nu} ({} values)", self.horizon, self.horizon * nu), format!("{} values", u.len())));
+            return Err(BeliefPlanError::shape(
+                "controls",
+                format!("{}x{nu} ({} values)", self.horizon, self.horizon * nu),
+                format!("{} values", u.len()),
+            ));
         }
         check_finite("controls", u)
     }

@@ -90,13 +90,16 @@ impl ObstaclePenalty {
             return Err(BeliefPlanError::shape("covariance", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
         }
         check_finite("covariance", c.as_slice())?;
-        let mut out = Self { dim: n, ellipsoids: Vec::with_capacity(self.ellipsoids.len()), combination: self.combination, covariance_scale: 0.0 };
+        let mut out =
+            Self { dim: n, ellipsoids: Vec::with_capacity(self.ellipsoids.len()), combination: self.combination, covariance_scale: 0.0 };
         let eye = DMatrix::<f64>::identity(n, n);
         for e in &self.ellipsoids {
             let m = &eye + 2.0 * &e.shape * c;
             let lu = m.clone().lu();
             let det = lu.determinant();
-            let shape = lu.solve(&e.shape).ok_or_else(|| BeliefPlanError::param("covariance", "I + 2 A C singular", "must be positive semi-definite"))?;
+            let shape = lu
+                .solve(&e.shape)
+                .ok_or_else(|| BeliefPlanError::param("covariance", "I + 2 A C singular", "must be positive semi-definite"))?;
             let shape = 0.5 * (&shape + shape.transpose());
             if !(det > 0.0) || check_pd("expected obstacle shape", &shape).is_err() {
                 return Err(BeliefPlanError::param("covariance", "indefinite", "must be positive semi-definite"));
@@ -125,7 +128,11 @@ impl ObstaclePenalty {
         check_len("obstacle centre", self.dim, center.len())?;
         check_finite("obstacle centre", center.as_slice())?;
         if shape.nrows() != self.dim || shape.ncols() != self.dim {
-            return Err(BeliefPlanError::shape("obstacle shape matrix", format!("{0}x{0}", self.dim), format!("{}x{}", shape.nrows(), shape.ncols())));
+            return Err(BeliefPlanError::shape(
+                "obstacle shape matrix",
+                format!("{0}x{0}", self.dim),
+                format!("{}x{}", shape.nrows(), shape.ncols()),
+            ));
         }
         check_finite("obstacle shape matrix", shape.as_slice())?;
         check_pd("obstacle shape matrix", &shape)?;
@@ -338,53 +345,53 @@ mod tests {
 
     #[test]
     fn gradient_and_hessian_match_finite_differences() {
-      for comb in [Combination::Max, Combination::Sum] {
-        let mut p = ObstaclePenalty::new(2).unwrap().with_combination(comb);
-        p.add_axis_aligned(v(&[0.0, 0.0]), &[2.0, 0.5], 10.0).unwrap();
-        p.add_from_geometry(v(&[3.0, 1.0]), &[1.0, 1.0], None, 0.5, 50.0, 1e-4).unwrap();
-        let mut g = DVector::zeros(2);
-        let mut h = DMatrix::zeros(2, 2);
-        let (mut gd, mut hd) = (DVector::zeros(2), DMatrix::zeros(2, 2));
-        for x in [[0.3, 0.4], [-0.8, 1.1], [2.5, 0.6], [3.4, 1.7]] {
-            let x = v(&x);
-            p.penalty(&x, &mut g, &mut h);
-            for k in 0..2 {
-                let eps = 1e-7;
-                let mut xp = x.clone();
-                xp[k] += eps;
-                let fp = p.penalty(&xp, &mut gd, &mut hd);
-                xp[k] -= 2.0 * eps;
-                let fm = p.penalty(&xp, &mut gd, &mut hd);
-                let fd = (fp - fm) / (2.0 * eps);
-                assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: {} vs {fd}", g[k]);
-            }
-            // The Hessian is the exact one (indefinite away from the centre):
-            // central differences of the gradient.
-            p.penalty(&x, &mut g, &mut h);
-            for k in 0..2 {
-                let eps = 1e-6;
-                let mut xp = x.clone();
-                xp[k] += eps;
-                p.penalty(&xp, &mut gd, &mut hd);
-                let gp = gd.clone();
-                xp[k] -= 2.0 * eps;
-                p.penalty(&xp, &mut gd, &mut hd);
-                for i in 0..2 {
-                    let fd = (gp[i] - gd[i]) / (2.0 * eps);
-                    assert!((fd - h[(i, k)]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: H[{i},{k}] {} vs {fd}", h[(i, k)]);
+        for comb in [Combination::Max, Combination::Sum] {
+            let mut p = ObstaclePenalty::new(2).unwrap().with_combination(comb);
+            p.add_axis_aligned(v(&[0.0, 0.0]), &[2.0, 0.5], 10.0).unwrap();
+            p.add_from_geometry(v(&[3.0, 1.0]), &[1.0, 1.0], None, 0.5, 50.0, 1e-4).unwrap();
+            let mut g = DVector::zeros(2);
+            let mut h = DMatrix::zeros(2, 2);
+            let (mut gd, mut hd) = (DVector::zeros(2), DMatrix::zeros(2, 2));
+            for x in [[0.3, 0.4], [-0.8, 1.1], [2.5, 0.6], [3.4, 1.7]] {
+                let x = v(&x);
+                p.penalty(&x, &mut g, &mut h);
+                for k in 0..2 {
+                    let eps = 1e-7;
+                    let mut xp = x.clone();
+                    xp[k] += eps;
+                    let fp = p.penalty(&xp, &mut gd, &mut hd);
+                    xp[k] -= 2.0 * eps;
+                    let fm = p.penalty(&xp, &mut gd, &mut hd);
+                    let fd = (fp - fm) / (2.0 * eps);
+                    assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: {} vs {fd}", g[k]);
                 }
+                // The Hessian is the exact one (indefinite away from the centre):
+                // central differences of the gradient.
+                p.penalty(&x, &mut g, &mut h);
+                for k in 0..2 {
+                    let eps = 1e-6;
+                    let mut xp = x.clone();
+                    xp[k] += eps;
+                    p.penalty(&xp, &mut gd, &mut hd);
+                    let gp = gd.clone();
+                    xp[k] -= 2.0 * eps;
+                    p.penalty(&xp, &mut gd, &mut hd);
+                    for i in 0..2 {
+                        let fd = (gp[i] - gd[i]) / (2.0 * eps);
+                        assert!((fd - h[(i, k)]).abs() < 1e-5 * (1.0 + fd.abs()), "x {x}: H[{i},{k}] {} vs {fd}", h[(i, k)]);
+                    }
+                }
+                assert!((h[(0, 1)] - h[(1, 0)]).abs() <= 1e-12 * h.amax().max(1.0));
             }
-            assert!((h[(0, 1)] - h[(1, 0)]).abs() <= 1e-12 * h.amax().max(1.0));
+            // The max picks the larger ellipsoid's penalty; the sum adds the other's.
+            let x = v(&[0.1, 0.1]);
+            let a = 10.0 * (-(2.0 * 0.01 + 0.5 * 0.01f64)).exp();
+            if comb == Combination::Max {
+                assert!((p.value(&x) - a).abs() < 1e-12);
+            } else {
+                assert!(p.value(&x) > a && p.value(&x) < a * (1.0 + 1e-6));
+            }
         }
-        // The max picks the larger ellipsoid's penalty; the sum adds the other's.
-        let x = v(&[0.1, 0.1]);
-        let a = 10.0 * (-(2.0 * 0.01 + 0.5 * 0.01f64)).exp();
-        if comb == Combination::Max {
-            assert!((p.value(&x) - a).abs() < 1e-12);
-        } else {
-            assert!(p.value(&x) > a && p.value(&x) < a * (1.0 + 1e-6));
-        }
-      }
     }
 
     #[test]

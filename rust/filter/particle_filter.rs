@@ -151,7 +151,10 @@ impl ParticleFilter {
         }
         if let Some(i) = belief.particles().iter().position(|v| !v.is_finite()) {
             belief.particles_mut().copy_from_slice(&self.saved);
-            return Err(BeliefPlanError::NonFinite { what: "predicted particles (the motion model diverged; the belief was left unchanged)".into(), index: i });
+            return Err(BeliefPlanError::NonFinite {
+                what: "predicted particles (the motion model diverged; the belief was left unchanged)".into(),
+                index: i,
+            });
         }
         Ok(())
     }
@@ -207,9 +210,7 @@ impl ParticleFilter {
             return Err(BeliefPlanError::ParticleDepletion("every particle gives the observation zero likelihood".into()));
         }
         let log_evidence = max + belief.log_weights().iter().zip(ll.iter()).map(|(a, b)| (a + b - max).exp()).sum::<f64>().ln();
-        belief
-            .add_log_weights(ll)
-            .map_err(|e| BeliefPlanError::ParticleDepletion(format!("the weight update failed: {e}")))?;
+        belief.add_log_weights(ll).map_err(|e| BeliefPlanError::ParticleDepletion(format!("the weight update failed: {e}")))?;
         let n = belief.len();
         let ess_fraction = belief.effective_sample_size() / n as f64;
         let resampled = ess_fraction < self.settings.ess_threshold;
@@ -399,7 +400,8 @@ mod tests {
         }
         let mut b = GaussianMixture::light_dark().sample(500, 1).unwrap();
         let before = b.clone();
-        let mut f = ParticleFilter::new(Arc::new(LinearDynamics::light_dark(1e-4).unwrap()), Arc::new(Never), FilterSettings::default(), 1).unwrap();
+        let mut f = ParticleFilter::new(Arc::new(LinearDynamics::light_dark(1e-4).unwrap()), Arc::new(Never), FilterSettings::default(), 1)
+            .unwrap();
         assert!(matches!(f.step(&mut b, &[0.0, 0.0], &[1.0, 1.0]), Err(BeliefPlanError::ParticleDepletion(_))));
         assert_eq!(b.particles(), before.particles());
         let mut f = filter(1e-4, 0.1, 1, FilterSettings::default());

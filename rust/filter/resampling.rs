@@ -36,11 +36,9 @@ impl std::str::FromStr for ResamplingScheme {
             "stratified" => Ok(Self::Stratified),
             "residual" => Ok(Self::Residual),
             "multinomial" => Ok(Self::Multinomial),
-            other => Err(BeliefPlanError::param(
-                "resampling scheme",
-                other,
-                "must be 'systematic', 'stratified', 'residual' or 'multinomial'",
-            )),
+            other => {
+                Err(BeliefPlanError::param("resampling scheme", other, "must be 'systematic', 'stratified', 'residual' or 'multinomial'"))
+            }
         }
     }
 }

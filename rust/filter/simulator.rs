@@ -36,7 +36,12 @@ impl TrueSystem {
 
     /// Starts at a state drawn from `initial` (the initial belief's
     /// distribution) with `seed`, which then drives the noise.
-    pub fn sample_from(dynamics: Arc<dyn Dynamics>, sensor: Arc<dyn InformationModel>, initial: &GaussianMixture, seed: u64) -> Result<Self> {
+    pub fn sample_from(
+        dynamics: Arc<dyn Dynamics>,
+        sensor: Arc<dyn InformationModel>,
+        initial: &GaussianMixture,
+        seed: u64,
+    ) -> Result<Self> {
         let mut rng = StdRng::seed_from_u64(seed);
         let state = initial.sample_one(&mut rng);
         let mut s = Self::new(dynamics, sensor, state, 0)?;

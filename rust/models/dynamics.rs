@@ -100,7 +100,11 @@ impl LinearDynamics {
             return Err(BeliefPlanError::shape("G", format!("{n} x n_w with n_w >= 1"), format!("{}x{}", g.nrows(), g.ncols())));
         }
         if q.nrows() != g.ncols() || q.ncols() != g.ncols() {
-            return Err(BeliefPlanError::shape("process noise covariance Q", format!("{0}x{0}", g.ncols()), format!("{}x{}", q.nrows(), q.ncols())));
+            return Err(BeliefPlanError::shape(
+                "process noise covariance Q",
+                format!("{0}x{0}", g.ncols()),
+                format!("{}x{}", q.nrows(), q.ncols()),
+            ));
         }
         check_finite("A", a.as_slice())?;
         check_finite("B", b.as_slice())?;
@@ -109,15 +113,7 @@ impl LinearDynamics {
         check_psd("process noise covariance Q", &q)?;
         let a_is_identity = a == DMatrix::identity(n, n);
         let b_norm = b.clone().svd(false, false).singular_values.max();
-        Ok(Self {
-            c: DVector::zeros(n),
-            a,
-            b,
-            g,
-            q,
-            a_is_identity,
-            b_norm,
-        })
+        Ok(Self { c: DVector::zeros(n), a, b, g, q, a_is_identity, b_norm })
     }
 
     /// Adds a constant drift c (x_{t+1} = A x + B u + c).
@@ -274,7 +270,12 @@ mod tests {
         let mut expected = Vec::new();
         for i in 0..3 {
             let mut out = DVector::zeros(2);
-            m.step_with_noise(&DVector::from_column_slice(&ps[2 * i..2 * i + 2]), &u, &DVector::from_column_slice(&w[3 * i..3 * i + 3]), &mut out);
+            m.step_with_noise(
+                &DVector::from_column_slice(&ps[2 * i..2 * i + 2]),
+                &u,
+                &DVector::from_column_slice(&w[3 * i..3 * i + 3]),
+                &mut out,
+            );
             expected.extend(out.iter().copied());
         }
         m.step_particles(&mut ps, &u, &w);
@@ -293,16 +294,10 @@ mod tests {
     #[test]
     fn rejects_bad_shapes_and_values() {
         let i = DMatrix::<f64>::identity(2, 2);
-        assert!(matches!(
-            LinearDynamics::new(DMatrix::zeros(2, 3), i.clone(), i.clone(), i.clone()),
-            Err(BeliefPlanError::Shape { .. })
-        ));
+        assert!(matches!(LinearDynamics::new(DMatrix::zeros(2, 3), i.clone(), i.clone(), i.clone()), Err(BeliefPlanError::Shape { .. })));
         let mut bad = i.clone();
         bad[(0, 1)] = f64::NAN;
-        assert!(matches!(
-            LinearDynamics::new(bad, i.clone(), i.clone(), i.clone()),
-            Err(BeliefPlanError::NonFinite { .. })
-        ));
+        assert!(matches!(LinearDynamics::new(bad, i.clone(), i.clone(), i.clone()), Err(BeliefPlanError::NonFinite { .. })));
         assert!(LinearDynamics::new(i.clone(), i.clone(), i.clone(), -i.clone()).is_err());
         assert!(LinearDynamics::light_dark(-1.0).is_err());
     }

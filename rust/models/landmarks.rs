@@ -46,7 +46,11 @@ fn check_layout(dim: usize, position: [usize; 2], heading: Option<usize>, landma
         return Err(BeliefPlanError::param("landmarks", 0, "need at least one landmark"));
     }
     if position[0] == position[1] || position.iter().any(|&i| i >= dim) {
-        return Err(BeliefPlanError::param("position indices", format!("{position:?}"), format!("need two distinct indices < state dimension {dim}")));
+        return Err(BeliefPlanError::param(
+            "position indices",
+            format!("{position:?}"),
+            format!("need two distinct indices < state dimension {dim}"),
+        ));
     }
     if let Some(h) = heading {
         if h >= dim || position.contains(&h) {
@@ -61,7 +65,13 @@ fn check_layout(dim: usize, position: [usize; 2], heading: Option<usize>, landma
 
 /// Writes a diagonal n_z x n_z matrix with entry k = `entry(landmark k, r_k^2)`,
 /// r_k the distance of the position (indices `position`) to landmark k.
-fn fill_diagonal(x: &DVector<f64>, position: [usize; 2], landmarks: &[Landmark], r: &mut DMatrix<f64>, entry: impl Fn(&Landmark, f64) -> f64) {
+fn fill_diagonal(
+    x: &DVector<f64>,
+    position: [usize; 2],
+    landmarks: &[Landmark],
+    r: &mut DMatrix<f64>,
+    entry: impl Fn(&Landmark, f64) -> f64,
+) {
     r.fill(0.0);
     for (k, l) in landmarks.iter().enumerate() {
         let (dx, dy) = (x[position[0]] - l.position[0], x[position[1]] - l.position[1]);
@@ -198,7 +208,14 @@ pub struct BearingSensor {
 impl BearingSensor {
     /// `weight` w and `power` (4: the convex R_k = w r_k^4; 2: the paper's
     /// printed R_k = w r_k^2, not convex) set the designed weight.
-    pub fn new(dim: usize, position: [usize; 2], heading: Option<usize>, landmarks: Vec<Landmark>, weight: f64, power: i32) -> Result<Self> {
+    pub fn new(
+        dim: usize,
+        position: [usize; 2],
+        heading: Option<usize>,
+        landmarks: Vec<Landmark>,
+        weight: f64,
+        power: i32,
+    ) -> Result<Self> {
         check_layout(dim, position, heading, &landmarks, weight)?;
         if power != 2 && power != 4 {
             return Err(BeliefPlanError::param("bearing weight power", power, "must be 2 or 4"));

@@ -177,13 +177,27 @@ mod tests {
     #[derive(Debug)]
     struct Plain(LightDarkSensor);
     impl InformationModel for Plain {
-        fn state_dim(&self) -> usize { 2 }
-        fn observation_dim(&self) -> usize { 2 }
-        fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) { self.0.observe(x, z) }
-        fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) { self.0.observation_jacobian(x, h) }
-        fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.noise_covariance(x, r) }
-        fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) { self.0.cost_weight(x, r) }
-        fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) { self.0.information_weight_gradient(x, dw) }
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn observation_dim(&self) -> usize {
+            2
+        }
+        fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) {
+            self.0.observe(x, z)
+        }
+        fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) {
+            self.0.observation_jacobian(x, h)
+        }
+        fn noise_covariance(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+            self.0.noise_covariance(x, r)
+        }
+        fn cost_weight(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) {
+            self.0.cost_weight(x, r)
+        }
+        fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) {
+            self.0.information_weight_gradient(x, dw)
+        }
     }
 
     fn fd_check(model: &dyn InformationModel, x: &DVector<f64>, sigma: &DMatrix<f64>) {

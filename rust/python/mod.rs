@@ -11,15 +11,15 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::baseline::{PlattModel, PlattPlanner, PlattSettings};
 use crate::belief::{GaussianMixture, MapEstimator, ParticleBelief};
+use crate::cost::Combination;
+use crate::cost::ObstaclePenalty;
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::BeliefPlanError;
 use crate::filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem, UpdateReport};
-use crate::cost::Combination;
-use crate::cost::ObstaclePenalty;
 use crate::models::{BearingSensor, DarkExtension, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
 use crate::problem::PlanningProblem;
-use crate::baseline::{PlattModel, PlattPlanner, PlattSettings};
 use crate::solver::{QpForm, SqpSettings, SqpSolution, SqpSolver};
 
 fn to_py(e: BeliefPlanError) -> PyErr {
@@ -64,7 +64,11 @@ pub struct PyParticleBelief {
 impl PyParticleBelief {
     #[new]
     #[pyo3(signature = (particles, weights=None, log_weights=None))]
-    fn new(particles: PyReadonlyArray2<'_, f64>, weights: Option<PyReadonlyArray1<'_, f64>>, log_weights: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Self> {
+    fn new(
+        particles: PyReadonlyArray2<'_, f64>,
+        weights: Option<PyReadonlyArray1<'_, f64>>,
+        log_weights: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Self> {
         let d = particles.shape()[1];
         let p = rows(&particles);
         let inner = match (weights, log_weights) {
@@ -149,12 +153,8 @@ impl PyParticleFilter {
         roughening: f64,
         parallel_threshold: usize,
     ) -> PyResult<Self> {
-        let settings = FilterSettings {
-            ess_threshold,
-            scheme: scheme.parse::<ResamplingScheme>().map_err(to_py)?,
-            roughening,
-            parallel_threshold,
-        };
+        let settings =
+            FilterSettings { ess_threshold, scheme: scheme.parse::<ResamplingScheme>().map_err(to_py)?, roughening, parallel_threshold };
         let inner = ParticleFilter::new(dynamics_arc(dynamics)?, information_arc(sensor)?, settings, seed).map_err(to_py)?;
         Ok(Self { inner })
     }
@@ -165,14 +165,25 @@ impl PyParticleFilter {
         py.detach(|| f.predict(b, &u)).map_err(to_py)
     }
     /// Bayesian update with z, resampling when ESS / N < ess_threshold.
-    fn update<'py>(&mut self, py: Python<'py>, belief: &mut PyParticleBelief, z: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyDict>> {
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        belief: &mut PyParticleBelief,
+        z: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let z = z.as_array().to_vec();
         let (f, b) = (&mut self.inner, &mut belief.inner);
         let r = py.detach(|| f.update(b, &z)).map_err(to_py)?;
         report_dict(py, &r)
     }
     /// predict(u) then update(z); on error the belief is left as it was.
-    fn step<'py>(&mut self, py: Python<'py>, belief: &mut PyParticleBelief, u: PyReadonlyArray1<'_, f64>, z: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyDict>> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        belief: &mut PyParticleBelief,
+        u: PyReadonlyArray1<'_, f64>,
+        z: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let (u, z) = (u.as_array().to_vec(), z.as_array().to_vec());
         let (f, b) = (&mut self.inner, &mut belief.inner);
         let r = py.detach(|| f.step(b, &u, &z)).map_err(to_py)?;
@@ -236,13 +247,7 @@ impl PyGaussianMixture {
             return Err(PyValueError::new_err(format!("mixture covariances must stack to ({}, {d}), got {:?}", k * d, c.shape())));
         }
         let comps = (0..k)
-            .map(|i| {
-                (
-                    w[i],
-                    DVector::from_iterator(d, (0..d).map(|j| m[(i, j)])),
-                    DMatrix::from_fn(d, d, |a, b| c[(i * d + a, b)]),
-                )
-            })
+            .map(|i| (w[i], DVector::from_iterator(d, (0..d).map(|j| m[(i, j)])), DMatrix::from_fn(d, d, |a, b| c[(i * d + a, b)])))
             .collect();
         Ok(Self { inner: GaussianMixture::new(comps).map_err(to_py)? })
     }
@@ -269,7 +274,12 @@ pub struct PyLinearDynamics {
 #[pymethods]
 impl PyLinearDynamics {
     #[new]
-    fn new(a: PyReadonlyArray2<'_, f64>, b: PyReadonlyArray2<'_, f64>, g: PyReadonlyArray2<'_, f64>, q: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+    fn new(
+        a: PyReadonlyArray2<'_, f64>,
+        b: PyReadonlyArray2<'_, f64>,
+        g: PyReadonlyArray2<'_, f64>,
+        q: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<Self> {
         let m = LinearDynamics::new(mat(&a), mat(&b), mat(&g), mat(&q)).map_err(to_py)?;
         Ok(Self { inner: Arc::new(m) })
     }
@@ -286,7 +296,12 @@ impl PyLinearDynamics {
         dmat_to_py(py, self.inner.process_noise_covariance())
     }
     /// Noiseless step f(x, u).
-    fn step<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>, u: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyReadonlyArray1<'_, f64>,
+        u: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (x, u) = (vecn(&x), vecn(&u));
         if x.len() != self.inner.state_dim() || u.len() != self.inner.control_dim() {
             return Err(PyValueError::new_err(format!(
@@ -349,14 +364,23 @@ impl PyLightDarkSensor {
     }
 }
 
-fn parse_landmarks(points: &PyReadonlyArray2<'_, f64>, sigma0: &PyReadonlyArray1<'_, f64>, sigma1: &PyReadonlyArray1<'_, f64>) -> PyResult<Vec<Landmark>> {
+fn parse_landmarks(
+    points: &PyReadonlyArray2<'_, f64>,
+    sigma0: &PyReadonlyArray1<'_, f64>,
+    sigma1: &PyReadonlyArray1<'_, f64>,
+) -> PyResult<Vec<Landmark>> {
     let p = points.as_array();
     let (s0, s1) = (sigma0.as_array(), sigma1.as_array());
     if p.ncols() != 2 {
         return Err(PyValueError::new_err(format!("landmarks must have shape (K, 2), got {:?}", p.shape())));
     }
     if s0.len() != p.nrows() || s1.len() != p.nrows() {
-        return Err(PyValueError::new_err(format!("sigma0 and sigma1 need one entry per landmark ({}), got {} and {}", p.nrows(), s0.len(), s1.len())));
+        return Err(PyValueError::new_err(format!(
+            "sigma0 and sigma1 need one entry per landmark ({}), got {} and {}",
+            p.nrows(),
+            s0.len(),
+            s1.len()
+        )));
     }
     (0..p.nrows()).map(|k| Landmark::new([p[(k, 0)], p[(k, 1)]], s0[k], s1[k]).map_err(to_py)).collect()
 }
@@ -372,7 +396,14 @@ pub struct PyRangeSensor {
 impl PyRangeSensor {
     #[new]
     #[pyo3(signature = (landmarks, sigma0, sigma1, dim=2, position=(0, 1), weight=1.0))]
-    fn new(landmarks: PyReadonlyArray2<'_, f64>, sigma0: PyReadonlyArray1<'_, f64>, sigma1: PyReadonlyArray1<'_, f64>, dim: usize, position: (usize, usize), weight: f64) -> PyResult<Self> {
+    fn new(
+        landmarks: PyReadonlyArray2<'_, f64>,
+        sigma0: PyReadonlyArray1<'_, f64>,
+        sigma1: PyReadonlyArray1<'_, f64>,
+        dim: usize,
+        position: (usize, usize),
+        weight: f64,
+    ) -> PyResult<Self> {
         let l = parse_landmarks(&landmarks, &sigma0, &sigma1)?;
         Ok(Self { inner: Arc::new(RangeSensor::new(dim, [position.0, position.1], l, weight).map_err(to_py)?) })
     }
@@ -393,7 +424,16 @@ impl PyBearingSensor {
     #[new]
     #[pyo3(signature = (landmarks, sigma0, sigma1, dim=2, position=(0, 1), heading=None, weight=1.0, power=4))]
     #[allow(clippy::too_many_arguments)]
-    fn new(landmarks: PyReadonlyArray2<'_, f64>, sigma0: PyReadonlyArray1<'_, f64>, sigma1: PyReadonlyArray1<'_, f64>, dim: usize, position: (usize, usize), heading: Option<usize>, weight: f64, power: i32) -> PyResult<Self> {
+    fn new(
+        landmarks: PyReadonlyArray2<'_, f64>,
+        sigma0: PyReadonlyArray1<'_, f64>,
+        sigma1: PyReadonlyArray1<'_, f64>,
+        dim: usize,
+        position: (usize, usize),
+        heading: Option<usize>,
+        weight: f64,
+        power: i32,
+    ) -> PyResult<Self> {
         let l = parse_landmarks(&landmarks, &sigma0, &sigma1)?;
         Ok(Self { inner: Arc::new(BearingSensor::new(dim, [position.0, position.1], heading, l, weight, power).map_err(to_py)?) })
     }
@@ -443,7 +483,15 @@ impl PyObstaclePenalty {
     /// An ellipsoid from centre, semi-axes (along the columns of `axes`, or the
     /// coordinate axes), safety margin and the penalty on the boundary / outside the margin.
     #[pyo3(signature = (center, semi_axes, margin, axes=None, boundary_value=100.0, margin_value=1e-6))]
-    fn add_from_geometry(&mut self, center: PyReadonlyArray1<'_, f64>, semi_axes: PyReadonlyArray1<'_, f64>, margin: f64, axes: Option<PyReadonlyArray2<'_, f64>>, boundary_value: f64, margin_value: f64) -> PyResult<()> {
+    fn add_from_geometry(
+        &mut self,
+        center: PyReadonlyArray1<'_, f64>,
+        semi_axes: PyReadonlyArray1<'_, f64>,
+        margin: f64,
+        axes: Option<PyReadonlyArray2<'_, f64>>,
+        boundary_value: f64,
+        margin_value: f64,
+    ) -> PyResult<()> {
         let a: Vec<f64> = semi_axes.as_array().to_vec();
         self.inner.add_from_geometry(vecn(&center), &a, axes.map(|m| mat(&m)), margin, boundary_value, margin_value).map_err(to_py)
     }
@@ -455,7 +503,11 @@ impl PyObstaclePenalty {
     fn value(&self, x: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
         let x = vecn(&x);
         if x.len() != crate::cost::StatePenalty::state_dim(&self.inner) {
-            return Err(PyValueError::new_err(format!("x must have length {}, got {}", crate::cost::StatePenalty::state_dim(&self.inner), x.len())));
+            return Err(PyValueError::new_err(format!(
+                "x must have length {}, got {}",
+                crate::cost::StatePenalty::state_dim(&self.inner),
+                x.len()
+            )));
         }
         Ok(self.inner.value(&x))
     }
@@ -537,7 +589,8 @@ impl PyProblem {
         penalty: Option<PyRef<'_, PyObstaclePenalty>>,
         penalty_weight: f64,
     ) -> PyResult<Self> {
-        let mut p = PlanningProblem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&goal), mat(&control_weight)).map_err(to_py)?;
+        let mut p =
+            PlanningProblem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&goal), mat(&control_weight)).map_err(to_py)?;
         if let Some(u) = u_max {
             p = p.with_control_bound(u).map_err(to_py)?;
         }
@@ -737,10 +790,7 @@ impl PySqpSettings {
             "time_limit" => s.time_limit = v.extract()?,
             "verbose" => s.verbose = v.extract()?,
             other => {
-                return Err(PyValueError::new_err(format!(
-                    "unknown SqpSettings field {other:?}; the fields are {}",
-                    FIELDS.join(", ")
-                )))
+                return Err(PyValueError::new_err(format!("unknown SqpSettings field {other:?}; the fields are {}", FIELDS.join(", "))))
             }
         }
         Ok(())
@@ -810,7 +860,13 @@ impl PyPlattPlanner {
 
     /// Plans from `belief` (the hypothesis its MAP, or `hypothesis`); a dict of the solution.
     #[pyo3(signature = (belief, horizon, hypothesis=None))]
-    fn plan<'py>(&self, py: Python<'py>, belief: &PyParticleBelief, horizon: usize, hypothesis: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Bound<'py, PyDict>> {
+    fn plan<'py>(
+        &self,
+        py: Python<'py>,
+        belief: &PyParticleBelief,
+        horizon: usize,
+        hypothesis: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let h = hypothesis.map(|v| vecn(&v));
         let b = &belief.inner;
         let planner = &self.inner;

@@ -564,9 +564,9 @@ impl QpWorkspace {
         let free: Vec<usize> = (0..k * nu)
             .filter(|&j| {
                 let t = j / nu;
-                let soc_ok = problem.u_max().is_none_or(|umax| {
-                    u[t * nu..(t + 1) * nu].iter().map(|v| v * v).sum::<f64>().sqrt() < umax * (1.0 - margin)
-                });
+                let soc_ok = problem
+                    .u_max()
+                    .is_none_or(|umax| u[t * nu..(t + 1) * nu].iter().map(|v| v * v).sum::<f64>().sqrt() < umax * (1.0 - margin));
                 let hi_ok = problem.control_upper().is_none_or(|hi| {
                     let h = hi[j % nu];
                     !h.is_finite() || u[j] < h - margin * (1.0 + h.abs())

@@ -128,9 +128,7 @@ pub(crate) fn within_bounds(problem: &PlanningProblem, controls: &[f64]) -> bool
     let nu = problem.control_dim();
     let margin = 1e-9;
     controls.chunks_exact(nu).all(|ut| {
-        let norm_ok = problem
-            .u_max()
-            .is_none_or(|umax| ut.iter().map(|v| v * v).sum::<f64>().sqrt() <= umax * (1.0 - margin));
+        let norm_ok = problem.u_max().is_none_or(|umax| ut.iter().map(|v| v * v).sum::<f64>().sqrt() <= umax * (1.0 - margin));
         let hi_ok = problem
             .control_upper()
             .is_none_or(|hi| ut.iter().zip(hi.iter()).all(|(v, h)| !h.is_finite() || *v <= h - margin * (1.0 + h.abs())));

@@ -138,7 +138,6 @@ impl SqpSettings {
         }
         Ok(())
     }
-
 }
 
 /// Builder for [`SqpSettings`]; `build()` validates.

@@ -160,10 +160,7 @@ impl SqpSolver {
         }
         let cost = BeliefCost::new(&self.problem, moments, horizon, &u0)?.without_terminal_stage();
         let form = self.settings.qp_form;
-        let reuse = self
-            .ws
-            .as_ref()
-            .is_some_and(|w| w.qp.matches(horizon, form, nx, nu) && self.settings.reuse_qp_solver);
+        let reuse = self.ws.as_ref().is_some_and(|w| w.qp.matches(horizon, form, nx, nu) && self.settings.reuse_qp_solver);
         let mut ws = match self.ws.take() {
             Some(w) if reuse => w,
             _ => Workspace {

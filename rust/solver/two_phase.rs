@@ -14,10 +14,10 @@
 use std::time::Instant;
 
 use super::solution::SqpSolution;
+use super::sqp::check_initial_controls;
 use super::sqp::SqpSolver;
 use crate::belief::ParticleBelief;
 use crate::cost::{BeliefCost, BeliefMoments};
-use super::sqp::check_initial_controls;
 use crate::error::{check_len, Result};
 
 /// The outcome of [`SqpSolver::solve_two_phase`].
@@ -89,7 +89,12 @@ impl TwoPhaseSolution {
 
 impl SqpSolver {
     /// [`Self::solve_two_phase`] from a particle belief's MAP and scatter.
-    pub fn plan_two_phase(&mut self, belief: &ParticleBelief, horizon: usize, initial_controls: Option<&[f64]>) -> Result<TwoPhaseSolution> {
+    pub fn plan_two_phase(
+        &mut self,
+        belief: &ParticleBelief,
+        horizon: usize,
+        initial_controls: Option<&[f64]>,
+    ) -> Result<TwoPhaseSolution> {
         check_len("belief dimension", self.problem().state_dim(), belief.dim())?;
         let moments = BeliefMoments::from_belief(belief, self.map_estimator());
         self.solve_two_phase(&moments, horizon, initial_controls)
@@ -101,7 +106,12 @@ impl SqpSolver {
     /// beta = 0, is one ordinary solve.
     ///
     /// Errors only for bad input; the outcome of the solves is in their statuses.
-    pub fn solve_two_phase(&mut self, moments: &BeliefMoments, horizon: usize, initial_controls: Option<&[f64]>) -> Result<TwoPhaseSolution> {
+    pub fn solve_two_phase(
+        &mut self,
+        moments: &BeliefMoments,
+        horizon: usize,
+        initial_controls: Option<&[f64]>,
+    ) -> Result<TwoPhaseSolution> {
         let t0 = Instant::now();
         let target = self.problem().penalty_weight();
         if self.problem().penalties().is_empty() || target == 0.0 {

@@ -27,7 +27,7 @@ def test_plan_show_trajectory(capsys):
     # One row per time step 0..K after the header, numbered 0..10.
     lines = out.splitlines()
     header = next(i for i, line in enumerate(lines) if "x_map" in line)
-    steps = [int(line.split()[0]) for line in lines[header + 1:header + 12]]
+    steps = [int(line.split()[0]) for line in lines[header + 1 : header + 12]]
     assert steps == list(range(11))
 
 
@@ -97,7 +97,9 @@ def test_missing_command_is_usage_error(capsys):
 def test_module_subprocess():
     proc = subprocess.run(
         [sys.executable, "-m", "beliefplan.cli", "plan", "light-dark", "--particles", "100"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 0, proc.stderr
     assert "solved" in proc.stdout
@@ -107,8 +109,11 @@ def test_output_into_a_closed_pipe_ends_quietly():
     import subprocess
     import sys
 
-    p = subprocess.Popen([sys.executable, "-m", "beliefplan.cli", "run", "light-dark", "--particles", "200"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "beliefplan.cli", "run", "light-dark", "--particles", "200"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     p.stdout.readline()
     p.stdout.close()
     err = p.stderr.read().decode()

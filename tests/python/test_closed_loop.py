@@ -31,7 +31,7 @@ def check_history(r, sc, max_steps=200):
     assert len(r.plans) == len(r.plan_steps) == len(r.plan_times)
     assert np.all(np.isfinite(r.true_states)) and np.all(np.isfinite(r.controls))
     assert np.all((r.goal_probability >= 0) & (r.goal_probability <= 1))
-    assert np.all((r.ess > 0) & (r.ess <= 1 + 1e-12))   # ess[0] of equal weights can round to 1 + 4e-15
+    assert np.all((r.ess > 0) & (r.ess <= 1 + 1e-12))  # ess[0] of equal weights can round to 1 + 4e-15
     assert np.all(r.plan_times >= 0)
     # Plans start where the belief's MAP was when they were made.
     assert r.plan_steps[0] == 0
@@ -55,11 +55,11 @@ def test_run_reaches_the_goal_and_stops_by_the_rule(runs, sc, seed):
     check_history(r, sc)
     th = sc.goal_threshold
     assert r.goal_probability[-1] >= th >= 0.9
-    assert np.all(r.goal_probability[:-1] < th)       # stops at the first step the rule fires
+    assert np.all(r.goal_probability[:-1] < th)  # stops at the first step the rule fires
     assert r.final_true_error < 1.0
     assert r.final_true_error == pytest.approx(np.linalg.norm(r.true_states[-1] - sc.goal))
     assert r.final_estimate_error == pytest.approx(np.linalg.norm(r.map_estimates[-1] - r.true_states[-1]))
-    assert r.control_effort == pytest.approx(np.sum(r.controls ** 2))
+    assert r.control_effort == pytest.approx(np.sum(r.controls**2))
     assert r.seed == seed and r.policy == "belief" and r.horizon_policy == "shrinking"
     assert r.wall_time > 0
     assert "goal_reached" in repr(r)
@@ -192,24 +192,27 @@ def test_n_particles(sc):
 # -------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(policy="greedy"), "policy"),
-    (dict(horizon_policy="fixed"), "horizon_policy"),
-    (dict(horizon=0), "horizon"),
-    (dict(horizon=2.5), "horizon"),
-    (dict(max_steps=0), "max_steps"),
-    (dict(max_steps=True), "max_steps"),
-    (dict(goal_threshold=1.5), "goal_threshold"),
-    (dict(goal_threshold=0.0), "goal_threshold"),
-    (dict(goal_radius=0.0), "goal_radius"),
-    (dict(goal_radius=float("nan")), "goal_radius"),
-    (dict(seed=-1), "seed"),
-    (dict(seed=1.5), "seed"),
-    (dict(deviation_tolerance=0.0), "deviation_tolerance"),
-    (dict(n_particles=0), "n_particles"),
-    (dict(filter=bp.FilterConfig(scheme="bogus")), "scheme"),
-    (dict(filter=bp.FilterConfig(ess_threshold=0.0)), "ess_threshold"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(policy="greedy"), "policy"),
+        (dict(horizon_policy="fixed"), "horizon_policy"),
+        (dict(horizon=0), "horizon"),
+        (dict(horizon=2.5), "horizon"),
+        (dict(max_steps=0), "max_steps"),
+        (dict(max_steps=True), "max_steps"),
+        (dict(goal_threshold=1.5), "goal_threshold"),
+        (dict(goal_threshold=0.0), "goal_threshold"),
+        (dict(goal_radius=0.0), "goal_radius"),
+        (dict(goal_radius=float("nan")), "goal_radius"),
+        (dict(seed=-1), "seed"),
+        (dict(seed=1.5), "seed"),
+        (dict(deviation_tolerance=0.0), "deviation_tolerance"),
+        (dict(n_particles=0), "n_particles"),
+        (dict(filter=bp.FilterConfig(scheme="bogus")), "scheme"),
+        (dict(filter=bp.FilterConfig(ess_threshold=0.0)), "ess_threshold"),
+    ],
+)
 def test_bad_input_is_value_error(kwargs, match):
     kwargs = dict(kwargs)
     policy = kwargs.pop("policy", "belief")

@@ -9,12 +9,36 @@ import pytest
 import beliefplan as bp
 from beliefplan import run_seed
 
-RECORD_KEYS = {"seed", "policy", "status", "reached", "success", "steps", "final_true_error",
-               "final_estimate_error", "control_effort", "plans", "plan_time_mean", "plan_times",
-               "wall_time", "message"}
+RECORD_KEYS = {
+    "seed",
+    "policy",
+    "status",
+    "reached",
+    "success",
+    "steps",
+    "final_true_error",
+    "final_estimate_error",
+    "control_effort",
+    "plans",
+    "plan_time_mean",
+    "plan_times",
+    "wall_time",
+    "message",
+}
 # Everything in a record except timings is a function of the seed.
-DETERMINISTIC = ("seed", "policy", "status", "reached", "success", "steps", "final_true_error",
-                 "final_estimate_error", "control_effort", "plans", "message")
+DETERMINISTIC = (
+    "seed",
+    "policy",
+    "status",
+    "reached",
+    "success",
+    "steps",
+    "final_true_error",
+    "final_estimate_error",
+    "control_effort",
+    "plans",
+    "message",
+)
 
 
 class SyncExecutor(Executor):
@@ -28,7 +52,7 @@ class SyncExecutor(Executor):
         f = Future()
         try:
             f.set_result(fn(*args, **kwargs))
-        except BaseException as e:  # noqa: BLE001 - handed to the caller through the future
+        except BaseException as e:
             f.set_exception(e)
         return f
 
@@ -103,10 +127,24 @@ def test_run_kwargs_are_passed_through():
 def test_summary(threaded):
     ev = threaded
     s = ev.summary()
-    for key in ("scenario", "policy", "runs", "seed", "success_rate", "reached_rate", "steps_mean",
-                "final_true_error_mean", "final_true_error_median", "final_estimate_error_mean",
-                "control_effort_mean", "plan_time_ms_p50", "plan_time_ms_p90", "plan_time_ms_p99",
-                "run_time_ms_mean", "statuses"):
+    for key in (
+        "scenario",
+        "policy",
+        "runs",
+        "seed",
+        "success_rate",
+        "reached_rate",
+        "steps_mean",
+        "final_true_error_mean",
+        "final_true_error_median",
+        "final_estimate_error_mean",
+        "control_effort_mean",
+        "plan_time_ms_p50",
+        "plan_time_ms_p90",
+        "plan_time_ms_p99",
+        "run_time_ms_mean",
+        "statuses",
+    ):
         assert key in s, key
     assert s["runs"] == 6 and s["scenario"] == "light-dark" and s["policy"] == "belief"
     assert 0 <= s["success_rate"] <= s["reached_rate"] <= 1
@@ -155,12 +193,15 @@ def test_bad_runs(runs):
     assert ex.submitted == 0
 
 
-@pytest.mark.parametrize("policy, kwargs, match", [
-    ("belief", dict(horizon_policy="x"), "horizon_policy"),
-    ("belief", dict(max_steps=0), "max_steps"),
-    ("belief", dict(goal_threshold=1.5), "goal_threshold"),
-    ("greedy", {}, "policy"),
-])
+@pytest.mark.parametrize(
+    "policy, kwargs, match",
+    [
+        ("belief", dict(horizon_policy="x"), "horizon_policy"),
+        ("belief", dict(max_steps=0), "max_steps"),
+        ("belief", dict(goal_threshold=1.5), "goal_threshold"),
+        ("greedy", {}, "policy"),
+    ],
+)
 def test_bad_run_kwargs_fail_before_any_work(policy, kwargs, match):
     ex = SyncExecutor()
     with pytest.raises(ValueError, match=match):

@@ -78,7 +78,7 @@ def test_gaussian_case_matches_the_kalman_filter(tmp_path):
     p = (np.eye(2) - k) @ pp
 
     np.testing.assert_allclose(belief.mean(), m, atol=0.005)
-    np.testing.assert_allclose(belief.covariance(), p, atol=0.003)   # the update shrinks P by ~0.015
+    np.testing.assert_allclose(belief.covariance(), p, atol=0.003)  # the update shrinks P by ~0.015
     # The evidence log p(z) = log N(z; mp, S); the filter omits the 2-D Gaussian constant -log(2 pi).
     resid = z - mp
     log_pz = -0.5 * resid @ np.linalg.solve(s, resid) - 0.5 * np.log(np.linalg.det(s)) - np.log(2 * np.pi)
@@ -96,7 +96,7 @@ def test_predict_is_the_motion_model(sc):
     d = belief.particles - x0 - [0.5, -0.25]
     np.testing.assert_allclose(d.mean(axis=0), 0, atol=3e-4)
     np.testing.assert_allclose(d.var(axis=0), 1e-4, rtol=0.03)
-    np.testing.assert_array_equal(belief.weights, w_before)   # predict does not touch the weights
+    np.testing.assert_array_equal(belief.weights, w_before)  # predict does not touch the weights
 
 
 # ---------------------------------------------------------------- seeding
@@ -104,7 +104,7 @@ def test_predict_is_the_motion_model(sc):
 
 def _filtered(sc, seed, n=3000, **kw):
     b = sc.initial_belief(n, seed=1)
-    pf = ParticleFilter(sc, seed=seed, ess_threshold=1.0, **kw)   # resampling every update: its RNG is used too
+    pf = ParticleFilter(sc, seed=seed, ess_threshold=1.0, **kw)  # resampling every update: its RNG is used too
     pf.predict(b, [0.1, -0.1])
     pf.update(b, [1.9, 0.2])
     pf.step(b, [0.2, 0.0], [2.1, 0.25])
@@ -121,6 +121,7 @@ def test_same_seed_same_particles_and_weights(sc):
 
 def test_same_seed_same_result_with_any_thread_count(sc):
     """The core filter: serial (threshold above N) and parallel (threshold 1) give the same particles."""
+
     def go(parallel_threshold):
         b = sc.initial_belief(30_000, seed=2)
         f = bp._core.ParticleFilter(sc.dynamics, sc.sensor, 5, 0.5, "systematic", 0.0, parallel_threshold)
@@ -156,15 +157,15 @@ def test_tiny_threshold_does_not_resample_and_weights_are_bayes(sc):
     np.testing.assert_array_equal(b.particles, x)
     w_post, log_ev = posterior_weights(x, w, z)
     np.testing.assert_allclose(b.weights, w_post, rtol=1e-9, atol=1e-15)
-    assert rep["ess_fraction"] == pytest.approx(1.0 / np.sum(w_post ** 2) / len(w_post), rel=1e-9)
+    assert rep["ess_fraction"] == pytest.approx(1.0 / np.sum(w_post**2) / len(w_post), rel=1e-9)
     assert 0 < rep["ess_fraction"] <= 1
     assert rep["log_evidence"] == pytest.approx(log_ev, rel=1e-9, abs=1e-9)
 
 
 def test_default_threshold_resamples_only_on_a_collapse(sc):
     b = mild_belief()
-    pf = ParticleFilter(sc, seed=1)                       # ess_threshold 0.5
-    rep = pf.update(b, [1.9, 0.25])                       # vague: the ESS stays high
+    pf = ParticleFilter(sc, seed=1)  # ess_threshold 0.5
+    rep = pf.update(b, [1.9, 0.25])  # vague: the ESS stays high
     assert rep["ess_fraction"] > 0.5 and rep["resampled"] is False
     assert not np.allclose(b.weights, 1.0 / b.n_particles)
     # Many sharp-ish observations far from most particles collapse it.
@@ -198,7 +199,7 @@ def test_roughening_breaks_duplicates(sc, scheme):
     assert len(np.unique(b.particles[:, 0])) > 990
     b0 = mild_belief(1000)
     ParticleFilter(sc, seed=4, ess_threshold=1.0, scheme=scheme).update(b0, [2.3, 0.0])
-    assert len(np.unique(b0.particles[:, 0])) < 900   # the same update without roughening duplicates
+    assert len(np.unique(b0.particles[:, 0])) < 900  # the same update without roughening duplicates
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
@@ -208,7 +209,7 @@ def test_resampling_is_unbiased(sc, scheme):
     prior = np.array([0.1, 0.2, 0.3, 0.4])
     z = [1.2, 0.1]
     w_post, _ = posterior_weights(states, prior, z)
-    assert w_post.min() > 0.06          # the test's premise: no negligible weight
+    assert w_post.min() > 0.06  # the test's premise: no negligible weight
     n, reps = 4, 3000
     pf = ParticleFilter(sc, seed=123, ess_threshold=1.0, scheme=scheme)
     counts = np.zeros(4)
@@ -219,13 +220,13 @@ def test_resampling_is_unbiased(sc, scheme):
         idx = np.argmin(((p[:, None, :] - states[None, :, :]) ** 2).sum(-1), axis=1)
         np.testing.assert_array_equal(p, states[idx])
         c = np.bincount(idx, minlength=4)
-        if scheme == "systematic":       # low variance: floor(N w) or ceil(N w) copies
+        if scheme == "systematic":  # low variance: floor(N w) or ceil(N w) copies
             assert np.all((c >= np.floor(n * w_post)) & (c <= np.ceil(n * w_post)))
-        elif scheme == "residual":       # at least floor(N w) copies
+        elif scheme == "residual":  # at least floor(N w) copies
             assert np.all(c >= np.floor(n * w_post))
         counts += c
     mean = counts / reps
-    np.testing.assert_allclose(mean, n * w_post, atol=0.08)   # ~5 sigma for multinomial
+    np.testing.assert_allclose(mean, n * w_post, atol=0.08)  # ~5 sigma for multinomial
 
 
 def test_bad_settings_are_value_errors(sc):
@@ -237,7 +238,7 @@ def test_bad_settings_are_value_errors(sc):
     for r in (-1.0, float("inf"), float("nan")):
         with pytest.raises(ValueError, match="roughening"):
             ParticleFilter(sc, roughening=r)
-    ParticleFilter(sc, ess_threshold=1.0, roughening=0.0)   # the edges are allowed
+    ParticleFilter(sc, ess_threshold=1.0, roughening=0.0)  # the edges are allowed
 
 
 # ---------------------------------------------------------------- bad input
@@ -270,9 +271,9 @@ def test_bad_input_is_value_error_and_leaves_the_belief(sc):
             pf.step(b, [0.3, 0.3], z)
         _assert_same(b, x, w)
     with pytest.raises(ValueError):
-        pf.update(x, [1.9, 0.25])          # not a ParticleBelief
+        pf.update(x, [1.9, 0.25])  # not a ParticleBelief
     with pytest.raises(ValueError):
-        pf.update(ParticleBelief(np.zeros((5, 3))), [0.0, 0.0])   # wrong dimension
+        pf.update(ParticleBelief(np.zeros((5, 3))), [0.0, 0.0])  # wrong dimension
 
 
 def test_depletion_is_value_error_and_leaves_the_belief(sc):
@@ -307,7 +308,7 @@ def test_true_system_seeding(sc):
 
 def test_true_system_initial_state_is_drawn_from_the_initial_mixture(sc):
     states = np.array([TrueSystem(sc, s).state for s in range(2000)])
-    expected = sc.mixture_weights @ sc.mixture_means      # (1.875, 0.25)
+    expected = sc.mixture_weights @ sc.mixture_means  # (1.875, 0.25)
     np.testing.assert_allclose(states.mean(axis=0), expected, atol=0.03)
 
 
@@ -315,7 +316,7 @@ def test_true_system_initial_state_is_drawn_from_the_initial_mixture(sc):
 def test_true_system_observation_noise(sc, x1, var):
     ts = TrueSystem(sc, 3, state=[x1, 0.0])
     zs = np.array([ts.observe() for _ in range(20_000)])
-    np.testing.assert_array_equal(ts.state, [x1, 0.0])      # observing does not move it
+    np.testing.assert_array_equal(ts.state, [x1, 0.0])  # observing does not move it
     np.testing.assert_allclose(zs.mean(axis=0), [x1, 0.0], atol=5 * np.sqrt(var / 20_000))
     np.testing.assert_allclose(zs.var(axis=0), var, rtol=0.05)
 

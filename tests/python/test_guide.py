@@ -33,5 +33,4 @@ def test_every_key_is_documented():
     for table, keys in _SCHEMA.items():
         for key in keys:
             full = f"{table}.{key}" if table else key
-            assert f"`{key}`" in text or f"[{full}]" in text, \
-                f"docs/scenarios.md does not document [{table}] {key}"
+            assert f"`{key}`" in text or f"[{full}]" in text, f"docs/scenarios.md does not document [{table}] {key}"

@@ -12,16 +12,19 @@ def inside_some_ellipse(points, ellipses):
     ok = np.zeros(len(points), dtype=bool)
     for c, semi, axes in ellipses:
         q = (points - c) @ axes / semi
-        ok |= (q ** 2).sum(axis=1) <= 1 + 1e-9
+        ok |= (q**2).sum(axis=1) <= 1 + 1e-9
     return ok
 
 
-@pytest.mark.parametrize("shape", [
-    rectangle([0, 0], [4, 0.3]),                       # a long wall: several ellipses
-    rectangle([-1, -1], [1, 1]),
-    ConvexPolygon([[0, 0], [2, 1], [1, 3], [-1, 2]]),  # rotated, not a rectangle
-    ConvexPolygon([[0, 0], [3, 0], [0, 1]]),
-])
+@pytest.mark.parametrize(
+    "shape",
+    [
+        rectangle([0, 0], [4, 0.3]),  # a long wall: several ellipses
+        rectangle([-1, -1], [1, 1]),
+        ConvexPolygon([[0, 0], [2, 1], [1, 3], [-1, 2]]),  # rotated, not a rectangle
+        ConvexPolygon([[0, 0], [3, 0], [0, 1]]),
+    ],
+)
 def test_covering_contains_every_sampled_point(shape):
     rng = np.random.default_rng(0)
     v = shape.vertices
@@ -35,11 +38,11 @@ def test_covering_contains_every_sampled_point(shape):
 def test_collision_tests_on_hand_made_cases():
     box = rectangle([1, 1], [2, 2])
     assert box.contains([1.5, 1.5])[0] and box.contains([1, 1.5])[0] and not box.contains([0.9, 1.5])[0]
-    assert box.segment_intersects([0, 1.5], [3, 1.5])          # straight through
-    assert box.segment_intersects([0, 0], [3, 3])              # through the corners
-    assert not box.segment_intersects([0, 0], [3, 0.9])         # below
-    assert box.segment_intersects([1.5, 1.5], [1.6, 1.6])       # wholly inside
-    assert not box.segment_intersects([0, 2.5], [2.5, 2.1])     # passes above
+    assert box.segment_intersects([0, 1.5], [3, 1.5])  # straight through
+    assert box.segment_intersects([0, 0], [3, 3])  # through the corners
+    assert not box.segment_intersects([0, 0], [3, 0.9])  # below
+    assert box.segment_intersects([1.5, 1.5], [1.6, 1.6])  # wholly inside
+    assert not box.segment_intersects([0, 2.5], [2.5, 2.1])  # passes above
     assert path_collisions([[0, 0], [0, 3], [3, 3]], [box]) == []
     assert path_collisions([[0, 0], [1.5, 1.5], [3, 3]], [box]) == [(0, 0), (1, 0)]
     with pytest.raises(ValueError, match="convex"):
@@ -70,15 +73,18 @@ def write(tmp_path, text):
     return p
 
 
-@pytest.mark.parametrize("text, match", [
-    ("[obstacles]\nthickness = 1\n", "unknown key 'thickness'"),
-    ("[[obstacles.rectangles]]\nmin = [5.0, 5.0]\nmax = [5.0, 6.0]\n", "min < max"),
-    ("[[obstacles.rectangles]]\nmin = [-0.2, -0.2]\nmax = [0.2, 0.2]\n", "goal .* inside obstacle"),
-    ("[[obstacles.rectangles]]\nmin = [1.5, -0.2]\nmax = [2.0, 0.2]\n", "start .* inside obstacle"),
-    ("[[obstacles.polygons]]\nvertices = [[5, 5], [7, 5], [6, 5.1], [6, 7]]\n", "convex"),
-    ("[obstacles]\nmargin = 0.0\n", "margin"),
-    ("[[obstacles.rectangles]]\nmin = [5.0]\nmax = [6.0, 6.0]\n", "2 entries"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[obstacles]\nthickness = 1\n", "unknown key 'thickness'"),
+        ("[[obstacles.rectangles]]\nmin = [5.0, 5.0]\nmax = [5.0, 6.0]\n", "min < max"),
+        ("[[obstacles.rectangles]]\nmin = [-0.2, -0.2]\nmax = [0.2, 0.2]\n", "goal .* inside obstacle"),
+        ("[[obstacles.rectangles]]\nmin = [1.5, -0.2]\nmax = [2.0, 0.2]\n", "start .* inside obstacle"),
+        ("[[obstacles.polygons]]\nvertices = [[5, 5], [7, 5], [6, 5.1], [6, 7]]\n", "convex"),
+        ("[obstacles]\nmargin = 0.0\n", "margin"),
+        ("[[obstacles.rectangles]]\nmin = [5.0]\nmax = [6.0, 6.0]\n", "2 entries"),
+    ],
+)
 def test_loader_errors_name_the_problem(tmp_path, text, match):
     with pytest.raises(bp.ScenarioError, match=match):
         bp.load_scenario(write(tmp_path, text))

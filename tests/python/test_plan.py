@@ -289,8 +289,10 @@ def test_settings_dict_unknown_field(sc, belief):
         plan(sc, belief, K, settings={"foo": 1})
 
 
-@pytest.mark.parametrize("kwargs", [{"max_iterations": 0}, {"armijo": 0.7}, {"tol_stationarity": -1.0},
-                                    {"qp_form": "dense"}, {"time_limit": 0.0}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"max_iterations": 0}, {"armijo": 0.7}, {"tol_stationarity": -1.0}, {"qp_form": "dense"}, {"time_limit": 0.0}],
+)
 def test_settings_invalid_value(kwargs):
     (name,) = kwargs
     with pytest.raises(ValueError, match=name):

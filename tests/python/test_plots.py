@@ -5,13 +5,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
 
-import beliefplan as bp  # noqa: E402
-from beliefplan import plots  # noqa: E402
-from beliefplan.cli import main  # noqa: E402
+import beliefplan as bp
+from beliefplan import plots
+from beliefplan.cli import main
 
 
 @pytest.fixture()
@@ -65,8 +65,15 @@ def test_plot_plan_and_run_and_history(ax):
 
 
 def test_plot_evaluation(ax):
-    ev = bp.evaluate("light-dark", "belief", runs=3, seed=0, progress=False,
-                     executor=__import__("concurrent.futures").futures.ThreadPoolExecutor(1), n_particles=200)
+    ev = bp.evaluate(
+        "light-dark",
+        "belief",
+        runs=3,
+        seed=0,
+        progress=False,
+        executor=__import__("concurrent.futures").futures.ThreadPoolExecutor(1),
+        n_particles=200,
+    )
     out = plots.plot_evaluation([ev], ax=ax)
     assert len(out["histograms"]) == 1 and sum(p.get_height() for p in out["histograms"][0]) == 3
 
@@ -101,10 +108,24 @@ def test_every_subcommand_has_help_and_runs_on_every_builtin_scenario(tmp_path, 
         assert main(["plan", name, "--particles", "200", "--json", str(tmp_path / f"{name}.json")]) in (0, 1)
         assert (tmp_path / f"{name}.json").exists()
         assert main(["run", name, "--particles", "200", "--max-steps", "5"]) in (0, 1)
-        assert main(["evaluate", name, "--runs", "1", "--particles", "200", "--max-steps", "3",
-                     "--workers", "1"]) == 0
-    assert main(["evaluate", "light-dark", "--runs", "2", "--particles", "200", "--workers", "1",
-                 "--plot", str(tmp_path / "e.png")]) == 0
+        assert main(["evaluate", name, "--runs", "1", "--particles", "200", "--max-steps", "3", "--workers", "1"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "light-dark",
+                "--runs",
+                "2",
+                "--particles",
+                "200",
+                "--workers",
+                "1",
+                "--plot",
+                str(tmp_path / "e.png"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "e.png").stat().st_size > 1000
     # Bad arguments fail cleanly with exit code 2 and a message.
     assert main(["plan", "no-such-scenario"]) == 2

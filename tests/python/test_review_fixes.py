@@ -2,7 +2,6 @@
 running Rust thread pool, unpicklable settings, seeds out of range, and names
 of built-in scenarios shadowed by files in the working directory."""
 
-import numpy as np
 import pytest
 
 import beliefplan as bp
@@ -17,8 +16,9 @@ def test_evaluate_with_many_particles_does_not_hang():
 
 
 def test_evaluate_accepts_settings_objects():
-    ev = bp.evaluate("light-dark", runs=2, seed=0, progress=False, settings=bp.SqpSettings(max_iterations=50),
-                     max_steps=2)
+    ev = bp.evaluate(
+        "light-dark", runs=2, seed=0, progress=False, settings=bp.SqpSettings(max_iterations=50), max_steps=2
+    )
     assert len(ev.records) == 2
 
 

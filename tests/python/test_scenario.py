@@ -138,10 +138,14 @@ def test_initial_belief_bad_seed(light_dark, seed):
 
 
 def test_extends_override_merges(tmp_path, light_dark):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [planner]
         horizon = 7
-        """, name="ok.toml")
+        """,
+        name="ok.toml",
+    )
     sc = load_scenario(p)
     assert sc.name == "override"
     assert sc.horizon == 7
@@ -174,10 +178,13 @@ def test_extends_unknown(tmp_path):
 
 
 def test_unknown_key_names_key_and_file(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [goal]
         radiuss = 0.5
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="radiuss") as e:
         load_scenario(p)
     assert str(p) in str(e.value)
@@ -192,50 +199,65 @@ def test_unknown_top_level_key(tmp_path):
 
 
 def test_wrong_type(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [planner]
         horizon = "twenty"
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="horizon.*must be int") as e:
         load_scenario(p)
     assert str(p) in str(e.value)
 
 
 def test_bool_is_not_a_number(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [goal]
         radius = true
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="radius"):
         load_scenario(p)
 
 
 @pytest.mark.parametrize("radius", ["0", "-0.5", "0.0", "nan", "inf"])
 def test_non_positive_radius(tmp_path, radius):
-    p = write_override(tmp_path, f"""
+    p = write_override(
+        tmp_path,
+        f"""
         [goal]
         radius = {radius}
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="radius"):
         load_scenario(p)
 
 
 @pytest.mark.parametrize("threshold", ["0", "1", "0.0", "1.0", "1.5", "-0.1"])
 def test_threshold_outside_unit_interval(tmp_path, threshold):
-    p = write_override(tmp_path, f"""
+    p = write_override(
+        tmp_path,
+        f"""
         [goal]
         threshold = {threshold}
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="threshold"):
         load_scenario(p)
 
 
 @pytest.mark.parametrize("state", ["[0.0]", "[0.0, 0.0, 0.0]"])
 def test_wrong_goal_length(tmp_path, state):
-    p = write_override(tmp_path, f"""
+    p = write_override(
+        tmp_path,
+        f"""
         [goal]
         state = {state}
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="goal.state"):
         load_scenario(p)
 
@@ -257,42 +279,54 @@ def test_invalid_toml(tmp_path):
 
 
 def test_non_psd_covariance(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [[initial_belief.components]]
         weight = 1.0
         mean = [1.0, 0.0]
         covariance = [[1.0, 2.0], [2.0, 1.0]]
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="positive semi-definite"):
         load_scenario(p)
 
 
 def test_asymmetric_covariance(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [[initial_belief.components]]
         weight = 1.0
         mean = [1.0, 0.0]
         covariance = [[1.0, 0.5], [0.0, 1.0]]
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="covariance"):
         load_scenario(p)
 
 
 @pytest.mark.parametrize("horizon", [0, -3])
 def test_horizon_zero(tmp_path, horizon):
-    p = write_override(tmp_path, f"""
+    p = write_override(
+        tmp_path,
+        f"""
         [planner]
         horizon = {horizon}
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="horizon"):
         load_scenario(p)
 
 
 def test_non_positive_u_max(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [planner]
         u_max = 0
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="u_max"):
         load_scenario(p)
 
@@ -305,21 +339,27 @@ def test_missing_required_key(tmp_path):
 
 
 def test_unsupported_dynamics_kind(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [dynamics]
         kind = "unicycle"
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="unicycle"):
         load_scenario(p)
 
 
 def test_negative_component_weight(tmp_path):
-    p = write_override(tmp_path, """
+    p = write_override(
+        tmp_path,
+        """
         [[initial_belief.components]]
         weight = -1.0
         mean = [1.0, 0.0]
         covariance = 0.1
-        """)
+        """,
+    )
     with pytest.raises(ScenarioError, match="weight"):
         load_scenario(p)
 

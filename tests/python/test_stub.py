@@ -150,7 +150,9 @@ def _stub_params(fn: ast.FunctionDef, drop_first: bool) -> list[tuple[str, Any]]
     """(name, default) per parameter; `inspect.Parameter.empty` when none; * / ** prefix the variadics."""
     a = fn.args
     positional = a.posonlyargs + a.args
-    defaults = [inspect.Parameter.empty] * (len(positional) - len(a.defaults)) + [ast.literal_eval(d) for d in a.defaults]
+    defaults = [inspect.Parameter.empty] * (len(positional) - len(a.defaults)) + [
+        ast.literal_eval(d) for d in a.defaults
+    ]
     out = list(zip((p.arg for p in positional), defaults))
     if drop_first:
         out = out[1:]
@@ -204,7 +206,9 @@ def test_stub_signatures_match_the_runtime(cls_name, name):
     for (n, sd), (_, rd) in zip(stub, runtime):
         if rd is Ellipsis:  # a default the text signature cannot spell (e.g. a tuple)
             continue
-        assert sd == rd and type(sd) is type(rd), f"{cls_name}.{name}: default of {n} is {sd!r} in the stub, {rd!r} at runtime"
+        assert sd == rd and type(sd) is type(rd), (
+            f"{cls_name}.{name}: default of {n} is {sd!r} in the stub, {rd!r} at runtime"
+        )
 
 
 # ---------------------------------------------------------------- SqpSettings fields
@@ -216,7 +220,7 @@ def test_sqp_settings_fields_match_the_stub():
     s = _core.SqpSettings()
     ns = {"Optional": Optional, "Union": Union, "int": int, "float": float, "bool": bool, "str": str}
     for name, node in stub_fields.items():
-        expected = eval(ast.unparse(node.annotation), ns)  # noqa: S307 - the stub's own annotation
+        expected = eval(ast.unparse(node.annotation), ns)
         allowed = tuple(type(None) if t is type(None) else t for t in getattr(expected, "__args__", (expected,)))
         value = getattr(s, name)
         assert isinstance(value, allowed), f"SqpSettings.{name} = {value!r} is not {ast.unparse(node.annotation)}"

@@ -65,8 +65,21 @@ def test_table_rows_and_markdown():
 def test_table_command_writes_json_markdown_and_plot(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     j, m, png = tmp_path / "t.json", tmp_path / "t.md", tmp_path / "t.png"
-    rc = main(["table", "--grid", "10:100,20:100", "--repeats", "2", "--json", str(j), "--markdown", str(m),
-               "--plot", str(png)])
+    rc = main(
+        [
+            "table",
+            "--grid",
+            "10:100,20:100",
+            "--repeats",
+            "2",
+            "--json",
+            str(j),
+            "--markdown",
+            str(m),
+            "--plot",
+            str(png),
+        ]
+    )
     assert rc == 0
     rows = json.loads(j.read_text())
     assert [(r["K"], r["N"]) for r in rows] == [(10, 100), (20, 100)]
