@@ -38,8 +38,13 @@
 //! assert!(plan.state(20).iter().all(|v| v.abs() < 1e-8));
 //! ```
 
+// `!(v > 0.0)` rather than `v <= 0.0` is the project's NaN-rejecting test of
+// a parameter (NaN fails every comparison): keep it readable as it is.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod baseline;
 pub mod belief;
+pub mod constraints;
 pub mod cost;
 pub mod error;
 pub mod filter;
@@ -57,6 +62,7 @@ pub struct ReadmeDoctests;
 
 pub use baseline::{PlattModel, PlattPlanner, PlattSettings, PlattSolution, PlattStatus};
 pub use belief::{GaussianMixture, MapEstimator, ParticleBelief};
+pub use constraints::ControlSet;
 pub use cost::{BeliefCost, BeliefMoments, ObstaclePenalty, StatePenalty};
 pub use error::{BeliefPlanError, Result};
 pub use filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem};

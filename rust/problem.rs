@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::constraints::ControlSet;
 use crate::cost::StatePenalty;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::dynamics::check_pd;
@@ -23,13 +24,19 @@ pub struct PlanningProblem {
     information: Arc<dyn InformationModel>,
     goal: DVector<f64>,
     control_weight: DMatrix<f64>,
-    u_max: Option<f64>,
-    control_lower: Option<DVector<f64>>,
-    control_upper: Option<DVector<f64>>,
+    controls: ControlSet,
     information_scale: f64,
     penalties: Vec<Arc<dyn StatePenalty>>,
     penalty_weight: f64,
+    segment_samples: Option<usize>,
 }
+
+/// The most sub-samples of a segment the automatic rule chooses.
+pub const MAX_AUTO_SEGMENT_SAMPLES: usize = 64;
+/// Whether an unset segment sampling is chosen from the penalties' features.
+const AUTO_SEGMENT_SAMPLES: bool = false;
+/// The most sub-samples of a segment a problem accepts.
+pub const MAX_SEGMENT_SAMPLES: usize = 1024;
 
 impl PlanningProblem {
     /// A problem with control cost `u^T V u` (V symmetric positive definite).
@@ -60,12 +67,11 @@ impl PlanningProblem {
             information,
             goal,
             control_weight,
-            u_max: None,
-            control_lower: None,
-            control_upper: None,
+            controls: ControlSet::unbounded(nu),
             information_scale: 1.0,
             penalties: Vec::new(),
             penalty_weight: 1.0,
+            segment_samples: None,
         })
     }
 
@@ -84,39 +90,13 @@ impl PlanningProblem {
 
     /// Bounds every control's Euclidean norm: |u_t|_2 <= u_max (a second-order cone).
     pub fn with_control_bound(mut self, u_max: f64) -> Result<Self> {
-        if !(u_max > 0.0 && u_max.is_finite()) {
-            return Err(BeliefPlanError::param("u_max", u_max, "must be finite and > 0"));
-        }
-        self.u_max = Some(u_max);
+        self.controls = self.controls.with_ball(u_max)?;
         Ok(self)
     }
 
     /// Box bounds lower <= u_t <= upper (each entry may be infinite on one side).
     pub fn with_control_box(mut self, lower: DVector<f64>, upper: DVector<f64>) -> Result<Self> {
-        let nu = self.dynamics.control_dim();
-        check_len("control lower bound", nu, lower.len())?;
-        check_len("control upper bound", nu, upper.len())?;
-        for i in 0..nu {
-            if lower[i].is_nan() || upper[i].is_nan() {
-                return Err(BeliefPlanError::NonFinite { what: "control bounds".into(), index: i });
-            }
-            if lower[i] == f64::INFINITY || upper[i] == f64::NEG_INFINITY {
-                return Err(BeliefPlanError::param(
-                    "control bounds",
-                    format!("lower[{i}] = {}, upper[{i}] = {}", lower[i], upper[i]),
-                    "a lower bound cannot be +inf nor an upper bound -inf",
-                ));
-            }
-            if lower[i] > upper[i] {
-                return Err(BeliefPlanError::param(
-                    "control bounds",
-                    format!("lower[{i}] = {} > upper[{i}] = {}", lower[i], upper[i]),
-                    "lower must not exceed upper",
-                ));
-            }
-        }
-        self.control_lower = Some(lower);
-        self.control_upper = Some(upper);
+        self.controls = self.controls.with_rectangle(lower, upper)?;
         Ok(self)
     }
 
@@ -149,13 +129,47 @@ impl PlanningProblem {
         Ok(self)
     }
 
-    /// Sets beta in place (the two-phase solve and its continuation).
-    pub fn set_penalty_weight(&mut self, beta: f64) -> Result<()> {
-        if !(beta >= 0.0 && beta.is_finite()) {
-            return Err(BeliefPlanError::param("penalty weight beta", beta, "must be finite and >= 0"));
+    /// Evaluates the penalties at `m` points of every segment between
+    /// consecutive MAP states (x_{t-1} + j/m (x_t - x_{t-1}), j = 1..m-1,
+    /// each weighted 1/m) besides the states themselves, so that a step
+    /// cannot jump over an obstacle between two time steps. 1: at the states
+    /// only (the paper). Unset: chosen per solve ([`Self::segment_samples_for`]).
+    pub fn with_segment_samples(mut self, m: usize) -> Result<Self> {
+        if !(1..=MAX_SEGMENT_SAMPLES).contains(&m) {
+            return Err(BeliefPlanError::param("segment samples", m, format!("must be in 1..={MAX_SEGMENT_SAMPLES}")));
         }
-        self.penalty_weight = beta;
-        Ok(())
+        self.segment_samples = Some(m);
+        Ok(self)
+    }
+
+    /// The sub-samples per segment set by [`Self::with_segment_samples`], if any.
+    pub fn segment_samples(&self) -> Option<usize> {
+        self.segment_samples
+    }
+
+    /// The sub-samples per segment for a solve whose longest step is
+    /// `step_length`: the set value, else ceil(2 L / feature) for the
+    /// smallest feature any penalty resolves, with L the one-step reach of
+    /// the dynamics under u_max when known, else `step_length` (at most
+    /// [`MAX_AUTO_SEGMENT_SAMPLES`]; 1 without penalties).
+    pub fn segment_samples_for(&self, step_length: f64) -> usize {
+        if let Some(m) = self.segment_samples {
+            return m;
+        }
+        if !AUTO_SEGMENT_SAMPLES {
+            return 1;
+        }
+        let feature = self.penalties.iter().filter_map(|p| p.feature_size()).fold(f64::INFINITY, f64::min);
+        if !(feature.is_finite() && feature > 0.0) {
+            return 1;
+        }
+        let reach = self.u_max().and_then(|u| self.dynamics.reach_bound(1, u)).unwrap_or(step_length);
+        let m = (2.0 * reach / feature).ceil();
+        if m.is_finite() {
+            (m as usize).clamp(1, MAX_AUTO_SEGMENT_SAMPLES)
+        } else {
+            MAX_AUTO_SEGMENT_SAMPLES
+        }
     }
 
     pub fn dynamics(&self) -> &dyn Dynamics {
@@ -176,14 +190,19 @@ impl PlanningProblem {
     pub fn control_weight(&self) -> &DMatrix<f64> {
         &self.control_weight
     }
+    /// The set every control must lie in.
+    pub fn control_set(&self) -> &ControlSet {
+        &self.controls
+    }
+    /// The norm bound |u_t|_2 <= u_max, if any.
     pub fn u_max(&self) -> Option<f64> {
-        self.u_max
+        self.controls.ball().map(|b| b.radius())
     }
     pub fn control_lower(&self) -> Option<&DVector<f64>> {
-        self.control_lower.as_ref()
+        self.controls.rectangle().map(|r| r.lower())
     }
     pub fn control_upper(&self) -> Option<&DVector<f64>> {
-        self.control_upper.as_ref()
+        self.controls.rectangle().map(|r| r.upper())
     }
     pub fn information_scale(&self) -> f64 {
         self.information_scale
@@ -207,32 +226,6 @@ impl PlanningProblem {
         check_finite("goal", goal.as_slice())?;
         self.goal = goal;
         Ok(())
-    }
-
-    /// Projects one control onto the box and the norm ball (alternating
-    /// projections; exact when the box contains 0).
-    pub(crate) fn project_control(&self, u: &mut [f64]) {
-        for _ in 0..50 {
-            let mut moved = false;
-            if let (Some(lo), Some(hi)) = (&self.control_lower, &self.control_upper) {
-                for i in 0..u.len() {
-                    let c = u[i].clamp(lo[i], hi[i]);
-                    moved |= c != u[i];
-                    u[i] = c;
-                }
-            }
-            if let Some(umax) = self.u_max {
-                let norm = u.iter().map(|v| v * v).sum::<f64>().sqrt();
-                if norm > umax {
-                    let s = umax / norm;
-                    u.iter_mut().for_each(|v| *v *= s);
-                    moved = true;
-                }
-            }
-            if !moved {
-                break;
-            }
-        }
     }
 }
 
@@ -277,7 +270,7 @@ mod tests {
             .with_control_box(DVector::from_vec(vec![-0.5, -2.0]), DVector::from_vec(vec![0.5, 2.0]))
             .unwrap();
         let mut u = [3.0, 4.0];
-        p.project_control(&mut u);
+        p.control_set().project(&mut u);
         assert!(u[0] <= 0.5 + 1e-12);
         assert!((u[0] * u[0] + u[1] * u[1]).sqrt() <= 1.0 + 1e-12);
     }

@@ -73,7 +73,7 @@ impl ParticleBelief {
         if particles.is_empty() {
             return Err(BeliefPlanError::EmptyBelief);
         }
-        if particles.len() % dim != 0 {
+        if !particles.len().is_multiple_of(dim) {
             return Err(BeliefPlanError::shape(
                 "particles",
                 format!("a multiple of dim = {dim} values"),

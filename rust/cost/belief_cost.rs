@@ -78,6 +78,9 @@ pub struct Trajectory {
     pub stage_hess_exact: Vec<DMatrix<f64>>,
     /// True when some `stage_hess_exact[t]` differs from `stage_hess[t]`.
     pub curvature_differs: bool,
+    /// The unweighted sum of the penalties over the stages of the last
+    /// [`BeliefCost::stage_costs`] (0 when its cost weighs them by beta = 0).
+    pub penalty: f64,
     /// Adjoint lambda_t, t = 1..K (index t-1).
     pub(crate) adjoint: Vec<DVector<f64>>,
     /// Set once constant Jacobians (linear dynamics) have been written.
@@ -99,6 +102,7 @@ impl Trajectory {
             stage_hess: vec![DMatrix::zeros(nx, nx); horizon],
             stage_hess_exact: vec![DMatrix::zeros(nx, nx); horizon],
             curvature_differs: false,
+            penalty: 0.0,
             adjoint: vec![DVector::zeros(nx); horizon],
             jacobians_fixed: false,
             scratch_g: DVector::zeros(nx),
@@ -134,6 +138,11 @@ pub struct BeliefCost<'p> {
     phis: Vec<DMatrix<f64>>,
     /// Whether the stage at t = K enters [`Self::stage_costs`].
     terminal_stage: bool,
+    /// The paper's beta: the weight of the state penalties in this cost.
+    penalty_weight: f64,
+    /// Points per segment between consecutive MAP states at which the
+    /// penalties are evaluated (1: at the states only).
+    segment_samples: usize,
     /// Per-stage penalties when some penalty depends on the spread
     /// ([`StatePenalty::under_covariance`]); `None`: the problem's, at every stage.
     stage_penalties: Option<Vec<Vec<Arc<dyn StatePenalty>>>>,
@@ -144,7 +153,24 @@ impl<'p> BeliefCost<'p> {
     /// `nominal_controls` (flat, K x n_u) to propagate the spread; for linear
     /// dynamics the nominal does not matter. The linearisation is held fixed
     /// during a solve, as in the paper; the receding-horizon loop relinearises.
+    /// The penalties weigh the problem's beta ([`PlanningProblem::penalty_weight`]).
     pub fn new(problem: &'p PlanningProblem, moments: &BeliefMoments, horizon: usize, nominal_controls: &[f64]) -> Result<Self> {
+        Self::with_penalty_weight(problem, moments, horizon, nominal_controls, problem.penalty_weight())
+    }
+
+    /// [`Self::new`] with the penalties weighted by `beta` instead of the
+    /// problem's (the two-phase solve: 0 in its convex phase, a continuation
+    /// of betas in its obstacle phase).
+    pub fn with_penalty_weight(
+        problem: &'p PlanningProblem,
+        moments: &BeliefMoments,
+        horizon: usize,
+        nominal_controls: &[f64],
+        beta: f64,
+    ) -> Result<Self> {
+        if !(beta >= 0.0 && beta.is_finite()) {
+            return Err(BeliefPlanError::param("penalty weight beta", beta, "must be finite and >= 0"));
+        }
         let nx = problem.state_dim();
         let nu = problem.control_dim();
         if horizon < 1 {
@@ -169,6 +195,7 @@ impl<'p> BeliefCost<'p> {
         check_finite("controls", nominal_controls)?;
         let dyn_ = problem.dynamics();
         let mut x = moments.map.clone();
+        let mut longest_step = 0.0f64;
         let mut xn = DVector::zeros(nx);
         let mut a = DMatrix::zeros(nx, nx);
         let mut b = DMatrix::zeros(nx, nu);
@@ -182,14 +209,27 @@ impl<'p> BeliefCost<'p> {
             sigmas.push(&phi * &moments.scatter * phi.transpose());
             phis.push(phi.clone());
             dyn_.step(&x, &u, &mut xn);
+            longest_step = longest_step.max((&xn - &x).norm());
             std::mem::swap(&mut x, &mut xn);
         }
-        let stage_penalties = Self::spread_penalties(problem, &sigmas);
-        Ok(Self { problem, x0: moments.map.clone(), horizon, sigmas, phis, terminal_stage: true, stage_penalties })
+        let stage_penalties = Self::spread_penalties(problem, &sigmas, beta);
+        let segment_samples =
+            if beta > 0.0 && !problem.penalties().is_empty() { problem.segment_samples_for(2.0 * longest_step) } else { 1 };
+        Ok(Self {
+            problem,
+            x0: moments.map.clone(),
+            horizon,
+            sigmas,
+            phis,
+            terminal_stage: true,
+            penalty_weight: beta,
+            segment_samples,
+            stage_penalties,
+        })
     }
 
-    fn spread_penalties(problem: &PlanningProblem, sigmas: &[DMatrix<f64>]) -> Option<Vec<Vec<Arc<dyn StatePenalty>>>> {
-        if problem.penalty_weight() == 0.0 || problem.penalties().is_empty() {
+    fn spread_penalties(problem: &PlanningProblem, sigmas: &[DMatrix<f64>], beta: f64) -> Option<Vec<Vec<Arc<dyn StatePenalty>>>> {
+        if beta == 0.0 || problem.penalties().is_empty() {
             return None;
         }
         let mut any = false;
@@ -235,53 +275,113 @@ impl<'p> BeliefCost<'p> {
         self
     }
 
-    /// The stage cost at t = K of a rolled-out trajectory (uncertainty and penalty terms).
+    /// The stage cost at t = K of a rolled-out trajectory (uncertainty and
+    /// penalty terms at x_K; its segment's samples are in [`Self::stage_costs`]).
     pub fn terminal_stage_cost(&self, traj: &mut Trajectory) -> f64 {
         let t = self.horizon;
-        self.stage(t, traj)
+        traj.stage_grad[t - 1].fill(0.0);
+        traj.stage_hess[t - 1].fill(0.0);
+        let v = self.node_terms(t, traj).0;
+        self.project_stage(t, traj);
+        v
     }
 
-    /// Stage t's uncertainty and penalty terms at x_t: value returned, and
-    /// gradient and PSD Hessian written to the stage buffers (and the
-    /// unprojected Hessian to `stage_hess_exact` when a penalty is active).
-    fn stage(&self, t: usize, traj: &mut Trajectory) -> f64 {
+    /// Whether the penalties enter this cost.
+    fn penalised(&self) -> bool {
+        self.penalty_weight > 0.0 && !self.problem.penalties().is_empty()
+    }
+
+    /// Stage t's uncertainty and penalty terms at x_t, added to the stage
+    /// buffers (gradient, unprojected Hessian); (value, unweighted penalty).
+    fn node_terms(&self, t: usize, traj: &mut Trajectory) -> (f64, f64) {
         let p = self.problem;
         let rho = p.information_scale();
-        let beta = p.penalty_weight();
+        let beta = self.penalty_weight;
         let x = &traj.states[t];
         let g = &mut traj.stage_grad[t - 1];
         let h = &mut traj.stage_hess[t - 1];
-        g.fill(0.0);
-        h.fill(0.0);
         let mut total = 0.0;
+        let mut penalty = 0.0;
         if rho > 0.0 {
             let v = p.information().uncertainty_cost(x, &self.sigmas[t - 1], &mut traj.scratch_g, &mut traj.scratch_h);
             total += rho * v;
             g.axpy(rho, &traj.scratch_g, 1.0);
             *h += rho * &traj.scratch_h;
         }
-        if beta > 0.0 && !p.penalties().is_empty() {
+        if self.penalised() {
             for pen in self.penalties_at(t) {
                 let v = pen.penalty(x, &mut traj.scratch_g, &mut traj.scratch_h);
                 total += beta * v;
+                penalty += v;
                 g.axpy(beta, &traj.scratch_g, 1.0);
                 *h += beta * &traj.scratch_h;
             }
-            // Keep the exact curvature, hand the QP its PSD projection.
-            let he = &mut traj.stage_hess_exact[t - 1];
-            he.copy_from(h);
-            crate::models::project_psd(h);
-            // Only curvature that matters at the stage's scale counts: a
-            // far-away ellipsoid's e^-600 makes every Hessian "indefinite".
-            if (&*he - &*h).amax() > 1e-8 * h.amax().max(he.amax()).max(1.0) {
-                traj.curvature_differs = true;
+        }
+        (total, penalty)
+    }
+
+    /// The penalties at the interior points p_j = x_{t-1} + s_j (x_t - x_{t-1}),
+    /// s_j = j/m, of segment t, each weighted 1/m; (value, unweighted penalty).
+    /// Gradients go to both end states ((1 - s) and s of grad pen(p)); the
+    /// Hessian's diagonal blocks get (1 - s) and s times pen's Hessian, which
+    /// majorise the exact blocks (their cross term dropped) where it is PSD,
+    /// so the QPs keep their stage-wise structure. x_0 is fixed: its parts drop.
+    fn segment_terms(&self, t: usize, traj: &mut Trajectory) -> (f64, f64) {
+        let m = self.segment_samples;
+        let beta = self.penalty_weight;
+        let w = 1.0 / m as f64;
+        let (mut total, mut penalty) = (0.0, 0.0);
+        let mut point = traj.states[t].clone();
+        for j in 1..m {
+            let s = j as f64 / m as f64;
+            point.copy_from(&traj.states[t - 1]);
+            point.axpy(s, &traj.states[t], 1.0 - s);
+            for pen in self.penalties_at(t) {
+                let v = pen.penalty(&point, &mut traj.scratch_g, &mut traj.scratch_h);
+                if v == 0.0 {
+                    continue;
+                }
+                total += beta * w * v;
+                penalty += w * v;
+                traj.stage_grad[t - 1].axpy(beta * w * s, &traj.scratch_g, 1.0);
+                traj.stage_hess[t - 1] += (beta * w * s) * &traj.scratch_h;
+                if t >= 2 {
+                    traj.stage_grad[t - 2].axpy(beta * w * (1.0 - s), &traj.scratch_g, 1.0);
+                    traj.stage_hess[t - 2] += (beta * w * (1.0 - s)) * &traj.scratch_h;
+                }
             }
         }
-        total
+        (total, penalty)
+    }
+
+    /// Keeps stage t's exact curvature and hands the QP its PSD projection
+    /// (when the penalties enter: the uncertainty term is PSD by itself).
+    fn project_stage(&self, t: usize, traj: &mut Trajectory) {
+        if !self.penalised() {
+            return;
+        }
+        let h = &mut traj.stage_hess[t - 1];
+        let he = &mut traj.stage_hess_exact[t - 1];
+        he.copy_from(h);
+        crate::models::project_psd(h);
+        // Only curvature that matters at the stage's scale counts: a
+        // far-away ellipsoid's e^-600 makes every Hessian "indefinite".
+        if (&*he - &*h).amax() > 1e-8 * h.amax().max(he.amax()).max(1.0) {
+            traj.curvature_differs = true;
+        }
+    }
+
+    /// Points per segment at which the penalties are evaluated (1: the states only).
+    pub fn segment_samples(&self) -> usize {
+        self.segment_samples
     }
 
     pub fn problem(&self) -> &PlanningProblem {
         self.problem
+    }
+    /// The beta this cost weighs the penalties by.
+    pub fn penalty_weight(&self) -> f64 {
+        self.penalty_weight
     }
     pub fn horizon(&self) -> usize {
         self.horizon
@@ -314,17 +414,30 @@ impl<'p> BeliefCost<'p> {
     /// Cost of the rolled-out trajectory; with `derivatives`, also the stage
     /// gradients and PSD Hessians and the Jacobians A_t, B_t.
     pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {
-        let mut total = 0.0;
+        let k = self.horizon;
         traj.curvature_differs = false;
-        for t in 1..self.horizon {
-            total += self.stage(t, traj);
+        traj.penalty = 0.0;
+        for t in 0..k {
+            traj.stage_grad[t].fill(0.0);
+            traj.stage_hess[t].fill(0.0);
+            traj.stage_hess_exact[t].fill(0.0);
         }
-        if self.terminal_stage {
-            total += self.stage(self.horizon, traj);
-        } else {
-            traj.stage_grad[self.horizon - 1].fill(0.0);
-            traj.stage_hess[self.horizon - 1].fill(0.0);
-            traj.stage_hess_exact[self.horizon - 1].fill(0.0);
+        let mut total = 0.0;
+        let last = if self.terminal_stage { k } else { k - 1 };
+        for t in 1..=last {
+            let (v, pen) = self.node_terms(t, traj);
+            total += v;
+            traj.penalty += pen;
+        }
+        if self.segment_samples > 1 && self.penalised() {
+            for t in 1..=k {
+                let (v, pen) = self.segment_terms(t, traj);
+                total += v;
+                traj.penalty += pen;
+            }
+        }
+        for t in 1..=k {
+            self.project_stage(t, traj);
         }
         total += self.control_cost(traj);
         if derivatives {
@@ -400,7 +513,7 @@ impl<'p> BeliefCost<'p> {
         let p = self.problem;
         let info = p.information();
         let rho = p.information_scale();
-        let beta = p.penalty_weight();
+        let beta = self.penalty_weight;
         let mut traj = self.trajectory();
         self.rollout(u, &mut traj);
         let mut w = DMatrix::zeros(nx, nx);
@@ -431,6 +544,11 @@ impl<'p> BeliefCost<'p> {
                     total += beta * pen.penalty(&x, &mut pg, &mut ph);
                     *g += beta * pg;
                 }
+            }
+        }
+        if self.segment_samples > 1 && beta > 0.0 {
+            for t in 1..=self.horizon {
+                total += self.segment_terms(t, &mut traj).0;
             }
         }
         total += self.control_cost(&traj);

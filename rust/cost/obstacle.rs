@@ -49,6 +49,9 @@ pub struct ObstaclePenalty {
     ellipsoids: Vec<PenaltyEllipsoid>,
     combination: Combination,
     covariance_scale: f64,
+    /// The smallest semi-axis of a covering ellipsoid (from its geometry), or
+    /// for ellipsoids given by their shape the e-folding length 1/sqrt(lambda_max(A)).
+    min_feature: f64,
 }
 
 impl ObstaclePenalty {
@@ -57,7 +60,7 @@ impl ObstaclePenalty {
         if dim == 0 {
             return Err(BeliefPlanError::param("obstacle penalty dimension", 0, "must be >= 1"));
         }
-        Ok(Self { dim, ellipsoids: Vec::new(), combination: Combination::default(), covariance_scale: 0.0 })
+        Ok(Self { dim, ellipsoids: Vec::new(), combination: Combination::default(), covariance_scale: 0.0, min_feature: f64::INFINITY })
     }
 
     /// Penalise the expectation of the penalty under the belief's spread
@@ -90,8 +93,13 @@ impl ObstaclePenalty {
             return Err(BeliefPlanError::shape("covariance", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
         }
         check_finite("covariance", c.as_slice())?;
-        let mut out =
-            Self { dim: n, ellipsoids: Vec::with_capacity(self.ellipsoids.len()), combination: self.combination, covariance_scale: 0.0 };
+        let mut out = Self {
+            dim: n,
+            ellipsoids: Vec::with_capacity(self.ellipsoids.len()),
+            combination: self.combination,
+            covariance_scale: 0.0,
+            min_feature: self.min_feature,
+        };
         let eye = DMatrix::<f64>::identity(n, n);
         for e in &self.ellipsoids {
             let m = &eye + 2.0 * &e.shape * c;
@@ -139,6 +147,8 @@ impl ObstaclePenalty {
         if !(scale > 0.0 && scale.is_finite()) {
             return Err(BeliefPlanError::param("obstacle penalty scale M", scale, "must be finite and > 0"));
         }
+        let lambda_max = shape.symmetric_eigenvalues().max();
+        self.min_feature = self.min_feature.min(1.0 / lambda_max.sqrt());
         self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln() });
         Ok(())
     }
@@ -195,6 +205,7 @@ impl ObstaclePenalty {
         let shape = 0.5 * (&shape + shape.transpose());
         check_finite("obstacle centre", center.as_slice())?;
         check_len("obstacle centre", n, center.len())?;
+        self.min_feature = self.min_feature.min(semi_axes.iter().copied().fold(f64::INFINITY, f64::min));
         self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
         Ok(())
     }
@@ -294,6 +305,10 @@ impl StatePenalty for ObstaclePenalty {
         let f = lv.exp();
         Self::accumulate(&self.ellipsoids[i], x, f, grad, hess);
         f
+    }
+
+    fn feature_size(&self) -> Option<f64> {
+        self.min_feature.is_finite().then_some(self.min_feature)
     }
 
     fn under_covariance(&self, sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {

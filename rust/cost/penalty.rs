@@ -1,5 +1,5 @@
 //! State penalties added to the belief cost at every MAP state (the paper's
-//! obstacle penalty function is one; see the obstacle module when it lands).
+//! obstacle penalty function is one, [`crate::cost::ObstaclePenalty`]).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -22,6 +22,15 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     /// [`crate::cost::ObstaclePenalty`] returns its expectation under
     /// N(x_map, s Sigma_t) when given a covariance scale s > 0.
     fn under_covariance(&self, _sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
+        None
+    }
+
+    /// The size of the smallest feature this penalty resolves (for an
+    /// obstacle penalty, its narrowest covering ellipsoid's smallest
+    /// semi-axis): the cost samples each segment between consecutive MAP
+    /// states at half this spacing, so that no step can jump over it.
+    /// `None` (the default): the penalty is evaluated at the MAP states only.
+    fn feature_size(&self) -> Option<f64> {
         None
     }
 }

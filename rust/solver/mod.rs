@@ -1,13 +1,19 @@
 //! The SQP planner whose QP steps Clarabel solves.
 
-mod qp;
-mod riccati;
+mod backend;
+mod iteration;
+pub mod observer;
 pub mod settings;
 pub mod solution;
 pub mod sqp;
+pub mod step;
+mod terminal;
 pub mod two_phase;
+mod workspace;
 
+pub use observer::{IterationInfo, RecordingObserver, SqpObserver, StderrObserver};
 pub use settings::{QpForm, SqpSettings, SqpSettingsBuilder};
 pub use solution::{SqpSolution, SqpStatus, SqpTimings};
 pub use sqp::SqpSolver;
+pub use step::StepKind;
 pub use two_phase::TwoPhaseSolution;

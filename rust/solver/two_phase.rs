@@ -121,10 +121,7 @@ impl SqpSolver {
             let iterations = solution.iterations;
             return Ok(TwoPhaseSolution::new(None, solution, vec![target], vec![iterations], counts, t0));
         }
-        let result = self.two_phase_inner(moments, horizon, initial_controls, target, t0);
-        // beta is restored whatever happened.
-        self.set_penalty_weight_in_place(target).expect("the problem's own beta is valid");
-        result
+        self.two_phase_inner(moments, horizon, initial_controls, target, t0)
     }
 
     fn two_phase_inner(
@@ -142,32 +139,15 @@ impl SqpSolver {
                 (None, u.to_vec())
             }
             None => {
-                self.set_penalty_weight_in_place(0.0)?;
-                let c = self.solve(moments, horizon, None)?;
+                let c = self.solve_weighted(moments, horizon, None, 0.0)?;
                 let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
                 (Some(c), u)
             }
         };
         // The start the solves will use (projected onto the bounds), so the
         // continuation's first beta is judged on it.
-        for t in 0..horizon {
-            self.problem().project_control(&mut start[t * nu..(t + 1) * nu]);
-        }
-        let mut betas = Vec::new();
-        if self.settings().penalty_continuation {
-            let (belief_cost, penalty) = self.cost_parts(moments, horizon, &start)?;
-            let ratio = self.settings().continuation_ratio;
-            let growth = self.settings().continuation_growth;
-            let floor = belief_cost.abs().max(1e-12);
-            if penalty.is_finite() && target * penalty > ratio * floor {
-                let mut b = ratio * floor / penalty;
-                while b < target / growth.sqrt() {
-                    betas.push(b);
-                    b *= growth;
-                }
-            }
-        }
-        betas.push(target);
+        self.problem().control_set().project_sequence(&mut start);
+        let betas = self.continuation(moments, horizon, &start, target)?;
         let mut u = start;
         let mut stage_iterations = Vec::with_capacity(betas.len());
         // Counts over every solve, kept as the stages run (no copies of their solutions).
@@ -177,8 +157,7 @@ impl SqpSolver {
         }
         let mut last = None;
         for (i, &b) in betas.iter().enumerate() {
-            self.set_penalty_weight_in_place(b)?;
-            let sol = self.solve(moments, horizon, Some(&u))?;
+            let sol = self.solve_weighted(moments, horizon, Some(&u), b)?;
             stage_iterations.push(sol.iterations);
             if i + 1 < betas.len() && sol.controls.iter().all(|v| v.is_finite()) {
                 // The stage's best iterate, solved or not: the next stage starts there.
@@ -190,17 +169,35 @@ impl SqpSolver {
         Ok(TwoPhaseSolution::new(convex, last.expect("at least the target beta"), betas, stage_iterations, counts, t0))
     }
 
-    /// (belief cost with beta = 0, sum of the penalties over x_1..x_K) at `controls`.
-    fn cost_parts(&mut self, moments: &BeliefMoments, horizon: usize, controls: &[f64]) -> Result<(f64, f64)> {
-        let value = |s: &mut Self, beta: f64| -> Result<f64> {
-            s.set_penalty_weight_in_place(beta)?;
-            let cost = BeliefCost::new(s.problem(), moments, horizon, controls)?;
-            let mut traj = cost.trajectory();
-            cost.rollout(controls, &mut traj);
-            Ok(cost.stage_costs(&mut traj, false))
-        };
-        let j0 = value(self, 0.0)?;
-        let j1 = value(self, 1.0)?;
-        Ok((j0, j1 - j0))
+    /// The betas phase 2 solves for, ending at `target`: a geometric
+    /// continuation (`penalty_continuation`) when the start's weighted penalty
+    /// exceeds `continuation_ratio` times its belief cost, else `target` alone.
+    fn continuation(&self, moments: &BeliefMoments, horizon: usize, start: &[f64], target: f64) -> Result<Vec<f64>> {
+        let mut betas = Vec::new();
+        let settings = self.settings();
+        if settings.penalty_continuation {
+            let (belief_cost, penalty) = cost_parts(self, moments, horizon, start)?;
+            let (ratio, growth) = (settings.continuation_ratio, settings.continuation_growth);
+            let floor = belief_cost.abs().max(1e-12);
+            if penalty.is_finite() && target * penalty > ratio * floor {
+                let mut b = ratio * floor / penalty;
+                while b < target / growth.sqrt() {
+                    betas.push(b);
+                    b *= growth;
+                }
+            }
+        }
+        betas.push(target);
+        Ok(betas)
     }
+}
+
+/// (cost without the penalties, unweighted sum of the penalties over x_1..x_K) at
+/// `controls`, from one rollout of the cost with beta = 1.
+fn cost_parts(solver: &SqpSolver, moments: &BeliefMoments, horizon: usize, controls: &[f64]) -> Result<(f64, f64)> {
+    let cost = BeliefCost::with_penalty_weight(solver.problem(), moments, horizon, controls, 1.0)?;
+    let mut traj = cost.trajectory();
+    cost.rollout(controls, &mut traj);
+    let total = cost.stage_costs(&mut traj, false);
+    Ok((total - traj.penalty, traj.penalty))
 }

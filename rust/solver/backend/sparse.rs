@@ -1,0 +1,190 @@
+//! The lifted (sparse) QP: variables [v_0..v_{K-1}, y_1..y_K], the dynamics
+//! as equality rows y_{t+1} - A_t y_t - B_t v_t = c_t (t = 0..K-1, y_0 = x_0
+//! folded into the right-hand side), then y_K = goal, then the bound rows.
+//! P is block diagonal: 2V per control, H_t per state.
+
+use nalgebra::DVector;
+
+use super::clarabel::{write_bound_entries, ClarabelQp, CscBuilder};
+use super::{QpBackend, QpModel, QpOutcome, QpStep};
+use crate::constraints::BoundRows;
+use crate::error::Result;
+use crate::problem::PlanningProblem;
+use crate::solver::settings::SqpSettings;
+
+/// Clarabel on the lifted form, its pattern and solver kept per horizon.
+pub(crate) struct SparseQp {
+    qp: ClarabelQp,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    /// A's dynamics entries are constant (linear dynamics) and already written.
+    a_fixed: bool,
+    a_written: bool,
+}
+
+impl SparseQp {
+    pub fn new(problem: &PlanningProblem, horizon: usize, rows: &BoundRows, settings: &SqpSettings) -> Result<Self> {
+        let (nx, nu, k) = (problem.state_dim(), problem.control_dim(), horizon);
+        let nv = k * nu;
+        let n_eq = (k + 1) * nx;
+        let mut qp = ClarabelQp::new(p_pattern(nx, nu, k), a_pattern(nx, nu, k, n_eq, rows), n_eq, nx, nv, rows, settings)?;
+        write_constant_entries(&mut qp, nx, nu, k, rows);
+        Ok(Self { qp, nx, nu, horizon: k, a_fixed: problem.dynamics().is_linear(), a_written: false })
+    }
+
+    fn assemble(&mut self, m: &QpModel<'_>) {
+        let (nx, nu, k) = (self.nx, self.nu, self.horizon);
+        let nv = k * nu;
+        let v2 = 2.0 * m.problem.control_weight();
+        let qp = &mut self.qp;
+        let mut idx = 0;
+        for _t in 0..k {
+            for i in 0..nu {
+                for r in 0..=i {
+                    qp.p.nzval[idx] = v2[(r, i)];
+                    idx += 1;
+                }
+            }
+        }
+        for h in m.hess.iter().take(k) {
+            for i in 0..nx {
+                for r in 0..=i {
+                    qp.p.nzval[idx] = 0.5 * (h[(r, i)] + h[(i, r)]);
+                    idx += 1;
+                }
+            }
+        }
+        // q: 0 for controls, g_t - H_t xbar_t for y_t.
+        qp.q[..nv].iter_mut().for_each(|v| *v = 0.0);
+        for t in 1..=k {
+            let hx = &m.hess[t - 1] * &m.traj.states[t];
+            for i in 0..nx {
+                qp.q[nv + (t - 1) * nx + i] = m.traj.stage_grad[t - 1][i] - hx[i];
+            }
+        }
+        if !(self.a_fixed && self.a_written) {
+            self.write_dynamics(m);
+            self.a_written = true;
+        }
+        self.write_rhs(m);
+    }
+
+    /// A: -B_t in the control columns, -A_t in the y_t columns (t < K).
+    fn write_dynamics(&mut self, m: &QpModel<'_>) {
+        let (nx, nu, k) = (self.nx, self.nu, self.horizon);
+        let nv = k * nu;
+        let a = &mut self.qp.a;
+        for j in 0..nv {
+            let (t, i) = (j / nu, j % nu);
+            let start = a.colptr[j];
+            for r in 0..nx {
+                a.nzval[start + r] = -m.traj.b[t][(r, i)];
+            }
+        }
+        for t in 1..k {
+            for i in 0..nx {
+                let j = nv + (t - 1) * nx + i;
+                let start = a.colptr[j] + 1;
+                for r in 0..nx {
+                    a.nzval[start + r] = -m.traj.a[t][(r, i)];
+                }
+            }
+        }
+    }
+
+    /// b: the dynamics residual offsets and the goal.
+    fn write_rhs(&mut self, m: &QpModel<'_>) {
+        let (nx, nu, k) = (self.nx, self.nu, self.horizon);
+        let traj = m.traj;
+        let mut rhs = DVector::zeros(nx);
+        for t in 0..k {
+            // rhs_t = xbar_{t+1} - A_t xbar_t - B_t ubar_t (the A_0 x_0 term stays for t = 0).
+            rhs.copy_from(&traj.states[t + 1]);
+            if t > 0 {
+                rhs.gemv(-1.0, &traj.a[t], &traj.states[t], 1.0);
+            }
+            let ut = DVector::from_column_slice(&m.u[t * nu..(t + 1) * nu]);
+            rhs.gemv(-1.0, &traj.b[t], &ut, 1.0);
+            self.qp.b[t * nx..(t + 1) * nx].copy_from_slice(rhs.as_slice());
+        }
+        let terminal = k * nx;
+        self.qp.b[terminal..terminal + nx].copy_from_slice(m.problem.goal().as_slice());
+    }
+}
+
+impl QpBackend for SparseQp {
+    fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
+        self.assemble(model);
+        self.qp.solve(step)
+    }
+}
+
+/// P's upper triangle: n_u x n_u per control, n_x x n_x per state.
+fn p_pattern(nx: usize, nu: usize, k: usize) -> clarabel::algebra::CscMatrix<f64> {
+    let nv = k * nu;
+    let mut pb = CscBuilder::new(nv + k * nx);
+    for t in 0..k {
+        for i in 0..nu {
+            for r in 0..=i {
+                pb.push(t * nu + r);
+            }
+            pb.end_column();
+        }
+    }
+    for t in 0..k {
+        for i in 0..nx {
+            for r in 0..=i {
+                pb.push(nv + t * nx + r);
+            }
+            pb.end_column();
+        }
+    }
+    pb.finish()
+}
+
+/// A's pattern: control columns (-B_t in block t, then the bound rows), y_t
+/// columns (+I in block t-1, then -A_t in block t, or +I in the terminal rows for t = K).
+fn a_pattern(nx: usize, nu: usize, k: usize, n_eq: usize, rows: &BoundRows) -> clarabel::algebra::CscMatrix<f64> {
+    let mut ab = CscBuilder::new(n_eq + rows.len());
+    for j in 0..k * nu {
+        let t = j / nu;
+        for r in 0..nx {
+            ab.push(t * nx + r);
+        }
+        ab.push_bounds(rows.column(j), n_eq);
+        ab.end_column();
+    }
+    for t in 1..=k {
+        for i in 0..nx {
+            ab.push((t - 1) * nx + i);
+            if t < k {
+                for r in 0..nx {
+                    ab.push(t * nx + r);
+                }
+            } else {
+                ab.push(k * nx + i);
+            }
+            ab.end_column();
+        }
+    }
+    ab.finish()
+}
+
+/// The entries of A that never change, written from the layout (O(nnz)).
+fn write_constant_entries(qp: &mut ClarabelQp, nx: usize, nu: usize, k: usize, rows: &BoundRows) {
+    let nv = k * nu;
+    let a = &mut qp.a;
+    for j in 0..nv {
+        write_bound_entries(&mut a.nzval, a.colptr[j] + nx, rows.column(j));
+    }
+    for t in 1..=k {
+        for i in 0..nx {
+            let j = nv + (t - 1) * nx + i;
+            a.nzval[a.colptr[j]] = 1.0;
+            if t == k {
+                a.nzval[a.colptr[j] + 1] = 1.0;
+            }
+        }
+    }
+}

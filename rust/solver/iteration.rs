@@ -1,0 +1,360 @@
+//! The SQP iteration as named phases over the workspace:
+//! `compute_step -> line_search -> correct_feasibility -> measure ->
+//! check_termination`, each a method of [`SqpIteration`].
+//!
+//! The iterates stay inside the control set (the start is projected onto it
+//! and each step is a convex combination of two points of it), so the l1
+//! merit J(u) + mu |x_K(u) - goal|_1 only has to account for the terminal
+//! constraint.
+
+use std::time::Instant;
+
+use super::observer::{IterationInfo, SqpObserver};
+use super::settings::SqpSettings;
+use super::solution::{SqpSolution, SqpStatus, SqpTimings};
+use super::step::StepKind;
+use super::workspace::{StepCounts, StepFailure, StepFlags, Workspace};
+use crate::cost::{BeliefCost, Trajectory};
+
+/// The end of a solve: its status and why.
+pub(crate) struct Stop {
+    pub status: SqpStatus,
+    pub message: String,
+}
+
+impl Stop {
+    fn new(status: SqpStatus, message: impl Into<String>) -> Self {
+        Self { status, message: message.into() }
+    }
+}
+
+/// The state the iteration carries from one step to the next.
+pub(crate) struct SqpIteration<'a, 'p> {
+    cost: &'a BeliefCost<'p>,
+    settings: &'a SqpSettings,
+    ws: &'a mut Workspace,
+    observer: Option<&'a mut dyn SqpObserver>,
+    t0: Instant,
+    /// Objective at the current iterate (without the terminal stage).
+    j: f64,
+    /// Merit penalty on |x_K - goal|_1.
+    mu: f64,
+    kkt: f64,
+    comp: f64,
+    have_duals: bool,
+    /// Exact-curvature QPs with active bounds: off for the rest of the solve
+    /// once one needed a short step or failed its line search.
+    exact_qp_enabled: bool,
+    counts: StepCounts,
+    timings: SqpTimings,
+    iterations: usize,
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+}
+
+fn terminal_violation(traj: &Trajectory, goal: &nalgebra::DVector<f64>) -> (f64, f64) {
+    let c = traj.terminal() - goal;
+    (c.amax(), c.abs().sum())
+}
+
+impl<'a, 'p> SqpIteration<'a, 'p> {
+    /// Rolls out the start (`ws.u`) and evaluates the cost and gradient there.
+    pub fn new(
+        cost: &'a BeliefCost<'p>,
+        settings: &'a SqpSettings,
+        ws: &'a mut Workspace,
+        observer: Option<&'a mut dyn SqpObserver>,
+        t0: Instant,
+    ) -> Self {
+        let mut timings = SqpTimings::default();
+        let te = Instant::now();
+        cost.rollout(&ws.u, &mut ws.traj);
+        let j = cost.stage_costs(&mut ws.traj, true);
+        cost.gradient(&mut ws.traj, &mut ws.grad);
+        ws.terminal.compute(&ws.traj);
+        timings.evaluation += te.elapsed().as_secs_f64();
+        timings.setup = t0.elapsed().as_secs_f64();
+        Self {
+            cost,
+            settings,
+            ws,
+            observer,
+            t0,
+            j,
+            mu: 1.0,
+            kkt: f64::INFINITY,
+            comp: f64::INFINITY,
+            have_duals: false,
+            exact_qp_enabled: true,
+            counts: StepCounts::default(),
+            timings,
+            iterations: 0,
+        }
+    }
+
+    /// Runs to a status and returns the solution at the best iterate.
+    pub fn run(mut self) -> SqpSolution {
+        let stop = if !self.j.is_finite() || self.ws.grad.iter().any(|g| !g.is_finite()) {
+            Stop::new(SqpStatus::NumericalError, "cost or gradient is not finite at the initial controls")
+        } else {
+            self.iterate()
+        };
+        self.into_solution(stop)
+    }
+
+    fn iterate(&mut self) -> Stop {
+        for iter in 1..=self.settings.max_iterations {
+            if let Some(limit) = self.settings.time_limit {
+                if self.t0.elapsed().as_secs_f64() > limit {
+                    return Stop::new(SqpStatus::TimeLimit, format!("time limit of {limit} s reached after {} iterations", iter - 1));
+                }
+            }
+            self.iterations = iter;
+            let (kind, alpha) = match self.step_and_search(iter) {
+                Ok(accepted) => accepted,
+                Err(stop) => return stop,
+            };
+            let step = self.accept(alpha);
+            self.correct_feasibility();
+            let feas = self.measure();
+            if let Some(obs) = self.observer.as_deref_mut() {
+                let qp_iterations = if kind.uses_clarabel() { self.ws.step.iterations } else { 0 };
+                let (kkt, complementarity) = (self.kkt, self.comp);
+                obs.observe(&IterationInfo {
+                    iteration: iter,
+                    cost: self.j,
+                    kkt,
+                    feasibility: feas,
+                    complementarity,
+                    step,
+                    alpha,
+                    kind,
+                    qp_iterations,
+                });
+            }
+            if let Some(stop) = self.check_termination(iter, feas) {
+                return stop;
+            }
+        }
+        // check_termination stops at max_iterations; this only guards the loop's bounds.
+        Stop::new(SqpStatus::MaxIterations, format!("{} iterations without meeting the tolerances", self.settings.max_iterations))
+    }
+
+    /// A step and its line search. A failed line search of an exact-curvature
+    /// step is retried, in the same iteration, with the projected model.
+    fn step_and_search(&mut self, iter: usize) -> Result<(StepKind, f64), Stop> {
+        let mut psd_only = false;
+        loop {
+            let flags = StepFlags { psd_only, exact_qp_enabled: self.exact_qp_enabled };
+            let problem = self.cost.problem();
+            let kind = self.ws.compute_step(problem, self.settings, flags, &mut self.counts, &mut self.timings).map_err(|f| match f {
+                StepFailure::Infeasible => Stop::new(SqpStatus::Infeasible, infeasible_message(self.cost, iter)),
+                StepFailure::Failed(why) => {
+                    Stop::new(SqpStatus::NumericalError, format!("the QP solver failed at iteration {iter} ({why})"))
+                }
+            })?;
+            self.have_duals = true;
+            let lam_norm = inf_norm(&self.ws.step.terminal_multiplier);
+            if self.mu < 1.5 * lam_norm + 1e-8 {
+                self.mu = 2.0 * lam_norm + 1e-8;
+            }
+            match self.line_search() {
+                Ok(alpha) => {
+                    if matches!(kind, StepKind::ExactQp { .. }) && alpha < 0.25 {
+                        self.exact_qp_enabled = false;
+                    }
+                    return Ok((kind, alpha));
+                }
+                Err(_) if kind.uses_exact_curvature() && !psd_only => {
+                    self.exact_qp_enabled = false;
+                    psd_only = true;
+                }
+                Err(dmerit) => {
+                    return Err(Stop::new(
+                        SqpStatus::LineSearchFailed,
+                        format!(
+                            "no sufficient decrease of the merit function along the QP step at iteration {iter} \
+                             (directional derivative {dmerit:.3e})"
+                        ),
+                    ))
+                }
+            }
+        }
+    }
+
+    /// Backtracking on the l1 merit along u + alpha (v - u); the accepted
+    /// trial is left in `ws.u_trial` / `ws.trial`. Err: the merit's
+    /// directional derivative, when no step length gave a sufficient decrease.
+    fn line_search(&mut self) -> Result<f64, f64> {
+        let te = Instant::now();
+        let ws = &mut *self.ws;
+        let goal = self.cost.problem().goal();
+        let v = &ws.step.controls;
+        let (_, c1) = terminal_violation(&ws.traj, goal);
+        let mut dir = 0.0;
+        for ((g, vi), ui) in ws.grad.iter().zip(v).zip(&ws.u) {
+            dir += g * (vi - ui);
+        }
+        let dmerit = dir - self.mu * c1;
+        let m0 = self.j + self.mu * c1;
+        let mut alpha = 1.0;
+        let mut accepted = None;
+        for _ in 0..self.settings.line_search_max_steps {
+            for ((t, ui), vi) in ws.u_trial.iter_mut().zip(&ws.u).zip(v) {
+                *t = ui + alpha * (vi - ui);
+            }
+            self.cost.rollout(&ws.u_trial, &mut ws.trial);
+            let jt = self.cost.stage_costs(&mut ws.trial, false);
+            let (_, ct) = terminal_violation(&ws.trial, goal);
+            let mt = jt + self.mu * ct;
+            let slack = 1e-13 * m0.abs().max(1.0);
+            if mt.is_finite() && mt <= m0 + self.settings.armijo * alpha * dmerit.min(0.0) + slack {
+                accepted = Some(alpha);
+                break;
+            }
+            alpha *= 0.5;
+        }
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+        accepted.ok_or(dmerit)
+    }
+
+    /// Moves to the accepted trial; returns |u_new - u_old|_inf.
+    fn accept(&mut self, _alpha: f64) -> f64 {
+        let te = Instant::now();
+        let ws = &mut *self.ws;
+        let step = ws.u.iter().zip(&ws.u_trial).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        std::mem::swap(&mut ws.u, &mut ws.u_trial);
+        std::mem::swap(&mut ws.traj, &mut ws.trial);
+        self.j = self.cost.stage_costs(&mut ws.traj, true);
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+        step
+    }
+
+    /// The QP meets x_K = goal only to its own tolerance: corrects the
+    /// residual by the minimum-norm change of the controls off their bounds.
+    /// Leaves the gradient and the terminal Jacobian at the (new) iterate.
+    fn correct_feasibility(&mut self) {
+        let te = Instant::now();
+        let ws = &mut *self.ws;
+        let problem = self.cost.problem();
+        let goal = problem.goal();
+        let (feas0, _) = terminal_violation(&ws.traj, goal);
+        let mut terminal_current = false;
+        if feas0 > 0.1 * self.settings.tol_feasibility {
+            ws.terminal.compute(&ws.traj);
+            terminal_current = true;
+            let r = goal - ws.traj.terminal();
+            ws.u_trial.copy_from_slice(&ws.u);
+            if ws.terminal.correct(problem.control_set(), &mut ws.u_trial, &r) {
+                self.cost.rollout(&ws.u_trial, &mut ws.trial);
+                let jt = self.cost.stage_costs(&mut ws.trial, true);
+                if terminal_violation(&ws.trial, goal).0 < feas0 && jt.is_finite() {
+                    std::mem::swap(&mut ws.u, &mut ws.u_trial);
+                    std::mem::swap(&mut ws.traj, &mut ws.trial);
+                    self.j = jt;
+                    terminal_current = false;
+                }
+            }
+        }
+        self.cost.gradient(&mut ws.traj, &mut ws.grad);
+        if !terminal_current {
+            ws.terminal.compute(&ws.traj);
+        }
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+    }
+
+    /// KKT stationarity and complementarity at the iterate with the step's
+    /// multipliers; returns the feasibility |x_K - goal|_inf.
+    fn measure(&mut self) -> f64 {
+        let ta = Instant::now();
+        let ws = &mut *self.ws;
+        let mut r = ws.grad.clone();
+        ws.terminal.add_multiplier_term(&ws.step.terminal_multiplier, &mut r);
+        self.comp = ws.rows.dual_terms(&ws.step.bound_duals, &ws.u, &mut r);
+        self.kkt = inf_norm(&r);
+        self.timings.assembly += ta.elapsed().as_secs_f64();
+        terminal_violation(&ws.traj, self.cost.problem().goal()).0
+    }
+
+    /// The status the solve ends with at this iterate, if it ends.
+    fn check_termination(&self, iter: usize, feas: f64) -> Option<Stop> {
+        let ws = &*self.ws;
+        let finite = self.j.is_finite() && ws.traj.terminal().iter().all(|v| v.is_finite()) && ws.grad.iter().all(|g| g.is_finite());
+        if !finite {
+            return Some(Stop::new(
+                SqpStatus::NumericalError,
+                format!("the cost, its gradient or the MAP trajectory became non-finite at iteration {iter}"),
+            ));
+        }
+        let s = self.settings;
+        let scale = inf_norm(&ws.grad).max(1.0);
+        let tests = [
+            ("stationarity", self.kkt, s.tol_stationarity * scale),
+            ("feasibility", feas, s.tol_feasibility),
+            ("complementarity", self.comp, s.tol_complementarity),
+        ];
+        if tests.iter().all(|(_, v, tol)| v <= tol) {
+            return Some(Stop::new(SqpStatus::Solved, ""));
+        }
+        if iter == s.max_iterations {
+            let failed: Vec<String> =
+                tests.iter().filter(|(_, v, tol)| !(v <= tol)).map(|(name, v, tol)| format!("{name} {v:.2e} > {tol:.2e}")).collect();
+            return Some(Stop::new(
+                SqpStatus::MaxIterations,
+                format!("{} iterations without meeting the tolerances: {}", s.max_iterations, failed.join(", ")),
+            ));
+        }
+        None
+    }
+
+    fn into_solution(self, stop: Stop) -> SqpSolution {
+        let ws = self.ws;
+        let problem = self.cost.problem();
+        let (feas, _) = terminal_violation(&ws.traj, problem.goal());
+        let bound_violation = problem.control_set().sequence_violation(&ws.u);
+        // The objective reported includes the terminal stage the iteration left out.
+        let cost_value = self.j + self.cost.terminal_stage_cost(&mut ws.traj);
+        let mut timings = self.timings;
+        timings.total = self.t0.elapsed().as_secs_f64();
+        let nan_unless = |v: f64| if self.have_duals { v } else { f64::NAN };
+        SqpSolution {
+            status: stop.status,
+            message: stop.message,
+            controls: ws.u.clone(),
+            states: ws.traj.states_flat(),
+            horizon: ws.horizon,
+            state_dim: ws.nx,
+            control_dim: ws.nu,
+            cost: cost_value,
+            iterations: self.iterations,
+            qp_iterations: self.counts.qp_iterations,
+            clarabel_solves: self.counts.clarabel_solves,
+            bound_free_solves: self.counts.bound_free_solves,
+            exact_curvature_steps: self.counts.exact_curvature_steps,
+            kkt_residual: nan_unless(self.kkt),
+            constraint_violation: feas.max(bound_violation),
+            complementarity: nan_unless(self.comp),
+            terminal_multiplier: if self.have_duals { ws.step.terminal_multiplier.clone() } else { vec![f64::NAN; ws.nx] },
+            qp_form: self.settings.qp_form,
+            timings,
+        }
+    }
+}
+
+/// Why a QP of iteration `iter` has no feasible point.
+fn infeasible_message(cost: &BeliefCost<'_>, iter: usize) -> String {
+    let problem = cost.problem();
+    if problem.dynamics().is_linear() {
+        format!(
+            "the goal cannot be reached in {} steps under the control bounds (|u| <= {}{}): \
+             the QP of iteration {iter} has no feasible point; raise the horizon or the bound",
+            cost.horizon(),
+            problem.u_max().map_or("inf".to_string(), |v| v.to_string()),
+            if problem.control_lower().is_some() { " and the box" } else { "" }
+        )
+    } else {
+        format!("the linearised terminal constraint of iteration {iter} cannot be met under the control bounds")
+    }
+}

@@ -1,0 +1,229 @@
+//! Buffers and QP backends of one (horizon, QP form), allocated once and
+//! reused across iterations and receding-horizon replans; and the step
+//! computation over them (the order of [`super::step`]).
+
+use std::time::Instant;
+
+use nalgebra::DMatrix;
+
+use super::backend::{CondensedQp, QpBackend, QpModel, QpOutcome, QpStep, RiccatiQp, SparseQp};
+use super::settings::{QpForm, SqpSettings};
+use super::solution::SqpTimings;
+use super::step::{StepKind, BLEND_TAUS};
+use super::terminal::TerminalJacobian;
+use crate::constraints::{BoundRows, STRICT_MARGIN};
+use crate::cost::Trajectory;
+use crate::error::Result;
+use crate::problem::PlanningProblem;
+
+/// The most controls K n_u the condensed (dense) QP form accepts.
+pub const MAX_CONDENSED_VARIABLES: usize = 4_000;
+/// The most controls for which an exact-curvature step with active bounds is
+/// posed as a condensed QP when the settings chose the sparse form.
+pub const MAX_EXACT_QP_VARIABLES: usize = 400;
+
+/// The Clarabel backend of the settings' form.
+pub(crate) enum BoundedQp {
+    Sparse(Box<SparseQp>),
+    Condensed(Box<CondensedQp>),
+}
+
+/// Counts of a solve's QP work.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct StepCounts {
+    pub qp_iterations: u32,
+    pub clarabel_solves: usize,
+    pub bound_free_solves: usize,
+    pub exact_curvature_steps: usize,
+}
+
+/// Why a step could not be computed: the status it ends the solve with.
+pub(crate) enum StepFailure {
+    Infeasible,
+    Failed(String),
+}
+
+pub(crate) struct Workspace {
+    pub horizon: usize,
+    pub form: QpForm,
+    pub nx: usize,
+    pub nu: usize,
+    pub traj: Trajectory,
+    pub trial: Trajectory,
+    pub grad: Vec<f64>,
+    pub u: Vec<f64>,
+    pub u_trial: Vec<f64>,
+    /// Stage Hessians between the projected and the exact ones (curvature steps).
+    pub blend: Vec<DMatrix<f64>>,
+    pub terminal: TerminalJacobian,
+    pub rows: BoundRows,
+    pub step: QpStep,
+    riccati: RiccatiQp,
+    bounded: BoundedQp,
+    /// The condensed QP of exact-curvature steps with active bounds when the
+    /// settings' form is sparse; built on first use.
+    exact: Option<CondensedQp>,
+}
+
+impl Workspace {
+    pub fn new(problem: &PlanningProblem, horizon: usize, settings: &SqpSettings) -> Result<Self> {
+        let (nx, nu, k) = (problem.state_dim(), problem.control_dim(), horizon);
+        let rows = problem.control_set().rows(k);
+        let bounded = match settings.qp_form {
+            QpForm::Sparse => BoundedQp::Sparse(Box::new(SparseQp::new(problem, k, &rows, settings)?)),
+            QpForm::Condensed => BoundedQp::Condensed(Box::new(CondensedQp::new(problem, k, &rows, settings)?)),
+        };
+        Ok(Self {
+            horizon: k,
+            form: settings.qp_form,
+            nx,
+            nu,
+            traj: Trajectory::new(nx, nu, k),
+            trial: Trajectory::new(nx, nu, k),
+            grad: vec![0.0; k * nu],
+            u: vec![0.0; k * nu],
+            u_trial: vec![0.0; k * nu],
+            blend: vec![DMatrix::zeros(nx, nx); k],
+            terminal: TerminalJacobian::new(nx, nu, k),
+            step: QpStep::new(nx, k * nu, rows.len()),
+            rows,
+            riccati: RiccatiQp::new(nx, nu, k),
+            bounded,
+            exact: None,
+        })
+    }
+
+    pub fn matches(&self, horizon: usize, form: QpForm, nx: usize, nu: usize) -> bool {
+        self.horizon == horizon && self.form == form && self.nx == nx && self.nu == nu
+    }
+
+    /// Writes H_psd + tau (H_exact - H_psd) into `blend`.
+    fn fill_blend(&mut self, tau: f64) {
+        for t in 0..self.horizon {
+            let (hp, he) = (&self.traj.stage_hess[t], &self.traj.stage_hess_exact[t]);
+            let b = &mut self.blend[t];
+            b.copy_from(hp);
+            *b += tau * (he - hp);
+        }
+    }
+
+    /// The bound-free steps (exact blends, then PSD). `Ok(Some(kind))` when one
+    /// lies strictly inside the set; otherwise the convex blend whose solution
+    /// left it, if any (the blend is left in `self.blend`).
+    fn bound_free_step(&mut self, problem: &PlanningProblem, exact: bool) -> Result<std::result::Result<StepKind, Option<f64>>> {
+        let mut blend_tau = None;
+        if exact {
+            for tau in BLEND_TAUS {
+                self.fill_blend(tau);
+                let model =
+                    QpModel { problem, traj: &self.traj, hess: &self.blend, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+                if self.riccati.solve(&model, &mut self.step)? == QpOutcome::Solved {
+                    if self.rows_contain(problem) {
+                        return Ok(Ok(StepKind::BoundFreeExact { tau }));
+                    }
+                    blend_tau = Some(tau);
+                    break;
+                }
+            }
+        }
+        let model =
+            QpModel { problem, traj: &self.traj, hess: &self.traj.stage_hess, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+        if self.riccati.solve(&model, &mut self.step)? == QpOutcome::Solved && self.rows_contain(problem) {
+            return Ok(Ok(StepKind::BoundFree));
+        }
+        Ok(Err(blend_tau))
+    }
+
+    fn rows_contain(&self, problem: &PlanningProblem) -> bool {
+        problem.control_set().sequence_contains(&self.step.controls, STRICT_MARGIN)
+    }
+
+    /// The exact-curvature QP with the bounds (the blend in `self.blend`),
+    /// condensed; true when Clarabel solved it.
+    fn exact_qp_step(&mut self, problem: &PlanningProblem, settings: &SqpSettings, counts: &mut StepCounts) -> bool {
+        let model = QpModel { problem, traj: &self.traj, hess: &self.blend, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+        let backend = match &mut self.bounded {
+            BoundedQp::Condensed(c) => c.as_mut(),
+            BoundedQp::Sparse(_) => {
+                if self.exact.is_none() {
+                    self.exact = CondensedQp::new(problem, self.horizon, &self.rows, settings).ok();
+                }
+                match self.exact.as_mut() {
+                    Some(c) => c,
+                    None => return false,
+                }
+            }
+        };
+        let solved = backend.solve(&model, &mut self.step);
+        counts.qp_iterations += self.step.iterations;
+        matches!(solved, Ok(QpOutcome::Solved))
+    }
+
+    /// Computes the step's QP solution into `self.step` (the order of
+    /// [`super::step`]); `psd_only` skips the exact-curvature steps.
+    pub fn compute_step(
+        &mut self,
+        problem: &PlanningProblem,
+        settings: &SqpSettings,
+        flags: StepFlags,
+        counts: &mut StepCounts,
+        timings: &mut SqpTimings,
+    ) -> std::result::Result<StepKind, StepFailure> {
+        let tq = Instant::now();
+        let mut blend_tau = None;
+        if settings.bound_screening {
+            let exact = settings.exact_curvature && self.traj.curvature_differs && !flags.psd_only;
+            match self.bound_free_step(problem, exact) {
+                Ok(Ok(kind)) => {
+                    counts.bound_free_solves += 1;
+                    counts.exact_curvature_steps += usize::from(kind.uses_exact_curvature());
+                    timings.qp += tq.elapsed().as_secs_f64();
+                    return Ok(kind);
+                }
+                Ok(Err(tau)) => blend_tau = tau,
+                Err(e) => return Err(StepFailure::Failed(e.to_string())),
+            }
+        }
+        counts.clarabel_solves += 1;
+        let nv = self.horizon * self.nu;
+        let condensed_ok = if settings.qp_form == QpForm::Condensed { nv <= MAX_CONDENSED_VARIABLES } else { nv <= MAX_EXACT_QP_VARIABLES };
+        if let Some(tau) = blend_tau.filter(|_| flags.exact_qp_enabled && condensed_ok) {
+            if self.exact_qp_step(problem, settings, counts) {
+                counts.exact_curvature_steps += 1;
+                timings.qp += tq.elapsed().as_secs_f64();
+                return Ok(StepKind::ExactQp { tau });
+            }
+        }
+        let model =
+            QpModel { problem, traj: &self.traj, hess: &self.traj.stage_hess, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+        let solved = match &mut self.bounded {
+            BoundedQp::Sparse(s) => s.solve(&model, &mut self.step),
+            BoundedQp::Condensed(c) => c.solve(&model, &mut self.step),
+        };
+        timings.qp += tq.elapsed().as_secs_f64();
+        match solved {
+            Ok(QpOutcome::Solved) => {
+                counts.qp_iterations += self.step.iterations;
+                Ok(StepKind::Qp)
+            }
+            Ok(QpOutcome::Infeasible) => {
+                counts.qp_iterations += self.step.iterations;
+                Err(StepFailure::Infeasible)
+            }
+            Ok(QpOutcome::Failed(why)) => {
+                counts.qp_iterations += self.step.iterations;
+                Err(StepFailure::Failed(why))
+            }
+            Err(e) => Err(StepFailure::Failed(e.to_string())),
+        }
+    }
+}
+
+/// What the iteration allows the step computation.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct StepFlags {
+    /// Use the projected (PSD) model only.
+    pub psd_only: bool,
+    /// Exact-curvature QPs with active bounds are still allowed.
+    pub exact_qp_enabled: bool,
+}
