@@ -71,7 +71,7 @@ def main(ns):
         pf = bp.ParticleFilter(sc, seed=7, ess_threshold=1.0)
         reps = 30 if n <= 10_000 else 15
 
-        def ours():
+        def ours(base=base, pf=pf):
             b = bp.ParticleBelief(base.particles)
             pf.step(b, u, z)
             b.map_estimate()
@@ -79,11 +79,14 @@ def main(ns):
         rng = np.random.default_rng(7)
         x0, lw0 = base.particles, np.full(n, -np.log(n))
 
-        def theirs():
+        def theirs(x0=x0, lw0=lw0, rng=rng):
             numpy_step(x0, lw0, u, z, q, rng)
 
         # Building the belief from the array is part of "ours"; time it alone to subtract.
-        copy = median_time(lambda: bp.ParticleBelief(base.particles), reps)
+        def copy_only(base=base):
+            bp.ParticleBelief(base.particles)
+
+        copy = median_time(copy_only, reps)
         t_ours = median_time(ours, reps) - copy
         t_np = median_time(theirs, reps)
         print(f"| {n} | {t_ours * 1e3:.3f} | {t_np * 1e3:.3f} | {t_np / t_ours:.1f}x |")

@@ -52,12 +52,15 @@ def main() -> int:
         "| MAP estimate (us) |"
     )
     rows.append("|---|---|---|---|---|---|")
+
+    def us(v):
+        return "n/a" if v is None else f"{v * 1e3:.1f}"
+
     for n in [100, 1000, 10000, 100000]:
         f = median_ms("cost", "fast_gradient", n)
         r = median_ms("cost", "reference_gradient", n)
         s = median_ms("cost", "scatter_pass", n)
         m = median_ms("cost", "map_estimate", n)
-        us = lambda v: "n/a" if v is None else f"{v * 1e3:.1f}"
         ratio = "n/a" if f is None or r is None else f"{r / f:.0f}x"
         rows.append(f"| {n} | {us(f)} | {us(r)} | {ratio} | {us(s)} | {us(m)} |")
     print("\n".join(rows))

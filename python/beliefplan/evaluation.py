@@ -111,7 +111,10 @@ class Evaluation:
         belief's error at the stop (MAP vs true state), control effort, plan
         time percentiles (ms)."""
         pt = np.concatenate([np.array(r["plan_times"]) for r in self.records]) if self.records else np.zeros(0)
-        q = lambda a, p: float(np.percentile(a, p)) if len(a) else float("nan")
+
+        def q(a: np.ndarray, p: float) -> float:
+            return float(np.percentile(a, p)) if len(a) else float("nan")
+
         return {
             "scenario": self.scenario,
             "policy": self.policy,

@@ -102,7 +102,7 @@ def figure_house(particles: int = 1000, seed: int = 0):
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
-    for ax, name in zip(axes, ["house", "house-room"]):
+    for ax, name in zip(axes, ["house", "house-room"], strict=True):
         sc = load_scenario(name)
         b = sc.initial_belief(particles, seed=seed)
         r = plan(sc, b)

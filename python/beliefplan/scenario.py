@@ -141,7 +141,7 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     if base is not None:
         if not isinstance(base, str):
             raise ScenarioError(f"{path}: key 'extends' must be a string, got {type(base).__name__}")
-        parent = _read(_resolve(base, path.parent), seen + (path.resolve(),))
+        parent = _read(_resolve(base, path.parent), (*seen, path.resolve()))
         data = _merge(parent, data)
     return data
 

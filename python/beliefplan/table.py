@@ -359,7 +359,9 @@ def table1(
                 if row.get(m, {}).get("time") is not None:
                     row[m]["peak_mb"] = peak_memory_mb(m, k, n, platt_time_limit)
         paper = PAPER_OURS.get((k, n))
-        row["paper"] = None if paper is None else dict(zip(["time", "iterations", "variables", "constraints"], paper))
+        row["paper"] = (
+            None if paper is None else dict(zip(["time", "iterations", "variables", "constraints"], paper, strict=True))
+        )
         row["paper_platt_time"] = PAPER_PLATT.get((k, n), "n/a")
         rows.append(row)
     return rows
@@ -460,16 +462,18 @@ def plot_table(rows: list[dict], path=None, axes=None):
         ("slsqp", "SLSQP on our problem"),
         ("ipopt", "IPOPT on our problem"),
     ]
-    for ax, (fixed, var, label) in zip(axes, [("K", "N", "particles N (K = 20)"), ("N", "K", "horizon K (N = 1000)")]):
+    panels = [("K", "N", "particles N (K = 20)"), ("N", "K", "horizon K (N = 1000)")]
+    # Given axes: as many panels as axes (at most the two).
+    for ax, (fixed, var, label) in zip(axes, panels, strict=False):
         sel = [r for r in rows if r[fixed] == (20 if fixed == "K" else 1000)]
         sel.sort(key=lambda r: r[var])
         for key, name in methods:
             pts = [(r[var], r[key]["time"]) for r in sel if r.get(key) and r[key].get("time")]
             if pts:
-                ax.loglog(*zip(*pts), "o-", label=name)
+                ax.loglog(*zip(*pts, strict=True), "o-", label=name)
         pts = [(r[var], r["paper"]["time"]) for r in sel if r.get("paper")]
         if pts:
-            ax.loglog(*zip(*pts), "k--", label="paper's method (MATLAB, its Table I)")
+            ax.loglog(*zip(*pts, strict=True), "k--", label="paper's method (MATLAB, its Table I)")
         ax.set_xlabel(label)
         ax.set_ylabel("plan time (s)")
         ax.grid(True, which="both", alpha=0.3)

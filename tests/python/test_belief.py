@@ -114,7 +114,7 @@ def test_scatter_about_matches_numpy(weighted):
 def test_scatter_about_wrong_length(weighted):
     particles, raw = weighted
     b = ParticleBelief(particles, raw)
-    with pytest.raises(ValueError, match="shape|length"):
+    with pytest.raises(ValueError, match=r"shape|length"):
         b.scatter_about([0.0, 0.0, 0.0])
 
 
@@ -207,12 +207,12 @@ def test_weights_wrong_ndim():
 
 @pytest.mark.parametrize("n_weights", [2, 4])
 def test_wrong_weight_length(n_weights):
-    with pytest.raises(ValueError, match="shape|length"):
+    with pytest.raises(ValueError, match=r"shape|length"):
         ParticleBelief(np.zeros((3, 2)), np.ones(n_weights))
 
 
 def test_wrong_log_weight_length():
-    with pytest.raises(ValueError, match="shape|length"):
+    with pytest.raises(ValueError, match=r"shape|length"):
         ParticleBelief(np.zeros((3, 2)), log_weights=np.zeros(5))
 
 
@@ -220,17 +220,17 @@ def test_wrong_log_weight_length():
 def test_non_finite_particle(bad):
     p = np.zeros((4, 2))
     p[2, 1] = bad
-    with pytest.raises(ValueError, match="non-finite|NaN"):
+    with pytest.raises(ValueError, match=r"non-finite|NaN"):
         ParticleBelief(p)
 
 
 def test_nan_weight():
-    with pytest.raises(ValueError, match="non-finite|NaN"):
+    with pytest.raises(ValueError, match=r"non-finite|NaN"):
         ParticleBelief(np.zeros((3, 2)), [1.0, np.nan, 1.0])
 
 
 def test_nan_log_weight():
-    with pytest.raises(ValueError, match="non-finite|NaN"):
+    with pytest.raises(ValueError, match=r"non-finite|NaN"):
         ParticleBelief(np.zeros((3, 2)), log_weights=[0.0, np.nan, 0.0])
 
 

@@ -36,7 +36,7 @@ def check_history(r, sc, max_steps=200):
     # Plans start where the belief's MAP was when they were made.
     assert r.plan_steps[0] == 0
     assert np.all(np.diff(r.plan_steps) > 0) and r.plan_steps[-1] < t
-    for k, plan in zip(r.plan_steps, r.plans):
+    for k, plan in zip(r.plan_steps, r.plans, strict=True):
         assert plan.ndim == 2 and plan.shape[1] == 2 and plan.shape[0] >= 2
         np.testing.assert_allclose(plan[0], r.map_estimates[k], atol=1e-9)
     # The controls respect |u| <= u_max, and the true state moves x' = x + u + w (std 0.01).
@@ -83,7 +83,7 @@ def test_same_seed_same_history(runs):
     for key in ("true_states", "controls", "map_estimates", "goal_probability", "ess", "plan_steps"):
         np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
     assert len(a.plans) == len(b.plans)
-    for p, q in zip(a.plans, b.plans):
+    for p, q in zip(a.plans, b.plans, strict=True):
         np.testing.assert_array_equal(p, q)
     c = runs[1]
     assert not np.array_equal(a.true_states[0], c.true_states[0])
@@ -124,7 +124,7 @@ def test_deviation_replans_less_often(sc):
     check_history(r, sc)
     assert 1 <= len(r.plans) < r.steps
     # Between replans it executes the stored plan: controls are the plan's increments.
-    for i, (k, plan) in enumerate(zip(r.plan_steps, r.plans)):
+    for i, (k, plan) in enumerate(zip(r.plan_steps, r.plans, strict=True)):
         end = r.plan_steps[i + 1] if i + 1 < len(r.plans) else r.steps
         used = end - k
         assert used <= plan.shape[0] - 1

@@ -1,6 +1,8 @@
 """Obstacles: geometry, covering, collision tests, the loader's checks, and the
 paper's two-phase solve on the built-in light-dark-obstacle scenario."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -159,7 +161,7 @@ def test_two_walls_phase_two_continues_the_penalty_and_closed_loop_plans_never_f
     assert r.success, r.message
     # The convex plan runs through both walls: phase 2 raises beta to 1 in steps.
     assert len(r.penalty_weights) > 1 and r.penalty_weights[-1] == 1.0
-    assert all(a < b for a, b in zip(r.penalty_weights, r.penalty_weights[1:]))
+    assert all(a < b for a, b in itertools.pairwise(r.penalty_weights))
     assert len(r.stage_iterations) == len(r.penalty_weights)
     # Without the continuation the first QPs are too badly scaled for some
     # starts (Clarabel: InsufficientProgress); with it no run's plan fails.

@@ -165,7 +165,7 @@ def test_gradient_at_solution_is_in_span_of_terminal_row(sc, belief, result):
 
 def test_start_changes_cost(sc, belief, random_controls):
     c0, _ = evaluate_cost(sc, belief, random_controls)
-    c1, _ = evaluate_cost(sc, belief, random_controls, start=belief.map_estimate() + [0.5, 0.0])
+    c1, _ = evaluate_cost(sc, belief, random_controls, start=belief.map_estimate() + np.array([0.5, 0.0]))
     assert abs(c1 - c0) > 1e-6 * abs(c0)
     # start = the MAP is the default.
     c2, _ = evaluate_cost(sc, belief, random_controls, start=belief.map_estimate())
@@ -177,7 +177,7 @@ def test_evaluate_cost_bad_shapes(sc, belief):
         evaluate_cost(sc, belief, np.zeros((K, 3)))
     with pytest.raises(ValueError, match="shape"):
         evaluate_cost(sc, belief, np.zeros(K))
-    with pytest.raises(ValueError, match="shape|length"):
+    with pytest.raises(ValueError, match=r"shape|length"):
         evaluate_cost(sc, belief, np.zeros((K, 2)), start=[0.0, 0.0, 0.0])
 
 
@@ -248,7 +248,7 @@ def test_initial_controls_wrong_ndim(sc, belief):
 def test_initial_controls_nan(sc, belief):
     u = np.zeros((K, 2))
     u[3, 1] = np.nan
-    with pytest.raises(ValueError, match="non-finite|NaN"):
+    with pytest.raises(ValueError, match=r"non-finite|NaN"):
         plan(sc, belief, K, initial_controls=u)
 
 
@@ -266,7 +266,7 @@ def test_not_a_belief(sc):
 
 
 def test_start_wrong_length(sc, belief):
-    with pytest.raises(ValueError, match="shape|length"):
+    with pytest.raises(ValueError, match=r"shape|length"):
         plan(sc, belief, K, start=[0.0, 0.0, 0.0])
 
 
@@ -371,7 +371,7 @@ def test_settings_invalid_set_keeps_old_value():
 def test_settings_unknown_attribute():
     s = SqpSettings()
     with pytest.raises(AttributeError):
-        s.no_such_field
+        _ = s.no_such_field
     with pytest.raises(ValueError, match="no_such_field"):
         s.no_such_field = 1
 

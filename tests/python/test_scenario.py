@@ -206,7 +206,7 @@ def test_wrong_type(tmp_path):
         horizon = "twenty"
         """,
     )
-    with pytest.raises(ScenarioError, match="horizon.*must be int") as e:
+    with pytest.raises(ScenarioError, match=r"horizon.*must be int") as e:
         load_scenario(p)
     assert str(p) in str(e.value)
 
@@ -258,12 +258,12 @@ def test_wrong_goal_length(tmp_path, state):
         state = {state}
         """,
     )
-    with pytest.raises(ScenarioError, match="goal.state"):
+    with pytest.raises(ScenarioError, match=r"goal\.state"):
         load_scenario(p)
 
 
 def test_unknown_scenario_name():
-    with pytest.raises(ScenarioError, match="unknown scenario.*light-dark"):
+    with pytest.raises(ScenarioError, match=r"unknown scenario.*light-dark"):
         load_scenario("no-such-scenario-xyz")
 
 

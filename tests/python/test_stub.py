@@ -153,12 +153,12 @@ def _stub_params(fn: ast.FunctionDef, drop_first: bool) -> list[tuple[str, Any]]
     defaults = [inspect.Parameter.empty] * (len(positional) - len(a.defaults)) + [
         ast.literal_eval(d) for d in a.defaults
     ]
-    out = list(zip((p.arg for p in positional), defaults))
+    out = list(zip((p.arg for p in positional), defaults, strict=True))
     if drop_first:
         out = out[1:]
     if a.vararg:
         out.append(("*" + a.vararg.arg, inspect.Parameter.empty))
-    for p, d in zip(a.kwonlyargs, a.kw_defaults):
+    for p, d in zip(a.kwonlyargs, a.kw_defaults, strict=True):
         out.append((p.arg, inspect.Parameter.empty if d is None else ast.literal_eval(d)))
     if a.kwarg:
         out.append(("**" + a.kwarg.arg, inspect.Parameter.empty))
@@ -179,9 +179,8 @@ def _signature_cases():
     cases = []
     for cls_name, cls in sorted(STUB_CLASSES.items()):
         for name, fn in _methods(cls).items():
-            if name == "__init__" or not name.startswith("_"):
-                if "property" not in _decorators(fn):
-                    cases.append((cls_name, name))
+            if (name == "__init__" or not name.startswith("_")) and "property" not in _decorators(fn):
+                cases.append((cls_name, name))
     cases += [(None, name) for name in sorted(STUB_FUNCTIONS)]
     return cases
 
@@ -203,7 +202,7 @@ def test_stub_signatures_match_the_runtime(cls_name, name):
         pytest.skip(f"no runtime signature for {cls_name}.{name}")
     stub = _stub_params(fn, drop_first=drop)
     assert [n for n, _ in stub] == [n for n, _ in runtime], f"{cls_name}.{name}: parameter names differ"
-    for (n, sd), (_, rd) in zip(stub, runtime):
+    for (n, sd), (_, rd) in zip(stub, runtime, strict=True):
         if rd is Ellipsis:  # a default the text signature cannot spell (e.g. a tuple)
             continue
         assert sd == rd and type(sd) is type(rd), (
