@@ -235,7 +235,7 @@ def evaluate(
     bar = _Progress(runs, f"{sc.name}/{policy}", progress)
     records = [None] * runs
     own = executor is None
-    ex = default_executor() if own else executor
+    ex = default_executor() if executor is None else executor
     from concurrent.futures import as_completed
     from concurrent.futures.process import BrokenProcessPool
 

@@ -86,6 +86,8 @@ def _min_area_frame(v: np.ndarray):
         area = np.prod(hi - lo)
         if best is None or area < best[0] - 1e-12:
             best = (area, axes, lo, hi)
+    if best is None:
+        raise ValueError("a polygon needs at least one edge")
     return best[1], best[2], best[3]
 
 

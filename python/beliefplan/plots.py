@@ -344,7 +344,7 @@ def plot_evaluation(evaluations, ax=None, bins: int = 20):
     errs = [np.array([r["final_true_error"] for r in e.records]) for e in evs]
     hi = max((e.max() for e in errs if len(e)), default=1.0)
     edges = np.linspace(0, hi * 1.05 + 1e-9, bins + 1)
-    out = {"histograms": []}
+    out: dict[str, list] = {"histograms": []}
     for e, v in zip(evs, errs, strict=True):
         _, _, patches = ax.hist(v, bins=edges, alpha=0.55, label=f"{e.policy}: success {e.success_rate:.0%}")
         out["histograms"].append(patches)

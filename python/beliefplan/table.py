@@ -23,7 +23,9 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -272,17 +274,15 @@ def _child_memory(method: str, k: int, n: int, time_limit: float | None) -> None
     if method == "ours":
         from .planning import Planner
 
-        planner = Planner(sc)
-        f = lambda: planner.plan(b, k)  # noqa: E731
+        solve: Callable[[], object] = partial(Planner(sc).plan, b, k)
     elif method == "platt":
-        pp = _core.PlattPlanner(time_limit=time_limit)
-        f = lambda: pp.plan(b._core, k)  # noqa: E731
+        solve = partial(_core.PlattPlanner(time_limit=time_limit).plan, b._core, k)
     elif method == "slsqp":
-        f = lambda: solve_slsqp(p)  # noqa: E731
+        solve = partial(solve_slsqp, p)
     else:
-        f = lambda: solve_ipopt(p)  # noqa: E731
+        solve = partial(solve_ipopt, p)
     before = _reset_peak_rss_kb()
-    f()
+    solve()
     after = _peak_rss_kb()
     print(json.dumps({"peak_mb": max(0, after - before) / 1024.0}))
 
@@ -519,9 +519,10 @@ def run_from_args(a) -> int:
     grid = QUICK_GRID if a.quick else GRID
     if a.grid:
         try:
-            grid = [tuple(int(v) for v in cell.split(":")) for cell in a.grid.split(",")]
-            if any(len(c) != 2 or c[0] < 1 or c[1] < 1 for c in grid):
+            cells = [tuple(int(v) for v in cell.split(":")) for cell in a.grid.split(",")]
+            if any(len(c) != 2 or c[0] < 1 or c[1] < 1 for c in cells):
                 raise ValueError
+            grid = [(c[0], c[1]) for c in cells]
         except ValueError:
             print(f"error: --grid must be K:N pairs >= 1 separated by commas, got {a.grid!r}", file=sys.stderr)
             return 2
