@@ -19,8 +19,17 @@ import tomllib
 
 from . import _core
 from .belief import ParticleBelief
+from .geometry import ConvexPolygon, covering_ellipses, point_inside, rectangle
 
-__all__ = ["Scenario", "ScenarioError", "builtin_scenarios", "load_scenario"]
+__all__ = [
+    "DynamicsSpec",
+    "LightDarkSpec",
+    "Scenario",
+    "ScenarioError",
+    "SensorSpec",
+    "builtin_scenarios",
+    "load_scenario",
+]
 
 
 class ScenarioError(ValueError):
@@ -207,48 +216,356 @@ def _square(path: Path, key: str, value: Any, n: int) -> np.ndarray:
     return _matrix(path, key, value, n, n)
 
 
-def _per_landmark(path: Path, key: str, value, k: int) -> np.ndarray:
+def _per_landmark(path: Path, key: str, value: Any, k: int) -> np.ndarray:
     a = np.full(k, float(value)) if isinstance(value, (int, float)) else np.array(value, dtype=float)
     if a.shape != (k,) or not np.all(np.isfinite(a)):
         raise ScenarioError(f"{path}: key {key!r} must be a number or {k} numbers (one per landmark)")
     return a
 
 
-def _sensor(path: Path, sen: dict, n: int):
+# ---------------------------------------------------------------- typed parts, one per table
+
+#: The core observation models a scenario's ``[sensor]`` builds.
+Sensor = _core.LightDarkSensor | _core.RangeSensor | _core.BearingSensor
+
+
+@dataclass(frozen=True)
+class DynamicsSpec:
+    """``[dynamics]``: x' = A x + B u + G w, w ~ N(0, Q), and the core model built from it."""
+
+    a: np.ndarray
+    b: np.ndarray
+    g: np.ndarray
+    q: np.ndarray
+    model: _core.LinearDynamics
+
+    @property
+    def state_dim(self) -> int:
+        return int(self.a.shape[0])
+
+    @property
+    def control_dim(self) -> int:
+        return int(self.b.shape[1])
+
+
+@dataclass(frozen=True)
+class LightDarkSpec:
+    """A light-dark sensor's parameters: precision 1 + gain max(x[axis] - offset, 0)."""
+
+    axis: int
+    gain: float
+    offset: float
+    dark_extension: str
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """``[sensor]``: its kind, the core model, and the parameters of that kind
+    (``light_dark`` for a light-dark sensor, ``landmarks`` (K, 2) for range and bearing)."""
+
+    kind: str
+    model: Sensor
+    light_dark: LightDarkSpec | None = None
+    landmarks: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """``[goal]``: the goal state and the stopping rule P(b, radius, state) >= threshold."""
+
+    state: np.ndarray
+    radius: float
+    threshold: float
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """``[obstacles]``: the true geometry and the penalty covering it (None without obstacles)."""
+
+    shapes: list[ConvexPolygon]
+    penalty: _core.ObstaclePenalty | None
+    max_aspect: float
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """``[planner]``: the core problem with its horizon, control weight and bounds."""
+
+    problem: _core.Problem
+    horizon: int
+    control_weight: np.ndarray
+    u_max: float | None
+
+
+@dataclass(frozen=True)
+class InitialBeliefSpec:
+    """``[initial_belief]``: a Gaussian mixture (weights normalised) and the default particle count."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    particles: int
+
+
+# ---------------------------------------------------------------- builders
+
+
+def _check_schema(path: Path, data: dict) -> None:
+    """Every table's keys and value types, before anything is built."""
+    _check_table(path, "", data)
+    for t in ("dynamics", "sensor", "goal", "planner", "initial_belief"):
+        _check_table(path, t, data[t])
+    for c in data["initial_belief"]["components"]:
+        if not isinstance(c, dict):
+            raise ScenarioError(f"{path}: [[initial_belief.components]] entries must be tables")
+        _check_table(path, "initial_belief.components", c)
+    obstacles_t = data.get("obstacles", {})
+    _check_table(path, "obstacles", obstacles_t)
+    for kind in ("rectangles", "polygons"):
+        for o in obstacles_t.get(kind, []):
+            if not isinstance(o, dict):
+                raise ScenarioError(f"{path}: [[obstacles.{kind}]] entries must be tables")
+            _check_table(path, f"obstacles.{kind}", o)
+
+
+def _build_dynamics(path: Path, dyn: dict) -> DynamicsSpec:
+    if dyn["kind"] != "linear":
+        raise ScenarioError(f"{path}: dynamics kind {dyn['kind']!r} is not supported; use 'linear'")
+    a = _matrix(path, "dynamics.A", dyn["A"])
+    n = a.shape[0]
+    if a.shape != (n, n):
+        raise ScenarioError(f"{path}: key 'dynamics.A' must be square, got {a.shape}")
+    b = _matrix(path, "dynamics.B", dyn["B"], n)
+    g = _matrix(path, "dynamics.G", dyn.get("G", np.eye(n).tolist()), n)
+    q = _square(path, "dynamics.process_noise", dyn.get("process_noise", 0.0), g.shape[1])
+    try:
+        model = _core.LinearDynamics(a, b, g, q)
+    except ValueError as e:
+        raise ScenarioError(f"{path}: [dynamics]: {e}") from None
+    return DynamicsSpec(a, b, g, q, model)
+
+
+def _light_dark_sensor(sen: dict, n: int) -> SensorSpec:
+    ld = LightDarkSpec(
+        axis=sen.get("axis", 0),
+        gain=float(sen.get("gain", 2.0)),
+        offset=float(sen.get("offset", 0.0)),
+        dark_extension=sen.get("dark_extension", "clamp"),
+    )
+    model = _core.LightDarkSensor(n, ld.axis, ld.gain, ld.offset, ld.dark_extension)
+    return SensorSpec("light-dark", model, light_dark=ld)
+
+
+def _landmark_sensor(path: Path, kind: str, sen: dict, n: int) -> SensorSpec:
+    """A range or bearing sensor over ``sensor.landmarks``."""
+    if "landmarks" not in sen:
+        raise ScenarioError(f"{path}: a {kind} sensor needs key 'sensor.landmarks'")
+    lm = _matrix(path, "sensor.landmarks", sen["landmarks"], None, 2)
+    k = lm.shape[0]
+    s0 = _per_landmark(path, "sensor.sigma0", sen.get("sigma0", 0.05), k)
+    s1 = _per_landmark(path, "sensor.sigma1", sen.get("sigma1", 0.1), k)
+    pos = sen.get("position", [0, 1])
+    if not (isinstance(pos, list) and len(pos) == 2 and all(isinstance(i, int) and i >= 0 for i in pos)):
+        raise ScenarioError(f"{path}: key 'sensor.position' must be two state indices, got {pos!r}")
+    w = float(sen.get("weight", 1.0))
+    position = (pos[0], pos[1])
+    model: Sensor
+    if kind == "range":
+        model = _core.RangeSensor(lm, s0, s1, n, position, w)
+    else:
+        heading: int | None = sen.get("heading")
+        if heading is not None and heading < 0:
+            raise ScenarioError(f"{path}: key 'sensor.heading' must be >= 0")
+        model = _core.BearingSensor(lm, s0, s1, n, position, heading, w, int(sen.get("power", 4)))
+    return SensorSpec(kind, model, landmarks=lm)
+
+
+def _build_sensor(path: Path, sen: dict, n: int) -> SensorSpec:
     kind = sen["kind"]
     if sen.get("axis", 0) < 0:
         raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
+    if kind not in ("light-dark", "range", "bearing"):
+        raise ScenarioError(f"{path}: sensor kind {kind!r} is not supported; use 'light-dark', 'range' or 'bearing'")
     try:
-        if kind == "light-dark":
-            return _core.LightDarkSensor(
-                n,
-                sen.get("axis", 0),
-                float(sen.get("gain", 2.0)),
-                float(sen.get("offset", 0.0)),
-                sen.get("dark_extension", "clamp"),
-            )
-        if kind in ("range", "bearing"):
-            if "landmarks" not in sen:
-                raise ScenarioError(f"{path}: a {kind} sensor needs key 'sensor.landmarks'")
-            lm = _matrix(path, "sensor.landmarks", sen["landmarks"], None, 2)
-            k = lm.shape[0]
-            s0 = _per_landmark(path, "sensor.sigma0", sen.get("sigma0", 0.05), k)
-            s1 = _per_landmark(path, "sensor.sigma1", sen.get("sigma1", 0.1), k)
-            pos = sen.get("position", [0, 1])
-            if not (isinstance(pos, list) and len(pos) == 2 and all(isinstance(i, int) and i >= 0 for i in pos)):
-                raise ScenarioError(f"{path}: key 'sensor.position' must be two state indices, got {pos!r}")
-            w = float(sen.get("weight", 1.0))
-            if kind == "range":
-                return _core.RangeSensor(lm, s0, s1, n, tuple(pos), w)
-            heading = sen.get("heading")
-            if heading is not None and heading < 0:
-                raise ScenarioError(f"{path}: key 'sensor.heading' must be >= 0")
-            return _core.BearingSensor(lm, s0, s1, n, tuple(pos), heading, w, int(sen.get("power", 4)))
+        return _light_dark_sensor(sen, n) if kind == "light-dark" else _landmark_sensor(path, kind, sen, n)
     except ValueError as e:
         if isinstance(e, ScenarioError):
             raise
         raise ScenarioError(f"{path}: [sensor]: {e}") from None
-    raise ScenarioError(f"{path}: sensor kind {kind!r} is not supported; use 'light-dark', 'range' or 'bearing'")
+
+
+def _build_goal(path: Path, goal_t: dict, n: int) -> GoalSpec:
+    goal = _vector(path, "goal.state", goal_t["state"], n)
+    radius = float(goal_t["radius"])
+    if not (radius > 0 and np.isfinite(radius)):
+        raise ScenarioError(f"{path}: key 'goal.radius' must be > 0, got {radius}")
+    threshold = float(goal_t["threshold"])
+    if not (0 < threshold < 1):
+        raise ScenarioError(f"{path}: key 'goal.threshold' must be in (0, 1), got {threshold}")
+    return GoalSpec(goal, radius, threshold)
+
+
+def _obstacle_shapes(path: Path, obstacles_t: dict) -> list[ConvexPolygon]:
+    shapes = []
+    for i, o in enumerate(obstacles_t.get("rectangles", [])):
+        for key in ("min", "max"):
+            if key not in o:
+                raise ScenarioError(f"{path}: [[obstacles.rectangles]] {i} is missing key {key!r}")
+        try:
+            shapes.append(rectangle(o["min"], o["max"]))
+        except (ValueError, TypeError) as e:
+            raise ScenarioError(f"{path}: obstacles.rectangles[{i}]: {e}") from None
+    for i, o in enumerate(obstacles_t.get("polygons", [])):
+        if "vertices" not in o:
+            raise ScenarioError(f"{path}: [[obstacles.polygons]] {i} is missing key 'vertices'")
+        try:
+            shapes.append(ConvexPolygon(np.array(o["vertices"], dtype=float)))
+        except (ValueError, TypeError) as e:
+            raise ScenarioError(f"{path}: obstacles.polygons[{i}]: {e}") from None
+    return shapes
+
+
+def _penalty_levels(path: Path, obstacles_t: dict) -> tuple[float, float, float]:
+    """(margin, boundary value, margin value) of the penalty's ellipses."""
+    margin = float(obstacles_t.get("margin", 0.1))
+    pb = float(obstacles_t.get("boundary_value", 100.0))
+    eps = float(obstacles_t.get("margin_value", 1e-6))
+    if not margin > 0:
+        raise ScenarioError(f"{path}: key 'obstacles.margin' must be > 0, got {margin}")
+    if not (0 < eps < pb):
+        raise ScenarioError(f"{path}: need 0 < obstacles.margin_value < obstacles.boundary_value")
+    return margin, pb, eps
+
+
+def _covering_penalty(
+    shapes: list[ConvexPolygon], n: int, levels: tuple[float, float, float], spread: float, max_aspect: float
+) -> _core.ObstaclePenalty:
+    """Each shape covered by ellipses in the plane of the first two coordinates."""
+    margin, pb, eps = levels
+    penalty = _core.ObstaclePenalty(n)
+    penalty.covariance_scale = spread
+    for shape in shapes:
+        for center, semi, axes in covering_ellipses(shape, max_aspect):
+            c = np.zeros(n)
+            c[:2] = center
+            if n == 2:
+                penalty.add_from_geometry(c, semi, margin, axes, pb, eps)
+            else:
+                # Other coordinates (a heading, say) do not matter: a tiny curvature along them.
+                full_axes = np.eye(n)
+                full_axes[:2, :2] = axes
+                full_semi = np.concatenate([semi, np.full(n - 2, 1e6)])
+                penalty.add_from_geometry(c, full_semi, margin, full_axes, pb, eps)
+    return penalty
+
+
+def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) -> ObstacleSpec:
+    shapes = _obstacle_shapes(path, obstacles_t)
+    max_aspect = float(obstacles_t.get("max_aspect", 2.0))
+    if not shapes:
+        return ObstacleSpec(shapes, None, max_aspect)
+    if n < 2:
+        raise ScenarioError(f"{path}: obstacles need a state with a planar position (n_x >= 2)")
+    levels = _penalty_levels(path, obstacles_t)
+    i = point_inside(goal[:2], shapes)
+    if i is not None:
+        raise ScenarioError(f"{path}: the goal {goal.tolist()} is inside obstacle {i}")
+    spread = obstacles_t.get("covariance_scale", 0.0)
+    if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (0 <= spread < float("inf")):
+        raise ScenarioError(f"{path}: key 'obstacles.covariance_scale' must be a number >= 0, got {spread!r}")
+    return ObstacleSpec(shapes, _covering_penalty(shapes, n, levels, float(spread), max_aspect), max_aspect)
+
+
+def _control_bound(path: Path, key: str, value: Any, nu: int) -> np.ndarray:
+    """A per-coordinate control bound: infinite sides allowed (TOML inf), NaN not."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{path}: key {key!r} must be a list of numbers") from None
+    if a.shape != (nu,) or np.any(np.isnan(a)):
+        raise ScenarioError(f"{path}: key {key!r} must be {nu} numbers (inf allowed, NaN not), got {value!r}")
+    return a
+
+
+def _build_planner(
+    path: Path, pl: dict, dynamics: DynamicsSpec, sensor: SensorSpec, goal: GoalSpec, obstacles: ObstacleSpec
+) -> PlannerSpec:
+    horizon = pl["horizon"]
+    if horizon < 1:
+        raise ScenarioError(f"{path}: key 'planner.horizon' must be >= 1, got {horizon}")
+    nu = dynamics.control_dim
+    v = _square(path, "planner.control_weight", pl["control_weight"], nu)
+    u_max = pl.get("u_max")
+    if u_max is not None and not (u_max > 0):
+        raise ScenarioError(f"{path}: key 'planner.u_max' must be > 0, got {u_max}")
+    lo = pl.get("control_lower")
+    hi = pl.get("control_upper")
+    if (lo is None) != (hi is None):
+        raise ScenarioError(f"{path}: give both 'planner.control_lower' and 'planner.control_upper', or neither")
+    lo_a = None if lo is None else _control_bound(path, "planner.control_lower", lo, nu)
+    hi_a = None if hi is None else _control_bound(path, "planner.control_upper", hi, nu)
+    u_max_f = None if u_max is None else float(u_max)
+    try:
+        problem = _core.Problem(
+            dynamics.model,
+            sensor.model,
+            goal.state,
+            v,
+            u_max_f,
+            lo_a,
+            hi_a,
+            float(pl.get("information_scale", 1.0)),
+            obstacles.penalty,
+            1.0,
+        )
+    except ValueError as e:
+        raise ScenarioError(f"{path}: [planner]: {e}") from None
+    return PlannerSpec(problem, horizon, v, u_max_f)
+
+
+def _check_outside(path: Path, points: np.ndarray, shapes: list[ConvexPolygon], what) -> None:
+    """Raises naming ``what(i)`` when point i lies inside an obstacle."""
+    for i, p in enumerate(points):
+        j = point_inside(p[:2], shapes) if shapes else None
+        if j is not None:
+            raise ScenarioError(f"{path}: {what(i, p)} is inside obstacle {j}")
+
+
+def _build_initial_belief(path: Path, ib: dict, n: int, shapes: list[ConvexPolygon]) -> InitialBeliefSpec:
+    if ib["kind"] != "gaussian-mixture":
+        raise ScenarioError(f"{path}: initial_belief kind {ib['kind']!r} is not supported; use 'gaussian-mixture'")
+    comps = ib["components"]
+    if not comps:
+        raise ScenarioError(f"{path}: [initial_belief] needs at least one component")
+    weights = np.array([float(c.get("weight", 1.0)) for c in comps])
+    if not np.all(np.isfinite(weights)) or np.any(weights < 0) or not np.any(weights > 0):
+        raise ScenarioError(f"{path}: initial_belief component weights must be >= 0 and not all zero")
+    means = np.stack([_vector(path, f"initial_belief.components[{i}].mean", c["mean"], n) for i, c in enumerate(comps)])
+    covs = np.stack(
+        [_square(path, f"initial_belief.components[{i}].covariance", c["covariance"], n) for i, c in enumerate(comps)]
+    )
+    for i, c in enumerate(covs):
+        if not np.allclose(c, c.T) or np.linalg.eigvalsh(c).min() < -1e-12:
+            raise ScenarioError(
+                f"{path}: key 'initial_belief.components[{i}].covariance' must be symmetric positive semi-definite"
+            )
+    _check_outside(path, means, shapes, lambda i, m: f"the start (initial_belief.components[{i}].mean = {m.tolist()})")
+    particles = ib.get("particles", 1000)
+    if particles < 1:
+        raise ScenarioError(f"{path}: key 'initial_belief.particles' must be >= 1, got {particles}")
+    return InitialBeliefSpec(weights / weights.sum(), means, covs, particles)
+
+
+def _build_initial_path(path: Path, pl: dict, dynamics: DynamicsSpec, shapes: list[ConvexPolygon]) -> np.ndarray | None:
+    """``planner.initial_path``: waypoints for holonomic dynamics (B = I), outside the obstacles."""
+    if "initial_path" not in pl:
+        return None
+    n, b = dynamics.state_dim, dynamics.b
+    initial_path = _matrix(path, "planner.initial_path", pl["initial_path"], None, n)
+    if not (b.shape == (n, n) and np.allclose(b, np.eye(n))):
+        raise ScenarioError(f"{path}: key 'planner.initial_path' needs holonomic dynamics (B = I)")
+    _check_outside(path, initial_path, shapes, lambda i, _: f"waypoint {i} of 'planner.initial_path'")
+    return initial_path
 
 
 @dataclass
@@ -265,6 +582,13 @@ class Scenario:
         Dynamics, sensor, goal, weights, bounds and the obstacle penalty, as the planner sees them.
     dynamics, sensor, penalty
         The core models (``penalty`` is None without obstacles).
+    dynamics_spec : DynamicsSpec
+        The ``[dynamics]`` matrices A, B, G, Q the core model was built from.
+    sensor_spec : SensorSpec
+        The ``[sensor]`` kind and parameters (light-dark's axis, gain and
+        offset; the landmarks of a range or bearing sensor).
+    obstacle_max_aspect : float
+        The side ratio bound of the ellipses covering each obstacle.
     goal : ndarray, shape (n_x,)
     goal_radius, goal_threshold : float
         r and w_th of the stopping rule P(b, r, goal) >= w_th.
@@ -283,7 +607,7 @@ class Scenario:
     path: Path
     problem: _core.Problem
     dynamics: _core.LinearDynamics
-    sensor: Any
+    sensor: Sensor
     goal: np.ndarray
     goal_radius: float
     goal_threshold: float
@@ -294,9 +618,12 @@ class Scenario:
     mixture_means: np.ndarray
     mixture_covariances: np.ndarray
     default_particles: int
+    dynamics_spec: DynamicsSpec = field(repr=False)
+    sensor_spec: SensorSpec = field(repr=False)
     data: dict = field(repr=False)
-    obstacles: list = field(default_factory=list, repr=False)
-    penalty: Any = field(default=None, repr=False)
+    obstacles: list[ConvexPolygon] = field(default_factory=list, repr=False)
+    penalty: _core.ObstaclePenalty | None = field(default=None, repr=False)
+    obstacle_max_aspect: float = field(default=2.0, repr=False)
     initial_path: np.ndarray | None = field(default=None, repr=False)
 
     def path_controls(self, start, horizon: int) -> np.ndarray | None:
@@ -347,7 +674,7 @@ class Scenario:
         )
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
+def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     """Loads a built-in scenario by name or a TOML file by path.
 
     Parameters
@@ -372,194 +699,37 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         return name_or_path
     path = _resolve(name_or_path)
     data = _read(path)
-    _check_table(path, "", data)
-    for t in ("dynamics", "sensor", "goal", "planner", "initial_belief"):
-        _check_table(path, t, data[t])
-    for c in data["initial_belief"]["components"]:
-        if not isinstance(c, dict):
-            raise ScenarioError(f"{path}: [[initial_belief.components]] entries must be tables")
-        _check_table(path, "initial_belief.components", c)
-    obstacles_t = data.get("obstacles", {})
-    _check_table(path, "obstacles", obstacles_t)
-    for kind in ("rectangles", "polygons"):
-        for o in obstacles_t.get(kind, []):
-            if not isinstance(o, dict):
-                raise ScenarioError(f"{path}: [[obstacles.{kind}]] entries must be tables")
-            _check_table(path, f"obstacles.{kind}", o)
-
-    dyn = data["dynamics"]
-    if dyn["kind"] != "linear":
-        raise ScenarioError(f"{path}: dynamics kind {dyn['kind']!r} is not supported; use 'linear'")
-    a = _matrix(path, "dynamics.A", dyn["A"])
-    n = a.shape[0]
-    if a.shape != (n, n):
-        raise ScenarioError(f"{path}: key 'dynamics.A' must be square, got {a.shape}")
-    b = _matrix(path, "dynamics.B", dyn["B"], n)
-    g = _matrix(path, "dynamics.G", dyn.get("G", np.eye(n).tolist()), n)
-    q = _square(path, "dynamics.process_noise", dyn.get("process_noise", 0.0), g.shape[1])
-    try:
-        dynamics = _core.LinearDynamics(a, b, g, q)
-    except ValueError as e:
-        raise ScenarioError(f"{path}: [dynamics]: {e}") from None
-
-    sensor = _sensor(path, data["sensor"], n)
-
-    goal_t = data["goal"]
-    goal = _vector(path, "goal.state", goal_t["state"], n)
-    radius = float(goal_t["radius"])
-    if not (radius > 0 and np.isfinite(radius)):
-        raise ScenarioError(f"{path}: key 'goal.radius' must be > 0, got {radius}")
-    threshold = float(goal_t["threshold"])
-    if not (0 < threshold < 1):
-        raise ScenarioError(f"{path}: key 'goal.threshold' must be in (0, 1), got {threshold}")
-
-    from .geometry import ConvexPolygon, covering_ellipses, point_inside, rectangle
-
-    shapes = []
-    for i, o in enumerate(obstacles_t.get("rectangles", [])):
-        for key in ("min", "max"):
-            if key not in o:
-                raise ScenarioError(f"{path}: [[obstacles.rectangles]] {i} is missing key {key!r}")
-        try:
-            shapes.append(rectangle(o["min"], o["max"]))
-        except (ValueError, TypeError) as e:
-            raise ScenarioError(f"{path}: obstacles.rectangles[{i}]: {e}") from None
-    for i, o in enumerate(obstacles_t.get("polygons", [])):
-        if "vertices" not in o:
-            raise ScenarioError(f"{path}: [[obstacles.polygons]] {i} is missing key 'vertices'")
-        try:
-            shapes.append(ConvexPolygon(np.array(o["vertices"], dtype=float)))
-        except (ValueError, TypeError) as e:
-            raise ScenarioError(f"{path}: obstacles.polygons[{i}]: {e}") from None
-    penalty = None
-    if shapes:
-        if n < 2:
-            raise ScenarioError(f"{path}: obstacles need a state with a planar position (n_x >= 2)")
-        margin = float(obstacles_t.get("margin", 0.1))
-        pb = float(obstacles_t.get("boundary_value", 100.0))
-        eps = float(obstacles_t.get("margin_value", 1e-6))
-        if not margin > 0:
-            raise ScenarioError(f"{path}: key 'obstacles.margin' must be > 0, got {margin}")
-        if not (0 < eps < pb):
-            raise ScenarioError(f"{path}: need 0 < obstacles.margin_value < obstacles.boundary_value")
-        i = point_inside(goal[:2], shapes)
-        if i is not None:
-            raise ScenarioError(f"{path}: the goal {goal.tolist()} is inside obstacle {i}")
-        penalty = _core.ObstaclePenalty(n)
-        spread = obstacles_t.get("covariance_scale", 0.0)
-        if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (0 <= spread < float("inf")):
-            raise ScenarioError(f"{path}: key 'obstacles.covariance_scale' must be a number >= 0, got {spread!r}")
-        penalty.covariance_scale = float(spread)
-        for shape in shapes:
-            for center, semi, axes in covering_ellipses(shape, float(obstacles_t.get("max_aspect", 2.0))):
-                c = np.zeros(n)
-                c[:2] = center
-                if n == 2:
-                    penalty.add_from_geometry(c, semi, margin, axes, pb, eps)
-                else:
-                    # Other coordinates (a heading, say) do not matter: a tiny curvature along them.
-                    full_axes = np.eye(n)
-                    full_axes[:2, :2] = axes
-                    full_semi = np.concatenate([semi, np.full(n - 2, 1e6)])
-                    penalty.add_from_geometry(c, full_semi, margin, full_axes, pb, eps)
-
-    pl = data["planner"]
-    horizon = pl["horizon"]
-    if horizon < 1:
-        raise ScenarioError(f"{path}: key 'planner.horizon' must be >= 1, got {horizon}")
-    nu = b.shape[1]
-    v = _square(path, "planner.control_weight", pl["control_weight"], nu)
-    u_max = pl.get("u_max")
-    if u_max is not None and not (u_max > 0):
-        raise ScenarioError(f"{path}: key 'planner.u_max' must be > 0, got {u_max}")
-    lo = pl.get("control_lower")
-    hi = pl.get("control_upper")
-    if (lo is None) != (hi is None):
-        raise ScenarioError(f"{path}: give both 'planner.control_lower' and 'planner.control_upper', or neither")
-
-    def bound(key, value):  # infinite sides allowed (TOML inf), NaN not
-        try:
-            a = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ScenarioError(f"{path}: key {key!r} must be a list of numbers") from None
-        if a.shape != (nu,) or np.any(np.isnan(a)):
-            raise ScenarioError(f"{path}: key {key!r} must be {nu} numbers (inf allowed, NaN not), got {value!r}")
-        return a
-
-    lo_a = None if lo is None else bound("planner.control_lower", lo)
-    hi_a = None if hi is None else bound("planner.control_upper", hi)
-    try:
-        problem = _core.Problem(
-            dynamics,
-            sensor,
-            goal,
-            v,
-            None if u_max is None else float(u_max),
-            lo_a,
-            hi_a,
-            float(pl.get("information_scale", 1.0)),
-            penalty,
-            1.0,
-        )
-    except ValueError as e:
-        raise ScenarioError(f"{path}: [planner]: {e}") from None
-
-    ib = data["initial_belief"]
-    if ib["kind"] != "gaussian-mixture":
-        raise ScenarioError(f"{path}: initial_belief kind {ib['kind']!r} is not supported; use 'gaussian-mixture'")
-    comps = ib["components"]
-    if not comps:
-        raise ScenarioError(f"{path}: [initial_belief] needs at least one component")
-    weights = np.array([float(c.get("weight", 1.0)) for c in comps])
-    if not np.all(np.isfinite(weights)) or np.any(weights < 0) or not np.any(weights > 0):
-        raise ScenarioError(f"{path}: initial_belief component weights must be >= 0 and not all zero")
-    means = np.stack([_vector(path, f"initial_belief.components[{i}].mean", c["mean"], n) for i, c in enumerate(comps)])
-    covs = np.stack(
-        [_square(path, f"initial_belief.components[{i}].covariance", c["covariance"], n) for i, c in enumerate(comps)]
-    )
-    for i, c in enumerate(covs):
-        if not np.allclose(c, c.T) or np.linalg.eigvalsh(c).min() < -1e-12:
-            raise ScenarioError(
-                f"{path}: key 'initial_belief.components[{i}].covariance' must be symmetric positive semi-definite"
-            )
-    for i, m in enumerate(means):
-        j = point_inside(m[:2], shapes) if shapes else None
-        if j is not None:
-            raise ScenarioError(
-                f"{path}: the start (initial_belief.components[{i}].mean = {m.tolist()}) is inside obstacle {j}"
-            )
-    initial_path = None
-    if "initial_path" in pl:
-        initial_path = _matrix(path, "planner.initial_path", pl["initial_path"], None, n)
-        if not np.allclose(b, np.eye(n)) if b.shape == (n, n) else True:
-            raise ScenarioError(f"{path}: key 'planner.initial_path' needs holonomic dynamics (B = I)")
-        for i, w in enumerate(initial_path):
-            j = point_inside(w[:2], shapes) if shapes else None
-            if j is not None:
-                raise ScenarioError(f"{path}: waypoint {i} of 'planner.initial_path' is inside obstacle {j}")
-    particles = ib.get("particles", 1000)
-    if particles < 1:
-        raise ScenarioError(f"{path}: key 'initial_belief.particles' must be >= 1, got {particles}")
-
+    _check_schema(path, data)
+    dynamics = _build_dynamics(path, data["dynamics"])
+    n = dynamics.state_dim
+    sensor = _build_sensor(path, data["sensor"], n)
+    goal = _build_goal(path, data["goal"], n)
+    obstacles = _build_obstacles(path, data.get("obstacles", {}), n, goal.state)
+    planner = _build_planner(path, data["planner"], dynamics, sensor, goal, obstacles)
+    belief = _build_initial_belief(path, data["initial_belief"], n, obstacles.shapes)
+    initial_path = _build_initial_path(path, data["planner"], dynamics, obstacles.shapes)
     return Scenario(
         name=data["name"],
         description=data.get("description", ""),
         path=path,
-        problem=problem,
-        dynamics=dynamics,
-        sensor=sensor,
-        goal=goal,
-        goal_radius=radius,
-        goal_threshold=threshold,
-        horizon=horizon,
-        control_weight=v,
-        u_max=None if u_max is None else float(u_max),
-        mixture_weights=weights / weights.sum(),
-        mixture_means=means,
-        mixture_covariances=covs,
-        default_particles=particles,
+        problem=planner.problem,
+        dynamics=dynamics.model,
+        sensor=sensor.model,
+        goal=goal.state,
+        goal_radius=goal.radius,
+        goal_threshold=goal.threshold,
+        horizon=planner.horizon,
+        control_weight=planner.control_weight,
+        u_max=planner.u_max,
+        mixture_weights=belief.weights,
+        mixture_means=belief.means,
+        mixture_covariances=belief.covariances,
+        default_particles=belief.particles,
+        dynamics_spec=dynamics,
+        sensor_spec=sensor,
         data=data,
-        obstacles=shapes,
-        penalty=penalty,
+        obstacles=obstacles.shapes,
+        penalty=obstacles.penalty,
+        obstacle_max_aspect=obstacles.max_aspect,
         initial_path=initial_path,
     )
