@@ -37,9 +37,9 @@ def _bounds(scenario, extra=()):
     pts.append(np.atleast_2d(np.asarray(scenario.mixture_means)[:, :2]))
     for o in scenario.obstacles:
         pts.append(o.vertices)
-    lm = scenario.data.get("sensor", {}).get("landmarks")
+    lm = scenario.sensor_spec.landmarks
     if lm is not None:
-        pts.append(np.asarray(lm, float))
+        pts.append(lm)
     for e in extra:
         if e is not None and len(e):
             pts.append(np.atleast_2d(np.asarray(e, float))[:, :2])
@@ -54,8 +54,8 @@ def information_field(scenario, xlim, ylim, resolution: int = 160):
     others 0): (X, Y, values). W is the cost's weight on the spread, small
     where the sensors localise, so larger values mean more information
     (lighter in :func:`plot_scenario`, as the paper shades it)."""
-    xs = np.linspace(*xlim, resolution)
-    ys = np.linspace(*ylim, resolution)
+    xs = np.linspace(xlim[0], xlim[1], resolution)
+    ys = np.linspace(ylim[0], ylim[1], resolution)
     X, Y = np.meshgrid(xs, ys)
     n = scenario.state_dim
     vals = np.empty_like(X)
@@ -69,8 +69,8 @@ def information_field(scenario, xlim, ylim, resolution: int = 160):
 
 def penalty_field(scenario, xlim, ylim, resolution: int = 160):
     """The obstacle penalty (as the planner sees it at the MAP) on a grid: (X, Y, values)."""
-    xs = np.linspace(*xlim, resolution)
-    ys = np.linspace(*ylim, resolution)
+    xs = np.linspace(xlim[0], xlim[1], resolution)
+    ys = np.linspace(ylim[0], ylim[1], resolution)
     X, Y = np.meshgrid(xs, ys)
     vals = np.zeros_like(X)
     if scenario.penalty is None:
@@ -81,6 +81,83 @@ def penalty_field(scenario, xlim, ylim, resolution: int = 160):
             x[0], x[1] = X[i, j], Y[i, j]
             vals[i, j] = scenario.penalty.value(x)
     return X, Y, vals
+
+
+def _draw_field(ax, scenario, field: str | None, xlim, ylim, resolution: int):
+    """The heat map of :func:`plot_scenario` (None when ``field`` is None)."""
+    if field == "information":
+        X, Y, V = information_field(scenario, xlim, ylim, resolution)
+        return ax.pcolormesh(X, Y, V, cmap="gray", shading="auto")
+    if field == "penalty":
+        X, Y, V = penalty_field(scenario, xlim, ylim, resolution)
+        return ax.pcolormesh(X, Y, np.log10(np.maximum(V, 1e-6)), cmap="magma", shading="auto")
+    if field is not None:
+        raise ValueError(f"field must be 'information', 'penalty' or None, got {field!r}")
+    return None
+
+
+def _draw_obstacles(ax, scenario, ellipses: bool) -> tuple[list, list]:
+    """The obstacles' true geometry and (``ellipses``) their covering ellipses: (polygons, ellipses)."""
+    from matplotlib.patches import Ellipse, Polygon
+
+    from .geometry import covering_ellipses
+
+    polygons, covers = [], []
+    for shape in scenario.obstacles:
+        polygons.append(
+            ax.add_patch(
+                Polygon(
+                    shape.vertices, closed=True, facecolor="#8b5a2b", edgecolor="black", lw=0.8, alpha=0.9, zorder=3
+                )
+            )
+        )
+        if ellipses:
+            for c, semi, axes in covering_ellipses(shape, scenario.obstacle_max_aspect):
+                ang = np.degrees(np.arctan2(axes[1, 0], axes[0, 0]))
+                covers.append(
+                    ax.add_patch(
+                        Ellipse(
+                            c,
+                            2 * semi[0],
+                            2 * semi[1],
+                            angle=ang,
+                            fill=False,
+                            edgecolor="tab:orange",
+                            lw=0.6,
+                            ls="--",
+                            zorder=4,
+                        )
+                    )
+                )
+    return polygons, covers
+
+
+def _draw_markers(ax, scenario) -> dict:
+    """Landmarks, the initial belief's component means and the goal region: their artists."""
+    from matplotlib.patches import Circle
+
+    out: dict = {"landmarks": None}
+    lm = scenario.sensor_spec.landmarks
+    if lm is not None:
+        out["landmarks"] = ax.scatter(
+            lm[:, 0], lm[:, 1], marker="*", s=160, c="gold", edgecolors="black", zorder=6, label="landmarks"
+        )
+    means = np.asarray(scenario.mixture_means)
+    out["start"] = ax.scatter(
+        means[:, 0], means[:, 1], marker="x", c="tab:blue", s=50, zorder=6, label="initial belief modes"
+    )
+    out["goal"] = ax.add_patch(
+        Circle(
+            scenario.goal[:2],
+            scenario.goal_radius,
+            fill=False,
+            edgecolor="tab:green",
+            lw=1.5,
+            zorder=6,
+            label="goal region",
+        )
+    )
+    return out
 
 
 def plot_scenario(
@@ -126,72 +203,15 @@ def plot_scenario(
     or of the obstacle penalty (``"penalty"``, log scale), obstacles as their
     true geometry and (``ellipses``) their covering ellipses, landmarks, the
     initial belief's component means, the goal region. Returns the artists."""
-    from matplotlib.patches import Circle, Ellipse, Polygon
-
-    from .geometry import covering_ellipses
-
     ax = _axes(ax)
     if xlim is None or ylim is None:
         bx, by = _bounds(scenario, extra_points)
         xlim = bx if xlim is None else xlim
         ylim = by if ylim is None else ylim
     out: dict = {"field": None, "obstacles": [], "ellipses": [], "landmarks": None, "start": None, "goal": None}
-    if field == "information":
-        X, Y, V = information_field(scenario, xlim, ylim, resolution)
-        out["field"] = ax.pcolormesh(X, Y, V, cmap="gray", shading="auto")
-    elif field == "penalty":
-        X, Y, V = penalty_field(scenario, xlim, ylim, resolution)
-        out["field"] = ax.pcolormesh(X, Y, np.log10(np.maximum(V, 1e-6)), cmap="magma", shading="auto")
-    elif field is not None:
-        raise ValueError(f"field must be 'information', 'penalty' or None, got {field!r}")
-    max_aspect = float(scenario.data.get("obstacles", {}).get("max_aspect", 2.0))
-    for shape in scenario.obstacles:
-        out["obstacles"].append(
-            ax.add_patch(
-                Polygon(
-                    shape.vertices, closed=True, facecolor="#8b5a2b", edgecolor="black", lw=0.8, alpha=0.9, zorder=3
-                )
-            )
-        )
-        if ellipses:
-            for c, semi, axes in covering_ellipses(shape, max_aspect):
-                ang = np.degrees(np.arctan2(axes[1, 0], axes[0, 0]))
-                out["ellipses"].append(
-                    ax.add_patch(
-                        Ellipse(
-                            c,
-                            2 * semi[0],
-                            2 * semi[1],
-                            angle=ang,
-                            fill=False,
-                            edgecolor="tab:orange",
-                            lw=0.6,
-                            ls="--",
-                            zorder=4,
-                        )
-                    )
-                )
-    lm = scenario.data.get("sensor", {}).get("landmarks")
-    if lm is not None:
-        lm = np.asarray(lm, float)
-        out["landmarks"] = ax.scatter(
-            lm[:, 0], lm[:, 1], marker="*", s=160, c="gold", edgecolors="black", zorder=6, label="landmarks"
-        )
-    means = np.asarray(scenario.mixture_means)
-    out["start"] = ax.scatter(
-        means[:, 0], means[:, 1], marker="x", c="tab:blue", s=50, zorder=6, label="initial belief modes"
-    )
-    out["goal"] = ax.add_patch(
-        Circle(
-            scenario.goal[:2],
-            scenario.goal_radius,
-            fill=False,
-            edgecolor="tab:green",
-            lw=1.5,
-            zorder=6,
-            label="goal region",
-        )
-    )
+    out["field"] = _draw_field(ax, scenario, field, xlim, ylim, resolution)
+    out["obstacles"], out["ellipses"] = _draw_obstacles(ax, scenario, ellipses)
+    out.update(_draw_markers(ax, scenario))
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal")

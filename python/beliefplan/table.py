@@ -24,7 +24,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
@@ -70,11 +70,9 @@ class LightDarkProblem:
     horizon: int
     v: float = 0.065
     u_max: float = 3.16
-    goal: np.ndarray = None
+    goal: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def __post_init__(self):
-        if self.goal is None:
-            self.goal = np.zeros(2)
         self.tr = float(np.trace(self.scatter))
 
     def states(self, u: np.ndarray) -> np.ndarray:
