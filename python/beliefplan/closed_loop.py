@@ -2,20 +2,48 @@
 first control, observe, update the belief with the particle filter, replan,
 until the belief is at the goal, P(b, r, x_goal) >= w_th.
 
-Every numerical step runs in the Rust core; this module only sequences them.
+The planners, the filter and the belief's MAP, scatter and goal probability
+run in the Rust core. This module holds the policies (:class:`Policy`: when to
+replan, over which horizon, from which warm start), the horizon rules and the
+loop that sequences them; Platt's replanning test (:func:`platt_information`)
+is evaluated here, with the scatter from the core and the light-dark precision
+along the plan in NumPy.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
+from . import _core
+from .belief import ParticleBelief
 from .filter import ParticleFilter, TrueSystem
 from .planning import Planner
-from .scenario import Scenario, load_scenario
+from .scenario import LightDarkSpec, Scenario, load_scenario
 
-__all__ = ["HORIZON_POLICIES", "POLICIES", "FilterConfig", "RunResult", "platt_information", "run"]
+__all__ = [
+    "HORIZON_POLICIES",
+    "POLICIES",
+    "BeliefPolicy",
+    "DeviationHorizon",
+    "Execution",
+    "FilterConfig",
+    "HorizonRule",
+    "MapEstimate",
+    "Plan",
+    "PlanFailed",
+    "PlattPolicy",
+    "Policy",
+    "RecedingHorizon",
+    "RunResult",
+    "ShrinkingHorizon",
+    "platt_information",
+    "run",
+]
 
 HORIZON_POLICIES = ("shrinking", "receding", "deviation")
 POLICIES = ("belief", "baseline", "platt")
@@ -122,56 +150,386 @@ class RunResult:
         )
 
 
-def _platt_planner(sc: Scenario, settings):
-    """Platt's planner for a light-dark scenario (the model its Problem 1 needs)."""
-    from . import _core
+# ---------------------------------------------------------------- plans and policies
 
-    sen = sc.data.get("sensor", {})
-    if sen.get("kind") != "light-dark" or sc.obstacles:
+
+@dataclass(frozen=True)
+class Plan:
+    """A plan a policy made: ``controls`` (K, n_u), the ``states`` (K + 1, n_x)
+    it expects (the MAP trajectory, or Platt's hypothesis), its ``horizon`` K
+    and the seconds it took."""
+
+    controls: np.ndarray
+    states: np.ndarray
+    horizon: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class MapEstimate:
+    """The belief's MAP at one step (estimated once per step) and the seconds the estimate took."""
+
+    state: np.ndarray
+    seconds: float
+
+    @classmethod
+    def of(cls, belief: ParticleBelief) -> MapEstimate:
+        t0 = time.perf_counter()
+        state = belief.map_estimate()
+        return cls(state, time.perf_counter() - t0)
+
+
+class PlanFailed(RuntimeError):
+    """A policy could not make a plan; the message says why."""
+
+
+class Execution:
+    """The plan being executed and how many of its controls have been applied."""
+
+    def __init__(self) -> None:
+        self.plan: Plan | None = None
+        self.used = 0
+
+    @property
+    def remaining(self) -> np.ndarray | None:
+        """The controls not applied yet (None without a plan or when it is used up)."""
+        if self.plan is None or self.used >= len(self.plan.controls):
+            return None
+        return self.plan.controls[self.used :]
+
+    def start(self, plan: Plan) -> None:
+        self.plan, self.used = plan, 0
+
+    def next_control(self) -> np.ndarray:
+        if self.plan is None or self.used >= len(self.plan.controls):
+            raise RuntimeError("no control left to apply: the policy made no plan")
+        u = self.plan.controls[self.used]
+        self.used += 1
+        return u
+
+
+class Policy(Protocol):
+    """What the closed loop asks of a policy at each step: a new plan (or None
+    to keep executing the current one), then the control to apply."""
+
+    def plan(self, belief: ParticleBelief, estimate: MapEstimate) -> Plan | None:
+        """A new plan from this step's belief and MAP, or None; raises :class:`PlanFailed`."""
+        ...
+
+    def control(self) -> np.ndarray:
+        """The next control of the plan being executed."""
+        ...
+
+
+class HorizonRule(Protocol):
+    """When the belief policies replan and how: ``(K, warm start or None)``, or None to keep executing."""
+
+    def request(
+        self, execution: Execution, estimate: MapEstimate, k_full: int
+    ) -> tuple[int, np.ndarray | None] | None: ...
+
+
+class ShrinkingHorizon:
+    """Replans at every step over K, K-1, ... 1 (warm-started by the rest of
+    the last plan), then over K again."""
+
+    def request(self, execution: Execution, estimate: MapEstimate, k_full: int) -> tuple[int, np.ndarray | None] | None:
+        if execution.plan is None or execution.plan.horizon <= 1:
+            return k_full, None
+        return execution.plan.horizon - 1, execution.remaining
+
+
+class RecedingHorizon:
+    """Replans at every step over K, warm-started by the rest of the last plan
+    padded with its last control."""
+
+    def request(self, execution: Execution, estimate: MapEstimate, k_full: int) -> tuple[int, np.ndarray | None] | None:
+        rest = execution.remaining
+        if rest is None or execution.plan is None:
+            return k_full, None
+        pad = np.repeat(execution.plan.controls[-1:], execution.used, axis=0)
+        return k_full, np.vstack([rest, pad])
+
+
+class DeviationHorizon:
+    """Executes the plan; replans over K when the MAP leaves the plan's
+    expected state by more than ``tolerance`` or the plan is used up."""
+
+    def __init__(self, tolerance: float) -> None:
+        self.tolerance = tolerance
+
+    def request(self, execution: Execution, estimate: MapEstimate, k_full: int) -> tuple[int, np.ndarray | None] | None:
+        if execution.plan is not None and execution.remaining is not None:
+            expected = execution.plan.states[execution.used]
+            if np.linalg.norm(estimate.state - expected) <= self.tolerance:
+                return None
+        return k_full, None
+
+
+def _horizon_rule(name: str, deviation_tolerance: float) -> HorizonRule:
+    if name == "shrinking":
+        return ShrinkingHorizon()
+    if name == "receding":
+        return RecedingHorizon()
+    return DeviationHorizon(deviation_tolerance)
+
+
+class BeliefPolicy:
+    """The SQP planner (the paper's cost, or the baseline without the belief
+    term) under a horizon rule. A plan is tried warm-started, then cold, then
+    over the full horizon (a shrunk horizon can be too short after the MAP jumps)."""
+
+    def __init__(self, planner: Planner, rule: HorizonRule, k_full: int) -> None:
+        self.planner, self.rule, self.k_full = planner, rule, k_full
+        self.execution = Execution()
+
+    def plan(self, belief: ParticleBelief, estimate: MapEstimate) -> Plan | None:
+        request = self.rule.request(self.execution, estimate, self.k_full)
+        if request is None:
+            return None
+        k, warm = request
+        if warm is not None and warm.shape[0] != k:
+            warm = None
+        attempts: list[tuple[int, np.ndarray | None]] = [(k, warm)] if warm is not None else []
+        attempts += [(k, None)] + ([(self.k_full, None)] if k != self.k_full else [])
+        res, errors = None, []
+        for k_try, warm_try in attempts:
+            try:
+                res = self.planner.plan(belief, k_try, initial_controls=warm_try, start=estimate.state)
+            except ValueError as e:  # e.g. the goal is out of reach in k_try steps
+                errors.append(str(e))
+                res = None
+                continue
+            k = k_try
+            if res.success:
+                break
+        if res is None or not np.all(np.isfinite(res.controls)) or res.status in ("infeasible", "numerical_error"):
+            raise PlanFailed(errors[-1] if res is None else f"{res.status}: {res.message}")
+        # The plan's time includes the belief pass (this step's MAP estimate and the scatter).
+        plan = Plan(res.controls, res.states, k, res.solve_time + res.belief_time + estimate.seconds)
+        self.execution.start(plan)
+        return plan
+
+    def control(self) -> np.ndarray:
+        return self.execution.next_control()
+
+
+class PlattPolicy:
+    """Platt's Algorithm 1: plan by Problem 1 with the MAP as the hypothesis,
+    execute while the remaining plan's information per step
+    (:func:`platt_information`) stays at or above ``replan_ratio`` times its
+    value when planned, then replan over the plan's remaining steps (its
+    hypothesis arrives on time), over K once a plan is used up or when the
+    shorter horizon fails."""
+
+    def __init__(self, planner: _core.PlattPlanner, sensor: LightDarkSpec, k_full: int, replan_ratio: float) -> None:
+        self.planner, self.k_full, self.replan_ratio = planner, k_full, replan_ratio
+        self.precision = (sensor.axis, sensor.gain, sensor.offset)
+        self.execution = Execution()
+        self.information_at_plan = 0.0
+
+    def _information(self, belief: ParticleBelief, controls: np.ndarray, estimate: MapEstimate) -> float:
+        return platt_information(belief, controls, *self.precision, hypothesis=estimate.state)
+
+    def plan(self, belief: ParticleBelief, estimate: MapEstimate) -> Plan | None:
+        rest = self.execution.remaining
+        if rest is not None:
+            info = self._information(belief, rest, estimate)
+            if not info < self.replan_ratio * self.information_at_plan:
+                return None
+        k_platt = len(rest) if rest is not None else self.k_full
+        d, why = None, ""
+        for k_try in dict.fromkeys([k_platt, self.k_full]):
+            try:
+                d = self.planner.plan(belief._core, k_try, estimate.state)
+            except ValueError as e:
+                d, why = None, str(e)
+                continue
+            if d["success"] and np.all(np.isfinite(d["controls"])):
+                break
+            why, d = f"{d['status']} ({d['solver_status']})", None
+        if d is None:
+            raise PlanFailed(why)
+        plan = Plan(d["controls"], d["states"], len(d["controls"]), d["setup_time"] + d["solve_time"])
+        self.execution.start(plan)
+        self.information_at_plan = self._information(belief, plan.controls, estimate)
+        return plan
+
+    def control(self) -> np.ndarray:
+        return self.execution.next_control()
+
+
+def _platt_policy(sc: Scenario, k_full: int, replan_ratio: float) -> PlattPolicy:
+    """Platt's planner for a light-dark scenario (the model its Problem 1 needs)."""
+    ld = sc.sensor_spec.light_dark
+    if ld is None or sc.obstacles:
         raise ValueError(
             "the platt policy needs a light-dark sensor and no obstacles (its Problem 1 is a QP "
-            f"only for an affine precision); scenario {sc.name!r} has a {sen.get('kind')!r} sensor"
+            f"only for an affine precision); scenario {sc.name!r} has a {sc.sensor_spec.kind!r} sensor"
             + (" and obstacles" if sc.obstacles else "")
         )
-    a = np.asarray(sc.data["dynamics"]["A"], dtype=float)
-    b = np.asarray(sc.data["dynamics"]["B"], dtype=float)
+    a, b = sc.dynamics_spec.a, sc.dynamics_spec.b
     if a.shape != b.shape or not (np.array_equal(a, np.eye(len(a))) and np.array_equal(b, np.eye(len(b)))):
         raise ValueError(
             "the platt policy needs A = B = I (its replanning rule propagates the support points "
             f"by the controls alone); scenario {sc.name!r} has other dynamics"
         )
-    kw = dict(settings or {})
-    return _core.PlattPlanner(
-        goal=sc.goal,
-        u_max=sc.u_max,
-        a=np.asarray(sc.data["dynamics"]["A"], dtype=float),
-        b=np.asarray(sc.data["dynamics"]["B"], dtype=float),
-        axis=int(sen.get("axis", 0)),
-        gain=float(sen.get("gain", 2.0)),
-        offset=float(sen.get("offset", 0.0)),
-        **kw,
-    )
+    planner = _core.PlattPlanner(goal=sc.goal, u_max=sc.u_max, a=a, b=b, axis=ld.axis, gain=ld.gain, offset=ld.offset)
+    return PlattPolicy(planner, ld, k_full, replan_ratio)
 
 
-def platt_information(belief, controls, axis: int = 0, gain: float = 2.0, offset: float = 0.0) -> float:
+def platt_information(
+    belief: ParticleBelief,
+    controls,
+    axis: int = 0,
+    gain: float = 2.0,
+    offset: float = 0.0,
+    *,
+    hypothesis: np.ndarray | None = None,
+) -> float:
     """The information term of Platt's objective for the remaining plan,
     per step: (1/T) sum_i w_i |x^1 - x^i|^2 sum_tau (1 + gain (x^1_tau[axis] - offset)),
-    x^1 the belief's MAP (A = B = I). Algorithm 1 replans when it falls
-    below a fraction of its value when the plan was made."""
+    x^1 the belief's MAP (or ``hypothesis``; A = B = I). Algorithm 1 replans
+    when it falls below a fraction of its value when the plan was made."""
     controls = np.asarray(controls, dtype=float)
     if controls.shape[0] == 0:
         return 0.0
-    x1 = belief.map_estimate()
-    d2 = np.sum((belief.particles - x1) ** 2, axis=1)
+    x1 = belief.map_estimate() if hypothesis is None else np.asarray(hypothesis, dtype=float)
+    spread = float(np.trace(belief.scatter_about(x1)))  # sum_i w_i |x^i - x^1|^2, in the core
     path = x1 + np.cumsum(controls, axis=0)
     prec = 1.0 + gain * np.maximum(path[:, axis] - offset, 0.0)
-    return float(belief.weights @ d2) * float(prec.sum()) / controls.shape[0]
+    return spread * float(prec.sum()) / controls.shape[0]
 
 
-def _check_choice(name: str, value: str, allowed) -> str:
+# ---------------------------------------------------------------- the loop
+
+
+def _is_int(value: Any, minimum: int) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and bool(value >= minimum)
+
+
+def _check_choice(name: str, value: str, allowed: Iterable[str]) -> str:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
     return value
+
+
+@dataclass(frozen=True)
+class _LoopConfig:
+    """The validated arguments of :func:`run`."""
+
+    k_full: int
+    max_steps: int
+    radius: float
+    threshold: float
+    seed: int
+    record: frozenset[int]
+
+
+def _validate(
+    sc: Scenario,
+    *,
+    policy: str,
+    horizon_policy: str,
+    horizon: Any,
+    max_steps: Any,
+    goal_radius: float | None,
+    goal_threshold: float | None,
+    platt_replan_ratio: float,
+    deviation_tolerance: float,
+    seed: Any,
+    record_particles: Iterable[Any],
+) -> _LoopConfig:
+    """Checks :func:`run`'s arguments, each named in its error."""
+    _check_choice("policy", policy, POLICIES)
+    _check_choice("horizon_policy", horizon_policy, HORIZON_POLICIES)
+    k_full = sc.horizon if horizon is None else horizon
+    if not _is_int(k_full, 1):
+        raise ValueError(f"horizon must be an integer >= 1, got {k_full!r}")
+    if not _is_int(max_steps, 1):
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    radius = sc.goal_radius if goal_radius is None else float(goal_radius)
+    if not (radius > 0 and np.isfinite(radius)):
+        raise ValueError(f"goal_radius must be > 0, got {radius}")
+    threshold = sc.goal_threshold if goal_threshold is None else float(goal_threshold)
+    if not (0 < threshold < 1):
+        raise ValueError(f"goal_threshold must be in (0, 1), got {threshold}")
+    if not (0 < platt_replan_ratio < 1):
+        raise ValueError(f"platt_replan_ratio must be in (0, 1), got {platt_replan_ratio}")
+    if not (deviation_tolerance > 0):
+        raise ValueError(f"deviation_tolerance must be > 0, got {deviation_tolerance}")
+    if not _is_int(seed, 0):
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    record = []
+    for step in record_particles:
+        if not _is_int(step, 0):
+            raise ValueError(f"record_particles must hold step numbers >= 0, got {step!r}")
+        record.append(int(step))
+    return _LoopConfig(int(k_full), int(max_steps), radius, threshold, int(seed), frozenset(record))
+
+
+class _History:
+    """What the loop records, step by step."""
+
+    def __init__(self, truth: TrueSystem, belief: ParticleBelief, estimate: MapEstimate, sc: Scenario, radius: float):
+        self.true_states = [truth.state]
+        self.maps = [estimate.state]
+        self.probs = [belief.goal_probability(sc.goal, radius)]
+        self.ess = [min(1.0, belief.effective_sample_size() / belief.n_particles)]
+        self.controls: list[np.ndarray] = []
+        self.plans: list[np.ndarray] = []
+        self.plan_times: list[float] = []
+        self.plan_steps: list[int] = []
+        self.snapshots: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def add_plan(self, plan: Plan, step: int) -> None:
+        self.plans.append(plan.states)
+        self.plan_times.append(plan.seconds)
+        self.plan_steps.append(step)
+
+    def add_step(self, x: np.ndarray, u: np.ndarray, x_map: np.ndarray, prob: float, ess: float) -> None:
+        self.true_states.append(x)
+        self.controls.append(u)
+        self.maps.append(x_map)
+        self.probs.append(prob)
+        self.ess.append(ess)
+
+    def snapshot(self, step: int, belief: ParticleBelief) -> None:
+        self.snapshots[step] = (belief.particles.copy(), belief.weights.copy())
+
+
+def _simulate(
+    sc: Scenario, policy: Policy, belief: ParticleBelief, truth: TrueSystem, pf: ParticleFilter, cfg: _LoopConfig
+) -> tuple[_History, str, str]:
+    """Plan, apply, observe, filter, until the stopping rule, a failure or the step limit: (history, status, message)."""
+    estimate = MapEstimate.of(belief)
+    hist = _History(truth, belief, estimate, sc, cfg.radius)
+    if 0 in cfg.record:
+        hist.snapshot(0, belief)
+    for t in range(cfg.max_steps):
+        if hist.probs[-1] >= cfg.threshold:
+            return hist, "goal_reached", ""
+        try:
+            plan = policy.plan(belief, estimate)
+        except PlanFailed as e:
+            return hist, "plan_failed", f"plan at step {t}: {e}"
+        if plan is not None:
+            hist.add_plan(plan, t)
+        u = policy.control()
+        x = truth.step(u)
+        z = truth.observe()
+        try:
+            report = pf.step(belief, u, z)
+        except ValueError as e:
+            hist.add_step(x, u, hist.maps[-1], hist.probs[-1], hist.ess[-1])
+            return hist, "filter_failed", f"filter at step {t}: {e}"
+        estimate = MapEstimate.of(belief)
+        hist.add_step(x, u, estimate.state, belief.goal_probability(sc.goal, cfg.radius), report["ess_fraction"])
+        if t + 1 in cfg.record:
+            hist.snapshot(t + 1, belief)
+    if hist.probs[-1] >= cfg.threshold:
+        return hist, "goal_reached", ""
+    return hist, "step_limit", f"{cfg.max_steps} steps without reaching P(b, r, goal) >= {cfg.threshold}"
 
 
 def run(
@@ -189,7 +547,7 @@ def run(
     goal_radius: float | None = None,
     goal_threshold: float | None = None,
     platt_replan_ratio: float = 0.5,
-    record_particles=(),
+    record_particles: Iterable[int] = (),
 ) -> RunResult:
     """One closed-loop episode.
 
@@ -220,184 +578,52 @@ def run(
         and weights (``RunResult.particle_snapshots``; step 0 is the initial
         belief, step t the belief after t filter updates).
     """
-    import time
-
     t_start = time.perf_counter()
     sc = load_scenario(scenario)
-    _check_choice("policy", policy, POLICIES)
-    _check_choice("horizon_policy", horizon_policy, HORIZON_POLICIES)
-    k_full = sc.horizon if horizon is None else horizon
-    if isinstance(k_full, bool) or not isinstance(k_full, (int, np.integer)) or k_full < 1:
-        raise ValueError(f"horizon must be an integer >= 1, got {k_full!r}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    radius = sc.goal_radius if goal_radius is None else float(goal_radius)
-    if not (radius > 0 and np.isfinite(radius)):
-        raise ValueError(f"goal_radius must be > 0, got {radius}")
-    threshold = sc.goal_threshold if goal_threshold is None else float(goal_threshold)
-    if not (0 < threshold < 1):
-        raise ValueError(f"goal_threshold must be in (0, 1), got {threshold}")
-    if not (0 < platt_replan_ratio < 1):
-        raise ValueError(f"platt_replan_ratio must be in (0, 1), got {platt_replan_ratio}")
-    if not (deviation_tolerance > 0):
-        raise ValueError(f"deviation_tolerance must be > 0, got {deviation_tolerance}")
-    fc = FilterConfig() if filter is None else filter
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    seed = int(seed)
-
-    record = set()
-    for step in record_particles:
-        if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
-            raise ValueError(f"record_particles must hold step numbers >= 0, got {step!r}")
-        record.add(int(step))
-    snapshots = {}
-    belief = sc.initial_belief(n_particles, seed=seed)
-    if 0 in record:
-        snapshots[0] = (belief.particles.copy(), belief.weights.copy())
-    truth = TrueSystem(sc, seed + 1_000_003)
-    pf = ParticleFilter(
-        sc, seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening
+    cfg = _validate(
+        sc,
+        policy=policy,
+        horizon_policy=horizon_policy,
+        horizon=horizon,
+        max_steps=max_steps,
+        goal_radius=goal_radius,
+        goal_threshold=goal_threshold,
+        platt_replan_ratio=platt_replan_ratio,
+        deviation_tolerance=deviation_tolerance,
+        seed=seed,
+        record_particles=record_particles,
     )
-    platt = None
+    fc = FilterConfig() if filter is None else filter
+    belief = sc.initial_belief(n_particles, seed=cfg.seed)
+    truth = TrueSystem(sc, cfg.seed + 1_000_003)
+    pf = ParticleFilter(
+        sc, cfg.seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening
+    )
+    agent: Policy
     if policy == "platt":
-        # Platt's Algorithm 1: plan by Problem 1, execute while the remaining
-        # plan still expects to gather information, then replan.
-        platt = _platt_planner(sc, None)
-        sen = sc.data.get("sensor", {})
-        platt_args = (int(sen.get("axis", 0)), float(sen.get("gain", 2.0)), float(sen.get("offset", 0.0)))
-        platt_at_plan = 0.0
-        planner = None
+        agent = _platt_policy(sc, cfg.k_full, platt_replan_ratio)
     else:
         planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
-
-    true_states = [truth.state]
-    maps = [belief.map_estimate()]
-    probs = [belief.goal_probability(sc.goal, radius)]
-    ess = [min(1.0, belief.effective_sample_size() / belief.n_particles)]
-    controls, plans, plan_times, plan_steps = [], [], [], []
-    status, message = "step_limit", f"{max_steps} steps without reaching P(b, r, goal) >= {threshold}"
-    current = None  # controls of the plan being executed
-    used = 0  # how many of them have been applied
-    k_now = k_full  # the shrinking horizon's current length
-
-    for t in range(max_steps):
-        if probs[-1] >= threshold:
-            status, message = "goal_reached", ""
-            break
-        # Decide the plan for this step.
-        replan, k, warm = True, k_full, None
-        if platt is not None:
-            if current is not None and used < len(current):
-                info = platt_information(belief, current[used:], *platt_args)
-                replan = info < platt_replan_ratio * platt_at_plan
-            if replan:
-                # Over the rest of the current plan's horizon (its hypothesis
-                # arrives on time), the full K once a plan is used up.
-                k_platt = len(current) - used if current is not None and used < len(current) else k_full
-                d, why = None, ""
-                # The shrunk horizon can be infeasible after the MAP jumps: then over K.
-                for k_try in dict.fromkeys([k_platt, k_full]):
-                    try:
-                        d = platt.plan(belief._core, k_try)
-                    except ValueError as e:
-                        d, why = None, str(e)
-                        continue
-                    if d["success"] and np.all(np.isfinite(d["controls"])):
-                        break
-                    why, d = f"{d['status']} ({d['solver_status']})", None
-                if d is None:
-                    status, message = "plan_failed", f"plan at step {t}: {why}"
-                    break
-                current, used = d["controls"], 0
-                platt_at_plan = platt_information(belief, current, *platt_args)
-                plans.append(d["states"])
-                plan_times.append(d["setup_time"] + d["solve_time"])
-                plan_steps.append(t)
-            replan = False
-        elif horizon_policy == "shrinking":
-            if current is None or k_now <= 1:
-                k, warm = k_full, None
-            else:
-                k, warm = k_now - 1, current[used:] if used < len(current) else None
-        elif horizon_policy == "receding":
-            if current is not None and used < len(current):
-                warm = np.vstack([current[used:], np.repeat(current[-1:], used, axis=0)])
-        else:  # deviation
-            if current is not None and used < len(current):
-                expected = plans[-1][used]
-                if np.linalg.norm(maps[-1] - expected) <= deviation_tolerance:
-                    replan = False
-        if replan:
-            if warm is not None and warm.shape[0] != k:
-                warm = None
-            # Warm start first; then cold; then the full horizon (a shrunk
-            # horizon can be too short after the MAP jumps).
-            attempts = [(k, warm)] if warm is not None else []
-            attempts += [(k, None)] + ([(k_full, None)] if k != k_full else [])
-            res, errors = None, []
-            for k_try, warm_try in attempts:
-                try:
-                    res = planner.plan(belief, k_try, initial_controls=warm_try)
-                except ValueError as e:  # e.g. the goal is out of reach in k_try steps
-                    errors.append(str(e))
-                    res = None
-                    continue
-                k = k_try
-                if res.success:
-                    break
-            if res is None or not np.all(np.isfinite(res.controls)) or res.status in ("infeasible", "numerical_error"):
-                why = errors[-1] if res is None else f"{res.status}: {res.message}"
-                status, message = "plan_failed", f"plan at step {t}: {why}"
-                break
-            current, used, k_now = res.controls, 0, k
-            plans.append(res.states)
-            plan_times.append(res.solve_time + res.belief_time)
-            plan_steps.append(t)
-        u = current[used]
-        used += 1
-        x = truth.step(u)
-        z = truth.observe()
-        try:
-            report = pf.step(belief, u, z)
-        except ValueError as e:
-            true_states.append(x)
-            controls.append(u)
-            maps.append(maps[-1])
-            probs.append(probs[-1])
-            ess.append(ess[-1])
-            status, message = "filter_failed", f"filter at step {t}: {e}"
-            break
-        true_states.append(x)
-        controls.append(u)
-        maps.append(belief.map_estimate())
-        probs.append(belief.goal_probability(sc.goal, radius))
-        ess.append(report["ess_fraction"])
-        if t + 1 in record:
-            snapshots[t + 1] = (belief.particles.copy(), belief.weights.copy())
-    else:
-        if probs[-1] >= threshold:
-            status, message = "goal_reached", ""
-
-    nu = sc.control_dim
+        agent = BeliefPolicy(planner, _horizon_rule(horizon_policy, deviation_tolerance), cfg.k_full)
+    hist, status, message = _simulate(sc, agent, belief, truth, pf, cfg)
     return RunResult(
         scenario=sc.name,
         policy=policy,
         horizon_policy=horizon_policy,
-        seed=seed,
+        seed=cfg.seed,
         status=status,
         message=message,
-        true_states=np.array(true_states),
-        map_estimates=np.array(maps),
-        controls=np.array(controls).reshape(-1, nu),
-        goal_probability=np.array(probs),
-        ess=np.array(ess),
-        plan_times=np.array(plan_times),
-        plan_steps=np.array(plan_steps, dtype=int),
-        plans=plans,
+        true_states=np.array(hist.true_states),
+        map_estimates=np.array(hist.maps),
+        controls=np.array(hist.controls).reshape(-1, sc.control_dim),
+        goal_probability=np.array(hist.probs),
+        ess=np.array(hist.ess),
+        plan_times=np.array(hist.plan_times),
+        plan_steps=np.array(hist.plan_steps, dtype=int),
+        plans=hist.plans,
         goal=sc.goal.copy(),
-        goal_radius=radius,
+        goal_radius=cfg.radius,
         wall_time=time.perf_counter() - t_start,
         obstacles=list(sc.obstacles),
-        particle_snapshots=snapshots,
+        particle_snapshots=hist.snapshots,
     )

@@ -256,3 +256,122 @@ def test_platt_information_falls_as_the_belief_concentrates(sc):
     narrow = bp.ParticleBelief(wide.map_estimate() + 0.1 * (wide.particles - wide.map_estimate()))
     assert platt_information(narrow, u) < 0.05 * platt_information(wide, u)
     assert platt_information(wide, u[:0]) == 0.0
+
+
+# ------------------------------------------------------ policies and horizon rules
+
+
+def _execution(horizon, used, n_u=2):
+    from beliefplan.closed_loop import Execution, Plan
+
+    ex = Execution()
+    controls = np.arange(horizon * n_u, dtype=float).reshape(horizon, n_u)
+    states = np.vstack([np.zeros(n_u), np.cumsum(controls, axis=0)])
+    ex.start(Plan(controls, states, horizon, 0.0))
+    for _ in range(used):
+        ex.next_control()
+    return ex
+
+
+def _estimate(x):
+    from beliefplan.closed_loop import MapEstimate
+
+    return MapEstimate(np.asarray(x, dtype=float), 0.0)
+
+
+def test_shrinking_rule_shortens_the_horizon_and_warm_starts_with_the_rest():
+    from beliefplan.closed_loop import Execution, ShrinkingHorizon
+
+    rule = ShrinkingHorizon()
+    assert rule.request(Execution(), _estimate([0, 0]), 20) == (20, None)
+    ex = _execution(5, 1)
+    k, warm = rule.request(ex, _estimate([0, 0]), 20)
+    assert k == 4
+    np.testing.assert_array_equal(warm, ex.plan.controls[1:])
+    # A plan of one step is followed by the full horizon again.
+    assert rule.request(_execution(1, 1), _estimate([0, 0]), 20) == (20, None)
+
+
+def test_receding_rule_pads_the_rest_with_the_last_control():
+    from beliefplan.closed_loop import RecedingHorizon
+
+    ex = _execution(4, 1)
+    k, warm = RecedingHorizon().request(ex, _estimate([0, 0]), 4)
+    assert k == 4 and warm.shape == (4, 2)
+    np.testing.assert_array_equal(warm[:3], ex.plan.controls[1:])
+    np.testing.assert_array_equal(warm[3], ex.plan.controls[-1])
+    assert RecedingHorizon().request(_execution(2, 2), _estimate([0, 0]), 4) == (4, None)
+
+
+def test_deviation_rule_keeps_the_plan_while_the_map_follows_it():
+    from beliefplan.closed_loop import DeviationHorizon
+
+    ex = _execution(3, 1)
+    expected = ex.plan.states[1]
+    rule = DeviationHorizon(0.1)
+    assert rule.request(ex, _estimate(expected + np.array([0.05, 0.0])), 3) is None
+    assert rule.request(ex, _estimate(expected + np.array([0.5, 0.0])), 3) == (3, None)
+    assert rule.request(_execution(3, 3), _estimate(expected), 3) == (3, None)  # used up
+
+
+def test_execution_applies_controls_in_order_and_refuses_past_the_end():
+    from beliefplan.closed_loop import Execution
+
+    ex = _execution(2, 0)
+    np.testing.assert_array_equal(ex.next_control(), [0.0, 1.0])
+    np.testing.assert_array_equal(ex.remaining, [[2.0, 3.0]])
+    ex.next_control()
+    assert ex.remaining is None
+    with pytest.raises(RuntimeError, match="no control left"):
+        ex.next_control()
+    with pytest.raises(RuntimeError, match="no control left"):
+        Execution().next_control()
+
+
+@pytest.mark.parametrize("policy", ["belief", "platt"])
+def test_the_map_is_estimated_once_per_step(sc, policy, monkeypatch):
+    calls = []
+    original = bp.ParticleBelief.map_estimate
+
+    def counted(self):
+        calls.append(1)
+        return original(self)
+
+    monkeypatch.setattr(bp.ParticleBelief, "map_estimate", counted)
+    r = bp.run(sc, policy, seed=0, n_particles=200, max_steps=8)
+    assert r.steps >= 1
+    assert len(calls) == r.steps + 1  # the initial belief's, then one after each filter update
+
+
+def test_platt_information_matches_its_formula(sc):
+    from beliefplan.closed_loop import platt_information
+
+    b = sc.initial_belief(300, seed=4)
+    u = np.random.default_rng(0).normal(scale=0.3, size=(7, 2))
+    x1 = b.map_estimate()
+    d2 = np.sum((b.particles - x1) ** 2, axis=1)
+    path = x1 + np.cumsum(u, axis=0)
+    prec = 1.0 + 2.0 * np.maximum(path[:, 0], 0.0)
+    expected = float(b.weights @ d2) * float(prec.sum()) / len(u)
+    assert platt_information(b, u) == pytest.approx(expected, rel=1e-12)
+    # A given hypothesis replaces the MAP.
+    h = x1 + np.array([1.0, 0.0])
+    assert platt_information(b, u, hypothesis=h) != pytest.approx(expected, rel=1e-6)
+    assert platt_information(b, u, hypothesis=x1) == platt_information(b, u)
+
+
+def test_the_planner_starts_from_the_steps_map_estimate(sc, monkeypatch):
+    # The loop hands its MAP to the planner (start=...), so the core does not estimate it again.
+    starts = []
+    original = bp.Planner.plan
+
+    def recorded(self, belief, horizon=None, initial_controls=None, start=None):
+        starts.append(None if start is None else np.array(start))
+        return original(self, belief, horizon, initial_controls, start)
+
+    monkeypatch.setattr(bp.Planner, "plan", recorded)
+    r = bp.run(sc, seed=1, n_particles=200, max_steps=6)
+    assert len(starts) == len(r.plans) >= 1
+    for step, start in zip(r.plan_steps, starts, strict=True):
+        assert start is not None
+        np.testing.assert_array_equal(start, r.map_estimates[step])
