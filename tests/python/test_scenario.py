@@ -385,3 +385,37 @@ def test_custom_scenario_loads_and_plans(tmp_path):
     assert res.controls.shape == (12, 2)
     assert np.max(np.abs(res.states[-1] - sc.goal)) <= 1e-8
     assert np.all(np.linalg.norm(res.controls, axis=1) <= 2.0 + 1e-9)
+
+
+# ------------------------------------------------------------ typed parts
+
+
+def test_typed_parts_of_a_light_dark_scenario():
+    sc = load_scenario("light-dark")
+    spec = sc.sensor_spec
+    assert spec.kind == "light-dark" and spec.model is sc.sensor and spec.landmarks is None
+    ld = spec.light_dark
+    sen = sc.data["sensor"]
+    assert (ld.axis, ld.gain, ld.offset) == (sen.get("axis", 0), sen.get("gain", 2.0), sen.get("offset", 0.0))
+    assert ld.dark_extension == sen.get("dark_extension", "clamp")
+    dyn = sc.dynamics_spec
+    np.testing.assert_array_equal(dyn.a, np.array(sc.data["dynamics"]["A"], dtype=float))
+    np.testing.assert_array_equal(dyn.b, np.array(sc.data["dynamics"]["B"], dtype=float))
+    assert dyn.model is sc.dynamics
+    assert (dyn.state_dim, dyn.control_dim) == (sc.state_dim, sc.control_dim)
+    assert dyn.g.shape[0] == sc.state_dim and dyn.q.shape == (dyn.g.shape[1], dyn.g.shape[1])
+    assert sc.obstacle_max_aspect == 2.0 and sc.penalty is None
+
+
+def test_typed_parts_of_a_range_scenario_with_obstacles():
+    sc = load_scenario("two-walls")
+    spec = sc.sensor_spec
+    assert spec.kind == "range" and spec.light_dark is None
+    np.testing.assert_array_equal(spec.landmarks, np.array(sc.data["sensor"]["landmarks"], dtype=float))
+    assert sc.obstacle_max_aspect == float(sc.data["obstacles"].get("max_aspect", 2.0))
+    assert sc.penalty is not None and len(sc.penalty) >= len(sc.obstacles) >= 1
+
+
+def test_load_scenario_returns_a_loaded_scenario_as_is():
+    sc = load_scenario("light-dark")
+    assert load_scenario(sc) is sc
