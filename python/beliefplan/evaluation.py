@@ -111,7 +111,10 @@ class Evaluation:
         belief's error at the stop (MAP vs true state), control effort, plan
         time percentiles (ms)."""
         pt = np.concatenate([np.array(r["plan_times"]) for r in self.records]) if self.records else np.zeros(0)
-        q = lambda a, p: float(np.percentile(a, p)) if len(a) else float("nan")
+
+        def q(a: np.ndarray, p: float) -> float:
+            return float(np.percentile(a, p)) if len(a) else float("nan")
+
         return {
             "scenario": self.scenario,
             "policy": self.policy,
@@ -232,7 +235,7 @@ def evaluate(
     bar = _Progress(runs, f"{sc.name}/{policy}", progress)
     records = [None] * runs
     own = executor is None
-    ex = default_executor() if own else executor
+    ex = default_executor() if executor is None else executor
     from concurrent.futures import as_completed
     from concurrent.futures.process import BrokenProcessPool
 

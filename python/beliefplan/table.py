@@ -23,7 +23,9 @@ import statistics
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -68,11 +70,9 @@ class LightDarkProblem:
     horizon: int
     v: float = 0.065
     u_max: float = 3.16
-    goal: np.ndarray = None
+    goal: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def __post_init__(self):
-        if self.goal is None:
-            self.goal = np.zeros(2)
         self.tr = float(np.trace(self.scatter))
 
     def states(self, u: np.ndarray) -> np.ndarray:
@@ -272,17 +272,15 @@ def _child_memory(method: str, k: int, n: int, time_limit: float | None) -> None
     if method == "ours":
         from .planning import Planner
 
-        planner = Planner(sc)
-        f = lambda: planner.plan(b, k)  # noqa: E731
+        solve: Callable[[], object] = partial(Planner(sc).plan, b, k)
     elif method == "platt":
-        pp = _core.PlattPlanner(time_limit=time_limit)
-        f = lambda: pp.plan(b._core, k)  # noqa: E731
+        solve = partial(_core.PlattPlanner(time_limit=time_limit).plan, b._core, k)
     elif method == "slsqp":
-        f = lambda: solve_slsqp(p)  # noqa: E731
+        solve = partial(solve_slsqp, p)
     else:
-        f = lambda: solve_ipopt(p)  # noqa: E731
+        solve = partial(solve_ipopt, p)
     before = _reset_peak_rss_kb()
-    f()
+    solve()
     after = _peak_rss_kb()
     print(json.dumps({"peak_mb": max(0, after - before) / 1024.0}))
 
@@ -359,7 +357,9 @@ def table1(
                 if row.get(m, {}).get("time") is not None:
                     row[m]["peak_mb"] = peak_memory_mb(m, k, n, platt_time_limit)
         paper = PAPER_OURS.get((k, n))
-        row["paper"] = None if paper is None else dict(zip(["time", "iterations", "variables", "constraints"], paper))
+        row["paper"] = (
+            None if paper is None else dict(zip(["time", "iterations", "variables", "constraints"], paper, strict=True))
+        )
         row["paper_platt_time"] = PAPER_PLATT.get((k, n), "n/a")
         rows.append(row)
     return rows
@@ -460,16 +460,18 @@ def plot_table(rows: list[dict], path=None, axes=None):
         ("slsqp", "SLSQP on our problem"),
         ("ipopt", "IPOPT on our problem"),
     ]
-    for ax, (fixed, var, label) in zip(axes, [("K", "N", "particles N (K = 20)"), ("N", "K", "horizon K (N = 1000)")]):
+    panels = [("K", "N", "particles N (K = 20)"), ("N", "K", "horizon K (N = 1000)")]
+    # Given axes: as many panels as axes (at most the two).
+    for ax, (fixed, var, label) in zip(axes, panels, strict=False):
         sel = [r for r in rows if r[fixed] == (20 if fixed == "K" else 1000)]
         sel.sort(key=lambda r: r[var])
         for key, name in methods:
             pts = [(r[var], r[key]["time"]) for r in sel if r.get(key) and r[key].get("time")]
             if pts:
-                ax.loglog(*zip(*pts), "o-", label=name)
+                ax.loglog(*zip(*pts, strict=True), "o-", label=name)
         pts = [(r[var], r["paper"]["time"]) for r in sel if r.get("paper")]
         if pts:
-            ax.loglog(*zip(*pts), "k--", label="paper's method (MATLAB, its Table I)")
+            ax.loglog(*zip(*pts, strict=True), "k--", label="paper's method (MATLAB, its Table I)")
         ax.set_xlabel(label)
         ax.set_ylabel("plan time (s)")
         ax.grid(True, which="both", alpha=0.3)
@@ -515,9 +517,10 @@ def run_from_args(a) -> int:
     grid = QUICK_GRID if a.quick else GRID
     if a.grid:
         try:
-            grid = [tuple(int(v) for v in cell.split(":")) for cell in a.grid.split(",")]
-            if any(len(c) != 2 or c[0] < 1 or c[1] < 1 for c in grid):
+            cells = [tuple(int(v) for v in cell.split(":")) for cell in a.grid.split(",")]
+            if any(len(c) != 2 or c[0] < 1 or c[1] < 1 for c in cells):
                 raise ValueError
+            grid = [(c[0], c[1]) for c in cells]
         except ValueError:
             print(f"error: --grid must be K:N pairs >= 1 separated by commas, got {a.grid!r}", file=sys.stderr)
             return 2
