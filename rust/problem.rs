@@ -34,7 +34,7 @@ pub struct PlanningProblem {
 /// The most sub-samples of a segment the automatic rule chooses.
 pub const MAX_AUTO_SEGMENT_SAMPLES: usize = 64;
 /// Whether an unset segment sampling is chosen from the penalties' features.
-const AUTO_SEGMENT_SAMPLES: bool = false;
+const AUTO_SEGMENT_SAMPLES: bool = true;
 /// The most sub-samples of a segment a problem accepts.
 pub const MAX_SEGMENT_SAMPLES: usize = 1024;
 

@@ -45,20 +45,13 @@ impl Ball {
         nu + 1
     }
 
-    /// |s^T z| / max(1, |s| |z|) for the cone's slack s = (r, u) and dual z
-    /// (length nu + 1): the complementarity relative to the sizes of the two
-    /// vectors (the cosine of their angle once they are large), so a long
-    /// plan whose multipliers grow is judged as a short one is.
+    /// |s^T z| for the cone's slack s = (r, u) and dual z (length nu + 1).
     pub fn complementarity(&self, u: &[f64], z: &[f64]) -> f64 {
         let mut sz = self.radius * z[0];
-        let mut ss = self.radius * self.radius;
-        let mut zz = z[0] * z[0];
         for (ui, zi) in u.iter().zip(&z[1..]) {
             sz += zi * ui;
-            ss += ui * ui;
-            zz += zi * zi;
         }
-        sz.abs() / (ss.sqrt() * zz.sqrt()).max(1.0)
+        sz.abs()
     }
 
     /// Adds A^T z of its rows (A = [0; -I] on u) to the stationarity residual `r` of one step.
@@ -93,13 +86,8 @@ mod tests {
     #[test]
     fn complementarity_and_dual_term() {
         let b = Ball::new(2.0).unwrap();
-        // z = (z0, z1, z2): s^T z = 2 z0 + u . z_1, absolute while |s| |z| <= 1 ...
-        let small = b.complementarity(&[0.1, -0.1], &[0.01, 0.5, 0.25]);
-        assert!((small - (0.02 + 0.05 - 0.025f64)).abs() < 1e-15);
-        // ... and relative to |s| |z| beyond.
-        let big = b.complementarity(&[1.0, -1.0], &[1.0, 0.5, 0.25]);
-        let norms = (4.0f64 + 1.0 + 1.0).sqrt() * (1.0f64 + 0.25 + 0.0625).sqrt();
-        assert!((big - (2.0 + 0.5 - 0.25) / norms).abs() < 1e-15);
+        // z = (z0, z1, z2): s^T z = 2 z0 + u . z_1:
+        assert_eq!(b.complementarity(&[1.0, -1.0], &[1.0, 0.5, 0.25]), (2.0 + 0.5 - 0.25f64).abs());
         let mut r = [1.0, 1.0];
         b.add_dual_term(&[9.0, 0.5, -0.5], &mut r);
         assert_eq!(r, [0.5, 1.5]);

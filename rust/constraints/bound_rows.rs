@@ -131,8 +131,7 @@ impl BoundRows {
 
     /// Adds A_c^T z to the stationarity residual `r` (K n_u) for the bound
     /// duals `z` (relative rows) at controls `u`, and returns the largest
-    /// complementarity of a cone ([`super::Ball::complementarity`], relative
-    /// to |s| |z|) or a box row (|s z|).
+    /// |s^T z| of a cone or a box row.
     pub fn dual_terms(&self, z: &[f64], u: &[f64], r: &mut [f64]) -> f64 {
         let nu = self.nu;
         let mut comp = 0.0f64;

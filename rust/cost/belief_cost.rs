@@ -321,11 +321,14 @@ impl<'p> BeliefCost<'p> {
     }
 
     /// The penalties at the interior points p_j = x_{t-1} + s_j (x_t - x_{t-1}),
-    /// s_j = j/m, of segment t, each weighted 1/m; (value, unweighted penalty).
-    /// Gradients go to both end states ((1 - s) and s of grad pen(p)); the
-    /// Hessian's diagonal blocks get (1 - s) and s times pen's Hessian, which
-    /// majorise the exact blocks (their cross term dropped) where it is PSD,
-    /// so the QPs keep their stage-wise structure. x_0 is fixed: its parts drop.
+    /// s_j = j/m, of segment t, each weighted 1/m, where they exceed their
+    /// [`StatePenalty::segment_threshold`] tau: w (pen - tau)^2 / tau, zero with
+    /// its derivatives wherever the segment stays clear. (value, unweighted
+    /// penalty). Gradients go to both end states ((1 - s) and s of the
+    /// sample's gradient); the Hessian's diagonal blocks get (1 - s) and s
+    /// times the sample's Hessian, which majorise the exact blocks (their
+    /// cross term dropped) where it is PSD, so the QPs keep their stage-wise
+    /// structure. x_0 is fixed: its parts drop.
     fn segment_terms(&self, t: usize, traj: &mut Trajectory) -> (f64, f64) {
         let m = self.segment_samples;
         let beta = self.penalty_weight;
@@ -336,18 +339,28 @@ impl<'p> BeliefCost<'p> {
             let s = j as f64 / m as f64;
             point.copy_from(&traj.states[t - 1]);
             point.axpy(s, &traj.states[t], 1.0 - s);
-            for pen in self.penalties_at(t) {
+            // The problem's own penalties (at the MAP), not their expectation
+            // under the spread: this term is about the MAP path cutting an obstacle.
+            for pen in self.problem.penalties() {
+                let tau = pen.segment_threshold();
                 let v = pen.penalty(&point, &mut traj.scratch_g, &mut traj.scratch_h);
-                if v == 0.0 {
+                if !(v > tau) {
                     continue;
                 }
-                total += beta * w * v;
-                penalty += w * v;
-                traj.stage_grad[t - 1].axpy(beta * w * s, &traj.scratch_g, 1.0);
-                traj.stage_hess[t - 1] += (beta * w * s) * &traj.scratch_h;
-                if t >= 2 {
-                    traj.stage_grad[t - 2].axpy(beta * w * (1.0 - s), &traj.scratch_g, 1.0);
-                    traj.stage_hess[t - 2] += (beta * w * (1.0 - s)) * &traj.scratch_h;
+                let excess = v - tau;
+                let value = w * excess * excess / tau;
+                total += beta * value;
+                penalty += value;
+                // d/dp: 2 w (v - tau) / tau grad; d2/dp2: 2 w / tau (grad grad^T + (v - tau) hess).
+                let dg = 2.0 * w * excess / tau;
+                traj.scratch_h *= excess;
+                traj.scratch_h.ger(1.0, &traj.scratch_g, &traj.scratch_g, 1.0);
+                traj.scratch_h *= 2.0 * w / tau;
+                for (stage, weight) in [(t, s), (t - 1, 1.0 - s)] {
+                    if stage >= 1 {
+                        traj.stage_grad[stage - 1].axpy(beta * dg * weight, &traj.scratch_g, 1.0);
+                        traj.stage_hess[stage - 1] += (beta * weight) * &traj.scratch_h;
+                    }
                 }
             }
         }

@@ -52,6 +52,9 @@ pub struct ObstaclePenalty {
     /// The smallest semi-axis of a covering ellipsoid (from its geometry), or
     /// for ellipsoids given by their shape the e-folding length 1/sqrt(lambda_max(A)).
     min_feature: f64,
+    /// The smallest penalty on a covering ellipsoid's boundary (P_b from its
+    /// geometry; M / e for an ellipsoid given by its shape).
+    min_boundary: f64,
 }
 
 impl ObstaclePenalty {
@@ -60,7 +63,14 @@ impl ObstaclePenalty {
         if dim == 0 {
             return Err(BeliefPlanError::param("obstacle penalty dimension", 0, "must be >= 1"));
         }
-        Ok(Self { dim, ellipsoids: Vec::new(), combination: Combination::default(), covariance_scale: 0.0, min_feature: f64::INFINITY })
+        Ok(Self {
+            dim,
+            ellipsoids: Vec::new(),
+            combination: Combination::default(),
+            covariance_scale: 0.0,
+            min_feature: f64::INFINITY,
+            min_boundary: f64::INFINITY,
+        })
     }
 
     /// Penalise the expectation of the penalty under the belief's spread
@@ -99,6 +109,7 @@ impl ObstaclePenalty {
             combination: self.combination,
             covariance_scale: 0.0,
             min_feature: self.min_feature,
+            min_boundary: self.min_boundary,
         };
         let eye = DMatrix::<f64>::identity(n, n);
         for e in &self.ellipsoids {
@@ -149,6 +160,7 @@ impl ObstaclePenalty {
         }
         let lambda_max = shape.symmetric_eigenvalues().max();
         self.min_feature = self.min_feature.min(1.0 / lambda_max.sqrt());
+        self.min_boundary = self.min_boundary.min(scale / std::f64::consts::E);
         self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln() });
         Ok(())
     }
@@ -206,6 +218,7 @@ impl ObstaclePenalty {
         check_finite("obstacle centre", center.as_slice())?;
         check_len("obstacle centre", n, center.len())?;
         self.min_feature = self.min_feature.min(semi_axes.iter().copied().fold(f64::INFINITY, f64::min));
+        self.min_boundary = self.min_boundary.min(boundary_value);
         self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
         Ok(())
     }
@@ -309,6 +322,14 @@ impl StatePenalty for ObstaclePenalty {
 
     fn feature_size(&self) -> Option<f64> {
         self.min_feature.is_finite().then_some(self.min_feature)
+    }
+
+    fn segment_threshold(&self) -> f64 {
+        if self.min_boundary.is_finite() {
+            self.min_boundary
+        } else {
+            1.0
+        }
     }
 
     fn under_covariance(&self, sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {

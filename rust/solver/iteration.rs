@@ -293,7 +293,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         let tests = [
             ("stationarity", self.kkt, s.tol_stationarity * scale),
             ("feasibility", feas, s.tol_feasibility),
-            ("complementarity", self.comp, s.tol_complementarity),
+            // Relative to the gradient's scale, as stationarity is: the
+            // multipliers, and with them s^T z, grow with the cost (a QP
+            // solved to a relative gap leaves s^T z ~ tol |J|).
+            ("complementarity", self.comp, s.tol_complementarity * scale),
         ];
         if tests.iter().all(|(_, v, tol)| v <= tol) {
             return Some(Stop::new(SqpStatus::Solved, ""));
