@@ -1,5 +1,6 @@
 //! The SQP planner whose QP steps Clarabel solves.
 
+pub mod clarabel_status;
 mod qp;
 mod riccati;
 pub mod settings;
