@@ -32,11 +32,12 @@
 use std::time::Instant;
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SupportedConeT};
 use nalgebra::{DMatrix, DVector};
 
 use crate::belief::{MapEstimator, ParticleBelief};
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::solver::clarabel_status::{ClarabelStatus, StatusClass};
 
 /// The model Problem 1 needs: linear dynamics and an affine precision.
 #[derive(Debug, Clone)]
@@ -142,7 +143,7 @@ impl PlattSettings {
             return Err(BeliefPlanError::param("max_variables", 0, "must be >= 1"));
         }
         if let Some(t) = self.time_limit {
-            if !(t > 0.0) {
+            if t.is_nan() || t <= 0.0 {
                 return Err(BeliefPlanError::param("time_limit", t, "must be > 0"));
             }
         }
@@ -226,23 +227,183 @@ pub struct PlattPlanner {
     map_estimator: MapEstimator,
 }
 
-/// Triplets of a sparse matrix under construction.
-struct Triplets {
-    i: Vec<usize>,
-    j: Vec<usize>,
-    v: Vec<f64>,
+/// Where every variable and constraint row of Problem 1's QP lives.
+///
+/// Variables: u_0..u_{K-1} (K n_u) | p = x^1_1..x^1_K (K n_x) | y^i_tau
+/// (i-major, N K). Rows: dynamics (K n_x) | terminal (n_x) | weight
+/// inequalities (N K, i-major) | domain (N (K-1) n_dom: i, then tau, then the
+/// domain entry) | control cones (K cones of n_u + 1 rows, when bounded).
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    nx: usize,
+    nu: usize,
+    k: usize,
+    n: usize,
+    ndom: usize,
+    bounded: bool,
 }
 
-impl Triplets {
-    fn with_capacity(n: usize) -> Self {
-        Self { i: Vec::with_capacity(n), j: Vec::with_capacity(n), v: Vec::with_capacity(n) }
+impl Layout {
+    fn new(model: &PlattModel, n: usize, k: usize) -> Self {
+        Self { nx: model.a.nrows(), nu: model.b.ncols(), k, n, ndom: model.domain.len(), bounded: model.u_max.is_some() }
     }
-    fn push(&mut self, i: usize, j: usize, v: f64) {
-        if v != 0.0 {
-            self.i.push(i);
-            self.j.push(j);
-            self.v.push(v);
+
+    fn variables(&self) -> usize {
+        self.k * self.nu + self.k * self.nx + self.n * self.k
+    }
+    fn equalities(&self) -> usize {
+        self.k * self.nx + self.nx
+    }
+    fn inequalities(&self) -> usize {
+        self.n * self.k + self.n * self.k.saturating_sub(1) * self.ndom
+    }
+    fn cone_rows(&self) -> usize {
+        if self.bounded {
+            self.k * (self.nu + 1)
+        } else {
+            0
         }
+    }
+    fn rows(&self) -> usize {
+        self.equalities() + self.inequalities() + self.cone_rows()
+    }
+
+    /// Column of u_t[j], t = 0..K-1.
+    fn iu(&self, t: usize, j: usize) -> usize {
+        t * self.nu + j
+    }
+    /// Column of p_t[j] = x^1_t[j], t = 1..K.
+    fn ip(&self, t: usize, j: usize) -> usize {
+        self.k * self.nu + (t - 1) * self.nx + j
+    }
+    /// Column of y^i_t, t = 1..K.
+    fn iy(&self, i: usize, t: usize) -> usize {
+        self.k * self.nu + self.k * self.nx + i * self.k + (t - 1)
+    }
+
+    /// Row of p_t - A p_{t-1} - B u_{t-1} = 0, coordinate `row`, t = 1..K.
+    fn row_dynamics(&self, t: usize, row: usize) -> usize {
+        (t - 1) * self.nx + row
+    }
+    /// Row of p_K = goal, coordinate `row`.
+    fn row_terminal(&self, row: usize) -> usize {
+        self.k * self.nx + row
+    }
+    /// Row of particle i's weight inequality at step t = 1..K.
+    fn row_weight(&self, i: usize, t: usize) -> usize {
+        self.equalities() + i * self.k + (t - 1)
+    }
+    /// Row of particle i's domain entry `entry` at step t = 1..K-1.
+    fn row_domain(&self, i: usize, t: usize, entry: usize) -> usize {
+        self.equalities() + self.n * self.k + (i * (self.k - 1) + (t - 1)) * self.ndom + entry
+    }
+    /// First row (the u_max entry) of step t's control cone, t = 0..K-1.
+    fn row_cone(&self, t: usize) -> usize {
+        self.equalities() + self.inequalities() + t * (self.nu + 1)
+    }
+}
+
+/// The support points as Problem 1 sees them: d_i = x^1_0 - x^i_0, the
+/// powers A^t, the weights w^i_t = |A^t d_i|^2 and the initial log-weights.
+struct Deviations {
+    k: usize,
+    apow: Vec<DMatrix<f64>>,
+    d: Vec<DVector<f64>>,
+    /// w^i_t at i * K + (t - 1).
+    w: Vec<f64>,
+    logw: Vec<f64>,
+}
+
+impl Deviations {
+    fn new(a: &DMatrix<f64>, belief: &ParticleBelief, hypothesis: &DVector<f64>, k: usize) -> Self {
+        let nx = a.nrows();
+        let mut apow = vec![DMatrix::<f64>::identity(nx, nx); k + 1];
+        for t in 1..=k {
+            apow[t] = a * &apow[t - 1];
+        }
+        let d: Vec<DVector<f64>> = (0..belief.len()).map(|i| hypothesis - DVector::from_column_slice(belief.particle(i))).collect();
+        let mut w = Vec::with_capacity(d.len() * k);
+        for di in &d {
+            w.extend((1..=k).map(|t| (&apow[t] * di).norm_squared()));
+        }
+        // A zero weight (log -inf) would leave that particle's chain unbounded
+        // below; e^-1000 is as good as zero and keeps the QP bounded.
+        let logw = belief.log_weights().iter().map(|v| v.max(-1000.0)).collect();
+        Self { k, apow, d, w, logw }
+    }
+
+    /// w^i_t = |A^t d_i|^2, t = 1..K.
+    fn weight(&self, i: usize, t: usize) -> f64 {
+        self.w[i * self.k + (t - 1)]
+    }
+
+    /// A^t d_i.
+    fn deviation(&self, i: usize, t: usize) -> DVector<f64> {
+        &self.apow[t] * &self.d[i]
+    }
+}
+
+/// A CSC matrix written column by column, rows ascending within a column;
+/// exact zeros are not stored.
+struct CscColumns {
+    m: usize,
+    colptr: Vec<usize>,
+    rowval: Vec<usize>,
+    nzval: Vec<f64>,
+}
+
+impl CscColumns {
+    fn new(m: usize, n: usize, nnz: usize) -> Self {
+        let mut colptr = Vec::with_capacity(n + 1);
+        colptr.push(0);
+        Self { m, colptr, rowval: Vec::with_capacity(nnz), nzval: Vec::with_capacity(nnz) }
+    }
+
+    fn push(&mut self, row: usize, v: f64) {
+        if v != 0.0 {
+            self.rowval.push(row);
+            self.nzval.push(v);
+        }
+    }
+
+    fn end_column(&mut self) {
+        self.colptr.push(self.rowval.len());
+    }
+
+    /// The matrix, after checking it has `n` columns and every column's rows
+    /// are below `m` and strictly ascending.
+    fn finish(self, what: &str, n: usize) -> Result<CscMatrix<f64>> {
+        if self.colptr.len() != n + 1 {
+            return Err(BeliefPlanError::QpSetup(format!("Platt QP: {what} has {} columns written, {n} counted", self.colptr.len() - 1)));
+        }
+        for c in 0..n {
+            let rows = &self.rowval[self.colptr[c]..self.colptr[c + 1]];
+            if rows.windows(2).any(|r| r[0] >= r[1]) || rows.last().is_some_and(|&r| r >= self.m) {
+                return Err(BeliefPlanError::QpSetup(format!("Platt QP: {what} column {c} has rows {rows:?} (of {})", self.m)));
+            }
+        }
+        Ok(CscMatrix::new(self.m, n, self.colptr, self.rowval, self.nzval))
+    }
+}
+
+/// Problem 1 as Clarabel takes it: min 1/2 z^T P z + q^T z, A z + s = b, s in the cones.
+struct PlattQp {
+    p: CscMatrix<f64>,
+    q: Vec<f64>,
+    a: CscMatrix<f64>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+}
+
+impl PlattQp {
+    fn nonzeros(&self) -> usize {
+        self.a.nnz() + self.p.nnz()
+    }
+
+    /// Bytes of the matrices and vectors (CSC values and indices, q, b, colptr).
+    fn matrix_bytes(&self) -> usize {
+        let (vars, rows) = (self.a.n, self.a.m);
+        self.nonzeros() * 16 + (2 * vars + rows) * 8 + rows * 8
     }
 }
 
@@ -263,13 +424,8 @@ impl PlattPlanner {
     /// Variables and constraints of the QP for N support points over K steps,
     /// without building it: (variables, equalities, inequalities, cone rows).
     pub fn counts(&self, n: usize, k: usize) -> (usize, usize, usize, usize) {
-        let nx = self.model.a.nrows();
-        let nu = self.model.b.ncols();
-        let vars = k * nu + k * nx + n * k;
-        let eq = k * nx + nx;
-        let ineq = n * k + n * k.saturating_sub(1) * self.model.domain.len();
-        let cones = if self.model.u_max.is_some() { k * (nu + 1) } else { 0 };
-        (vars, eq, ineq, cones)
+        let l = Layout::new(&self.model, n, k);
+        (l.variables(), l.equalities(), l.inequalities(), l.cone_rows())
     }
 
     /// Plans from `belief` over `horizon` steps, the hypothesis its MAP.
@@ -283,8 +439,20 @@ impl PlattPlanner {
     /// Plans with the hypothesis `hypothesis` (x^1_0).
     pub fn solve(&self, belief: &ParticleBelief, hypothesis: &DVector<f64>, horizon: usize) -> Result<PlattSolution> {
         let t0 = Instant::now();
-        let m = &self.model;
-        let (nx, nu, k, n) = (m.a.nrows(), m.b.ncols(), horizon, belief.len());
+        let layout = self.check_instance(belief, hypothesis, horizon)?;
+        let dev = Deviations::new(&self.model.a, belief, hypothesis, horizon);
+        let qp = self.assemble(&layout, &dev, hypothesis)?;
+        let mut solver = DefaultSolver::new(&qp.p, &qp.q, &qp.a, &qp.b, &qp.cones, self.clarabel_settings()?)
+            .map_err(|e| BeliefPlanError::QpSetup(format!("{e:?}")))?;
+        let setup_time = t0.elapsed().as_secs_f64();
+        solver.solve();
+        Ok(self.extract(&layout, &dev, hypothesis, &qp, &solver, setup_time))
+    }
+
+    /// The checks of one instance, and its layout.
+    fn check_instance(&self, belief: &ParticleBelief, hypothesis: &DVector<f64>, k: usize) -> Result<Layout> {
+        let nx = self.model.a.nrows();
+        let n = belief.len();
         check_len("belief dimension", nx, belief.dim())?;
         check_len("hypothesis", nx, hypothesis.len())?;
         check_finite("hypothesis", hypothesis.as_slice())?;
@@ -294,7 +462,8 @@ impl PlattPlanner {
         if n == 0 {
             return Err(BeliefPlanError::param("particles", 0, "the belief has no support points"));
         }
-        let (nvar, neq, nineq, ncone) = self.counts(n, k);
+        let layout = Layout::new(&self.model, n, k);
+        let nvar = layout.variables();
         if nvar > self.settings.max_variables {
             return Err(BeliefPlanError::param(
                 "particles x horizon",
@@ -302,127 +471,144 @@ impl PlattPlanner {
                 format!("Platt's QP would have {nvar} variables, above max_variables = {}", self.settings.max_variables),
             ));
         }
-        // Variable layout: u (K n_u) | p = x^1_1..x^1_K (K n_x) | y^i_tau (i-major, N K).
-        let iu = |t: usize, j: usize| t * nu + j;
-        let ip = |t: usize, j: usize| k * nu + (t - 1) * nx + j; // t = 1..K
-        let iy = |i: usize, t: usize| k * nu + k * nx + i * k + (t - 1); // t = 1..K
-                                                                         // Deviations A^tau d_i and their squared norms.
-        let mut apow = vec![DMatrix::<f64>::identity(nx, nx); k + 1];
-        for t in 1..=k {
-            apow[t] = &m.a * &apow[t - 1];
+        Ok(layout)
+    }
+
+    /// The QP's matrices, vectors and cones.
+    fn assemble(&self, l: &Layout, dev: &Deviations, hypothesis: &DVector<f64>) -> Result<PlattQp> {
+        let (p, q) = self.objective(l)?;
+        let a = self.constraint_matrix(l, dev)?;
+        let b = self.constraint_vector(l, dev, hypothesis);
+        let mut cones = vec![SupportedConeT::ZeroConeT(l.equalities()), SupportedConeT::NonnegativeConeT(l.inequalities())];
+        if l.bounded {
+            cones.extend((0..l.k).map(|_| SupportedConeT::SecondOrderConeT(l.nu + 1)));
         }
-        let d: Vec<DVector<f64>> = (0..n).map(|i| hypothesis - DVector::from_column_slice(belief.particle(i))).collect();
-        // A zero weight (log -inf) would leave that particle's chain unbounded
-        // below; e^-1000 is as good as zero and keeps the QP bounded.
-        let logw: Vec<f64> = belief.log_weights().iter().map(|v| v.max(-1000.0)).collect();
-        // Objective: alpha |u|^2 -> P = 2 alpha I on u (upper triangle); q = 1/N on y^i_K.
-        let mut p = Triplets::with_capacity(k * nu);
-        for t in 0..k {
-            for j in 0..nu {
-                p.push(iu(t, j), iu(t, j), 2.0 * self.settings.alpha);
-            }
-        }
-        let mut q = vec![0.0; nvar];
-        for i in 0..n {
-            q[iy(i, k)] = 1.0 / n as f64;
-        }
-        // Constraints A z + s = b, s in cones: zero (dynamics, terminal), nonnegative, SOC.
-        let rows = neq + nineq + ncone;
-        let nnz_guess = k * nx * (nx + nu + 1) + nx + n * k * (2 + nx) + n * k * m.domain.len() + ncone;
-        let mut a = Triplets::with_capacity(nnz_guess);
-        let mut b = vec![0.0; rows];
-        let mut r = 0;
-        // Dynamics: p_t - A p_{t-1} - B u_{t-1} = 0 (p_0 = x^1_0 on the right).
-        for t in 1..=k {
-            for row in 0..nx {
-                a.push(r, ip(t, row), 1.0);
-                if t > 1 {
-                    for c in 0..nx {
-                        a.push(r, ip(t - 1, c), -m.a[(row, c)]);
-                    }
-                } else {
-                    b[r] = (&m.a * hypothesis)[row];
-                }
-                for c in 0..nu {
-                    a.push(r, iu(t - 1, c), -m.b[(row, c)]);
-                }
-                r += 1;
-            }
-        }
-        for row in 0..nx {
-            a.push(r, ip(k, row), 1.0);
-            b[r] = m.goal[row];
-            r += 1;
-        }
-        // Weight inequalities: y_t - y_{t-1} + w (c + s^T p_t) >= 0, i.e.
-        // -y_t + y_{t-1} - w s^T p_t <= w c  (w = |A^t d_i|^2; y_0 = log w^i moves to the right: w c - y_0).
-        for i in 0..n {
-            for t in 1..=k {
-                let w = (&apow[t] * &d[i]).norm_squared();
-                a.push(r, iy(i, t), -1.0);
-                if t > 1 {
-                    a.push(r, iy(i, t - 1), 1.0);
-                    b[r] = w * m.precision_offset;
-                } else {
-                    b[r] = w * m.precision_offset - logw[i];
-                }
-                for j in 0..nx {
-                    a.push(r, ip(t, j), -w * m.precision_slope[j]);
-                }
-                r += 1;
-            }
-        }
-        // Domain: x^i_t[j] = p_t[j] - (A^t d_i)[j] >= lo  <=>  -p_t[j] <= -lo - (A^t d_i)[j].
-        for i in 0..n {
-            for t in 1..k {
-                let dev = &apow[t] * &d[i];
-                for &(j, lo) in &m.domain {
-                    a.push(r, ip(t, j), -1.0);
-                    b[r] = -lo - dev[j];
-                    r += 1;
-                }
-            }
-        }
-        // Control bounds: (u_max, u_t) in the second-order cone.
-        if let Some(umax) = m.u_max {
-            for t in 0..k {
-                b[r] = umax;
-                r += 1;
-                for j in 0..nu {
-                    a.push(r, iu(t, j), -1.0);
-                    r += 1;
-                }
-            }
-        }
-        debug_assert_eq!(r, rows);
-        if r != rows {
-            return Err(BeliefPlanError::QpSetup(format!("Platt QP: {r} rows written, {rows} counted")));
-        }
-        let nonzeros = a.v.len() + p.v.len();
-        let matrix_bytes = nonzeros * 16 + (2 * nvar + rows) * 8 + rows * 8;
-        let pm = CscMatrix::new_from_triplets(nvar, nvar, p.i, p.j, p.v);
-        let am = CscMatrix::new_from_triplets(rows, nvar, a.i, a.j, a.v);
-        // The counts reported are the built matrices' own dimensions.
-        let (built_vars, built_rows) = (am.n, am.m);
-        if pm.n != built_vars || q.len() != built_vars || b.len() != built_rows {
+        if p.n != a.n || q.len() != a.n || b.len() != a.m {
             return Err(BeliefPlanError::QpSetup(format!(
                 "Platt QP: P {}x{}, A {}x{}, q {}, b {} do not agree",
-                pm.m,
-                pm.n,
-                am.m,
-                am.n,
+                p.m,
+                p.n,
+                a.m,
+                a.n,
                 q.len(),
                 b.len()
             )));
         }
-        let mut cones = vec![SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(nineq)];
-        if m.u_max.is_some() {
-            for _ in 0..k {
-                cones.push(SupportedConeT::SecondOrderConeT(nu + 1));
+        Ok(PlattQp { p, q, a, b, cones })
+    }
+
+    /// Objective alpha |u|^2 + (1/N) sum_i y^i_K: P = 2 alpha I on u (upper triangle), q = 1/N on y^i_K.
+    fn objective(&self, l: &Layout) -> Result<(CscMatrix<f64>, Vec<f64>)> {
+        let nvar = l.variables();
+        let mut p = CscColumns::new(nvar, nvar, l.k * l.nu);
+        for col in 0..nvar {
+            if col < l.k * l.nu {
+                p.push(col, 2.0 * self.settings.alpha);
+            }
+            p.end_column();
+        }
+        let mut q = vec![0.0; nvar];
+        for i in 0..l.n {
+            q[l.iy(i, l.k)] = 1.0 / l.n as f64;
+        }
+        Ok((p.finish("P", nvar)?, q))
+    }
+
+    /// A of A z + s = b, column by column from the layout's row maps:
+    /// dynamics p_t - A p_{t-1} - B u_{t-1} = 0 and p_K = goal; weight
+    /// inequalities -y_t + y_{t-1} - w s^T p_t <= w c; domain -p_t[j] <= ...;
+    /// cones (u_max, u_t) with the u_t rows -I.
+    fn constraint_matrix(&self, l: &Layout, dev: &Deviations) -> Result<CscMatrix<f64>> {
+        let m = &self.model;
+        let (nx, nu, k, n) = (l.nx, l.nu, l.k, l.n);
+        let nnz_guess = k * nx * (nx + nu + 1) + nx + n * k * (2 + nx) + n * k * l.ndom + l.cone_rows();
+        let mut a = CscColumns::new(l.rows(), l.variables(), nnz_guess);
+        for t in 0..k {
+            for c in 0..nu {
+                debug_assert_eq!(a.colptr.len() - 1, l.iu(t, c));
+                for row in 0..nx {
+                    a.push(l.row_dynamics(t + 1, row), -m.b[(row, c)]);
+                }
+                if l.bounded {
+                    a.push(l.row_cone(t) + 1 + c, -1.0);
+                }
+                a.end_column();
             }
         }
+        // The domain entries on each coordinate.
+        let entries: Vec<Vec<usize>> = (0..nx).map(|j| (0..l.ndom).filter(|&e| m.domain[e].0 == j).collect()).collect();
+        for t in 1..=k {
+            for (j, on_j) in entries.iter().enumerate() {
+                debug_assert_eq!(a.colptr.len() - 1, l.ip(t, j));
+                a.push(l.row_dynamics(t, j), 1.0);
+                if t < k {
+                    for row in 0..nx {
+                        a.push(l.row_dynamics(t + 1, row), -m.a[(row, j)]);
+                    }
+                } else {
+                    a.push(l.row_terminal(j), 1.0);
+                }
+                let slope = m.precision_slope[j];
+                for i in 0..n {
+                    a.push(l.row_weight(i, t), -dev.weight(i, t) * slope);
+                }
+                if t < k && !on_j.is_empty() {
+                    for i in 0..n {
+                        for &e in on_j {
+                            a.push(l.row_domain(i, t, e), -1.0);
+                        }
+                    }
+                }
+                a.end_column();
+            }
+        }
+        for i in 0..n {
+            for t in 1..=k {
+                debug_assert_eq!(a.colptr.len() - 1, l.iy(i, t));
+                a.push(l.row_weight(i, t), -1.0);
+                if t < k {
+                    a.push(l.row_weight(i, t + 1), 1.0);
+                }
+                a.end_column();
+            }
+        }
+        a.finish("A", l.variables())
+    }
+
+    /// b of A z + s = b: A x^1_0 in the first dynamics rows, the goal, w c
+    /// (minus log w^i for t = 1) in the weight rows, -lo - (A^t d_i)[j] in
+    /// the domain rows, u_max atop each cone.
+    fn constraint_vector(&self, l: &Layout, dev: &Deviations, hypothesis: &DVector<f64>) -> Vec<f64> {
+        let m = &self.model;
+        let mut b = vec![0.0; l.rows()];
+        let ax = &m.a * hypothesis;
+        for row in 0..l.nx {
+            b[l.row_dynamics(1, row)] = ax[row];
+            b[l.row_terminal(row)] = m.goal[row];
+        }
+        for i in 0..l.n {
+            b[l.row_weight(i, 1)] = dev.weight(i, 1) * m.precision_offset - dev.logw[i];
+            for t in 2..=l.k {
+                b[l.row_weight(i, t)] = dev.weight(i, t) * m.precision_offset;
+            }
+            for t in 1..l.k {
+                let dv = dev.deviation(i, t);
+                for (e, &(j, lo)) in m.domain.iter().enumerate() {
+                    b[l.row_domain(i, t, e)] = -lo - dv[j];
+                }
+            }
+        }
+        if let Some(umax) = m.u_max {
+            for t in 0..l.k {
+                b[l.row_cone(t)] = umax;
+            }
+        }
+        b
+    }
+
+    fn clarabel_settings(&self) -> Result<DefaultSettings<f64>> {
         let tol = self.settings.tolerance;
-        let cs = DefaultSettingsBuilder::default()
+        DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(self.settings.max_iterations)
             .tol_feas(tol)
@@ -430,45 +616,92 @@ impl PlattPlanner {
             .tol_gap_rel(tol)
             .time_limit(self.settings.time_limit.unwrap_or(f64::INFINITY))
             .build()
-            .map_err(|e| BeliefPlanError::QpSetup(format!("{e:?}")))?;
-        let mut solver = DefaultSolver::new(&pm, &q, &am, &b, &cones, cs).map_err(|e| BeliefPlanError::QpSetup(format!("{e:?}")))?;
-        let setup_time = t0.elapsed().as_secs_f64();
-        solver.solve();
+            .map_err(|e| BeliefPlanError::QpSetup(format!("{e:?}")))
+    }
+
+    /// The solution from Clarabel's iterate: controls, the hypothesis path
+    /// rolled out from them, the objective and the recomputed violation.
+    fn extract(
+        &self,
+        l: &Layout,
+        dev: &Deviations,
+        hypothesis: &DVector<f64>,
+        qp: &PlattQp,
+        solver: &DefaultSolver<f64>,
+        setup_time: f64,
+    ) -> PlattSolution {
         let sol = &solver.solution;
-        let status = match sol.status {
-            SolverStatus::Solved => PlattStatus::Solved,
-            SolverStatus::AlmostSolved => PlattStatus::AlmostSolved,
-            SolverStatus::MaxIterations | SolverStatus::MaxTime => PlattStatus::MaxIterations,
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => PlattStatus::Infeasible,
-            _ => PlattStatus::NumericalError,
-        };
+        let status = ClarabelStatus::new(sol.status);
+        let (nx, nu, k, n) = (l.nx, l.nu, l.k, l.n);
         let z = &sol.x;
         let controls: Vec<f64> = z[..k * nu].to_vec();
-        // The hypothesis path from the controls (exactly, not from the lifted p).
-        let mut hyp = Vec::with_capacity((k + 1) * nx);
+        let hyp = self.hypothesis_path(hypothesis, &controls, k);
+        let max_violation = self.max_violation(l, dev, z, &controls, &hyp);
+        let objective =
+            (0..n).map(|i| z[l.iy(i, k)]).sum::<f64>() / n as f64 + self.settings.alpha * controls.iter().map(|v| v * v).sum::<f64>();
+        PlattSolution {
+            status: PlattStatus::from(status.class()),
+            solver_status: status.name().to_string(),
+            controls,
+            hypothesis_states: hyp,
+            horizon: k,
+            state_dim: nx,
+            control_dim: nu,
+            objective,
+            iterations: sol.iterations,
+            variables: qp.a.n,
+            constraint_rows: qp.a.m,
+            equality_constraints: l.equalities(),
+            inequality_constraints: l.inequalities(),
+            cone_rows: l.cone_rows(),
+            nonzeros: qp.nonzeros(),
+            paper_variables: k * nu + n,
+            paper_constraints: n * (k - 1) + 1,
+            primal_residual: sol.r_prim,
+            dual_residual: sol.r_dual,
+            gap: solver.info.gap_rel,
+            max_violation,
+            matrix_bytes: qp.matrix_bytes(),
+            setup_time,
+            solve_time: sol.solve_time,
+        }
+    }
+
+    /// x^1_0..x^1_K rolled out from the controls (exactly, not the lifted p), row-major.
+    fn hypothesis_path(&self, hypothesis: &DVector<f64>, controls: &[f64], k: usize) -> Vec<f64> {
+        let m = &self.model;
+        let nu = m.b.ncols();
+        let mut hyp = Vec::with_capacity((k + 1) * m.a.nrows());
         let mut x = hypothesis.clone();
         hyp.extend(x.iter());
         for t in 0..k {
             x = &m.a * &x + &m.b * DVector::from_column_slice(&controls[t * nu..(t + 1) * nu]);
             hyp.extend(x.iter());
         }
-        // Violations recomputed from the model.
-        let mut viol = 0.0f64;
+        hyp
+    }
+
+    /// Largest violation of any constraint at (controls, their path `hyp`,
+    /// the log-weights in `z`), recomputed from the model; 0 when all hold.
+    fn max_violation(&self, l: &Layout, dev: &Deviations, z: &[f64], controls: &[f64], hyp: &[f64]) -> f64 {
+        let m = &self.model;
+        let (nx, nu, k) = (l.nx, l.nu, l.k);
         let px = |t: usize| DVector::from_column_slice(&hyp[t * nx..(t + 1) * nx]);
-        viol = viol.max((px(k) - &m.goal).amax());
-        for i in 0..n {
-            let mut yprev = logw[i];
+        // c + s^T x^1_t, t = 0..K (entry 0 unused).
+        let precision: Vec<f64> = (0..=k).map(|t| m.precision_offset + m.precision_slope.dot(&px(t))).collect();
+        let mut viol = 0.0f64.max((px(k) - &m.goal).amax());
+        for i in 0..l.n {
+            let mut yprev = dev.logw[i];
             for t in 1..=k {
-                let w = (&apow[t] * &d[i]).norm_squared();
-                let rhs = yprev - w * (m.precision_offset + m.precision_slope.dot(&px(t)));
-                let yt = z[iy(i, t)];
+                let rhs = yprev - dev.weight(i, t) * precision[t];
+                let yt = z[l.iy(i, t)];
                 viol = viol.max(rhs - yt);
                 yprev = yt;
             }
             for t in 1..k {
-                let dev = &apow[t] * &d[i];
+                let dv = dev.deviation(i, t);
                 for &(j, lo) in &m.domain {
-                    viol = viol.max(lo - (px(t)[j] - dev[j]));
+                    viol = viol.max(lo - (hyp[t * nx + j] - dv[j]));
                 }
             }
         }
@@ -478,34 +711,19 @@ impl PlattPlanner {
                 viol = viol.max(norm - umax);
             }
         }
-        let objective =
-            (0..n).map(|i| z[iy(i, k)]).sum::<f64>() / n as f64 + self.settings.alpha * controls.iter().map(|v| v * v).sum::<f64>();
-        Ok(PlattSolution {
-            status,
-            solver_status: format!("{:?}", sol.status),
-            controls,
-            hypothesis_states: hyp,
-            horizon: k,
-            state_dim: nx,
-            control_dim: nu,
-            objective,
-            iterations: sol.iterations,
-            variables: built_vars,
-            constraint_rows: built_rows,
-            equality_constraints: neq,
-            inequality_constraints: nineq,
-            cone_rows: ncone,
-            nonzeros,
-            paper_variables: k * nu + n,
-            paper_constraints: n * (k - 1) + 1,
-            primal_residual: sol.r_prim,
-            dual_residual: sol.r_dual,
-            gap: solver.info.gap_rel,
-            max_violation: viol.max(0.0),
-            matrix_bytes,
-            setup_time,
-            solve_time: sol.solve_time,
-        })
+        viol.max(0.0)
+    }
+}
+
+impl From<StatusClass> for PlattStatus {
+    fn from(class: StatusClass) -> Self {
+        match class {
+            StatusClass::Solved => PlattStatus::Solved,
+            StatusClass::AlmostSolved => PlattStatus::AlmostSolved,
+            StatusClass::LimitReached => PlattStatus::MaxIterations,
+            StatusClass::PrimalInfeasible => PlattStatus::Infeasible,
+            StatusClass::DualInfeasible | StatusClass::NumericalFailure => PlattStatus::NumericalError,
+        }
     }
 }
 
@@ -581,5 +799,121 @@ mod tests {
         assert!(PlattPlanner::new(m, PlattSettings::default()).is_err());
         let b3 = GaussianMixture::new(vec![(1.0, DVector::zeros(3), DMatrix::identity(3, 3))]).unwrap().sample(10, 1).unwrap();
         assert!(PlattPlanner::new(PlattModel::light_dark(), PlattSettings::default()).unwrap().plan(&b3, 5).is_err());
+    }
+
+    /// A model with every kind of entry: non-identity A and B, a slope on
+    /// both coordinates, two domain entries on one coordinate, a bound.
+    fn general_model() -> PlattModel {
+        PlattModel {
+            a: DMatrix::from_row_slice(2, 2, &[1.0, 0.1, -0.05, 0.98]),
+            b: DMatrix::from_row_slice(2, 2, &[1.0, 0.2, 0.0, 0.9]),
+            precision_offset: 1.0,
+            precision_slope: DVector::from_vec(vec![1.5, 0.3]),
+            domain: vec![(0, -1.0), (1, -4.0), (0, -2.0)],
+            goal: DVector::from_vec(vec![0.5, -0.5]),
+            u_max: Some(2.0),
+        }
+    }
+
+    /// Problem 1's A and b written row by row as triplets (the formulation
+    /// as the module documentation states it), independently of [`Layout`].
+    fn row_wise_reference(m: &PlattModel, dev: &Deviations, hyp: &DVector<f64>, n: usize, k: usize) -> (CscMatrix<f64>, Vec<f64>) {
+        let (nx, nu) = (m.a.nrows(), m.b.ncols());
+        let iu = |t: usize, j: usize| t * nu + j;
+        let ip = |t: usize, j: usize| k * nu + (t - 1) * nx + j;
+        let iy = |i: usize, t: usize| k * nu + k * nx + i * k + (t - 1);
+        let (mut ti, mut tj, mut tv, mut b) = (vec![], vec![], vec![], vec![]);
+        let mut row = |entries: &[(usize, f64)], rhs: f64| {
+            for &(j, v) in entries.iter().filter(|e| e.1 != 0.0) {
+                ti.push(b.len());
+                tj.push(j);
+                tv.push(v);
+            }
+            b.push(rhs);
+        };
+        for t in 1..=k {
+            for r in 0..nx {
+                let mut e = vec![(ip(t, r), 1.0)];
+                if t > 1 {
+                    e.extend((0..nx).map(|c| (ip(t - 1, c), -m.a[(r, c)])));
+                }
+                e.extend((0..nu).map(|c| (iu(t - 1, c), -m.b[(r, c)])));
+                row(&e, if t == 1 { (&m.a * hyp)[r] } else { 0.0 });
+            }
+        }
+        for r in 0..nx {
+            row(&[(ip(k, r), 1.0)], m.goal[r]);
+        }
+        for i in 0..n {
+            for t in 1..=k {
+                let w = (&dev.apow[t] * &dev.d[i]).norm_squared();
+                let mut e = vec![(iy(i, t), -1.0)];
+                if t > 1 {
+                    e.push((iy(i, t - 1), 1.0));
+                }
+                e.extend((0..nx).map(|j| (ip(t, j), -w * m.precision_slope[j])));
+                row(&e, w * m.precision_offset - if t == 1 { dev.logw[i] } else { 0.0 });
+            }
+        }
+        for i in 0..n {
+            for t in 1..k {
+                let dv = &dev.apow[t] * &dev.d[i];
+                for &(j, lo) in &m.domain {
+                    row(&[(ip(t, j), -1.0)], -lo - dv[j]);
+                }
+            }
+        }
+        for t in 0..k {
+            row(&[], m.u_max.unwrap());
+            for j in 0..nu {
+                row(&[(iu(t, j), -1.0)], 0.0);
+            }
+        }
+        let rows = b.len();
+        (CscMatrix::new_from_triplets(rows, k * nu + k * nx + n * k, ti, tj, tv), b)
+    }
+
+    #[test]
+    fn the_column_assembly_is_the_row_wise_formulation() {
+        for (model, n, k) in [(general_model(), 30, 6), (PlattModel::light_dark(), 40, 5), (general_model(), 7, 1)] {
+            let planner = PlattPlanner::new(model, PlattSettings::default()).unwrap();
+            let mut b = small(n);
+            if k == 1 {
+                // A particle at the hypothesis: zero weights, entries not stored.
+                b.particles_mut()[..2].copy_from_slice(&[0.3, -0.2]);
+            }
+            let hyp = DVector::from_vec(vec![0.3, -0.2]);
+            let layout = planner.check_instance(&b, &hyp, k).unwrap();
+            let dev = Deviations::new(&planner.model.a, &b, &hyp, k);
+            let qp = planner.assemble(&layout, &dev, &hyp).unwrap();
+            let (a_ref, b_ref) = row_wise_reference(&planner.model, &dev, &hyp, n, k);
+            assert_eq!((qp.a.m, qp.a.n), (a_ref.m, a_ref.n));
+            assert_eq!(qp.a.colptr, a_ref.colptr, "same pattern, column counts");
+            assert_eq!(qp.a.rowval, a_ref.rowval, "same pattern, rows");
+            assert_eq!(qp.a.nzval, a_ref.nzval, "same values");
+            assert_eq!(qp.b, b_ref);
+            assert_eq!(qp.a.m, layout.rows());
+            let (v, e, i, c) = planner.counts(n, k);
+            assert_eq!((qp.a.n, qp.a.m), (v, e + i + c));
+            assert_eq!(qp.p.nnz(), k * 2, "P = 2 alpha I on the controls only");
+            assert!(qp.p.nzval.iter().all(|&v| v == 0.8));
+        }
+    }
+
+    #[test]
+    fn clarabel_statuses_map_to_platt_statuses() {
+        let b = small(40);
+        let capped = PlattPlanner::new(general_model(), PlattSettings { max_iterations: 2, ..Default::default() }).unwrap();
+        let s = capped.plan(&b, 6).unwrap();
+        assert_eq!((s.status, s.solver_status.as_str(), s.iterations), (PlattStatus::MaxIterations, "MaxIterations", 2));
+        assert!(!s.is_success());
+        let mut tight = PlattModel::light_dark();
+        tight.u_max = Some(0.01);
+        let s = PlattPlanner::new(tight, PlattSettings::default()).unwrap().plan(&b, 5).unwrap();
+        assert_eq!((s.status, s.solver_status.as_str()), (PlattStatus::Infeasible, "PrimalInfeasible"));
+        assert!(s.max_violation > 0.1, "the goal is out of reach: {}", s.max_violation);
+        assert_eq!(PlattStatus::from(StatusClass::DualInfeasible), PlattStatus::NumericalError);
+        assert_eq!(PlattStatus::from(StatusClass::NumericalFailure), PlattStatus::NumericalError);
+        assert_eq!(PlattStatus::from(StatusClass::AlmostSolved), PlattStatus::AlmostSolved);
     }
 }
