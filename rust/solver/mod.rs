@@ -1,6 +1,7 @@
 //! The SQP planner whose QP steps Clarabel solves.
 
 mod backend;
+pub mod clarabel_status;
 mod iteration;
 pub mod observer;
 pub mod settings;

@@ -6,11 +6,12 @@
 //! Rows: [equalities (zero cone)] [the control bounds, `BoundRows` order].
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use clarabel::solver::{DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SupportedConeT};
 
 use super::{QpOutcome, QpStep};
 use crate::constraints::{BoundRows, BoundSide, ColumnRows};
 use crate::error::{BeliefPlanError, Result};
+use crate::solver::clarabel_status::{ClarabelStatus, StatusClass};
 use crate::solver::settings::SqpSettings;
 
 /// Builds a CSC pattern column by column (values zero).
@@ -149,10 +150,11 @@ impl ClarabelQp {
         let s = self.solver.as_mut().expect("built above");
         s.solve();
         step.iterations = s.solution.iterations;
-        let outcome = match s.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved,
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,
-            other => QpOutcome::Failed(format!("Clarabel: {other:?}")),
+        let status = ClarabelStatus::new(s.solution.status);
+        let outcome = match status.class() {
+            StatusClass::Solved | StatusClass::AlmostSolved => QpOutcome::Solved,
+            StatusClass::PrimalInfeasible => QpOutcome::Infeasible,
+            _ => QpOutcome::Failed(format!("Clarabel: {}", status.name())),
         };
         if outcome == QpOutcome::Solved {
             let (x, z) = (&s.solution.x, &s.solution.z);
