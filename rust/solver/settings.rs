@@ -1,4 +1,8 @@
-//! Settings of the SQP solver: documented defaults, a builder, validation.
+//! Settings of the SQP solver: documented defaults, a builder, validation,
+//! and access by field name (for the bindings), all generated from one
+//! declaration of the fields ([`sqp_settings!`]).
+
+use std::fmt;
 
 use crate::error::{BeliefPlanError, Result};
 
@@ -32,70 +36,244 @@ impl std::str::FromStr for QpForm {
     }
 }
 
-/// Settings of [`crate::solver::SqpSolver`].
-///
-/// | field | default | meaning |
-/// |---|---|---|
-/// | `max_iterations` | 100 | SQP iterations before `MaxIterations` |
-/// | `tol_stationarity` | 1e-8 | KKT stationarity, relative to max(1, \|grad J\|_inf) |
-/// | `tol_feasibility` | 1e-9 | \|x_K - goal\|_inf (the iterates meet the control bounds by construction) |
-/// | `tol_complementarity` | 1e-8 | largest \|s_i^T z_i\| of a bound cone |
-/// | `line_search_max_steps` | 40 | backtracking halvings before `LineSearchFailed` |
-/// | `armijo` | 1e-4 | sufficient-decrease constant of the l1 merit |
-/// | `qp_form` | `Sparse` | condensed or sparse QP |
-/// | `bound_screening` | true | solve each QP without the bounds first (Riccati); keep it when it meets them, else Clarabel |
-/// | `exact_curvature` | true | in that bound-free step, use the penalties' exact (indefinite) Hessians when every stage's Q_uu stays positive definite with them; else their PSD projection |
-/// | `penalty_continuation` | true | two-phase solve: when the start's weighted penalty exceeds `continuation_ratio` times its belief cost, phase 2 raises beta geometrically to its value instead of starting there |
-/// | `continuation_growth` | 100 | factor between successive betas of the continuation |
-/// | `continuation_ratio` | 10 | the first beta makes the start's penalty this many times its belief cost |
-/// | `reuse_qp_solver` | true | keep one Clarabel solver per plan, update its data |
-/// | `qp_tolerance` | 1e-10 | Clarabel's feasibility and gap tolerances (below the SQP's own: a QP solved only to 1e-8 stalls the line search near the optimum) |
-/// | `qp_max_iterations` | 200 | Clarabel's iteration limit |
-/// | `time_limit` | None | wall-clock limit in seconds (the outcome then depends on machine load) |
-/// | `verbose` | false | print one line per iteration |
+/// The value of one settings field, read or written by name
+/// ([`SqpSettings::get`], [`SqpSettings::set`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct SqpSettings {
-    pub max_iterations: usize,
-    pub tol_stationarity: f64,
-    pub tol_feasibility: f64,
-    pub tol_complementarity: f64,
-    pub line_search_max_steps: usize,
-    pub armijo: f64,
-    pub qp_form: QpForm,
-    pub bound_screening: bool,
-    pub exact_curvature: bool,
-    pub penalty_continuation: bool,
-    pub continuation_growth: f64,
-    pub continuation_ratio: f64,
-    pub reuse_qp_solver: bool,
-    pub qp_tolerance: f64,
-    pub qp_max_iterations: u32,
-    pub time_limit: Option<f64>,
-    pub verbose: bool,
+pub enum SettingValue {
+    /// A count (`usize` and `u32` fields).
+    Int(u64),
+    Float(f64),
+    Bool(bool),
+    /// A name (the `qp_form` field).
+    Text(String),
+    /// An optional field that is not set (`time_limit: None`).
+    Unset,
 }
 
-impl Default for SqpSettings {
-    fn default() -> Self {
-        Self {
-            max_iterations: 100,
-            tol_stationarity: 1e-8,
-            tol_feasibility: 1e-9,
-            tol_complementarity: 1e-8,
-            line_search_max_steps: 40,
-            armijo: 1e-4,
-            qp_form: QpForm::Sparse,
-            bound_screening: true,
-            exact_curvature: true,
-            penalty_continuation: true,
-            continuation_growth: 100.0,
-            continuation_ratio: 10.0,
-            reuse_qp_solver: true,
-            qp_tolerance: 1e-10,
-            qp_max_iterations: 200,
-            time_limit: None,
-            verbose: false,
+/// What type of [`SettingValue`] a field takes ([`SqpSettings::kind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SettingKind {
+    Int,
+    Float,
+    Bool,
+    Text,
+    /// A float or [`SettingValue::Unset`].
+    OptionalFloat,
+}
+
+impl fmt::Display for SettingValue {
+    /// Python's spelling: `3`, `1e-8`, `True`, `'sparse'`, `None`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SettingValue::Int(v) => write!(f, "{v}"),
+            SettingValue::Float(v) => write!(f, "{v:?}"),
+            SettingValue::Bool(v) => f.write_str(if *v { "True" } else { "False" }),
+            SettingValue::Text(v) => write!(f, "'{v}'"),
+            SettingValue::Unset => f.write_str("None"),
         }
     }
+}
+
+/// A type a settings field can have: its [`SettingKind`] and the conversion
+/// to and from [`SettingValue`].
+trait SettingType: Sized {
+    const KIND: SettingKind;
+    fn to_value(&self) -> SettingValue;
+    fn from_value(field: &str, v: SettingValue) -> Result<Self>;
+}
+
+fn wrong_kind(field: &str, v: &SettingValue, expected: &str) -> BeliefPlanError {
+    BeliefPlanError::param(field, v, format!("must be {expected}"))
+}
+
+impl SettingType for usize {
+    const KIND: SettingKind = SettingKind::Int;
+    fn to_value(&self) -> SettingValue {
+        SettingValue::Int(*self as u64)
+    }
+    fn from_value(field: &str, v: SettingValue) -> Result<Self> {
+        match v {
+            SettingValue::Int(i) => usize::try_from(i).map_err(|_| wrong_kind(field, &v, "an integer that fits in usize")),
+            _ => Err(wrong_kind(field, &v, "an integer")),
+        }
+    }
+}
+
+impl SettingType for u32 {
+    const KIND: SettingKind = SettingKind::Int;
+    fn to_value(&self) -> SettingValue {
+        SettingValue::Int(u64::from(*self))
+    }
+    fn from_value(field: &str, v: SettingValue) -> Result<Self> {
+        match v {
+            SettingValue::Int(i) => u32::try_from(i).map_err(|_| wrong_kind(field, &v, "an integer below 2^32")),
+            _ => Err(wrong_kind(field, &v, "an integer")),
+        }
+    }
+}
+
+impl SettingType for f64 {
+    const KIND: SettingKind = SettingKind::Float;
+    fn to_value(&self) -> SettingValue {
+        SettingValue::Float(*self)
+    }
+    fn from_value(field: &str, v: SettingValue) -> Result<Self> {
+        match v {
+            SettingValue::Float(x) => Ok(x),
+            SettingValue::Int(i) => Ok(i as f64),
+            _ => Err(wrong_kind(field, &v, "a number")),
+        }
+    }
+}
+
+impl SettingType for Option<f64> {
+    const KIND: SettingKind = SettingKind::OptionalFloat;
+    fn to_value(&self) -> SettingValue {
+        self.map_or(SettingValue::Unset, SettingValue::Float)
+    }
+    fn from_value(field: &str, v: SettingValue) -> Result<Self> {
+        match v {
+            SettingValue::Unset => Ok(None),
+            other => f64::from_value(field, other).map(Some),
+        }
+    }
+}
+
+impl SettingType for bool {
+    const KIND: SettingKind = SettingKind::Bool;
+    fn to_value(&self) -> SettingValue {
+        SettingValue::Bool(*self)
+    }
+    fn from_value(field: &str, v: SettingValue) -> Result<Self> {
+        match v {
+            SettingValue::Bool(b) => Ok(b),
+            _ => Err(wrong_kind(field, &v, "True or False")),
+        }
+    }
+}
+
+impl SettingType for QpForm {
+    const KIND: SettingKind = SettingKind::Text;
+    fn to_value(&self) -> SettingValue {
+        SettingValue::Text(self.name().to_string())
+    }
+    fn from_value(field: &str, v: SettingValue) -> Result<Self> {
+        match v {
+            SettingValue::Text(s) => s.parse(),
+            _ => Err(wrong_kind(field, &v, "'condensed' or 'sparse'")),
+        }
+    }
+}
+
+/// Declares [`SqpSettings`] once: the struct with each field's doc comment
+/// and default, `Default`, the builder's setters, [`SqpSettings::FIELDS`],
+/// and [`SqpSettings::get`] / [`SqpSettings::set`] / [`SqpSettings::kind`] by name.
+macro_rules! sqp_settings {
+    ($($(#[doc = $doc:literal])+ $name:ident: $t:ty = $default:expr;)+) => {
+        /// Settings of [`crate::solver::SqpSolver`]; every field's default is in its documentation.
+        #[derive(Debug, Clone, PartialEq)]
+        pub struct SqpSettings {
+            $(
+                $(#[doc = $doc])+
+                #[doc = ""]
+                #[doc = concat!("Default: `", stringify!($default), "`.")]
+                pub $name: $t,
+            )+
+        }
+
+        impl Default for SqpSettings {
+            fn default() -> Self {
+                Self { $($name: $default,)+ }
+            }
+        }
+
+        impl SqpSettingsBuilder {
+            $(
+                #[doc = concat!("Sets [`SqpSettings::", stringify!($name), "`].")]
+                pub fn $name(mut self, v: $t) -> Self {
+                    self.s.$name = v;
+                    self
+                }
+            )+
+        }
+
+        impl SqpSettings {
+            /// The field names, in declaration order.
+            pub const FIELDS: &'static [&'static str] = &[$(stringify!($name)),+];
+
+            /// The value of field `name`, or `None` for an unknown name.
+            pub fn get(&self, name: &str) -> Option<SettingValue> {
+                match name {
+                    $(stringify!($name) => Some(SettingType::to_value(&self.$name)),)+
+                    _ => None,
+                }
+            }
+
+            /// The kind of value field `name` takes, or `None` for an unknown name.
+            pub fn kind(name: &str) -> Option<SettingKind> {
+                match name {
+                    $(stringify!($name) => Some(<$t as SettingType>::KIND),)+
+                    _ => None,
+                }
+            }
+
+            /// Sets field `name` (not validated: see [`SqpSettings::validate`]);
+            /// an unknown name or a value of the wrong kind is an error naming the field.
+            pub fn set(&mut self, name: &str, value: SettingValue) -> Result<()> {
+                match name {
+                    $(stringify!($name) => self.$name = <$t as SettingType>::from_value(name, value)?,)+
+                    other => {
+                        return Err(BeliefPlanError::param(
+                            "SqpSettings field",
+                            format!("{other:?}"),
+                            format!("is unknown; the fields are {}", Self::FIELDS.join(", ")),
+                        ))
+                    }
+                }
+                Ok(())
+            }
+        }
+    };
+}
+
+sqp_settings! {
+    /// SQP iterations before `MaxIterations`.
+    max_iterations: usize = 100;
+    /// KKT stationarity tolerance, relative to max(1, |grad J|_inf).
+    tol_stationarity: f64 = 1e-8;
+    /// Tolerance on |x_K - goal|_inf (the iterates meet the control bounds by construction).
+    tol_feasibility: f64 = 1e-9;
+    /// Tolerance on the largest |s_i^T z_i| of a bound cone.
+    tol_complementarity: f64 = 1e-8;
+    /// Backtracking halvings before `LineSearchFailed`.
+    line_search_max_steps: usize = 40;
+    /// Sufficient-decrease constant of the l1 merit.
+    armijo: f64 = 1e-4;
+    /// Condensed or sparse QP.
+    qp_form: QpForm = QpForm::Sparse;
+    /// Solve each QP without the bounds first (Riccati); keep it when it meets them, else Clarabel.
+    bound_screening: bool = true;
+    /// In that bound-free step, use the penalties' exact (indefinite) Hessians when every
+    /// stage's Q_uu stays positive definite with them; else their PSD projection.
+    exact_curvature: bool = true;
+    /// Two-phase solve: when the start's weighted penalty exceeds `continuation_ratio` times its
+    /// belief cost, phase 2 raises beta geometrically to its value instead of starting there.
+    penalty_continuation: bool = true;
+    /// Factor between successive betas of the continuation.
+    continuation_growth: f64 = 100.0;
+    /// The first beta makes the start's penalty this many times its belief cost.
+    continuation_ratio: f64 = 10.0;
+    /// Keep one Clarabel solver per plan, update its data.
+    reuse_qp_solver: bool = true;
+    /// Clarabel's feasibility and gap tolerances (below the SQP's own: a QP solved only to
+    /// 1e-8 stalls the line search near the optimum).
+    qp_tolerance: f64 = 1e-10;
+    /// Clarabel's iteration limit.
+    qp_max_iterations: u32 = 200;
+    /// Wall-clock limit in seconds (the outcome then depends on machine load).
+    time_limit: Option<f64> = None;
+    /// Print one line per iteration.
+    verbose: bool = false;
 }
 
 impl SqpSettings {
@@ -146,34 +324,7 @@ pub struct SqpSettingsBuilder {
     s: SqpSettings,
 }
 
-macro_rules! setter {
-    ($name:ident: $t:ty) => {
-        pub fn $name(mut self, v: $t) -> Self {
-            self.s.$name = v;
-            self
-        }
-    };
-}
-
 impl SqpSettingsBuilder {
-    setter!(max_iterations: usize);
-    setter!(tol_stationarity: f64);
-    setter!(tol_feasibility: f64);
-    setter!(tol_complementarity: f64);
-    setter!(line_search_max_steps: usize);
-    setter!(armijo: f64);
-    setter!(qp_form: QpForm);
-    setter!(bound_screening: bool);
-    setter!(exact_curvature: bool);
-    setter!(penalty_continuation: bool);
-    setter!(continuation_growth: f64);
-    setter!(continuation_ratio: f64);
-    setter!(reuse_qp_solver: bool);
-    setter!(qp_tolerance: f64);
-    setter!(qp_max_iterations: u32);
-    setter!(time_limit: Option<f64>);
-    setter!(verbose: bool);
-
     /// Validated settings.
     pub fn build(self) -> Result<SqpSettings> {
         self.s.validate()?;
@@ -198,5 +349,53 @@ mod tests {
         assert!(SqpSettings::builder().continuation_growth(1.0).build().is_err());
         assert!(SqpSettings::builder().continuation_ratio(0.0).build().is_err());
         assert!("dense".parse::<QpForm>().is_err());
+    }
+
+    #[test]
+    fn fields_get_set_by_name() {
+        assert_eq!(SqpSettings::FIELDS.len(), 17);
+        assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
+        assert_eq!(SqpSettings::FIELDS[16], "verbose");
+        let mut s = SqpSettings::default();
+        for name in SqpSettings::FIELDS {
+            let v = s.get(name).unwrap();
+            s.set(name, v).unwrap();
+            assert!(SqpSettings::kind(name).is_some());
+        }
+        assert_eq!(s, SqpSettings::default());
+        assert_eq!(s.get("qp_form"), Some(SettingValue::Text("sparse".into())));
+        assert_eq!(s.get("time_limit"), Some(SettingValue::Unset));
+        assert_eq!(SqpSettings::kind("time_limit"), Some(SettingKind::OptionalFloat));
+        assert_eq!(SqpSettings::kind("qp_max_iterations"), Some(SettingKind::Int));
+        s.set("max_iterations", SettingValue::Int(7)).unwrap();
+        s.set("time_limit", SettingValue::Float(2.5)).unwrap();
+        s.set("armijo", SettingValue::Int(0)).unwrap();
+        s.set("qp_form", SettingValue::Text("condensed".into())).unwrap();
+        assert_eq!((s.max_iterations, s.time_limit, s.armijo, s.qp_form), (7, Some(2.5), 0.0, QpForm::Condensed));
+        assert!(s.validate().unwrap_err().to_string().contains("armijo"));
+        let err = |name: &str, v: SettingValue| SqpSettings::default().set(name, v).unwrap_err().to_string();
+        assert!(err("foo", SettingValue::Int(1)).contains("foo"));
+        assert!(err("verbose", SettingValue::Int(1)).contains("verbose"));
+        assert!(err("max_iterations", SettingValue::Float(1.5)).contains("max_iterations"));
+        assert!(err("qp_max_iterations", SettingValue::Int(1 << 40)).contains("qp_max_iterations"));
+        assert!(err("qp_form", SettingValue::Text("dense".into())).contains("qp_form"));
+        assert_eq!(SqpSettings::default().get("nope"), None);
+        assert_eq!(SqpSettings::kind("nope"), None);
+    }
+
+    #[test]
+    fn values_display_as_python_does() {
+        let shown: Vec<String> = [
+            SettingValue::Int(3),
+            SettingValue::Float(1e-8),
+            SettingValue::Float(100.0),
+            SettingValue::Bool(true),
+            SettingValue::Text("sparse".into()),
+            SettingValue::Unset,
+        ]
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+        assert_eq!(shown, ["3", "1e-8", "100.0", "True", "'sparse'", "None"]);
     }
 }
