@@ -101,6 +101,39 @@ impl PlattModel {
         }
         Ok(())
     }
+
+    /// The light-dark model with the sensor's `gain` and `offset`: precision
+    /// 1 + gain max(x[axis] - offset, 0), which is affine, 1 - gain offset +
+    /// gain x[axis], on the domain x[axis] >= offset. `a` and `b` default to
+    /// the identity (2 x 2), `goal` to the origin of A's dimension.
+    pub fn light_dark_with(
+        a: Option<DMatrix<f64>>,
+        b: Option<DMatrix<f64>>,
+        goal: Option<DVector<f64>>,
+        axis: usize,
+        gain: f64,
+        offset: f64,
+        u_max: Option<f64>,
+    ) -> Result<Self> {
+        let mut model = Self::light_dark();
+        if let Some(a) = a {
+            model.a = a;
+        }
+        if let Some(b) = b {
+            model.b = b;
+        }
+        let nx = model.a.nrows();
+        model.goal = goal.unwrap_or_else(|| DVector::zeros(nx));
+        if axis >= nx {
+            return Err(BeliefPlanError::param("axis", axis, format!("must be < n_x = {nx}")));
+        }
+        model.precision_offset = 1.0 - gain * offset;
+        model.precision_slope = DVector::zeros(nx);
+        model.precision_slope[axis] = gain;
+        model.domain = vec![(axis, offset)];
+        model.u_max = u_max;
+        Ok(model)
+    }
 }
 
 /// Settings of [`PlattPlanner`].

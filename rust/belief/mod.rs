@@ -4,7 +4,9 @@
 pub mod gaussian_mixture;
 pub mod map_estimate;
 pub mod particle_belief;
+pub mod planning_view;
 
 pub use gaussian_mixture::GaussianMixture;
 pub use map_estimate::MapEstimator;
 pub use particle_belief::ParticleBelief;
+pub use planning_view::planning_moments;

@@ -219,6 +219,22 @@ impl ObstaclePenalty {
         }
     }
 
+    /// f at each row of `points` (M rows of n_x, row-major): the plots' penalty field in one call.
+    pub fn values(&self, points: &[f64], dim: usize) -> Result<Vec<f64>> {
+        let n = self.state_dim();
+        if dim != n || !points.len().is_multiple_of(n) {
+            return Err(BeliefPlanError::shape("penalty points", format!("(M, {n})"), format!("{} values in rows of {dim}", points.len())));
+        }
+        let mut x = DVector::zeros(n);
+        Ok(points
+            .chunks_exact(n)
+            .map(|p| {
+                x.copy_from_slice(p);
+                self.value(&x)
+            })
+            .collect())
+    }
+
     /// (x - c)^T A (x - c), without allocating.
     fn quadratic(e: &PenaltyEllipsoid, x: &DVector<f64>) -> f64 {
         let n = x.len();

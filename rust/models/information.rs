@@ -185,6 +185,30 @@ pub fn project_psd(m: &mut DMatrix<f64>) {
     m.copy_from(&(v * DMatrix::from_diagonal(&clipped) * v.transpose()));
 }
 
+/// The information field of the plots: -log10 trace W(x) (floored at 1e-300
+/// inside the log) at each row of `points` (M rows of n_x, row-major). Larger
+/// values mean more information (W is the cost's weight on the spread).
+pub fn information_field(model: &dyn InformationModel, points: &[f64], dim: usize) -> crate::error::Result<Vec<f64>> {
+    let n = model.state_dim();
+    if dim != n || !points.len().is_multiple_of(n) {
+        return Err(crate::error::BeliefPlanError::shape(
+            "information field points",
+            format!("(M, {n})"),
+            format!("{} values in rows of {dim}", points.len()),
+        ));
+    }
+    let mut x = DVector::zeros(n);
+    let mut w = DMatrix::zeros(n, n);
+    Ok(points
+        .chunks_exact(n)
+        .map(|p| {
+            x.copy_from_slice(p);
+            model.information_weight(&x, &mut w);
+            -w.trace().max(1e-300).log10()
+        })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,6 @@ pub mod landmarks;
 pub mod light_dark;
 
 pub use dynamics::{Dynamics, LinearDynamics};
-pub use information::{gaussian_log_density, project_psd, InformationModel};
+pub use information::{gaussian_log_density, information_field, project_psd, InformationModel};
 pub use landmarks::{BearingSensor, Landmark, RangeSensor};
 pub use light_dark::{DarkExtension, LightDarkSensor};
