@@ -40,24 +40,24 @@ def figure_light_dark(particles: int = 1000, seed: int = 0, horizon: int = 20):
     ours = plan(sc, b, horizon)
     theirs = _core.PlattPlanner(goal=sc.goal, u_max=sc.u_max).plan(b._core, horizon)
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    far = float(theirs["states"][:, 0].max())
+    far = float(theirs.states[:, 0].max())
     plot_scenario(sc, ax, xlim=(-1.0, 7.0), ylim=(-1.5, 2.0))
     plot_plan(ours, ax, belief=b, label=f"ours (SQP, {ours.solve_time * 1e3:.2f} ms)")
     ax.plot(
-        theirs["states"][:, 0],
-        theirs["states"][:, 1],
+        theirs.states[:, 0],
+        theirs.states[:, 1],
         "-",
         color="tab:blue",
         lw=2,
         marker="s",
         ms=3,
         zorder=8,
-        label=f"Platt Problem 1 ({(theirs['setup_time'] + theirs['solve_time']) * 1e3:.0f} ms)",
+        label=f"Platt Problem 1 ({(theirs.setup_time + theirs.solve_time) * 1e3:.0f} ms)",
     )
     if far > 7.0:
         ax.annotate(
             f"Platt's plan runs on to $x_1$ = {far:.1f}\n(its reward grows without bound in the light)",
-            xy=(6.9, float(theirs["states"][np.argmax(theirs["states"][:, 0] > 6.9), 1])),
+            xy=(6.9, float(theirs.states[np.argmax(theirs.states[:, 0] > 6.9), 1])),
             xytext=(3.6, 1.4),
             fontsize=8,
             color="black",

@@ -81,6 +81,52 @@ class PlanResult:
     #: SQP iterations of each of phase 2's solves.
     stage_iterations: list = field(default_factory=list)
 
+    @classmethod
+    def from_core(cls, sol: _core.SqpSolution, **overrides) -> PlanResult:
+        """The record of one solve of the core (``overrides`` replace fields)."""
+        fields = {
+            "controls": sol.controls,
+            "states": sol.states,
+            "cost": sol.cost,
+            "status": sol.status,
+            "success": sol.success,
+            "message": sol.message,
+            "iterations": sol.iterations,
+            "qp_iterations": sol.qp_iterations,
+            "clarabel_solves": sol.clarabel_solves,
+            "bound_free_solves": sol.bound_free_solves,
+            "exact_curvature_steps": sol.exact_curvature_steps,
+            "kkt_residual": sol.kkt_residual,
+            "constraint_violation": sol.constraint_violation,
+            "complementarity": sol.complementarity,
+            "terminal_multiplier": sol.terminal_multiplier,
+            "qp_form": sol.qp_form,
+            "solve_time": sol.solve_time,
+            "belief_time": sol.belief_time,
+            "timings": sol.timings,
+        }
+        fields.update(overrides)
+        return cls(**fields)
+
+    @classmethod
+    def from_two_phase(cls, d: _core.TwoPhaseSolution) -> PlanResult:
+        """The record of a two-phase solve: phase 2's solution with the counts
+        and time over every solve of both phases."""
+        return cls.from_core(
+            d.solution,
+            phase="obstacle",
+            belief_time=d.belief_time,
+            penalty_weights=list(d.penalty_weights),
+            stage_iterations=list(d.stage_iterations),
+            convex_states=None if d.convex is None else d.convex.states,
+            iterations=d.total_iterations,
+            qp_iterations=d.total_qp_iterations,
+            clarabel_solves=d.total_clarabel_solves,
+            bound_free_solves=d.total_bound_free_solves,
+            exact_curvature_steps=d.total_exact_curvature_steps,
+            solve_time=d.total_time,
+        )
+
     @property
     def horizon(self) -> int:
         return self.controls.shape[0]
@@ -189,7 +235,7 @@ class Planner:
                 raise ValueError(f"initial_controls must have shape ({k}, {self.scenario.control_dim}), got {u0.shape}")
         s = None if start is None else _as_float_array("start", start, 1)
         if not self._two_phase:
-            return PlanResult(**self._core.plan(belief._core, int(k), u0, s))
+            return PlanResult.from_core(self._core.plan(belief._core, int(k), u0, s))
         if u0 is None and self.scenario.initial_path is not None:
             # The scenario's initial trajectory (the paper's house): straight to the obstacle problem.
             start_state = belief.map_estimate() if s is None else s
@@ -197,17 +243,7 @@ class Planner:
         # The paper's two-phase solve (in the Rust core): the convex problem
         # (beta = 0) unless a start is given, then the obstacle problem from
         # its solution, through a penalty continuation when that start runs deep into an obstacle.
-        d = self._core.plan_two_phase(belief._core, int(k), u0, s)
-        res = PlanResult(**d["solution"], belief_time=d["belief_time"], phase="obstacle")
-        res.penalty_weights = list(d["penalty_weights"])
-        res.stage_iterations = list(d["stage_iterations"])
-        convex = d["convex"]
-        if convex is not None:
-            res.convex_states = convex["states"]
-        # Counts over every solve of both phases.
-        for key, total in d["totals"].items():
-            setattr(res, key, total)
-        res.solve_time = d["total_time"]
+        res = PlanResult.from_two_phase(self._core.plan_two_phase(belief._core, int(k), u0, s))
         res.collision_free = not path_collisions(res.states, self.scenario.obstacles)
         return res
 

@@ -1,0 +1,111 @@
+//! The particle filter and the simulated true system.
+
+use numpy::{PyArray1, PyReadonlyArray1};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::belief::{PyGaussianMixture, PyParticleBelief};
+use super::convert::{to_py, vecn};
+use super::models::dynamics_arc;
+use super::sensors::information_arc;
+use crate::filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem, UpdateReport};
+
+/// The report of one update as a dict: `ess_fraction` (ESS / N after
+/// weighting, before any resampling), `resampled`, `log_evidence`.
+fn report_dict<'py>(py: Python<'py>, r: &UpdateReport) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("ess_fraction", r.ess_fraction)?;
+    d.set_item("resampled", r.resampled)?;
+    d.set_item("log_evidence", r.log_evidence)?;
+    Ok(d)
+}
+
+/// The bootstrap particle filter; updates a ParticleBelief in place.
+#[pyclass(name = "ParticleFilter", module = "beliefplan._core")]
+pub struct PyParticleFilter {
+    inner: ParticleFilter,
+}
+
+#[pymethods]
+impl PyParticleFilter {
+    #[new]
+    #[pyo3(signature = (dynamics, sensor, seed=0, ess_threshold=0.5, scheme="systematic", roughening=0.0, parallel_threshold=20000))]
+    fn new(
+        dynamics: &Bound<'_, PyAny>,
+        sensor: &Bound<'_, PyAny>,
+        seed: u64,
+        ess_threshold: f64,
+        scheme: &str,
+        roughening: f64,
+        parallel_threshold: usize,
+    ) -> PyResult<Self> {
+        let settings =
+            FilterSettings { ess_threshold, scheme: scheme.parse::<ResamplingScheme>().map_err(to_py)?, roughening, parallel_threshold };
+        let inner = ParticleFilter::new(dynamics_arc(dynamics)?, information_arc(sensor)?, settings, seed).map_err(to_py)?;
+        Ok(Self { inner })
+    }
+    /// x_i <- f(x_i, u, w_i) for every particle.
+    fn predict(&mut self, py: Python<'_>, belief: &mut PyParticleBelief, u: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
+        let u = u.as_array().to_vec();
+        let (f, b) = (&mut self.inner, &mut belief.inner);
+        py.detach(|| f.predict(b, &u)).map_err(to_py)
+    }
+    /// Bayesian update with z, resampling when ESS / N < ess_threshold.
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        belief: &mut PyParticleBelief,
+        z: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let z = z.as_array().to_vec();
+        let (f, b) = (&mut self.inner, &mut belief.inner);
+        let r = py.detach(|| f.update(b, &z)).map_err(to_py)?;
+        report_dict(py, &r)
+    }
+    /// predict(u) then update(z); on error the belief is left as it was.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        belief: &mut PyParticleBelief,
+        u: PyReadonlyArray1<'_, f64>,
+        z: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (u, z) = (u.as_array().to_vec(), z.as_array().to_vec());
+        let (f, b) = (&mut self.inner, &mut belief.inner);
+        let r = py.detach(|| f.step(b, &u, &z)).map_err(to_py)?;
+        report_dict(py, &r)
+    }
+}
+
+/// The simulated true system.
+#[pyclass(name = "TrueSystem", module = "beliefplan._core")]
+pub struct PyTrueSystem {
+    inner: TrueSystem,
+}
+
+#[pymethods]
+impl PyTrueSystem {
+    #[new]
+    fn new(dynamics: &Bound<'_, PyAny>, sensor: &Bound<'_, PyAny>, state: PyReadonlyArray1<'_, f64>, seed: u64) -> PyResult<Self> {
+        Ok(Self { inner: TrueSystem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&state), seed).map_err(to_py)? })
+    }
+    /// Starts at a state drawn from `mixture` with `seed` (which then drives the noise).
+    #[staticmethod]
+    fn sample_from(dynamics: &Bound<'_, PyAny>, sensor: &Bound<'_, PyAny>, mixture: &PyGaussianMixture, seed: u64) -> PyResult<Self> {
+        Ok(Self { inner: TrueSystem::sample_from(dynamics_arc(dynamics)?, information_arc(sensor)?, &mixture.inner, seed).map_err(to_py)? })
+    }
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.state().as_slice())
+    }
+    /// Applies u with process noise; returns the new state.
+    fn step<'py>(&mut self, py: Python<'py>, u: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let x = self.inner.step(u.as_slice()?).map_err(to_py)?;
+        Ok(PyArray1::from_slice(py, x.as_slice()))
+    }
+    /// An observation with the sensor's noise.
+    fn observe<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let z = self.inner.observe();
+        PyArray1::from_slice(py, z.as_slice())
+    }
+}

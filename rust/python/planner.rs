@@ -1,0 +1,122 @@
+//! The SQP planner and the cost evaluation.
+
+use numpy::{PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use super::belief::PyParticleBelief;
+use super::convert::{array2, rows, to_py, vecn};
+use super::problem::PyProblem;
+use super::settings::PySqpSettings;
+use super::solution::{PySqpSolution, PyTwoPhaseSolution};
+use crate::belief::{planning_moments, ParticleBelief};
+use crate::cost::{BeliefCost, BeliefMoments};
+use crate::solver::{SqpSettings, SqpSolver};
+
+/// `plan` on the belief's planning moments (`planning_moments`), with the
+/// GIL released; returns the plan and the seconds the O(N) belief pass took.
+fn plan_released<T: Send>(
+    py: Python<'_>,
+    solver: &mut SqpSolver,
+    belief: &ParticleBelief,
+    start: Option<PyReadonlyArray1<'_, f64>>,
+    plan: impl FnOnce(&mut SqpSolver, &BeliefMoments) -> crate::error::Result<T> + Send,
+) -> PyResult<(T, f64)> {
+    let start = start.map(|s| vecn(&s));
+    let t0 = std::time::Instant::now();
+    py.detach(|| -> crate::error::Result<(T, f64)> {
+        let moments = planning_moments(belief, solver.problem().state_dim(), start)?;
+        let prep = t0.elapsed().as_secs_f64();
+        Ok((plan(solver, &moments)?, prep))
+    })
+    .map_err(to_py)
+}
+
+/// The SQP planner for one problem; keeps its workspace between plans.
+#[pyclass(name = "Planner", module = "beliefplan._core")]
+pub struct PyPlanner {
+    inner: SqpSolver,
+}
+
+#[pymethods]
+impl PyPlanner {
+    #[new]
+    #[pyo3(signature = (problem, settings=None))]
+    fn new(problem: &PyProblem, settings: Option<&PySqpSettings>) -> PyResult<Self> {
+        let s = settings.map_or_else(SqpSettings::default, |s| s.inner.clone());
+        Ok(Self { inner: SqpSolver::new(problem.inner.clone(), s).map_err(to_py)? })
+    }
+
+    /// Plans from a belief (its MAP and scatter), or from `start` with the
+    /// belief's scatter about it.
+    #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
+    fn plan(
+        &mut self,
+        py: Python<'_>,
+        belief: &PyParticleBelief,
+        horizon: usize,
+        initial_controls: Option<PyReadonlyArray2<'_, f64>>,
+        start: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<PySqpSolution> {
+        let u0 = initial_controls.map(|u| rows(&u));
+        let (sol, prep) = plan_released(py, &mut self.inner, &belief.inner, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))?;
+        PySqpSolution::new(py, &sol, prep)
+    }
+
+    /// The two-phase solve (convex problem, then the obstacle problem from its
+    /// solution, with the penalty continuation).
+    #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
+    fn plan_two_phase(
+        &mut self,
+        py: Python<'_>,
+        belief: &PyParticleBelief,
+        horizon: usize,
+        initial_controls: Option<PyReadonlyArray2<'_, f64>>,
+        start: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<PyTwoPhaseSolution> {
+        let u0 = initial_controls.map(|u| rows(&u));
+        let (sol, prep) =
+            plan_released(py, &mut self.inner, &belief.inner, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))?;
+        PyTwoPhaseSolution::new(py, &sol, prep)
+    }
+
+    #[getter]
+    fn settings(&self) -> PySqpSettings {
+        PySqpSettings { inner: self.inner.settings().clone() }
+    }
+}
+
+/// Cost and gradient of `controls` (K x n_u) from the belief's MAP (or
+/// `start`); `reference=True` evaluates the literal per-particle sum.
+#[pyfunction]
+#[pyo3(signature = (problem, belief, controls, start=None, reference=false))]
+pub(crate) fn evaluate_cost<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    belief: &PyParticleBelief,
+    controls: PyReadonlyArray2<'_, f64>,
+    start: Option<PyReadonlyArray1<'_, f64>>,
+    reference: bool,
+) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
+    let k = controls.shape()[0];
+    let nu = problem.inner.control_dim();
+    if controls.shape()[1] != nu {
+        return Err(PyValueError::new_err(format!("controls must have shape (K, {nu}), got {:?}", controls.shape())));
+    }
+    let u = rows(&controls);
+    let start = start.map(|s| vecn(&s));
+    let p = &problem.inner;
+    let b = &belief.inner;
+    let (c, g) = py
+        .detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
+            let moments = planning_moments(b, p.state_dim(), start)?;
+            let cost = BeliefCost::new(p, &moments, k, &u)?;
+            if reference {
+                cost.evaluate_reference(b, &u)
+            } else {
+                cost.evaluate_with_gradient(&u)
+            }
+        })
+        .map_err(to_py)?;
+    Ok((c, array2(py, g, k, nu)))
+}
