@@ -38,15 +38,6 @@ def _worker_init():
     os.environ["RAYON_NUM_THREADS"] = "1"
 
 
-def _picklable(kwargs: dict) -> dict:
-    """Run options as plain values (the core's SqpSettings objects do not pickle)."""
-    out = dict(kwargs)
-    s = out.get("settings")
-    if s is not None and not isinstance(s, dict):
-        out["settings"] = {name: getattr(s, name) for name in s.fields()}
-    return out
-
-
 def _one_run(args):
     scenario_ref, policy, seed, kwargs = args
     r = run(scenario_ref, policy, seed=seed, **kwargs)
@@ -222,7 +213,6 @@ def evaluate(
         raise ValueError(f"runs must be a positive integer, got {runs!r}")
     sc = load_scenario(scenario)
     ref = str(sc.path)  # workers load the scenario from its file (core objects do not pickle)
-    run_kwargs = _picklable(run_kwargs)
     jobs = [(ref, policy, run_seed(seed, i), run_kwargs) for i in range(runs)]
     # Validate the arguments once, here, so a bad argument fails before any work is
     # submitted (one step of the first run; a bad max_steps is passed through to fail).

@@ -49,38 +49,34 @@ def _bounds(scenario, extra=()):
     return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
 
 
+def _grid_points(scenario, xlim, ylim, resolution: int):
+    """The grid (X, Y) and its points as full states (M, n_x), the other coordinates 0."""
+    xs = np.linspace(*xlim, resolution)
+    ys = np.linspace(*ylim, resolution)
+    X, Y = np.meshgrid(xs, ys)
+    points = np.zeros((X.size, scenario.state_dim))
+    points[:, 0], points[:, 1] = X.ravel(), Y.ravel()
+    return X, Y, points
+
+
 def information_field(scenario, xlim, ylim, resolution: int = 160):
     """-log10 trace W(x) on a grid of the first two state coordinates (the
     others 0): (X, Y, values). W is the cost's weight on the spread, small
     where the sensors localise, so larger values mean more information
-    (lighter in :func:`plot_scenario`, as the paper shades it)."""
-    xs = np.linspace(*xlim, resolution)
-    ys = np.linspace(*ylim, resolution)
-    X, Y = np.meshgrid(xs, ys)
-    n = scenario.state_dim
-    vals = np.empty_like(X)
-    x = np.zeros(n)
-    for i in range(X.shape[0]):
-        for j in range(X.shape[1]):
-            x[0], x[1] = X[i, j], Y[i, j]
-            vals[i, j] = -np.log10(max(float(np.trace(scenario.sensor.information_weight(x))), 1e-300))
-    return X, Y, vals
+    (lighter in :func:`plot_scenario`, as the paper shades it). One call
+    into the core for the whole grid."""
+    from . import _core
+
+    X, Y, points = _grid_points(scenario, xlim, ylim, resolution)
+    return X, Y, _core.information_field(scenario.sensor, points).reshape(X.shape)
 
 
 def penalty_field(scenario, xlim, ylim, resolution: int = 160):
     """The obstacle penalty (as the planner sees it at the MAP) on a grid: (X, Y, values)."""
-    xs = np.linspace(*xlim, resolution)
-    ys = np.linspace(*ylim, resolution)
-    X, Y = np.meshgrid(xs, ys)
-    vals = np.zeros_like(X)
+    X, Y, points = _grid_points(scenario, xlim, ylim, resolution)
     if scenario.penalty is None:
-        return X, Y, vals
-    x = np.zeros(scenario.state_dim)
-    for i in range(X.shape[0]):
-        for j in range(X.shape[1]):
-            x[0], x[1] = X[i, j], Y[i, j]
-            vals[i, j] = scenario.penalty.value(x)
-    return X, Y, vals
+        return X, Y, np.zeros_like(X)
+    return X, Y, scenario.penalty.values(points).reshape(X.shape)
 
 
 def plot_scenario(
