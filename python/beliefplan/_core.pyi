@@ -1,32 +1,46 @@
 """Type stubs of the Rust extension ``beliefplan._core`` (thin bindings; the
 public API is the ``beliefplan`` package)."""
 
-from typing import Any, Optional, Union
+from typing import Any, Literal, Optional, TypedDict, Union, final
 
 import numpy as np
 from numpy.typing import NDArray
+from typing_extensions import Self
 
 __version__: str
 
-F64 = NDArray[np.float64]
+_F64 = NDArray[np.float64]
 
 # The observation models the bindings accept wherever a sensor is asked for.
 _Sensor = Union[LightDarkSensor, RangeSensor, BearingSensor]
 
+# The names of the statuses (the Rust SqpStatus and PlattStatus) and QP forms.
+_SqpStatus = Literal["solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error"]
+_PlattStatus = Literal["solved", "almost_solved", "max_iterations", "infeasible", "numerical_error"]
+_QpForm = Literal["condensed", "sparse"]
+
+class _UpdateReport(TypedDict):
+    """What one filter update did (a dict at runtime)."""
+
+    ess_fraction: float
+    resampled: bool
+    log_evidence: float
+
 # ---------------------------------------------------------------- beliefs
 
+@final
 class ParticleBelief:
     """A weighted particle set (Rust core). Use `beliefplan.ParticleBelief`."""
-    def __init__(self, particles: F64, weights: Optional[F64] = None, log_weights: Optional[F64] = None) -> None:
+    def __new__(cls, particles: _F64, weights: Optional[_F64] = None, log_weights: Optional[_F64] = None) -> Self:
         """Particles (N, d) with linear weights (normalised here) or log-weights, not both; neither gives equal weights."""
     @property
-    def particles(self) -> F64:
+    def particles(self) -> _F64:
         """All particles, (N, d)."""
     @property
-    def weights(self) -> F64:
+    def weights(self) -> _F64:
         """Normalised weights (sum 1)."""
     @property
-    def log_weights(self) -> F64:
+    def log_weights(self) -> _F64:
         """Normalised log-weights (log-sum-exp 0)."""
     @property
     def n_particles(self) -> int:
@@ -36,25 +50,26 @@ class ParticleBelief:
         """n_x."""
     def __len__(self) -> int:
         """Number of particles N."""
-    def mean(self) -> F64:
+    def mean(self) -> _F64:
         """Weighted mean."""
-    def covariance(self) -> F64:
+    def covariance(self) -> _F64:
         """Weighted covariance about the mean."""
-    def scatter_about(self, point: F64) -> F64:
+    def scatter_about(self, point: _F64) -> _F64:
         """Weighted scatter about `point`: S = sum_i w_i (x^i - p)(x^i - p)^T."""
     def effective_sample_size(self) -> float:
         """Effective sample size 1 / sum w_i^2, in [1, N]."""
-    def map_estimate(self) -> F64:
+    def map_estimate(self) -> _F64:
         """The MAP estimate (the mode of the belief) with default settings."""
-    def goal_probability(self, goal: F64, radius: float) -> float:
+    def goal_probability(self, goal: _F64, radius: float) -> float:
         """P(b, r, x_g): the belief mass strictly within distance `radius` of `goal`."""
 
 # ---------------------------------------------------------------- filter and plant
 
+@final
 class ParticleFilter:
     """The bootstrap particle filter; updates a ParticleBelief in place."""
-    def __init__(
-        self,
+    def __new__(
+        cls,
         dynamics: LinearDynamics,
         sensor: _Sensor,
         seed: int = 0,
@@ -62,33 +77,35 @@ class ParticleFilter:
         scheme: str = "systematic",
         roughening: float = 0.0,
         parallel_threshold: int = 20000,
-    ) -> None:
+    ) -> Self:
         """Filter with `seed`; `scheme` is 'systematic', 'stratified', 'residual' or 'multinomial'."""
-    def predict(self, belief: ParticleBelief, u: F64) -> None:
+    def predict(self, belief: ParticleBelief, u: _F64) -> None:
         """x_i <- f(x_i, u, w_i) for every particle."""
-    def update(self, belief: ParticleBelief, z: F64) -> dict[str, Any]:
+    def update(self, belief: ParticleBelief, z: _F64) -> _UpdateReport:
         """Bayesian update with z, resampling when ESS / N < ess_threshold; returns {ess_fraction, resampled, log_evidence}."""
-    def step(self, belief: ParticleBelief, u: F64, z: F64) -> dict[str, Any]:
+    def step(self, belief: ParticleBelief, u: _F64, z: _F64) -> _UpdateReport:
         """predict(u) then update(z); on error the belief is left as it was."""
 
+@final
 class TrueSystem:
     """The simulated true system."""
-    def __init__(self, dynamics: LinearDynamics, sensor: _Sensor, state: F64, seed: int) -> None:
+    def __new__(cls, dynamics: LinearDynamics, sensor: _Sensor, state: _F64, seed: int) -> Self:
         """Starts at `state`; `seed` drives process and observation noise."""
     @staticmethod
     def sample_from(dynamics: LinearDynamics, sensor: _Sensor, mixture: GaussianMixture, seed: int) -> TrueSystem:
         """Starts at a state drawn from `mixture` with `seed` (which then drives the noise)."""
     @property
-    def state(self) -> F64:
+    def state(self) -> _F64:
         """The current true state."""
-    def step(self, u: F64) -> F64:
+    def step(self, u: _F64) -> _F64:
         """Applies u with process noise; returns the new state."""
-    def observe(self) -> F64:
+    def observe(self) -> _F64:
         """An observation with the sensor's noise."""
 
+@final
 class GaussianMixture:
     """A Gaussian mixture to sample initial beliefs from."""
-    def __init__(self, weights: F64, means: F64, covariances: F64) -> None:
+    def __new__(cls, weights: _F64, means: _F64, covariances: _F64) -> Self:
         """`weights` (k), `means` (k, d), `covariances` (k*d, d) stacked row blocks."""
     def sample(self, n: int, seed: int) -> ParticleBelief:
         """N equally weighted particles drawn with `seed`."""
@@ -98,9 +115,10 @@ class GaussianMixture:
 
 # ---------------------------------------------------------------- models
 
+@final
 class LinearDynamics:
     """x' = A x + B u + G w, w ~ N(0, Q)."""
-    def __init__(self, a: F64, b: F64, g: F64, q: F64) -> None:
+    def __new__(cls, a: _F64, b: _F64, g: _F64, q: _F64) -> Self:
         """Builds the model, checking shapes, finiteness and that Q is symmetric positive semi-definite."""
     @property
     def state_dim(self) -> int:
@@ -109,74 +127,78 @@ class LinearDynamics:
     def control_dim(self) -> int:
         """n_u."""
     @property
-    def process_noise_covariance(self) -> F64:
+    def process_noise_covariance(self) -> _F64:
         """Covariance of w (noise_dim x noise_dim)."""
-    def step(self, x: F64, u: F64) -> F64:
+    def step(self, x: _F64, u: _F64) -> _F64:
         """Noiseless step f(x, u)."""
 
+@final
 class LightDarkSensor:
     """The light-dark sensor: z = x + v, v ~ N(0, I / (1 + gain max(x_axis - offset, 0)))."""
-    def __init__(
-        self, dim: int = 2, axis: int = 0, gain: float = 2.0, offset: float = 0.0, dark_extension: str = "clamp"
-    ) -> None:
+    def __new__(
+        cls, dim: int = 2, axis: int = 0, gain: float = 2.0, offset: float = 0.0, dark_extension: str = "clamp"
+    ) -> Self:
         """`dim`: state dimension; `axis`: where the light grows; `gain`: slope; `offset`: start of the light; `dark_extension`: 'clamp' or 'tangent'."""
-    def noise_covariance(self, x: F64) -> F64:
+    def noise_covariance(self, x: _F64) -> _F64:
         """Observation noise covariance at x."""
-    def information_weight(self, x: F64) -> F64:
+    def information_weight(self, x: _F64) -> _F64:
         """The information weight W(x) of the belief cost."""
 
+@final
 class RangeSensor:
     """Ranges to landmarks, z_k = |p - L_k| + v_k, Var v_k = sigma0_k^2 + sigma1_k^2 r_k^2; designed weight w r_k^2."""
-    def __init__(
-        self,
-        landmarks: F64,
-        sigma0: F64,
-        sigma1: F64,
+    def __new__(
+        cls,
+        landmarks: _F64,
+        sigma0: _F64,
+        sigma1: _F64,
         dim: int = 2,
-        position: tuple[int, int] = (0, 1),
+        position: tuple[int, int] = ...,  # (0, 1)
         weight: float = 1.0,
-    ) -> None:
+    ) -> Self:
         """`landmarks` (K, 2) with one sigma0, sigma1 each; `weight` w scales the designed R_k = w r_k^2."""
-    def information_weight(self, x: F64) -> F64:
+    def information_weight(self, x: _F64) -> _F64:
         """`W(x) = H^T R H` (n_x x n_x)."""
 
+@final
 class BearingSensor:
     """Bearings to landmarks (minus a heading when given); designed weight w r_k^power (4: convex on the position)."""
-    def __init__(
-        self,
-        landmarks: F64,
-        sigma0: F64,
-        sigma1: F64,
+    def __new__(
+        cls,
+        landmarks: _F64,
+        sigma0: _F64,
+        sigma1: _F64,
         dim: int = 2,
-        position: tuple[int, int] = (0, 1),
+        position: tuple[int, int] = ...,  # (0, 1)
         heading: Optional[int] = None,
         weight: float = 1.0,
         power: int = 4,
-    ) -> None:
+    ) -> Self:
         """`weight` w and `power` (4: the convex R_k = w r_k^4; 2: the paper's printed R_k = w r_k^2, not convex)."""
-    def information_weight(self, x: F64) -> F64:
+    def information_weight(self, x: _F64) -> _F64:
         """`W(x) = H^T R H` (n_x x n_x)."""
 
+@final
 class ObstaclePenalty:
     """The obstacle penalty over ellipsoids M exp(-(x - c)^T A (x - c)): their sum (`combination="sum"`, the default: smooth) or the paper's max."""
-    def __init__(self, dim: int, combination: str = "sum") -> None:
+    def __new__(cls, dim: int, combination: str = "sum") -> Self:
         """An empty penalty over n_x-dimensional states (value 0 until ellipsoids are added); combination "sum" or "max"."""
     @property
     def combination(self) -> str:
         """ "sum" or "max"."""
     def add_from_geometry(
         self,
-        center: F64,
-        semi_axes: F64,
+        center: _F64,
+        semi_axes: _F64,
         margin: float,
-        axes: Optional[F64] = None,
+        axes: Optional[_F64] = None,
         boundary_value: float = 100.0,
         margin_value: float = 1e-6,
     ) -> None:
         """An ellipsoid from centre, semi-axes (along the columns of `axes`, or the coordinate axes), safety margin and the penalty on the boundary / outside the margin."""
-    def add_ellipsoid(self, center: F64, shape: F64, scale: float) -> None:
+    def add_ellipsoid(self, center: _F64, shape: _F64, scale: float) -> None:
         """M exp(-(x - c)^T A (x - c)) with A positive definite."""
-    def value(self, x: F64) -> float:
+    def value(self, x: _F64) -> float:
         """f(x)."""
     @property
     def n_ellipsoids(self) -> int:
@@ -186,7 +208,9 @@ class ObstaclePenalty:
         """s in E[f(x)], x ~ N(x_map, s Sigma_t): 0 is the paper's MAP penalty."""
     @covariance_scale.setter
     def covariance_scale(self, s: float) -> None: ...
-    def expected_under(self, covariance: F64) -> ObstaclePenalty:
+    def values(self, points: _F64) -> _F64:
+        """f at each row of `points` (M, n_x)."""
+    def expected_under(self, covariance: _F64) -> ObstaclePenalty:
         """The penalty's expectation under x ~ N(m, covariance), as a penalty of m."""
     def __len__(self) -> int:
         """The number of ellipsoids."""
@@ -194,21 +218,22 @@ class ObstaclePenalty:
 
 # ---------------------------------------------------------------- problem
 
+@final
 class Problem:
     """The planning problem (models, goal, weights, bounds)."""
-    def __init__(
-        self,
+    def __new__(
+        cls,
         dynamics: LinearDynamics,
         sensor: _Sensor,
-        goal: F64,
-        control_weight: F64,
+        goal: _F64,
+        control_weight: _F64,
         u_max: Optional[float] = None,
-        control_lower: Optional[F64] = None,
-        control_upper: Optional[F64] = None,
+        control_lower: Optional[_F64] = None,
+        control_upper: Optional[_F64] = None,
         information_scale: float = 1.0,
         penalty: Optional[ObstaclePenalty] = None,
         penalty_weight: float = 1.0,
-    ) -> None:
+    ) -> Self:
         """A problem with control cost `u^T V u` (V symmetric positive definite); give both control_lower and control_upper, or neither."""
     @property
     def state_dim(self) -> int:
@@ -217,7 +242,7 @@ class Problem:
     def control_dim(self) -> int:
         """n_u."""
     @property
-    def goal(self) -> F64:
+    def goal(self) -> _F64:
         """The goal state x_g."""
     @property
     def u_max(self) -> Optional[float]:
@@ -232,11 +257,12 @@ class Problem:
     @property
     def has_penalty(self) -> bool:
         """Whether the problem has an obstacle penalty."""
-    def with_goal(self, goal: F64) -> Problem:
+    def with_goal(self, goal: _F64) -> Problem:
         """A copy with another goal."""
 
 # ---------------------------------------------------------------- settings
 
+@final
 class SqpSettings:
     """SQP settings; every keyword is a field of the Rust `SqpSettings`."""
 
@@ -249,7 +275,7 @@ class SqpSettings:
     tol_complementarity: float
     line_search_max_steps: int
     armijo: float
-    qp_form: str
+    qp_form: _QpForm
     bound_screening: bool
     exact_curvature: bool
     penalty_continuation: bool
@@ -260,58 +286,239 @@ class SqpSettings:
     qp_max_iterations: int
     time_limit: Optional[float]
     verbose: bool
-    def __init__(self, **kwargs: Any) -> None:
+    def __new__(
+        cls,
+        *,
+        max_iterations: int = ...,
+        tol_stationarity: float = ...,
+        tol_feasibility: float = ...,
+        tol_complementarity: float = ...,
+        line_search_max_steps: int = ...,
+        armijo: float = ...,
+        qp_form: _QpForm = ...,
+        bound_screening: bool = ...,
+        exact_curvature: bool = ...,
+        penalty_continuation: bool = ...,
+        continuation_growth: float = ...,
+        continuation_ratio: float = ...,
+        reuse_qp_solver: bool = ...,
+        qp_tolerance: float = ...,
+        qp_max_iterations: int = ...,
+        time_limit: Optional[float] = ...,
+        verbose: bool = ...,
+    ) -> Self:
         """The defaults, with the given fields set; the result is validated."""
     @staticmethod
     def fields() -> list[str]:
         """The field names."""
-    def __repr__(self) -> str: ...
-    def __eq__(self, other: object) -> bool: ...
+    def __getstate__(self) -> dict[str, Any]:
+        """`{field: value}` for every field."""
+    def __setstate__(self, state: dict[str, Any], /) -> None:
+        """Restores the fields of `state` (validated)."""
+    def __reduce__(self) -> tuple[type[SqpSettings], tuple[()], dict[str, Any]]:
+        """Pickles as `SqpSettings()` and its state."""
+    def __copy__(self) -> SqpSettings: ...
+    def __deepcopy__(self, memo: Any, /) -> SqpSettings: ...
+    def __eq__(self, other: object, /) -> bool: ...
+
+# ---------------------------------------------------------------- results
+
+@final
+class SqpSolution:
+    """The outcome of one SQP solve (the Rust `SqpSolution`)."""
+    @property
+    def controls(self) -> _F64:
+        """u_0..u_{K-1}, (K, n_u)."""
+    @property
+    def states(self) -> _F64:
+        """The MAP trajectory x_0..x_K, (K + 1, n_x)."""
+    @property
+    def cost(self) -> float:
+        """The objective at `controls`."""
+    @property
+    def status(self) -> _SqpStatus:
+        """How the solve ended."""
+    @property
+    def success(self) -> bool:
+        """`status == "solved"`."""
+    @property
+    def message(self) -> str:
+        """Why it is not solved (empty when solved)."""
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def qp_iterations(self) -> int: ...
+    @property
+    def clarabel_solves(self) -> int: ...
+    @property
+    def bound_free_solves(self) -> int: ...
+    @property
+    def exact_curvature_steps(self) -> int: ...
+    @property
+    def kkt_residual(self) -> float: ...
+    @property
+    def constraint_violation(self) -> float: ...
+    @property
+    def complementarity(self) -> float: ...
+    @property
+    def terminal_multiplier(self) -> _F64:
+        """The multiplier of x_K = goal, (n_x,)."""
+    @property
+    def qp_form(self) -> _QpForm: ...
+    @property
+    def timings(self) -> dict[str, float]:
+        """Seconds by part: total, setup, assembly, qp, evaluation."""
+    @property
+    def solve_time(self) -> float:
+        """Seconds in the solver (`timings["total"]`)."""
+    @property
+    def belief_time(self) -> float:
+        """Seconds of the belief's MAP and scatter before the solve (0 for the stages of a two-phase solve)."""
+
+@final
+class TwoPhaseSolution:
+    """The outcome of the two-phase solve (the Rust `TwoPhaseSolution`)."""
+    @property
+    def convex(self) -> Optional[SqpSolution]:
+        """Phase 1's solution (beta = 0); None when initial controls were given, or without a penalty, or with beta = 0."""
+    @property
+    def solution(self) -> SqpSolution:
+        """The obstacle problem's solution (the last stage of the continuation)."""
+    @property
+    def penalty_weights(self) -> list[float]:
+        """The betas phase 2 solved for (last = the problem's beta)."""
+    @property
+    def stage_iterations(self) -> list[int]:
+        """SQP iterations of each of phase 2's solves."""
+    @property
+    def total_iterations(self) -> int: ...
+    @property
+    def total_qp_iterations(self) -> int: ...
+    @property
+    def total_clarabel_solves(self) -> int: ...
+    @property
+    def total_bound_free_solves(self) -> int: ...
+    @property
+    def total_exact_curvature_steps(self) -> int: ...
+    @property
+    def total_time(self) -> float:
+        """Seconds over every solve."""
+    @property
+    def belief_time(self) -> float:
+        """Seconds of the belief's MAP and scatter before the solves."""
 
 # ---------------------------------------------------------------- planner
 
+@final
 class Planner:
     """The SQP planner for one problem; keeps its workspace between plans."""
-    def __init__(self, problem: Problem, settings: Optional[SqpSettings] = None) -> None:
+    def __new__(cls, problem: Problem, settings: Optional[SqpSettings] = None) -> Self:
         """A solver for `problem` (settings validated here)."""
     def plan(
-        self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None, start: Optional[F64] = None
-    ) -> dict[str, Any]:
-        """Plans from a belief (its MAP and scatter), or from `start` with the belief's scatter about it; returns a dict of the solution's fields."""
+        self,
+        belief: ParticleBelief,
+        horizon: int,
+        initial_controls: Optional[_F64] = None,
+        start: Optional[_F64] = None,
+    ) -> SqpSolution:
+        """Plans from a belief (its MAP and scatter), or from `start` with the belief's scatter about it."""
     def plan_two_phase(
-        self, belief: ParticleBelief, horizon: int, initial_controls: Optional[F64] = None, start: Optional[F64] = None
-    ) -> dict[str, Any]:
-        """The two-phase solve (convex problem, then the obstacle problem from its solution, with the penalty continuation); returns {convex (None when initial_controls are given, or without a penalty or with beta = 0), solution, penalty_weights, stage_iterations, total_iterations, totals (iterations, qp_iterations, clarabel_solves, bound_free_solves, exact_curvature_steps over every solve), total_time, belief_time}."""
+        self,
+        belief: ParticleBelief,
+        horizon: int,
+        initial_controls: Optional[_F64] = None,
+        start: Optional[_F64] = None,
+    ) -> TwoPhaseSolution:
+        """The two-phase solve (convex problem, then the obstacle problem from its solution, with the penalty continuation)."""
     @property
     def settings(self) -> SqpSettings:
         """A copy of the planner's settings."""
 
 # ---------------------------------------------------------------- Platt baseline
 
+@final
+class PlattSolution:
+    """A Platt plan and what it cost (the Rust `PlattSolution`); `plan["status"]` reads a field by name too."""
+    def __getitem__(self, key: str, /) -> Any:
+        """The field `key` (a KeyError for an unknown one)."""
+    @property
+    def status(self) -> _PlattStatus: ...
+    @property
+    def success(self) -> bool:
+        """`status` is "solved" or "almost_solved"."""
+    @property
+    def solver_status(self) -> str:
+        """Clarabel's own status name."""
+    @property
+    def controls(self) -> _F64:
+        """u_0..u_{K-1}, (K, n_u)."""
+    @property
+    def states(self) -> _F64:
+        """The hypothesis path x_0..x_K, (K + 1, n_x)."""
+    @property
+    def objective(self) -> float: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def variables(self) -> int: ...
+    @property
+    def constraint_rows(self) -> int: ...
+    @property
+    def equality_constraints(self) -> int: ...
+    @property
+    def inequality_constraints(self) -> int: ...
+    @property
+    def cone_rows(self) -> int: ...
+    @property
+    def nonzeros(self) -> int: ...
+    @property
+    def paper_variables(self) -> int: ...
+    @property
+    def paper_constraints(self) -> int: ...
+    @property
+    def primal_residual(self) -> float: ...
+    @property
+    def dual_residual(self) -> float: ...
+    @property
+    def gap(self) -> float: ...
+    @property
+    def max_violation(self) -> float:
+        """Largest violation of any constraint at the returned point, from the model."""
+    @property
+    def matrix_bytes(self) -> int: ...
+    @property
+    def setup_time(self) -> float: ...
+    @property
+    def solve_time(self) -> float: ...
+
+@final
 class PlattPlanner:
     """Platt's convex receding-horizon planner (WAFR 2012, Problem 1), the comparison method of the paper's Table I, on the light-dark domain (A = B = I, precision 1 + 2 x_1, domain x_1 >= 0)."""
-    def __init__(
-        self,
-        goal: Optional[F64] = None,
-        u_max: Optional[float] = 3.16,
+    def __new__(
+        cls,
+        goal: Optional[_F64] = None,
+        u_max: Optional[float] = ...,  # 3.16
         alpha: float = 0.4,
         tolerance: float = 1e-8,
         max_iterations: int = 200,
         max_variables: int = 20000000,
         time_limit: Optional[float] = None,
-        a: Optional[F64] = None,
-        b: Optional[F64] = None,
+        a: Optional[_F64] = None,
+        b: Optional[_F64] = None,
         axis: int = 0,
         gain: float = 2.0,
         offset: float = 0.0,
-    ) -> None:
+    ) -> Self:
         """A planner for x' = A x + B u with the light-dark precision 1 + gain max(x[axis] - offset, 0) (affine on the domain x[axis] >= offset); `max_variables` refuses larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
     def counts(self, n: int, k: int) -> tuple[int, int, int, int]:
         """(variables, equality rows, inequality rows, cone rows) of the QP for N points over K steps."""
-    def plan(self, belief: ParticleBelief, horizon: int, hypothesis: Optional[F64] = None) -> dict[str, Any]:
-        """Plans from `belief` (the hypothesis its MAP, or `hypothesis`); a dict of the solution."""
+    def plan(self, belief: ParticleBelief, horizon: int, hypothesis: Optional[_F64] = None) -> PlattSolution:
+        """Plans from `belief` (the hypothesis its MAP, or `hypothesis`)."""
 
 def evaluate_cost(
-    problem: Problem, belief: ParticleBelief, controls: F64, start: Optional[F64] = None, reference: bool = False
-) -> tuple[float, F64]:
+    problem: Problem, belief: ParticleBelief, controls: _F64, start: Optional[_F64] = None, reference: bool = False
+) -> tuple[float, _F64]:
     """Cost and gradient of `controls` (K x n_u) from the belief's MAP (or `start`); `reference=True` evaluates the literal per-particle sum."""
+
+def information_field(sensor: _Sensor, points: _F64) -> _F64:
+    """-log10 trace W(x) (floored at 1e-300 inside the log) at each row of `points` (M, n_x)."""
