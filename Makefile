@@ -12,7 +12,7 @@ $(VENV)/bin/python:
 	python3 -m venv $(VENV)
 
 $(VENV)/.deps: | $(VENV)/bin/python
-	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7" "scipy>=1.10" "matplotlib>=3.6"
+	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7" "scipy>=1.10" "matplotlib>=3.6" "mypy>=1.18"
 	touch $@
 
 $(VENV)/.installed: $(VENV)/.deps $(SOURCES)
@@ -32,6 +32,9 @@ test: install
 	cargo run --release --quiet --example plan_light_dark -- 200 10
 	cargo run --release --quiet --example platt_vs_ours -- 200 10
 	$(PY) -m pytest tests/python -q
+	$(PY) -m mypy.stubtest beliefplan._core --allowlist tests/stubtest_allowlist.txt
+	cargo fmt --check
+	cargo clippy --all-targets --features python -- -D warnings
 
 bench:
 	cargo bench --bench planner
