@@ -103,9 +103,9 @@ impl PlattModel {
     }
 
     /// The light-dark model with the sensor's `gain` and `offset`: precision
-    /// 1 + gain max(x[axis] - offset, 0), which is affine, 1 - gain offset +
-    /// gain x[axis], on the domain x[axis] >= offset. `a` and `b` default to
-    /// the identity (2 x 2), `goal` to the origin of A's dimension.
+    /// `1 + gain max(x[axis] - offset, 0)`, which is affine,
+    /// `1 - gain offset + gain x[axis]`, on the domain `x[axis] >= offset`.
+    /// `a` and `b` default to the identity (2 x 2), `goal` to the origin of A's dimension.
     pub fn light_dark_with(
         a: Option<DMatrix<f64>>,
         b: Option<DMatrix<f64>>,

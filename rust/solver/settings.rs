@@ -1,6 +1,6 @@
 //! Settings of the SQP solver: documented defaults, a builder, validation,
 //! and access by field name (for the bindings), all generated from one
-//! declaration of the fields ([`sqp_settings!`]).
+//! declaration of the fields (the `sqp_settings!` macro).
 
 use std::fmt;
 
