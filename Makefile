@@ -6,13 +6,13 @@ VENV    ?= .venv
 PY      := $(VENV)/bin/python
 SOURCES := Cargo.toml pyproject.toml README.md $(shell find rust python -type f -not -name '*.pyc')
 
-.PHONY: install run test test-rust test-python bench clean
+.PHONY: install run test lint bench clean
 
 $(VENV)/bin/python:
 	python3 -m venv $(VENV)
 
 $(VENV)/.deps: | $(VENV)/bin/python
-	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7" "scipy>=1.10" "matplotlib>=3.6" "mypy>=1.18"
+	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7" "scipy>=1.10" "matplotlib>=3.6" "mypy==2.4.1" "ruff==0.17.7"
 	touch $@
 
 $(VENV)/.installed: $(VENV)/.deps $(SOURCES)
@@ -26,14 +26,20 @@ install: $(VENV)/.installed
 run: install
 	$(VENV)/bin/beliefplan run light-dark
 
-test: install
+test: lint install
 	cargo test --release
 	RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
 	cargo run --release --quiet --example plan_light_dark -- 200 10
 	cargo run --release --quiet --example platt_vs_ours -- 200 10
 	$(PY) -m pytest tests/python -q
 	$(PY) -m mypy.stubtest beliefplan._core --allowlist tests/stubtest_allowlist.txt
+	$(PY) -m mypy
+
+# Format and lint: fast, so first.
+lint: $(VENV)/.deps
 	cargo fmt --check
+	$(VENV)/bin/ruff format --check python tests/python benches examples/python
+	$(VENV)/bin/ruff check python tests/python benches examples/python
 	cargo clippy --all-targets --features python -- -D warnings
 
 bench:

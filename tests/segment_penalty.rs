@@ -46,7 +46,8 @@ fn gradient_with_segment_samples_matches_finite_differences() {
     let cost = BeliefCost::new(&problem, &moments, k, &u).unwrap();
     assert_eq!(cost.segment_samples(), 8);
     let (c, g) = cost.evaluate_with_gradient(&u).unwrap();
-    let one = BeliefCost::new(&problem.clone().with_segment_samples(1).unwrap(), &moments, k, &u).unwrap();
+    let nodes_only = problem.clone().with_segment_samples(1).unwrap();
+    let one = BeliefCost::new(&nodes_only, &moments, k, &u).unwrap();
     assert!(c > one.evaluate(&u).unwrap() + 1.0, "the segments inside the wall add to the cost");
     for j in 0..u.len() {
         let h = 1e-6;
