@@ -53,6 +53,14 @@ pub enum BeliefPlanError {
     /// input; reported rather than panicking).
     #[error("QP solver setup failed: {0}")]
     QpSetup(String),
+
+    /// No collision-free route joins the start and the goal (global start).
+    #[error("{0}")]
+    NoRoute(String),
+
+    /// A route's start or goal is not in the free space.
+    #[error("the {what} ({x}, {y}) is not free: obstacle {obstacle}: {reason}")]
+    NotFree { what: String, x: f64, y: f64, obstacle: usize, reason: String },
 }
 
 /// Crate-wide result alias.

@@ -43,6 +43,7 @@ pub mod belief;
 pub mod cost;
 pub mod error;
 pub mod filter;
+pub mod geometry;
 pub mod models;
 pub mod problem;
 pub mod solver;
