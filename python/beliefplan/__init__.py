@@ -14,6 +14,7 @@ True
 """
 
 from . import _core
+from . import scenarios as scenarios  # beliefplan.scenarios.random_map
 from .belief import ParticleBelief
 from .closed_loop import FilterConfig, RunResult, run
 from .evaluation import Evaluation, evaluate, run_seed

@@ -315,3 +315,41 @@ def evaluate_cost(
     problem: Problem, belief: ParticleBelief, controls: F64, start: Optional[F64] = None, reference: bool = False
 ) -> tuple[float, F64]:
     """Cost and gradient of `controls` (K x n_u) from the belief's MAP (or `start`); `reference=True` evaluates the literal per-particle sum."""
+
+# ---------------------------------------------------------------- geometry (helper E)
+
+class ConvexPolygon:
+    """A validated convex polygon (counter-clockwise), with exact predicates."""
+    def __init__(self, vertices: F64) -> None:
+        """Validates: >= 3 distinct finite vertices, non-zero area, convex, wound once."""
+    @property
+    def vertices(self) -> list[list[float]]:
+        """The vertices (counter-clockwise, consecutive duplicates removed)."""
+    def contains(self, point: F64) -> bool:
+        """True inside or on the boundary (exact)."""
+    def segment_intersects(self, a: F64, b: F64) -> bool:
+        """True when the closed segment a-b touches the polygon (exact)."""
+    def inflate(self, margin: float, max_arc_angle: float = 0.7853981633974483) -> ConvexPolygon:
+        """A convex polygon containing every point within `margin` of this one."""
+    def __len__(self) -> int: ...
+    def __repr__(self) -> str: ...
+
+def path_collisions(path: F64, polygons: list[ConvexPolygon]) -> list[tuple[int, int]]:
+    """(segment, polygon) index pairs of every segment of `path` (first two columns) that touches a polygon."""
+
+def paths_collisions(paths: list[F64], polygons: list[ConvexPolygon]) -> list[list[tuple[int, int]]]:
+    """`path_collisions` of each path (in parallel)."""
+
+def point_inside(point: F64, polygons: list[ConvexPolygon]) -> Optional[int]:
+    """Index of the first polygon containing `point` (boundary included), or None."""
+
+def global_routes(
+    start: F64,
+    goal: F64,
+    polygons: list[ConvexPolygon],
+    horizon: Optional[int] = None,
+    u_max: Optional[float] = None,
+    b: Optional[F64] = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """The k best distinct collision-free routes: {routes: [{points, length, signature, and with a horizon waypoints, controls, reachable, max_control_norm, clipped, required_steps}], start_exit, goal_exit, graph_nodes, graph_edges, expansions, truncated, time, memory_bytes}; settings margin, routes, max_arc_angle, clearance_slack, max_length_ratio, max_expansions, endpoints."""

@@ -1,7 +1,8 @@
 """Obstacle geometry in the plane: rectangles and convex polygons, their
-conservative covering by ellipses (for the obstacle penalty), and exact
-point and segment collision tests on the true shapes (for the simulator and
-the evaluation)."""
+conservative covering by ellipses (for the obstacle penalty), exact point
+and segment collision tests on the true shapes (for the simulator and the
+evaluation; in the Rust core, batched), and the global routes: the k best
+collision-free routes in distinct homotopy classes (a start for the planner)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ConvexPolygon", "covering_ellipses", "path_collisions", "point_inside", "rectangle"]
+from . import _core
+
+__all__ = [
+    "ConvexPolygon",
+    "GlobalRoutes",
+    "Route",
+    "covering_ellipses",
+    "global_routes",
+    "path_collisions",
+    "paths_collisions",
+    "point_inside",
+    "rectangle",
+]
 
 
 def _cross(o, a, b) -> float:
@@ -38,6 +51,11 @@ class ConvexPolygon:
             if _cross(v[i], v[(i + 1) % n], v[(i + 2) % n]) < -1e-12:
                 raise ValueError("polygon is not convex")
         object.__setattr__(self, "vertices", v)
+        # The core's copy (exact predicates, batched checks); rejects a boundary wound twice.
+        object.__setattr__(self, "_rust", _core.ConvexPolygon(v))
+
+    def __reduce__(self):
+        return (ConvexPolygon, (self.vertices,))
 
     def contains(self, points) -> np.ndarray:
         """True for points inside or on the boundary."""
@@ -50,18 +68,14 @@ class ConvexPolygon:
         return inside
 
     def segment_intersects(self, a, b) -> bool:
-        """True when the segment a-b touches the polygon (inside or on its boundary)."""
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        if self.contains(a)[0] or self.contains(b)[0]:
-            return True
-        v = self.vertices
-        for i in range(len(v)):
-            c, d = v[i], v[(i + 1) % len(v)]
-            d1, d2 = _cross(c, d, a), _cross(c, d, b)
-            d3, d4 = _cross(a, b, c), _cross(a, b, d)
-            if d1 * d2 <= 0 and d3 * d4 <= 0:
-                return True
-        return False
+        """True when the segment a-b touches the polygon (inside or on its boundary; exact)."""
+        return self._rust.segment_intersects(np.asarray(a, float), np.asarray(b, float))
+
+    def inflate(self, margin: float, max_arc_angle: float = np.pi / 4) -> ConvexPolygon:
+        """A convex polygon containing every point within ``margin`` of this one
+        (edges offset by the margin, corner arcs by tangent edges of at most
+        ``max_arc_angle`` each)."""
+        return ConvexPolygon(np.array(self._rust.inflate(float(margin), float(max_arc_angle)).vertices))
 
 
 def rectangle(lo, hi) -> ConvexPolygon:
@@ -111,24 +125,134 @@ def covering_ellipses(shape: ConvexPolygon, max_aspect: float = 2.0):
     return out
 
 
-def point_inside(point, shapes) -> int | None:
-    """Index of the first shape containing ``point``, or None."""
+def _core_shapes(shapes) -> list:
+    out = []
     for i, s in enumerate(shapes):
-        if s.contains(point)[0]:
-            return i
-    return None
+        if not isinstance(s, ConvexPolygon):
+            raise ValueError(f"shapes[{i}] must be a ConvexPolygon, got {type(s).__name__}")
+        out.append(s._rust)
+    return out
+
+
+def point_inside(point, shapes) -> int | None:
+    """Index of the first shape containing ``point`` (boundary included), or None."""
+    return _core.point_inside(np.asarray(point, dtype=float).ravel(), _core_shapes(shapes))
 
 
 def path_collisions(path, shapes) -> list[tuple[int, int]]:
     """(segment index t, shape index) for every segment path[t]-path[t+1]
-    (or single point, for a path of one state) that touches a shape."""
-    p = np.atleast_2d(np.asarray(path, dtype=float))[:, :2]
-    hits = []
-    if len(p) == 1:
-        i = point_inside(p[0], shapes)
-        return [] if i is None else [(0, i)]
-    for t in range(len(p) - 1):
-        for i, s in enumerate(shapes):
-            if s.segment_intersects(p[t], p[t + 1]):
-                hits.append((t, i))
-    return hits
+    (or single point, for a path of one state) that touches a shape; each
+    segment checked exactly (in the core)."""
+    p = np.atleast_2d(np.asarray(path, dtype=float))
+    return _core.path_collisions(p, _core_shapes(shapes))
+
+
+def paths_collisions(paths, shapes) -> list[list[tuple[int, int]]]:
+    """:func:`path_collisions` of each path (batched, in parallel in the core)."""
+    return _core.paths_collisions([np.atleast_2d(np.asarray(p, dtype=float)) for p in paths], _core_shapes(shapes))
+
+
+@dataclass(frozen=True)
+class Route:
+    """One global route: ``points`` (start to goal), its ``length``, its class
+    ``signature`` (signed crossings of each obstacle's upward ray); with a
+    horizon K, ``waypoints`` (K + 1 points evenly by arc length), ``controls``
+    (K x n_u, u_t = B^+ (p_{t+1} - p_t) clipped to u_max), ``reachable``
+    (False when the route needs more than u_max per step: longer than K u_max
+    for B = I), ``max_control_norm`` and ``required_steps``."""
+
+    points: np.ndarray
+    length: float
+    signature: tuple
+    waypoints: np.ndarray | None = None
+    controls: np.ndarray | None = None
+    reachable: bool | None = None
+    max_control_norm: float | None = None
+    required_steps: int | None = None
+
+
+@dataclass(frozen=True)
+class GlobalRoutes:
+    """The result of :func:`global_routes`: ``routes`` (shortest first, distinct
+    classes), ``start_exit`` / ``goal_exit`` (the nearest free point an end
+    within the margin was joined to), the graph's size, the search's
+    ``expansions`` and ``truncated`` flag, ``time`` (s) and ``memory_bytes``."""
+
+    routes: list
+    start_exit: np.ndarray | None
+    goal_exit: np.ndarray | None
+    graph_nodes: int
+    graph_edges: int
+    expansions: int
+    truncated: bool
+    time: float
+    memory_bytes: int
+
+
+def global_routes(start, goal, shapes, margin: float = 0.1, k: int = 3, horizon=None, u_max=None, B=None, **settings):
+    """The ``k`` best collision-free routes from ``start`` to ``goal`` around
+    ``shapes`` at clearance ``margin``, in distinct homotopy classes (a
+    visibility graph over the shapes inflated by the margin, searched with the
+    class in the state; the Rust docs of ``geometry::global_routes`` give the rule).
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (2,) (or longer: the first two entries)
+    shapes : list of ConvexPolygon
+    margin : float
+    k : int
+    horizon : int, optional
+        Also resample each route into ``horizon + 1`` points and give its controls.
+    u_max : float, optional
+        The control bound the controls are clipped to.
+    B : array_like, shape (2, n_u), optional
+        The position rows of x' = x + B u (identity by default).
+    **settings
+        ``max_arc_angle`` (pi/4), ``clearance_slack`` (1e-3), ``max_length_ratio``
+        (3), ``max_expansions`` (200000), ``endpoints`` ("nearest-free" or "error").
+
+    Returns
+    -------
+    GlobalRoutes
+
+    Raises
+    ------
+    ValueError
+        No route (the message says so), an end inside an obstacle, bad settings.
+    """
+    b = None if B is None else np.atleast_2d(np.asarray(B, dtype=float))
+    d = _core.global_routes(
+        np.asarray(start, dtype=float).ravel(),
+        np.asarray(goal, dtype=float).ravel(),
+        _core_shapes(shapes),
+        None if horizon is None else int(horizon),
+        None if u_max is None else float(u_max),
+        b,
+        margin=float(margin),
+        routes=int(k),
+        **settings,
+    )
+    routes = []
+    for r in d["routes"]:
+        extra = {}
+        if "controls" in r:
+            extra = {
+                "waypoints": np.array(r["waypoints"]),
+                "controls": np.array(r["controls"]),
+                "reachable": r["reachable"],
+                "max_control_norm": r["max_control_norm"],
+                "required_steps": r["required_steps"],
+            }
+        routes.append(Route(np.array(r["points"]), r["length"], tuple(r["signature"]), **extra))
+    exits = {key: None if d[key] is None else np.array(d[key]) for key in ("start_exit", "goal_exit")}
+    return GlobalRoutes(
+        routes,
+        exits["start_exit"],
+        exits["goal_exit"],
+        d["graph_nodes"],
+        d["graph_edges"],
+        d["expansions"],
+        d["truncated"],
+        d["time"],
+        d["memory_bytes"],
+    )

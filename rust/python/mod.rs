@@ -2,6 +2,8 @@
 //! arrays, release the GIL around the numerical work and map
 //! [`BeliefPlanError`] to `ValueError`. No algorithm lives here.
 
+mod geometry;
+
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -1098,5 +1100,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTrueSystem>()?;
     m.add_class::<PyPlattPlanner>()?;
     m.add_function(wrap_pyfunction!(evaluate_cost, m)?)?;
+    geometry::register(m)?;
     Ok(())
 }
