@@ -6,7 +6,8 @@ collision-free routes in distinct homotopy classes (a start for the planner)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +35,7 @@ class ConvexPolygon:
     """A convex polygon, vertices counter-clockwise (reordered if given clockwise)."""
 
     vertices: np.ndarray
+    _rust: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         v = np.asarray(self.vertices, dtype=float)

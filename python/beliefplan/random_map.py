@@ -93,9 +93,9 @@ def random_map_toml(
     for attempt in range(_ATTEMPTS):
         rng = np.random.default_rng([int(seed), attempt])
         n = int(rng.integers(5, 9)) if n_rectangles is None else int(n_rectangles)
-        layout = _layout(rng, n, margin)
-        if _valid(*layout, margin=margin, spread=0.1):
-            return _toml(seed, *layout, margin=margin, horizon=horizon, u_max=u_max)
+        start, goal, rects, poly, beacons = _layout(rng, n, margin)
+        if _valid(start, goal, rects, poly, beacons, margin=margin, spread=0.1):
+            return _toml(seed, start, goal, rects, poly, beacons, margin=margin, horizon=horizon, u_max=u_max)
     raise ValueError(f"no valid map for seed {seed} in {_ATTEMPTS} attempts")
 
 
