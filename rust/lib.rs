@@ -48,6 +48,7 @@ pub mod constraints;
 pub mod cost;
 pub mod error;
 pub mod filter;
+pub mod geometry;
 pub mod models;
 pub mod problem;
 pub mod solver;

@@ -6,6 +6,7 @@
 mod belief;
 mod convert;
 mod filter;
+mod geometry;
 mod models;
 mod penalty;
 mod planner;
@@ -39,5 +40,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<platt::PyPlattSolution>()?;
     m.add_function(wrap_pyfunction!(planner::evaluate_cost, m)?)?;
     m.add_function(wrap_pyfunction!(sensors::information_field, m)?)?;
+    geometry::register(m)?;
     Ok(())
 }
