@@ -51,25 +51,25 @@ def measure(name: str, n: int, repeats: int) -> dict:
         ms, c = median_ms(lambda: convex.plan(b._core, k), repeats)
         row["phase1"] = {
             "ms": ms,
-            "status": c["status"],
-            "iterations": c["iterations"],
-            "collides": bool(path_collisions(c["states"], sc.obstacles)),
+            "status": c.status,
+            "iterations": c.iterations,
+            "collides": bool(path_collisions(c.states, sc.obstacles)),
         }
-        start = c["controls"]
+        start = c.controls
     else:
         start = sc.path_controls(b.map_estimate(), k)
         row["phase1"] = None
     obstacle = _core.Planner(sc.problem, settings)
     ms, d = median_ms(lambda: obstacle.plan_two_phase(b._core, k, start), repeats)
-    s = d["solution"]
+    s = d.solution
     row["phase2"] = {
         "ms": ms,
-        "status": s["status"],
-        "iterations": d["total_iterations"],
-        "betas": len(d["penalty_weights"]),
-        "kkt": s["kkt_residual"],
-        "terminal_error": float(np.abs(s["states"][-1] - sc.goal).max()),
-        "collision_free": not path_collisions(s["states"], sc.obstacles),
+        "status": s.status,
+        "iterations": d.total_iterations,
+        "betas": len(d.penalty_weights),
+        "kkt": s.kkt_residual,
+        "terminal_error": float(np.abs(s.states[-1] - sc.goal).max()),
+        "collision_free": not path_collisions(s.states, sc.obstacles),
     }
     return row
 

@@ -46,7 +46,16 @@ fn exact_curvature_reaches_the_same_optimum_as_the_projection() {
     let c = DVector::from_column_slice(first.state(6));
     let mut pen = ObstaclePenalty::new(2).unwrap();
     pen.add_from_geometry(c, &[0.4, 0.3], None, 0.2, 100.0, 1e-6).unwrap();
-    let problem = PlanningProblem::light_dark().unwrap().with_penalty(Arc::new(pen)).unwrap().with_penalty_weight(1.0).unwrap();
+    // The penalty at the MAP states only: this test is about the curvature of
+    // the paper's penalty (segment samples add a majorised, not exact, Hessian).
+    let problem = PlanningProblem::light_dark()
+        .unwrap()
+        .with_penalty(Arc::new(pen))
+        .unwrap()
+        .with_penalty_weight(1.0)
+        .unwrap()
+        .with_segment_samples(1)
+        .unwrap();
     let solve = |exact: bool| {
         let settings = SqpSettings::builder().exact_curvature(exact).max_iterations(1000).build().unwrap();
         SqpSolver::new(problem.clone(), settings).unwrap().plan(&belief, k, Some(&first.controls)).unwrap()

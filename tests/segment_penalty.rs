@@ -7,15 +7,21 @@ use std::sync::Arc;
 use beliefplan::*;
 use nalgebra::DVector;
 
-/// A thin wall x1 in [0.95, 1.05], x2 in [-0.2, 0.6], covered by one ellipse.
+/// A thin wall x1 in [0.95, 1.05], x2 in [-0.2, 0.6], covered by discs
+/// 0.1 apart (radius sqrt(2) x its half-width: they cover it), as the
+/// loader covers with `max_aspect = 1`.
 const WALL: ([f64; 2], [f64; 2]) = ([0.95, -0.2], [1.05, 0.6]);
 
 fn wall_penalty() -> ObstaclePenalty {
     let (lo, hi) = WALL;
-    let c = DVector::from_vec(vec![0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])]);
-    let half = [0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1])];
+    let half = 0.5 * (hi[0] - lo[0]);
     let mut pen = ObstaclePenalty::new(2).unwrap();
-    pen.add_from_geometry(c, &[half[0] * 2f64.sqrt(), half[1] * 2f64.sqrt()], None, 0.05, 100.0, 1e-6).unwrap();
+    let n = ((hi[1] - lo[1]) / (2.0 * half)).round() as usize;
+    for i in 0..n {
+        let y = lo[1] + (i as f64 + 0.5) * (hi[1] - lo[1]) / n as f64;
+        let c = DVector::from_vec(vec![0.5 * (lo[0] + hi[0]), y]);
+        pen.add_from_geometry(c, &[half * 2f64.sqrt(), half * 2f64.sqrt()], None, 0.05, 100.0, 1e-6).unwrap();
+    }
     pen
 }
 
@@ -81,13 +87,68 @@ fn path_clear(s: &SqpSolution) -> bool {
 }
 
 #[test]
-fn plans_do_not_step_over_a_thin_wall() {
+fn plans_around_a_thin_wall_are_clear_or_say_they_are_not() {
     let b = belief();
+    let problem = problem(None).with_obstacle_map(wall_map()).unwrap();
+    let mut good = 0;
     for k in [6, 10, 20] {
-        let mut solver = SqpSolver::new(problem(None), SqpSettings::default()).unwrap();
-        let plan = solver.plan_two_phase(&b, k, None).unwrap().solution;
-        assert_eq!(plan.status, SqpStatus::Solved, "K = {k}: {}", plan.message);
-        assert!(path_clear(&plan), "K = {k}: a segment crosses the wall");
-        assert!(plan.state(k).iter().all(|v| v.abs() < 1e-8));
+        let mut solver = SqpSolver::new(problem.clone(), SqpSettings::default()).unwrap();
+        let two = solver.plan_two_phase(&b, k, None).unwrap();
+        let clear = path_clear(&two.solution);
+        assert_eq!(two.collision_free, Some(clear), "K = {k}: the core's check agrees with a dense sub-sampling");
+        good += usize::from(clear && two.solution.status == SqpStatus::Solved);
+        eprintln!(
+            "K = {k}: {:?}, clear {clear}, starts {:?}",
+            two.solution.status,
+            two.candidates.iter().map(|c| (c.start, c.status, c.collision_free)).collect::<Vec<_>>()
+        );
     }
+    assert_eq!(good, 3, "solved and clear at every horizon");
+}
+
+#[test]
+fn a_plan_through_the_wall_is_reported_as_colliding() {
+    // The paper's penalty at the states only, started through the wall with
+    // big steps: the core's segment check tells, whatever the solve's status.
+    let b = belief();
+    let problem = problem(Some(1)).with_obstacle_map(wall_map()).unwrap();
+    let mut solver = SqpSolver::new(problem, SqpSettings::default()).unwrap();
+    let given = solver.plan_two_phase(&b, 10, Some(&through_the_wall(10))).unwrap();
+    assert_eq!(given.collision_free, Some(path_clear(&given.solution)));
+}
+
+fn wall_map() -> geometry::ObstacleMap {
+    let (lo, hi) = WALL;
+    let wall = geometry::ConvexPolygon::rectangle(lo, hi).unwrap();
+    let routes = geometry::RouteSettings { margin: 0.05, ..Default::default() };
+    geometry::ObstacleMap::new(vec![wall], (0, 1), routes).unwrap()
+}
+
+#[test]
+fn the_two_phase_plan_reports_its_starts_and_its_collision_check() {
+    let b = belief();
+    let problem = problem(None).with_obstacle_map(wall_map()).unwrap();
+    for all_routes in [false, true] {
+        let settings = SqpSettings::builder().all_routes(all_routes).build().unwrap();
+        let mut solver = SqpSolver::new(problem.clone(), settings).unwrap();
+        let two = solver.plan_two_phase(&b, 10, None).unwrap();
+        assert!(!two.candidates.is_empty());
+        assert_eq!(two.candidates[0].start, solver::two_phase::StartKind::Convex);
+        let chosen = &two.candidates[two.chosen];
+        assert_eq!(chosen.status, two.solution.status);
+        assert_eq!(two.collision_free, Some(path_clear(&two.solution)), "the core's check agrees with a dense sub-sampling");
+        assert_eq!(two.collision_free, Some(true));
+        assert_eq!(two.solution.status, SqpStatus::Solved, "{}", two.solution.message);
+        if all_routes {
+            assert!(two.candidates.len() >= 2, "routes run too: {:?}", two.candidates);
+            let best = two.candidates.iter().filter(|c| c.status == SqpStatus::Solved && c.collision_free == Some(true));
+            let cheapest = best.map(|c| c.cost).fold(f64::INFINITY, f64::min);
+            assert_eq!(chosen.cost, cheapest, "the cheapest good plan is kept");
+        }
+    }
+    // Given controls: one start, no routes.
+    let mut solver = SqpSolver::new(problem, SqpSettings::default()).unwrap();
+    let given = solver.plan_two_phase(&b, 10, Some(&through_the_wall(10))).unwrap();
+    assert_eq!(given.candidates.len(), 1);
+    assert_eq!(given.candidates[0].start, solver::two_phase::StartKind::Given);
 }

@@ -233,8 +233,12 @@ class Problem:
         information_scale: float = 1.0,
         penalty: Optional[ObstaclePenalty] = None,
         penalty_weight: float = 1.0,
+        obstacles: Optional[list[ConvexPolygon]] = None,
+        obstacle_margin: float = 0.1,
+        position: tuple[int, int] = (0, 1),
+        segment_samples: Optional[int] = None,
     ) -> Self:
-        """A problem with control cost `u^T V u` (V symmetric positive definite); give both control_lower and control_upper, or neither."""
+        """A problem with control cost `u^T V u` (V symmetric positive definite); give both control_lower and control_upper, or neither. `obstacles` (the true shapes over the state components `position`) give the two-phase solve its global routes (keeping `obstacle_margin`) and its collision check; `segment_samples` fixes the penalty's samples per segment (default: from the narrowest covering ellipse)."""
     @property
     def state_dim(self) -> int:
         """n_x."""
@@ -406,6 +410,18 @@ class TwoPhaseSolution:
     @property
     def belief_time(self) -> float:
         """Seconds of the belief's MAP and scatter before the solves."""
+    @property
+    def candidates(self) -> list[dict[str, Any]]:
+        """Every start's phase 2: start ("given", "convex" or "route"), route, length, status, cost, iterations, collision_free."""
+    @property
+    def chosen(self) -> int:
+        """The index in `candidates` of the plan kept."""
+    @property
+    def collision_free(self) -> Optional[bool]:
+        """The plan's MAP path against the problem's obstacles, segment by segment (None without them)."""
+    @property
+    def route_time(self) -> float:
+        """Seconds spent finding the global routes."""
 
 # ---------------------------------------------------------------- planner
 

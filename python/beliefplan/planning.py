@@ -8,7 +8,6 @@ import numpy as np
 
 from . import _core
 from .belief import ParticleBelief, _as_float_array
-from .geometry import path_collisions
 from .scenario import Scenario, load_scenario
 
 __all__ = ["PlanResult", "Planner", "SqpSettings", "evaluate_cost", "plan"]
@@ -31,7 +30,8 @@ class PlanResult:
         ``solved``, ``max_iterations``, ``time_limit``, ``infeasible``,
         ``line_search_failed`` or ``numerical_error``.
     success : bool
-        ``status == "solved"``.
+        ``status == "solved"`` and, with obstacles, ``collision_free``: a plan
+        whose MAP path crosses an obstacle between two steps is no success.
     message : str
         Why it is not solved (empty when solved).
     iterations, qp_iterations : int
@@ -80,6 +80,11 @@ class PlanResult:
     penalty_weights: list = field(default_factory=list)
     #: SQP iterations of each of phase 2's solves.
     stage_iterations: list = field(default_factory=list)
+    #: Every start phase 2 ran from (the convex plan, the global routes, or given controls),
+    #: each a dict with start, route, length, status, cost, iterations, collision_free.
+    candidates: list = field(default_factory=list)
+    #: The index in ``candidates`` of the plan kept (the cheapest solved and collision-free one).
+    chosen: int = 0
 
     @classmethod
     def from_core(cls, sol: _core.SqpSolution, **overrides) -> PlanResult:
@@ -125,6 +130,10 @@ class PlanResult:
             bound_free_solves=d.total_bound_free_solves,
             exact_curvature_steps=d.total_exact_curvature_steps,
             solve_time=d.total_time,
+            candidates=list(d.candidates),
+            chosen=d.chosen,
+            collision_free=d.collision_free,
+            success=d.solution.success and d.collision_free is not False,
         )
 
     @property
@@ -243,9 +252,8 @@ class Planner:
         # The paper's two-phase solve (in the Rust core): the convex problem
         # (beta = 0) unless a start is given, then the obstacle problem from
         # its solution, through a penalty continuation when that start runs deep into an obstacle.
-        res = PlanResult.from_two_phase(self._core.plan_two_phase(belief._core, int(k), u0, s))
-        res.collision_free = not path_collisions(res.states, self.scenario.obstacles)
-        return res
+        # The core checks the MAP path against the true shapes, segment by segment.
+        return PlanResult.from_two_phase(self._core.plan_two_phase(belief._core, int(k), u0, s))
 
 
 def plan(

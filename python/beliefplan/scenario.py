@@ -55,6 +55,7 @@ _SCHEMA: dict[str, dict[str, Any]] = {
         "margin_value": (int, float),
         "max_aspect": (int, float),
         "covariance_scale": (int, float),
+        "segment_samples": int,
         "rectangles": list,
         "polygons": list,
     },
@@ -285,6 +286,10 @@ class ObstacleSpec:
     shapes: list[ConvexPolygon]
     penalty: _core.ObstaclePenalty | None
     max_aspect: float
+    #: The clearance the global routes keep from the true shapes (``obstacles.margin``).
+    margin: float = 0.1
+    #: Penalty samples per segment between MAP states (``obstacles.segment_samples``; None: automatic).
+    segment_samples: int | None = None
 
 
 @dataclass(frozen=True)
@@ -473,7 +478,11 @@ def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) ->
     spread = obstacles_t.get("covariance_scale", 0.0)
     if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (0 <= spread < float("inf")):
         raise ScenarioError(f"{path}: key 'obstacles.covariance_scale' must be a number >= 0, got {spread!r}")
-    return ObstacleSpec(shapes, _covering_penalty(shapes, n, levels, float(spread), max_aspect), max_aspect)
+    penalty = _covering_penalty(shapes, n, levels, float(spread), max_aspect)
+    samples = obstacles_t.get("segment_samples")
+    if samples is not None and not 1 <= samples <= 1024:
+        raise ScenarioError(f"{path}: key 'obstacles.segment_samples' must be in 1..1024, got {samples}")
+    return ObstacleSpec(shapes, penalty, max_aspect, levels[0], samples)
 
 
 def _control_bound(path: Path, key: str, value: Any, nu: int) -> np.ndarray:
@@ -517,6 +526,9 @@ def _build_planner(
             float(pl.get("information_scale", 1.0)),
             obstacles.penalty,
             1.0,
+            obstacles=[shape._rust for shape in obstacles.shapes] if obstacles.shapes else None,
+            obstacle_margin=obstacles.margin,
+            segment_samples=obstacles.segment_samples,
         )
     except ValueError as e:
         raise ScenarioError(f"{path}: [planner]: {e}") from None

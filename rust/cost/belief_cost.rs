@@ -322,8 +322,10 @@ impl<'p> BeliefCost<'p> {
 
     /// The penalties at the interior points p_j = x_{t-1} + s_j (x_t - x_{t-1}),
     /// s_j = j/m, of segment t, each weighted 1/m, where they exceed their
-    /// [`StatePenalty::segment_threshold`] tau: w (pen - tau)^2 / tau, zero with
-    /// its derivatives wherever the segment stays clear. (value, unweighted
+    /// [`StatePenalty::segment_threshold`] tau: w (pen - tau)^2 / (pen + tau),
+    /// zero with its derivatives wherever the segment stays clear, smooth at
+    /// tau, and of the paper's penalty's scale far above it (so the
+    /// continuation treats both alike). (value, unweighted
     /// penalty). Gradients go to both end states ((1 - s) and s of the
     /// sample's gradient); the Hessian's diagonal blocks get (1 - s) and s
     /// times the sample's Hessian, which majorise the exact blocks (their
@@ -347,19 +349,20 @@ impl<'p> BeliefCost<'p> {
                 if !(v > tau) {
                     continue;
                 }
-                let excess = v - tau;
-                let value = w * excess * excess / tau;
+                // g(v) = (v - tau)^2 / (v + tau): C1 at tau (g = g' = 0), ~ v far above it,
+                // increasing and convex (g' = (v - tau)(v + 3 tau) / (v + tau)^2, g'' = 8 tau^2 / (v + tau)^3).
+                let (e, q) = (v - tau, v + tau);
+                let value = w * e * e / q;
+                let d1 = e * (v + 3.0 * tau) / (q * q);
+                let d2 = 8.0 * tau * tau / (q * q * q);
                 total += beta * value;
                 penalty += value;
-                // d/dp: 2 w (v - tau) / tau grad; d2/dp2: 2 w / tau (grad grad^T + (v - tau) hess).
-                let dg = 2.0 * w * excess / tau;
-                traj.scratch_h *= excess;
-                traj.scratch_h.ger(1.0, &traj.scratch_g, &traj.scratch_g, 1.0);
-                traj.scratch_h *= 2.0 * w / tau;
+                traj.scratch_h *= d1;
+                traj.scratch_h.ger(d2, &traj.scratch_g, &traj.scratch_g, 1.0);
                 for (stage, weight) in [(t, s), (t - 1, 1.0 - s)] {
                     if stage >= 1 {
-                        traj.stage_grad[stage - 1].axpy(beta * dg * weight, &traj.scratch_g, 1.0);
-                        traj.stage_hess[stage - 1] += (beta * weight) * &traj.scratch_h;
+                        traj.stage_grad[stage - 1].axpy(beta * w * weight * d1, &traj.scratch_g, 1.0);
+                        traj.stage_hess[stage - 1] += (beta * w * weight) * &traj.scratch_h;
                     }
                 }
             }

@@ -37,8 +37,8 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     /// The value above which the penalty at a segment's interior sample
     /// counts (for an obstacle penalty, its boundary value P_b: a sample
     /// counts only inside a covering ellipsoid). The cost adds
-    /// (pen - threshold)^2 / threshold there, which is zero, with its
-    /// derivatives, wherever the segment stays clear, so the paper's cost and
+    /// (pen - threshold)^2 / (pen + threshold) / m there, which is zero, with its derivatives,
+    /// wherever the segment stays clear, so the paper's cost and
     /// its convergence are unchanged for every path that does not cut an obstacle.
     fn segment_threshold(&self) -> f64 {
         1.0

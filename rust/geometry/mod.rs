@@ -12,10 +12,12 @@
 
 mod collision;
 mod follow;
+mod map;
 mod polygon;
 mod routes;
 
 pub use collision::{check_path, path_collisions, path_is_free, paths_collisions, point_inside};
 pub use follow::{resample, route_controls, RouteControls};
+pub use map::ObstacleMap;
 pub use polygon::{orient, point_segment_distance, ConvexPolygon, Point};
 pub use routes::{global_routes, EndpointPolicy, GlobalRoutes, Route, RouteSettings};

@@ -7,9 +7,11 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use super::convert::{mat, to_py, vecn};
+use super::geometry::PyConvexPolygon;
 use super::models::dynamics_arc;
 use super::penalty::PyObstaclePenalty;
 use super::sensors::information_arc;
+use crate::geometry::{ObstacleMap, RouteSettings};
 use crate::problem::PlanningProblem;
 
 /// The planning problem (models, goal, weights, bounds).
@@ -22,7 +24,7 @@ pub struct PyProblem {
 #[pymethods]
 impl PyProblem {
     #[new]
-    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0, penalty=None, penalty_weight=1.0))]
+    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0, penalty=None, penalty_weight=1.0, obstacles=None, obstacle_margin=0.1, position=(0, 1), segment_samples=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dynamics: &Bound<'_, PyAny>,
@@ -35,6 +37,10 @@ impl PyProblem {
         information_scale: f64,
         penalty: Option<PyRef<'_, PyObstaclePenalty>>,
         penalty_weight: f64,
+        obstacles: Option<Vec<PyRef<'_, PyConvexPolygon>>>,
+        obstacle_margin: f64,
+        position: (usize, usize),
+        segment_samples: Option<usize>,
     ) -> PyResult<Self> {
         let mut p =
             PlanningProblem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&goal), mat(&control_weight)).map_err(to_py)?;
@@ -51,6 +57,14 @@ impl PyProblem {
             p = p.with_penalty(Arc::new(pen.inner.clone())).map_err(to_py)?;
         }
         p = p.with_penalty_weight(penalty_weight).map_err(to_py)?;
+        if let Some(shapes) = obstacles {
+            let polygons = shapes.iter().map(|s| s.inner.clone()).collect();
+            let routes = RouteSettings { margin: obstacle_margin, ..RouteSettings::default() };
+            p = p.with_obstacle_map(ObstacleMap::new(polygons, position, routes).map_err(to_py)?).map_err(to_py)?;
+        }
+        if let Some(m) = segment_samples {
+            p = p.with_segment_samples(m).map_err(to_py)?;
+        }
         Ok(Self { inner: p })
     }
     #[getter]

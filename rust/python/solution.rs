@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::convert::array2;
+use crate::solver::two_phase::StartKind;
 use crate::solver::{SqpSolution, TwoPhaseSolution};
 
 /// The outcome of one SQP solve (the Rust `SqpSolution`).
@@ -139,6 +140,40 @@ pub struct PyTwoPhaseSolution {
     /// Seconds of the belief's MAP and scatter before the solves.
     #[pyo3(get)]
     belief_time: f64,
+    /// Every start's phase 2: dicts with start ("given", "convex" or
+    /// "route"), route (its index, or None), length (the route's, or None),
+    /// status, cost, iterations, collision_free.
+    #[pyo3(get)]
+    candidates: Py<PyAny>,
+    /// The index in `candidates` of the plan kept.
+    #[pyo3(get)]
+    chosen: usize,
+    /// The plan's MAP path against the problem's obstacles, segment by segment (None without them).
+    #[pyo3(get)]
+    collision_free: Option<bool>,
+    /// Seconds spent finding the global routes.
+    #[pyo3(get)]
+    route_time: f64,
+}
+
+fn candidate_dicts(py: Python<'_>, s: &TwoPhaseSolution) -> PyResult<Py<PyAny>> {
+    let list = pyo3::types::PyList::empty(py);
+    for c in &s.candidates {
+        let d = PyDict::new(py);
+        d.set_item("start", c.start.name())?;
+        let (route, length) = match c.start {
+            StartKind::Route { index, length } => (Some(index), Some(length)),
+            _ => (None, None),
+        };
+        d.set_item("route", route)?;
+        d.set_item("length", length)?;
+        d.set_item("status", c.status.name())?;
+        d.set_item("cost", c.cost)?;
+        d.set_item("iterations", c.iterations)?;
+        d.set_item("collision_free", c.collision_free)?;
+        list.append(d)?;
+    }
+    Ok(list.into_any().unbind())
 }
 
 impl PyTwoPhaseSolution {
@@ -159,6 +194,10 @@ impl PyTwoPhaseSolution {
             total_exact_curvature_steps: s.total_exact_curvature_steps,
             total_time: s.total_time,
             belief_time,
+            candidates: candidate_dicts(py, s)?,
+            chosen: s.chosen,
+            collision_free: s.collision_free,
+            route_time: s.route_time,
         })
     }
 }

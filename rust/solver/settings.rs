@@ -243,7 +243,8 @@ sqp_settings! {
     tol_stationarity: f64 = 1e-8;
     /// Tolerance on |x_K - goal|_inf (the iterates meet the control bounds by construction).
     tol_feasibility: f64 = 1e-9;
-    /// Tolerance on the largest |s_i^T z_i| of a bound cone.
+    /// Tolerance on the largest |s_i^T z_i| of a bound cone, relative to max(1, |grad J|_inf)
+    /// (the multipliers grow with the cost, as the gradient does).
     tol_complementarity: f64 = 1e-8;
     /// Backtracking halvings before `LineSearchFailed`.
     line_search_max_steps: usize = 40;
@@ -263,6 +264,15 @@ sqp_settings! {
     continuation_growth: f64 = 100.0;
     /// The first beta makes the start's penalty this many times its belief cost.
     continuation_ratio: f64 = 10.0;
+    /// Two-phase solve on a problem with an obstacle map: besides the convex plan, start
+    /// phase 2 from this many distinct collision-free global routes (visibility graph over the
+    /// obstacles inflated by the map's margin) and keep the cheapest plan that is solved and
+    /// clear of the true obstacles; 0 starts from the convex plan only (the paper).
+    global_routes: usize = 3;
+    /// With `global_routes`: run every start and keep the cheapest good plan (true), or
+    /// (false, the default) try the routes, shortest first, only when the convex start's plan is
+    /// not solved and clear, and stop at the first route whose plan is.
+    all_routes: bool = false;
     /// Keep one Clarabel solver per plan, update its data.
     reuse_qp_solver: bool = true;
     /// Clarabel's feasibility and gap tolerances (below the SQP's own: a QP solved only to

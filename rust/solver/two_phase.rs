@@ -10,15 +10,79 @@
 //! start's penalty `continuation_ratio` times its belief cost up to beta,
 //! each solve warm-started from the last: every stage starts where the
 //! penalty and the cost are of comparable size.
+//!
+//! A global start. A convex plan is one start among several: on a problem
+//! with an obstacle map ([`crate::problem::PlanningProblem::with_obstacle_map`])
+//! phase 2 also starts from up to `global_routes` distinct collision-free
+//! routes around the inflated obstacles (a visibility graph,
+//! [`crate::geometry::global_routes`]), each resampled to K steps and followed
+//! by the controls u_t = B^+ (p_{t+1} - p_t) (linear dynamics whose position
+//! rows of A are the identity's). Each start runs its own phase 2; the plan
+//! kept is the cheapest one that is solved and whose MAP path is clear of
+//! the true obstacles, segment by segment, else the cheapest clear one, else
+//! the cheapest solved one, else the cheapest. By default (`all_routes`
+//! false) the routes are tried only when the convex start's plan is not
+//! solved and clear, shortest first, stopping at the first that is.
 
 use std::time::Instant;
 
-use super::solution::SqpSolution;
+use nalgebra::{DMatrix, DVector};
+
+use super::solution::{SqpSolution, SqpStatus};
 use super::sqp::check_initial_controls;
 use super::sqp::SqpSolver;
 use crate::belief::ParticleBelief;
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::{check_len, Result};
+use crate::geometry::{global_routes, resample, route_controls, ObstacleMap};
+
+/// Where a phase-2 solve started.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StartKind {
+    /// The caller's controls (a warm start, an initial path).
+    Given,
+    /// Phase 1's convex plan (the paper).
+    Convex,
+    /// The `index`-th global route (shortest first), of this length.
+    Route { index: usize, length: f64 },
+}
+
+impl StartKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            StartKind::Given => "given",
+            StartKind::Convex => "convex",
+            StartKind::Route { .. } => "route",
+        }
+    }
+}
+
+/// How the phase 2 of one start ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartCandidate {
+    pub start: StartKind,
+    pub status: SqpStatus,
+    pub cost: f64,
+    /// SQP iterations over its continuation.
+    pub iterations: usize,
+    /// Its MAP path against the obstacle map (`None` without one).
+    pub collision_free: Option<bool>,
+}
+
+impl StartCandidate {
+    /// Lower is better: solved and clear, clear, solved, neither; then the cost.
+    fn rank(&self) -> (u8, f64) {
+        let solved = self.status == SqpStatus::Solved;
+        let clear = self.collision_free != Some(false);
+        let class = match (solved, clear) {
+            (true, true) => 0,
+            (false, true) => 1,
+            (true, false) => 2,
+            (false, false) => 3,
+        };
+        (class, if self.cost.is_finite() { self.cost } else { f64::INFINITY })
+    }
+}
 
 /// The outcome of [`SqpSolver::solve_two_phase`].
 #[derive(Debug, Clone)]
@@ -39,8 +103,23 @@ pub struct TwoPhaseSolution {
     pub total_clarabel_solves: usize,
     pub total_bound_free_solves: usize,
     pub total_exact_curvature_steps: usize,
-    /// Seconds over both phases.
+    /// Seconds over both phases (and the global routes).
     pub total_time: f64,
+    /// Every start's phase 2, in the order run (given or convex first, then the routes).
+    pub candidates: Vec<StartCandidate>,
+    /// The index in `candidates` of the plan kept.
+    pub chosen: usize,
+    /// The plan's MAP path against the obstacle map, segment by segment (`None` without one).
+    pub collision_free: Option<bool>,
+    /// Seconds spent finding the global routes.
+    pub route_time: f64,
+}
+
+/// One start's phase 2: its last solve, betas and per-stage iterations.
+struct Phase2 {
+    solution: SqpSolution,
+    betas: Vec<f64>,
+    stage_iterations: Vec<usize>,
 }
 
 /// SQP counts summed over solves.
@@ -63,30 +142,6 @@ impl Counts {
     }
 }
 
-impl TwoPhaseSolution {
-    fn new(
-        convex: Option<SqpSolution>,
-        solution: SqpSolution,
-        penalty_weights: Vec<f64>,
-        stage_iterations: Vec<usize>,
-        counts: Counts,
-        t0: Instant,
-    ) -> Self {
-        Self {
-            convex,
-            solution,
-            penalty_weights,
-            stage_iterations,
-            total_iterations: counts.iterations,
-            total_qp_iterations: counts.qp_iterations,
-            total_clarabel_solves: counts.clarabel_solves,
-            total_bound_free_solves: counts.bound_free_solves,
-            total_exact_curvature_steps: counts.exact_curvature_steps,
-            total_time: t0.elapsed().as_secs_f64(),
-        }
-    }
-}
-
 impl SqpSolver {
     /// [`Self::solve_two_phase`] from a particle belief's MAP and scatter.
     pub fn plan_two_phase(
@@ -101,9 +156,10 @@ impl SqpSolver {
     }
 
     /// The two-phase solve. Phase 1 (the convex problem) runs only when
-    /// `initial_controls` is `None`; given controls (a warm start, an initial
-    /// path) go to phase 2 directly. A problem without penalties, or with
-    /// beta = 0, is one ordinary solve.
+    /// `initial_controls` is `None`, and with an obstacle map the global
+    /// routes join it as starts (module docs); given controls (a warm start,
+    /// an initial path) go to phase 2 directly. A problem without penalties,
+    /// or with beta = 0, is one ordinary solve.
     ///
     /// Errors only for bad input; the outcome of the solves is in their statuses.
     pub fn solve_two_phase(
@@ -114,47 +170,63 @@ impl SqpSolver {
     ) -> Result<TwoPhaseSolution> {
         let t0 = Instant::now();
         let target = self.problem().penalty_weight();
+        let nu = self.problem().control_dim();
+        let mut counts = Counts::default();
         if self.problem().penalties().is_empty() || target == 0.0 {
             let solution = self.solve(moments, horizon, initial_controls)?;
-            let mut counts = Counts::default();
             counts.add(&solution);
             let iterations = solution.iterations;
-            return Ok(TwoPhaseSolution::new(None, solution, vec![target], vec![iterations], counts, t0));
+            let run = Phase2 { solution, betas: vec![target], stage_iterations: vec![iterations] };
+            let start = if initial_controls.is_some() { StartKind::Given } else { StartKind::Convex };
+            return Ok(self.finish(None, vec![(start, run)], counts, 0.0, t0));
         }
-        self.two_phase_inner(moments, horizon, initial_controls, target, t0)
+        let mut convex = None;
+        let mut runs = Vec::new();
+        let mut route_time = 0.0;
+        if let Some(u) = initial_controls {
+            check_initial_controls(u, horizon, nu)?;
+            let run = self.phase2(moments, horizon, u.to_vec(), target, &mut counts)?;
+            runs.push((StartKind::Given, run));
+            return Ok(self.finish(convex, runs, counts, route_time, t0));
+        }
+        let c = self.solve_weighted(moments, horizon, None, 0.0)?;
+        counts.add(&c);
+        let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
+        convex = Some(c);
+        let run = self.phase2(moments, horizon, u, target, &mut counts)?;
+        let all = self.settings().all_routes;
+        let done = !all && self.is_good(&run.solution);
+        runs.push((StartKind::Convex, run));
+        if !done {
+            let tr = Instant::now();
+            let routes = self.route_starts(moments, horizon);
+            route_time = tr.elapsed().as_secs_f64();
+            for (kind, start) in routes {
+                let run = self.phase2(moments, horizon, start, target, &mut counts)?;
+                let good = self.is_good(&run.solution);
+                runs.push((kind, run));
+                if good && !all {
+                    break;
+                }
+            }
+        }
+        Ok(self.finish(convex, runs, counts, route_time, t0))
     }
 
-    fn two_phase_inner(
-        &mut self,
-        moments: &BeliefMoments,
-        horizon: usize,
-        initial_controls: Option<&[f64]>,
-        target: f64,
-        t0: Instant,
-    ) -> Result<TwoPhaseSolution> {
-        let nu = self.problem().control_dim();
-        let (convex, mut start) = match initial_controls {
-            Some(u) => {
-                check_initial_controls(u, horizon, nu)?;
-                (None, u.to_vec())
-            }
-            None => {
-                let c = self.solve_weighted(moments, horizon, None, 0.0)?;
-                let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
-                (Some(c), u)
-            }
-        };
+    /// Solved, and clear of the obstacle map when there is one.
+    fn is_good(&self, s: &SqpSolution) -> bool {
+        s.status == SqpStatus::Solved
+            && self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&s.states, self.problem().state_dim()))
+    }
+
+    /// Phase 2 from `start`: the continuation's betas, each solve warm-started from the last.
+    fn phase2(&mut self, moments: &BeliefMoments, horizon: usize, mut start: Vec<f64>, target: f64, counts: &mut Counts) -> Result<Phase2> {
         // The start the solves will use (projected onto the bounds), so the
         // continuation's first beta is judged on it.
         self.problem().control_set().project_sequence(&mut start);
         let betas = self.continuation(moments, horizon, &start, target)?;
         let mut u = start;
         let mut stage_iterations = Vec::with_capacity(betas.len());
-        // Counts over every solve, kept as the stages run (no copies of their solutions).
-        let mut counts = Counts::default();
-        if let Some(c) = &convex {
-            counts.add(c);
-        }
         let mut last = None;
         for (i, &b) in betas.iter().enumerate() {
             let sol = self.solve_weighted(moments, horizon, Some(&u), b)?;
@@ -166,7 +238,84 @@ impl SqpSolver {
             counts.add(&sol);
             last = Some(sol);
         }
-        Ok(TwoPhaseSolution::new(convex, last.expect("at least the target beta"), betas, stage_iterations, counts, t0))
+        Ok(Phase2 { solution: last.expect("at least the target beta"), betas, stage_iterations })
+    }
+
+    /// Controls following each global route from the MAP to the goal, when
+    /// the problem has an obstacle map, routes are asked for and the dynamics
+    /// move the position as x' = x + B u; none otherwise or when no route exists.
+    fn route_starts(&self, moments: &BeliefMoments, horizon: usize) -> Vec<(StartKind, Vec<f64>)> {
+        let problem = self.problem();
+        let (Some(map), k) = (problem.obstacle_map(), self.settings().global_routes) else {
+            return Vec::new();
+        };
+        if k == 0 {
+            return Vec::new();
+        }
+        let Some(b_pos) = position_input_matrix(self, map, moments) else {
+            return Vec::new();
+        };
+        let mut settings = map.route_settings().clone();
+        settings.routes = k;
+        let goal = map.point(problem.goal().as_slice());
+        let Ok(found) = global_routes(map.point(moments.map.as_slice()), goal, map.polygons(), &settings) else {
+            return Vec::new();
+        };
+        let nu = problem.control_dim();
+        let mut out = Vec::new();
+        for (index, route) in found.routes.iter().enumerate() {
+            let Ok(points) = resample(&route.points, horizon) else { continue };
+            let Ok(rc) = route_controls(&points, &b_pos, problem.u_max()) else { continue };
+            let controls: Vec<f64> = (0..horizon).flat_map(|t| (0..nu).map(move |i| (t, i))).map(|(t, i)| rc.controls[(t, i)]).collect();
+            if controls.iter().all(|v| v.is_finite()) {
+                out.push((StartKind::Route { index, length: route.length }, controls));
+            }
+        }
+        out
+    }
+
+    /// The solution of the best start, with every start's summary and the totals.
+    fn finish(
+        &self,
+        convex: Option<SqpSolution>,
+        runs: Vec<(StartKind, Phase2)>,
+        counts: Counts,
+        route_time: f64,
+        t0: Instant,
+    ) -> TwoPhaseSolution {
+        let map = self.problem().obstacle_map();
+        let nx = self.problem().state_dim();
+        let candidates: Vec<StartCandidate> = runs
+            .iter()
+            .map(|(start, run)| StartCandidate {
+                start: *start,
+                status: run.solution.status,
+                cost: run.solution.cost,
+                iterations: run.stage_iterations.iter().sum(),
+                collision_free: map.map(|m| m.path_is_clear(&run.solution.states, nx)),
+            })
+            .collect();
+        let chosen = (0..candidates.len())
+            .min_by(|&a, &b| candidates[a].rank().partial_cmp(&candidates[b].rank()).unwrap_or(std::cmp::Ordering::Equal))
+            .expect("at least one start");
+        let collision_free = candidates[chosen].collision_free;
+        let run = runs.into_iter().nth(chosen).expect("chosen is an index of runs").1;
+        TwoPhaseSolution {
+            convex,
+            solution: run.solution,
+            penalty_weights: run.betas,
+            stage_iterations: run.stage_iterations,
+            total_iterations: counts.iterations,
+            total_qp_iterations: counts.qp_iterations,
+            total_clarabel_solves: counts.clarabel_solves,
+            total_bound_free_solves: counts.bound_free_solves,
+            total_exact_curvature_steps: counts.exact_curvature_steps,
+            total_time: t0.elapsed().as_secs_f64(),
+            candidates,
+            chosen,
+            collision_free,
+            route_time,
+        }
     }
 
     /// The betas phase 2 solves for, ending at `target`: a geometric
@@ -190,6 +339,21 @@ impl SqpSolver {
         betas.push(target);
         Ok(betas)
     }
+}
+
+/// The position rows of B when the dynamics are linear and move the
+/// position as p' = p + B_p u (the position rows of A are the identity's).
+fn position_input_matrix(solver: &SqpSolver, map: &ObstacleMap, moments: &BeliefMoments) -> Option<DMatrix<f64>> {
+    let dynamics = solver.problem().dynamics();
+    if !dynamics.is_linear() {
+        return None;
+    }
+    let (nx, nu) = (dynamics.state_dim(), dynamics.control_dim());
+    let (mut a, mut b) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
+    dynamics.jacobians(&moments.map, &DVector::zeros(nu), &mut a, &mut b);
+    let (i, j) = map.position();
+    let identity_rows = [i, j].iter().all(|&r| (0..nx).all(|c| a[(r, c)] == if r == c { 1.0 } else { 0.0 }));
+    identity_rows.then(|| DMatrix::from_fn(2, nu, |r, c| b[(if r == 0 { i } else { j }, c)]))
 }
 
 /// (cost without the penalties, unweighted sum of the penalties over x_1..x_K) at
