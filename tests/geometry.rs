@@ -45,9 +45,9 @@ fn predicates_on_hand_made_cases() {
     assert!(!b.segment_enters([0.0, 1.0], [3.0, 1.0]), "along an edge only touches");
     assert!(!b.segment_enters([0.0, 3.0], [1.0, 2.0]) && b.segment_enters([0.0, 1.5], [1.2, 1.5]));
     assert!(b.segment_enters([1.5, 1.5], [1.5, 1.5]) && !b.segment_enters([1.0, 1.5], [1.0, 1.5]));
-    assert_eq!(path_collisions(&[[0.0, 0.0], [0.0, 3.0], [3.0, 3.0]], &[b.clone()]), vec![]);
-    assert_eq!(path_collisions(&[[0.0, 0.0], [1.5, 1.5], [3.0, 3.0]], &[b.clone()]), vec![(0, 0), (1, 0)]);
-    assert_eq!(path_collisions(&[[1.5, 1.5]], &[b.clone()]), vec![(0, 0)]);
+    assert_eq!(path_collisions(&[[0.0, 0.0], [0.0, 3.0], [3.0, 3.0]], std::slice::from_ref(&b)), vec![]);
+    assert_eq!(path_collisions(&[[0.0, 0.0], [1.5, 1.5], [3.0, 3.0]], std::slice::from_ref(&b)), vec![(0, 0), (1, 0)]);
+    assert_eq!(path_collisions(&[[1.5, 1.5]], std::slice::from_ref(&b)), vec![(0, 0)]);
     assert_eq!(point_inside([0.0, 0.0], &[b]), None);
 }
 
