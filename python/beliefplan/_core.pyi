@@ -285,6 +285,8 @@ class SqpSettings:
     penalty_continuation: bool
     continuation_growth: float
     continuation_ratio: float
+    global_routes: int
+    all_routes: bool
     reuse_qp_solver: bool
     qp_tolerance: float
     qp_max_iterations: int
@@ -305,6 +307,8 @@ class SqpSettings:
         penalty_continuation: bool = ...,
         continuation_growth: float = ...,
         continuation_ratio: float = ...,
+        global_routes: int = ...,
+        all_routes: bool = ...,
         reuse_qp_solver: bool = ...,
         qp_tolerance: float = ...,
         qp_max_iterations: int = ...,

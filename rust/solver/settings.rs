@@ -363,9 +363,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 17);
+        assert_eq!(SqpSettings::FIELDS.len(), 19);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[16], "verbose");
+        assert_eq!(SqpSettings::FIELDS[18], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();
