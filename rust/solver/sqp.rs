@@ -2,8 +2,8 @@
 //! Hessians' PSD model or their exact-curvature blend, the terminal
 //! constraint linearised, the control bounds exact), then a backtracking line
 //! search on the l1 merit J(u) + mu |x_K(u) - goal|_1; terminates on the KKT
-//! residual. The iteration's phases are in [`super::iteration`], the step's
-//! kinds in [`super::step`], the QP backends in [`super::backend`].
+//! residual. The iteration's phases are in `solver/iteration.rs`, the step's
+//! kinds in [`super::step`], the QP backends in `solver/backend/`.
 
 use std::time::Instant;
 
