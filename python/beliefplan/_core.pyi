@@ -235,7 +235,7 @@ class Problem:
         penalty_weight: float = 1.0,
         obstacles: Optional[list[ConvexPolygon]] = None,
         obstacle_margin: float = 0.1,
-        position: tuple[int, int] = (0, 1),
+        position: tuple[int, int] = ...,
         segment_samples: Optional[int] = None,
     ) -> Self:
         """A problem with control cost `u^T V u` (V symmetric positive definite); give both control_lower and control_upper, or neither. `obstacles` (the true shapes over the state components `position`) give the two-phase solve its global routes (keeping `obstacle_margin`) and its collision check; `segment_samples` fixes the penalty's samples per segment (default: from the narrowest covering ellipse)."""
@@ -557,7 +557,7 @@ class ConvexPolygon:
         """True inside or on the boundary (exact)."""
     def segment_intersects(self, a: _F64, b: _F64) -> bool:
         """True when the closed segment a-b touches the polygon (exact)."""
-    def inflate(self, margin: float, max_arc_angle: float = 0.7853981633974483) -> ConvexPolygon:
+    def inflate(self, margin: float, max_arc_angle: float = ...) -> ConvexPolygon:
         """A convex polygon containing every point within `margin` of this one."""
     def __len__(self) -> int: ...
     def __repr__(self) -> str: ...

@@ -66,11 +66,11 @@ class ParticleFilter:
     def update(self, belief: ParticleBelief, z) -> dict:
         """Weights by the likelihood of ``z``; resamples when ESS / N < ess_threshold.
         Returns ``{"ess_fraction", "resampled", "log_evidence"}``."""
-        return self._core.update(self._belief(belief)._core, _as_float_array("z", z, 1))
+        return dict(self._core.update(self._belief(belief)._core, _as_float_array("z", z, 1)))
 
     def step(self, belief: ParticleBelief, u, z) -> dict:
         """``predict(u)`` then ``update(z)``; on error the belief is unchanged."""
-        return self._core.step(self._belief(belief)._core, _as_float_array("u", u, 1), _as_float_array("z", z, 1))
+        return dict(self._core.step(self._belief(belief)._core, _as_float_array("u", u, 1), _as_float_array("z", z, 1)))
 
 
 class TrueSystem:

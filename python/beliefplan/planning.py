@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -89,7 +90,7 @@ class PlanResult:
     @classmethod
     def from_core(cls, sol: _core.SqpSolution, **overrides) -> PlanResult:
         """The record of one solve of the core (``overrides`` replace fields)."""
-        fields = {
+        fields: dict[str, Any] = {
             "controls": sol.controls,
             "states": sol.states,
             "cost": sol.cost,

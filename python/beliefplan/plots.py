@@ -51,8 +51,8 @@ def _bounds(scenario, extra=()):
 
 def _grid_points(scenario, xlim, ylim, resolution: int):
     """The grid (X, Y) and its points as full states (M, n_x), the other coordinates 0."""
-    xs = np.linspace(*xlim, resolution)
-    ys = np.linspace(*ylim, resolution)
+    xs = np.linspace(xlim[0], xlim[1], resolution)
+    ys = np.linspace(ylim[0], ylim[1], resolution)
     X, Y = np.meshgrid(xs, ys)
     points = np.zeros((X.size, scenario.state_dim))
     points[:, 0], points[:, 1] = X.ravel(), Y.ravel()
