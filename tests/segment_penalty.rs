@@ -133,7 +133,10 @@ fn the_two_phase_plan_reports_its_starts_and_its_collision_check() {
         let mut solver = SqpSolver::new(problem.clone(), settings).unwrap();
         let two = solver.plan_two_phase(&b, 10, None).unwrap();
         assert!(!two.candidates.is_empty());
-        assert_eq!(two.candidates[0].start, solver::two_phase::StartKind::Convex);
+        // The convex start first when its path is clear, else the routes first.
+        let convex_path = two.convex.as_ref().expect("phase 1 ran");
+        let first_convex = all_routes || path_clear(convex_path);
+        assert_eq!(two.candidates[0].start == solver::two_phase::StartKind::Convex, first_convex, "{:?}", two.candidates);
         let chosen = &two.candidates[two.chosen];
         assert_eq!(chosen.status, two.solution.status);
         assert_eq!(two.collision_free, Some(path_clear(&two.solution)), "the core's check agrees with a dense sub-sampling");

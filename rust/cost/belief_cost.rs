@@ -18,6 +18,11 @@ use std::sync::Arc;
 
 use super::penalty::StatePenalty;
 
+/// m += a * h (matrices, without a temporary).
+fn add_scaled(m: &mut DMatrix<f64>, a: f64, h: &DMatrix<f64>) {
+    m.zip_apply(h, |x, y| *x += a * y);
+}
+
 /// What the planner needs of a belief: its MAP state and the scatter of the
 /// particles about it.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,8 +81,18 @@ pub struct Trajectory {
     /// (`curvature_differs`); the SQP's bound-free step uses them when the
     /// reduced problem stays convex.
     pub stage_hess_exact: Vec<DMatrix<f64>>,
-    /// True when some `stage_hess_exact[t]` differs from `stage_hess[t]`.
+    /// True when some `stage_hess_exact[t]` differs from `stage_hess[t]`
+    /// (or a cross block from its projection).
     pub curvature_differs: bool,
+    /// The Hessian's blocks between consecutive states (the segment
+    /// samples couple x_{t-1} and x_t): C_t, t = 1..K (index t-1), in the
+    /// model's term dy_{t-1}^T C_t dy_t. C_1 is zero (x_0 is fixed). With
+    /// `stage_hess` the PSD block-tridiagonal model; `stage_cross_exact`
+    /// goes with `stage_hess_exact`.
+    pub stage_cross: Vec<DMatrix<f64>>,
+    pub stage_cross_exact: Vec<DMatrix<f64>>,
+    /// True when some cross block is non-zero (segment samples active).
+    pub has_cross: bool,
     /// The unweighted sum of the penalties over the stages of the last
     /// [`BeliefCost::stage_costs`] (0 when its cost weighs them by beta = 0).
     pub penalty: f64,
@@ -87,6 +102,7 @@ pub struct Trajectory {
     jacobians_fixed: bool,
     scratch_g: DVector<f64>,
     scratch_h: DMatrix<f64>,
+    scratch_p: DMatrix<f64>,
 }
 
 impl Trajectory {
@@ -102,11 +118,15 @@ impl Trajectory {
             stage_hess: vec![DMatrix::zeros(nx, nx); horizon],
             stage_hess_exact: vec![DMatrix::zeros(nx, nx); horizon],
             curvature_differs: false,
+            stage_cross: vec![DMatrix::zeros(nx, nx); horizon],
+            stage_cross_exact: vec![DMatrix::zeros(nx, nx); horizon],
+            has_cross: false,
             penalty: 0.0,
             adjoint: vec![DVector::zeros(nx); horizon],
             jacobians_fixed: false,
             scratch_g: DVector::zeros(nx),
             scratch_h: DMatrix::zeros(nx, nx),
+            scratch_p: DMatrix::zeros(nx, nx),
         }
     }
 
@@ -322,20 +342,28 @@ impl<'p> BeliefCost<'p> {
 
     /// The penalties at the interior points p_j = x_{t-1} + s_j (x_t - x_{t-1}),
     /// s_j = j/m, of segment t, each weighted 1/m, where they exceed their
-    /// [`StatePenalty::segment_threshold`] tau: w (pen - tau)^2 / (pen + tau),
-    /// zero with its derivatives wherever the segment stays clear, smooth at
-    /// tau, and of the paper's penalty's scale far above it (so the
-    /// continuation treats both alike). (value, unweighted
-    /// penalty). Gradients go to both end states ((1 - s) and s of the
-    /// sample's gradient); the Hessian's diagonal blocks get (1 - s) and s
-    /// times the sample's Hessian, which majorise the exact blocks (their
-    /// cross term dropped) where it is PSD, so the QPs keep their stage-wise
-    /// structure. x_0 is fixed: its parts drop.
+    /// [`StatePenalty::segment_threshold`] tau: w (pen - tau)^3 / (pen + tau)^2,
+    /// zero with its first two derivatives wherever the segment stays clear
+    /// (C2 at tau), and of the paper's penalty's scale far above it (so the
+    /// continuation treats both alike). (value, unweighted penalty).
+    ///
+    /// A sample's gradient G and Hessian H (in p) go to the end states
+    /// exactly: (1 - s) G and s G; (1 - s)^2 H and s^2 H on the diagonal
+    /// blocks and s (1 - s) H on the cross block C_t. The PSD model gets the
+    /// same with H projected sample by sample, so every segment's block
+    /// (1 - s, s)(1 - s, s)^T (x) proj(H) is PSD and so is their sum. x_0 is
+    /// fixed: its parts drop. Call after [`Self::project_stage`] of the nodes.
     fn segment_terms(&self, t: usize, traj: &mut Trajectory) -> (f64, f64) {
         let m = self.segment_samples;
         let beta = self.penalty_weight;
         let w = 1.0 / m as f64;
         let (mut total, mut penalty) = (0.0, 0.0);
+        // A penalty whose bound over the segment stays at its threshold has no sample that counts.
+        let (a, b) = (&traj.states[t - 1], &traj.states[t]);
+        let near: Vec<bool> = self.problem.penalties().iter().map(|p| p.segment_bound(a, b) > p.segment_threshold()).collect();
+        if !near.iter().any(|&n| n) {
+            return (0.0, 0.0);
+        }
         let mut point = traj.states[t].clone();
         for j in 1..m {
             let s = j as f64 / m as f64;
@@ -343,27 +371,45 @@ impl<'p> BeliefCost<'p> {
             point.axpy(s, &traj.states[t], 1.0 - s);
             // The problem's own penalties (at the MAP), not their expectation
             // under the spread: this term is about the MAP path cutting an obstacle.
-            for pen in self.problem.penalties() {
+            for (pen, &near) in self.problem.penalties().iter().zip(&near) {
+                if !near {
+                    continue;
+                }
                 let tau = pen.segment_threshold();
                 let v = pen.penalty(&point, &mut traj.scratch_g, &mut traj.scratch_h);
                 if !(v > tau) {
                     continue;
                 }
-                // g(v) = (v - tau)^2 / (v + tau): C1 at tau (g = g' = 0), ~ v far above it,
-                // increasing and convex (g' = (v - tau)(v + 3 tau) / (v + tau)^2, g'' = 8 tau^2 / (v + tau)^3).
+                // g(v) = (v - tau)^3 / (v + tau)^2: C2 at tau (g = g' = g'' = 0), so
+                // Newton's model stays accurate where a sample crosses the
+                // threshold; ~ v far above it; increasing and convex:
+                // g' = (v - tau)^2 (v + 5 tau) / (v + tau)^3, g'' = 24 tau^2 (v - tau) / (v + tau)^4.
                 let (e, q) = (v - tau, v + tau);
-                let value = w * e * e / q;
-                let d1 = e * (v + 3.0 * tau) / (q * q);
-                let d2 = 8.0 * tau * tau / (q * q * q);
+                let value = w * e * e * e / (q * q);
+                let d1 = e * e * (v + 5.0 * tau) / (q * q * q);
+                let d2 = 24.0 * tau * tau * e / (q * q * q * q);
                 total += beta * value;
                 penalty += value;
-                traj.scratch_h *= d1;
-                traj.scratch_h.ger(d2, &traj.scratch_g, &traj.scratch_g, 1.0);
-                for (stage, weight) in [(t, s), (t - 1, 1.0 - s)] {
-                    if stage >= 1 {
-                        traj.stage_grad[stage - 1].axpy(beta * w * weight * d1, &traj.scratch_g, 1.0);
-                        traj.stage_hess[stage - 1] += (beta * w * weight) * &traj.scratch_h;
-                    }
+                let f = beta * w;
+                traj.scratch_h *= f * d1;
+                traj.scratch_h.ger(f * d2, &traj.scratch_g, &traj.scratch_g, 1.0);
+                traj.scratch_p.copy_from(&traj.scratch_h);
+                crate::models::project_psd(&mut traj.scratch_p);
+                let (he, hp) = (&traj.scratch_h, &traj.scratch_p);
+                if (he - hp).amax() > 1e-8 * hp.amax().max(he.amax()).max(1.0) {
+                    traj.curvature_differs = true;
+                }
+                traj.stage_grad[t - 1].axpy(f * s * d1, &traj.scratch_g, 1.0);
+                add_scaled(&mut traj.stage_hess[t - 1], s * s, hp);
+                add_scaled(&mut traj.stage_hess_exact[t - 1], s * s, he);
+                if t >= 2 {
+                    let r = 1.0 - s;
+                    traj.stage_grad[t - 2].axpy(f * r * d1, &traj.scratch_g, 1.0);
+                    add_scaled(&mut traj.stage_hess[t - 2], r * r, hp);
+                    add_scaled(&mut traj.stage_hess_exact[t - 2], r * r, he);
+                    add_scaled(&mut traj.stage_cross[t - 1], s * r, hp);
+                    add_scaled(&mut traj.stage_cross_exact[t - 1], s * r, he);
+                    traj.has_cross = true;
                 }
             }
         }
@@ -433,6 +479,10 @@ impl<'p> BeliefCost<'p> {
         let k = self.horizon;
         traj.curvature_differs = false;
         traj.penalty = 0.0;
+        if traj.has_cross {
+            traj.stage_cross.iter_mut().chain(traj.stage_cross_exact.iter_mut()).for_each(|c| c.fill(0.0));
+            traj.has_cross = false;
+        }
         for t in 0..k {
             traj.stage_grad[t].fill(0.0);
             traj.stage_hess[t].fill(0.0);
@@ -445,15 +495,15 @@ impl<'p> BeliefCost<'p> {
             total += v;
             traj.penalty += pen;
         }
+        for t in 1..=k {
+            self.project_stage(t, traj);
+        }
         if self.segment_samples > 1 && self.penalised() {
             for t in 1..=k {
                 let (v, pen) = self.segment_terms(t, traj);
                 total += v;
                 traj.penalty += pen;
             }
-        }
-        for t in 1..=k {
-            self.project_stage(t, traj);
         }
         total += self.control_cost(traj);
         if derivatives {

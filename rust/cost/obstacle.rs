@@ -303,12 +303,43 @@ impl ObstaclePenalty {
     }
 }
 
+impl ObstaclePenalty {
+    /// min over s in [0, 1] of (p(s) - c)^T A (p(s) - c), p(s) = a + s (b - a).
+    fn segment_min_quadratic(e: &PenaltyEllipsoid, a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+        let n = a.len();
+        // q(s) = q0 + 2 s l + s^2 h with r = a - c, d = b - a: q0 = r'Ar, l = d'Ar, h = d'Ad.
+        let (mut q0, mut l, mut h) = (0.0, 0.0, 0.0);
+        for j in 0..n {
+            let (rj, dj) = (a[j] - e.center[j], b[j] - a[j]);
+            let (mut ar, mut ad) = (0.0, 0.0);
+            for i in 0..n {
+                ar += e.shape[(j, i)] * (a[i] - e.center[i]);
+                ad += e.shape[(j, i)] * (b[i] - a[i]);
+            }
+            q0 += rj * ar;
+            l += dj * ar;
+            h += dj * ad;
+        }
+        let s = if h > 0.0 { (-l / h).clamp(0.0, 1.0) } else { 0.0 };
+        (q0 + 2.0 * s * l + s * s * h).max(0.0)
+    }
+}
+
 /// Below this log-penalty a term is skipped (e^-700 ~ 1e-304: nothing in double precision).
 const NEGLIGIBLE_LOG: f64 = -700.0;
 
 impl StatePenalty for ObstaclePenalty {
     fn state_dim(&self) -> usize {
         self.dim
+    }
+    /// Each ellipsoid's peak along the segment, M e^{-min_s q(s)} in closed
+    /// form; their sum (or max) bounds the penalty at every point of it.
+    fn segment_bound(&self, a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+        let peaks = self.ellipsoids.iter().map(|e| (e.log_scale - Self::segment_min_quadratic(e, a, b)).exp());
+        match self.combination {
+            Combination::Sum => peaks.sum(),
+            Combination::Max => peaks.fold(0.0, f64::max),
+        }
     }
     fn penalty(&self, x: &DVector<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
         grad.fill(0.0);
@@ -363,6 +394,34 @@ mod tests {
 
     fn v(a: &[f64]) -> DVector<f64> {
         DVector::from_column_slice(a)
+    }
+
+    /// The closed-form segment bound is at least the penalty at every point
+    /// of the segment (dense sampling), and tight where the segment's
+    /// nearest point to a lone ellipse is sampled.
+    #[test]
+    fn segment_bound_bounds_the_penalty_along_the_segment() {
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        let r = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
+        p.add_from_geometry(v(&[1.0, 1.0]), &[0.5, 0.1], Some(r), 0.1, 100.0, 1e-6).unwrap();
+        p.add_from_geometry(v(&[2.0, 0.0]), &[0.2, 0.2], None, 0.1, 100.0, 1e-6).unwrap();
+        let mut seed = 1u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 1.0
+        };
+        for _ in 0..200 {
+            let (a, b) = (v(&[next(), next()]), v(&[next(), next()]));
+            let bound = p.segment_bound(&a, &b);
+            let densest = (0..=2000).map(|i| p.value(&(&a + (i as f64 / 2000.0) * (&b - &a)))).fold(0.0, f64::max);
+            assert!(densest <= bound * (1.0 + 1e-9), "sampled {densest} above the bound {bound}");
+        }
+        let mut lone = ObstaclePenalty::new(2).unwrap();
+        lone.add_from_geometry(v(&[0.0, 0.0]), &[0.3, 0.3], None, 0.1, 100.0, 1e-6).unwrap();
+        let (a, b) = (v(&[-1.0, 0.2]), v(&[1.0, 0.2]));
+        let at_nearest = lone.value(&v(&[0.0, 0.2]));
+        assert!((lone.segment_bound(&a, &b) / at_nearest - 1.0).abs() < 1e-12);
     }
 
     #[test]

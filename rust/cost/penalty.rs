@@ -37,10 +37,19 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     /// The value above which the penalty at a segment's interior sample
     /// counts (for an obstacle penalty, its boundary value P_b: a sample
     /// counts only inside a covering ellipsoid). The cost adds
-    /// (pen - threshold)^2 / (pen + threshold) / m there, which is zero, with its derivatives,
+    /// (pen - threshold)^3 / (pen + threshold)^2 / m there, which is zero, with its first two derivatives,
     /// wherever the segment stays clear, so the paper's cost and
     /// its convergence are unchanged for every path that does not cut an obstacle.
     fn segment_threshold(&self) -> f64 {
         1.0
+    }
+
+    /// An upper bound of the penalty over the segment from `a` to `b`
+    /// (`f64::INFINITY`, the default: none known). Where it is at most the
+    /// [`Self::segment_threshold`] no sample of the segment counts, so the
+    /// cost skips them: exact, and most segments of a plan are far from
+    /// every obstacle.
+    fn segment_bound(&self, _a: &DVector<f64>, _b: &DVector<f64>) -> f64 {
+        f64::INFINITY
     }
 }

@@ -41,10 +41,17 @@ pub(crate) struct SqpIteration<'a, 'p> {
     mu: f64,
     kkt: f64,
     comp: f64,
+    /// max(1, |grad|, |C^T lambda|, |A_c^T z|) at the iterate: the scale
+    /// stationarity and complementarity are judged against.
+    scale: f64,
     have_duals: bool,
-    /// Exact-curvature QPs with active bounds: off for the rest of the solve
-    /// once one needed a short step or failed its line search.
-    exact_qp_enabled: bool,
+    /// Exact-curvature QPs with active bounds are paused until this
+    /// iteration after one needed a short step or failed its line search;
+    /// each pause is twice the last (`exact_qp_backoff`), so a model that
+    /// keeps failing is tried ever more rarely and one that failed once far
+    /// from the solution is used again near it.
+    exact_qp_resume: usize,
+    exact_qp_backoff: usize,
     counts: StepCounts,
     timings: SqpTimings,
     iterations: usize,
@@ -86,8 +93,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             mu: 1.0,
             kkt: f64::INFINITY,
             comp: f64::INFINITY,
+            scale: 1.0,
             have_duals: false,
-            exact_qp_enabled: true,
+            exact_qp_resume: 0,
+            exact_qp_backoff: 1,
             counts: StepCounts::default(),
             timings,
             iterations: 0,
@@ -147,7 +156,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     fn step_and_search(&mut self, iter: usize) -> Result<(StepKind, f64), Stop> {
         let mut psd_only = false;
         loop {
-            let flags = StepFlags { psd_only, exact_qp_enabled: self.exact_qp_enabled };
+            let flags = StepFlags { psd_only, exact_qp_enabled: iter >= self.exact_qp_resume };
             let problem = self.cost.problem();
             let kind = self.ws.compute_step(problem, self.settings, flags, &mut self.counts, &mut self.timings).map_err(|f| match f {
                 StepFailure::Infeasible => Stop::new(SqpStatus::Infeasible, infeasible_message(self.cost, iter)),
@@ -163,12 +172,12 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             match self.line_search() {
                 Ok(alpha) => {
                     if matches!(kind, StepKind::ExactQp { .. }) && alpha < 0.25 {
-                        self.exact_qp_enabled = false;
+                        self.pause_exact_qp(iter);
                     }
                     return Ok((kind, alpha));
                 }
                 Err(_) if kind.uses_exact_curvature() && !psd_only => {
-                    self.exact_qp_enabled = false;
+                    self.pause_exact_qp(iter);
                     psd_only = true;
                 }
                 Err(dmerit) => {
@@ -182,6 +191,11 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                 }
             }
         }
+    }
+
+    fn pause_exact_qp(&mut self, iter: usize) {
+        self.exact_qp_backoff = (2 * self.exact_qp_backoff).min(1 << 20);
+        self.exact_qp_resume = iter + self.exact_qp_backoff;
     }
 
     /// Backtracking on the l1 merit along u + alpha (v - u); the accepted
@@ -270,10 +284,20 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     fn measure(&mut self) -> f64 {
         let ta = Instant::now();
         let ws = &mut *self.ws;
+        // r = grad + C^T lambda + A_c^T z, and the largest of the three terms:
+        // r is a cancellation among them, so it is judged relative to them
+        // (a QP solved to a relative tolerance leaves r ~ tol x that scale).
+        let mut terms = vec![0.0; ws.grad.len()];
+        ws.terminal.add_multiplier_term(&ws.step.terminal_multiplier, &mut terms);
+        let lambda_term = inf_norm(&terms);
+        terms.iter_mut().for_each(|v| *v = 0.0);
+        self.comp = ws.rows.dual_terms(&ws.step.bound_duals, &ws.u, &mut terms);
+        let dual_term = inf_norm(&terms);
         let mut r = ws.grad.clone();
         ws.terminal.add_multiplier_term(&ws.step.terminal_multiplier, &mut r);
-        self.comp = ws.rows.dual_terms(&ws.step.bound_duals, &ws.u, &mut r);
+        r.iter_mut().zip(&terms).for_each(|(ri, t)| *ri += t);
         self.kkt = inf_norm(&r);
+        self.scale = inf_norm(&ws.grad).max(lambda_term).max(dual_term).max(1.0);
         self.timings.assembly += ta.elapsed().as_secs_f64();
         terminal_violation(&ws.traj, self.cost.problem().goal()).0
     }
@@ -289,11 +313,11 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             ));
         }
         let s = self.settings;
-        let scale = inf_norm(&ws.grad).max(1.0);
+        let scale = self.scale;
         let tests = [
             ("stationarity", self.kkt, s.tol_stationarity * scale),
             ("feasibility", feas, s.tol_feasibility),
-            // Relative to the gradient's scale, as stationarity is: the
+            // Relative to the same scale, as stationarity is: the
             // multipliers, and with them s^T z, grow with the cost (a QP
             // solved to a relative gap leaves s^T z ~ tol |J|).
             ("complementarity", self.comp, s.tol_complementarity * scale),

@@ -239,12 +239,13 @@ macro_rules! sqp_settings {
 sqp_settings! {
     /// SQP iterations before `MaxIterations`.
     max_iterations: usize = 100;
-    /// KKT stationarity tolerance, relative to max(1, |grad J|_inf).
+    /// KKT stationarity tolerance, relative to the largest term of the
+    /// residual grad J + C^T lambda + A_c^T z (and at least 1).
     tol_stationarity: f64 = 1e-8;
     /// Tolerance on |x_K - goal|_inf (the iterates meet the control bounds by construction).
     tol_feasibility: f64 = 1e-9;
-    /// Tolerance on the largest |s_i^T z_i| of a bound cone, relative to max(1, |grad J|_inf)
-    /// (the multipliers grow with the cost, as the gradient does).
+    /// Tolerance on the largest |s_i^T z_i| of a bound cone, relative to the
+    /// same scale as stationarity (the multipliers grow with the cost, as the gradient does).
     tol_complementarity: f64 = 1e-8;
     /// Backtracking halvings before `LineSearchFailed`.
     line_search_max_steps: usize = 40;

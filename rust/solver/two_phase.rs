@@ -21,8 +21,10 @@
 //! kept is the cheapest one that is solved and whose MAP path is clear of
 //! the true obstacles, segment by segment, else the cheapest clear one, else
 //! the cheapest solved one, else the cheapest. By default (`all_routes`
-//! false) the routes are tried only when the convex start's plan is not
-//! solved and clear, shortest first, stopping at the first that is.
+//! false) the starts run in turn until one ends solved and clear: the convex
+//! start first when the convex plan's path is clear of the obstacles, then
+//! the routes, shortest first; when the convex path crosses an obstacle, the
+//! routes first and the convex start last.
 
 use std::time::Instant;
 
@@ -105,7 +107,7 @@ pub struct TwoPhaseSolution {
     pub total_exact_curvature_steps: usize,
     /// Seconds over both phases (and the global routes).
     pub total_time: f64,
-    /// Every start's phase 2, in the order run (given or convex first, then the routes).
+    /// Every start's phase 2, in the order run (module docs).
     pub candidates: Vec<StartCandidate>,
     /// The index in `candidates` of the plan kept.
     pub chosen: usize,
@@ -192,11 +194,20 @@ impl SqpSolver {
         let c = self.solve_weighted(moments, horizon, None, 0.0)?;
         counts.add(&c);
         let u = if c.controls.iter().all(|v| v.is_finite()) { c.controls.clone() } else { vec![0.0; horizon * nu] };
-        convex = Some(c);
-        let run = self.phase2(moments, horizon, u, target, &mut counts)?;
         let all = self.settings().all_routes;
-        let done = !all && self.is_good(&run.solution);
-        runs.push((StartKind::Convex, run));
+        // A convex plan that crosses an obstacle is a poor start (the penalty
+        // pushes its states out through the nearest side, often the wrong
+        // one, and the continuation is long): the routes go first then, and
+        // the convex start only when none of them ends solved and clear.
+        let nx = self.problem().state_dim();
+        let convex_first = all || self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&c.states, nx));
+        convex = Some(c);
+        let mut done = false;
+        if convex_first {
+            let run = self.phase2(moments, horizon, u.clone(), target, &mut counts)?;
+            done = !all && self.is_good(&run.solution);
+            runs.push((StartKind::Convex, run));
+        }
         if !done {
             let tr = Instant::now();
             let routes = self.route_starts(moments, horizon);
@@ -206,9 +217,14 @@ impl SqpSolver {
                 let good = self.is_good(&run.solution);
                 runs.push((kind, run));
                 if good && !all {
+                    done = true;
                     break;
                 }
             }
+        }
+        if !convex_first && !done {
+            let run = self.phase2(moments, horizon, u, target, &mut counts)?;
+            runs.push((StartKind::Convex, run));
         }
         Ok(self.finish(convex, runs, counts, route_time, t0))
     }

@@ -22,6 +22,37 @@ pub const MAX_CONDENSED_VARIABLES: usize = 4_000;
 /// posed as a condensed QP when the settings chose the sparse form.
 pub const MAX_EXACT_QP_VARIABLES: usize = 400;
 
+/// The QP of the PSD model at the workspace's iterate (a macro, so that the
+/// model borrows only the fields it reads and the backends stay mutable).
+macro_rules! psd_model {
+    ($ws:expr, $problem:expr) => {
+        QpModel {
+            problem: $problem,
+            traj: &$ws.traj,
+            hess: &$ws.traj.stage_hess,
+            cross: $ws.traj.has_cross.then_some(&$ws.traj.stage_cross[..]),
+            grad: &$ws.grad,
+            u: &$ws.u,
+            terminal: &$ws.terminal,
+        }
+    };
+}
+
+/// The QP of the exact-curvature blend in `blend` / `blend_cross`.
+macro_rules! blend_model {
+    ($ws:expr, $problem:expr) => {
+        QpModel {
+            problem: $problem,
+            traj: &$ws.traj,
+            hess: &$ws.blend,
+            cross: $ws.traj.has_cross.then_some(&$ws.blend_cross[..]),
+            grad: &$ws.grad,
+            u: &$ws.u,
+            terminal: &$ws.terminal,
+        }
+    };
+}
+
 /// The Clarabel backend of the settings' form.
 pub(crate) enum BoundedQp {
     Sparse(Box<SparseQp>),
@@ -55,6 +86,8 @@ pub(crate) struct Workspace {
     pub u_trial: Vec<f64>,
     /// Stage Hessians between the projected and the exact ones (curvature steps).
     pub blend: Vec<DMatrix<f64>>,
+    /// Cross blocks between the projected and the exact ones.
+    pub blend_cross: Vec<DMatrix<f64>>,
     pub terminal: TerminalJacobian,
     pub rows: BoundRows,
     pub step: QpStep,
@@ -84,6 +117,7 @@ impl Workspace {
             u: vec![0.0; k * nu],
             u_trial: vec![0.0; k * nu],
             blend: vec![DMatrix::zeros(nx, nx); k],
+            blend_cross: vec![DMatrix::zeros(nx, nx); k],
             terminal: TerminalJacobian::new(nx, nu, k),
             step: QpStep::new(nx, k * nu, rows.len()),
             rows,
@@ -97,13 +131,19 @@ impl Workspace {
         self.horizon == horizon && self.form == form && self.nx == nx && self.nu == nu
     }
 
-    /// Writes H_psd + tau (H_exact - H_psd) into `blend`.
+    /// Writes H_psd + tau (H_exact - H_psd) into `blend` (and the cross
+    /// blocks into `blend_cross`).
     fn fill_blend(&mut self, tau: f64) {
+        fn blend_into(out: &mut DMatrix<f64>, hp: &DMatrix<f64>, he: &DMatrix<f64>, tau: f64) {
+            out.copy_from(hp);
+            *out += tau * (he - hp);
+        }
+        let traj = &self.traj;
         for t in 0..self.horizon {
-            let (hp, he) = (&self.traj.stage_hess[t], &self.traj.stage_hess_exact[t]);
-            let b = &mut self.blend[t];
-            b.copy_from(hp);
-            *b += tau * (he - hp);
+            blend_into(&mut self.blend[t], &traj.stage_hess[t], &traj.stage_hess_exact[t], tau);
+            if traj.has_cross {
+                blend_into(&mut self.blend_cross[t], &traj.stage_cross[t], &traj.stage_cross_exact[t], tau);
+            }
         }
     }
 
@@ -115,8 +155,7 @@ impl Workspace {
         if exact {
             for tau in BLEND_TAUS {
                 self.fill_blend(tau);
-                let model =
-                    QpModel { problem, traj: &self.traj, hess: &self.blend, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+                let model = blend_model!(self, problem);
                 if self.riccati.solve(&model, &mut self.step)? == QpOutcome::Solved {
                     if self.rows_contain(problem) {
                         return Ok(Ok(StepKind::BoundFreeExact { tau }));
@@ -126,8 +165,7 @@ impl Workspace {
                 }
             }
         }
-        let model =
-            QpModel { problem, traj: &self.traj, hess: &self.traj.stage_hess, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+        let model = psd_model!(self, problem);
         if self.riccati.solve(&model, &mut self.step)? == QpOutcome::Solved && self.rows_contain(problem) {
             return Ok(Ok(StepKind::BoundFree));
         }
@@ -141,7 +179,7 @@ impl Workspace {
     /// The exact-curvature QP with the bounds (the blend in `self.blend`),
     /// condensed; true when Clarabel solved it.
     fn exact_qp_step(&mut self, problem: &PlanningProblem, settings: &SqpSettings, counts: &mut StepCounts) -> bool {
-        let model = QpModel { problem, traj: &self.traj, hess: &self.blend, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+        let model = blend_model!(self, problem);
         let backend = match &mut self.bounded {
             BoundedQp::Condensed(c) => c.as_mut(),
             BoundedQp::Sparse(_) => {
@@ -194,8 +232,7 @@ impl Workspace {
                 return Ok(StepKind::ExactQp { tau });
             }
         }
-        let model =
-            QpModel { problem, traj: &self.traj, hess: &self.traj.stage_hess, grad: &self.grad, u: &self.u, terminal: &self.terminal };
+        let model = psd_model!(self, problem);
         let solved = match &mut self.bounded {
             BoundedQp::Sparse(s) => s.solve(&model, &mut self.step),
             BoundedQp::Condensed(c) => c.solve(&model, &mut self.step),

@@ -1,6 +1,7 @@
 //! The condensed QP: the controls v only, the states eliminated through the
 //! linearised dynamics. P is the dense reduced Hessian
-//! sum_t M_t^T H_t M_t + 2V (M_t = dy_t/dv), A's equality rows the terminal
+//! sum_t M_t^T H_t M_t + 2V (M_t = dy_t/dv), with the cross blocks folded
+//! into stage form ([`super::fold_cross`]), A's equality rows the terminal
 //! Jacobian C v = goal - x_K + C u, then the bound rows.
 
 use nalgebra::{DMatrix, DVector};
@@ -26,7 +27,10 @@ pub(crate) struct CondensedQp {
     tbuf: DMatrix<f64>,
     tnext: DMatrix<f64>,
     blk: DMatrix<f64>,
+    nblk: DMatrix<f64>,
     mbuf: DMatrix<f64>,
+    fold_hess: Vec<DMatrix<f64>>,
+    fold_n: Vec<DMatrix<f64>>,
 }
 
 impl CondensedQp {
@@ -65,15 +69,24 @@ impl CondensedQp {
             tbuf: DMatrix::zeros(nx, nu),
             tnext: DMatrix::zeros(nx, nu),
             blk: DMatrix::zeros(nu, nu),
+            nblk: DMatrix::zeros(nu, nu),
             mbuf: DMatrix::zeros(nx, nx),
+            fold_hess: vec![DMatrix::zeros(nx, nx); k],
+            fold_n: vec![DMatrix::zeros(nx, nu); k],
         })
     }
 
     /// The reduced Hessian into `self.hess`: P_s backward (P_s = H_{s+1} +
-    /// A_{s+1}^T P_{s+1} A_{s+1}), L_s = B_s^T P_s, then the blocks.
+    /// A_{s+1}^T P_{s+1} A_{s+1}), L_s = B_s^T P_s, then the blocks; the
+    /// folded cross terms dy_s^T N_s dv_s add N_s^T dy_s/dv_r to block (s, r), s > r.
     fn reduced_hessian(&mut self, m: &QpModel<'_>) {
         let (nu, k) = (self.nu, self.horizon);
-        let (traj, hess) = (m.traj, m.hess);
+        let traj = m.traj;
+        let folded = m.cross.is_some();
+        if let Some(cross) = m.cross {
+            super::fold_cross(traj, m.hess, cross, &mut self.fold_hess, &mut self.fold_n);
+        }
+        let hess: &[DMatrix<f64>] = if folded { &self.fold_hess } else { m.hess };
         let v2 = 2.0 * m.problem.control_weight();
         self.ps[k - 1].copy_from(&hess[k - 1]);
         for s in (0..k - 1).rev() {
@@ -91,6 +104,12 @@ impl CondensedQp {
                 self.blk.gemm(1.0, &self.ls[s], &self.tbuf, 0.0);
                 if s == r {
                     self.blk += &v2;
+                } else if folded {
+                    self.blk += &self.nblk;
+                }
+                if folded && s + 1 < k {
+                    // tbuf = dy_{s+1}/dv_r: block (s+1, r) gets N_{s+1}^T of it.
+                    self.nblk.gemm_tr(1.0, &self.fold_n[s + 1], &self.tbuf, 0.0);
                 }
                 for i in 0..nu {
                     for j in 0..nu {

@@ -3,9 +3,14 @@
 //! The model at the current iterate (controls u, rolled-out trajectory with
 //! its Jacobians, gradient g, stage Hessians H_t):
 //! ```text
-//! min_v  sum_t [ 1/2 dy_t^T H_t dy_t + g_t^T dy_t ] + sum_t v_t^T V v_t
+//! min_v  sum_t [ 1/2 dy_t^T H_t dy_t + g_t^T dy_t ] + sum_t dy_{t-1}^T C_t dy_t
+//!        + sum_t v_t^T V v_t
 //! s.t.   linearised dynamics,  y_K = goal,  v_t in the control set
 //! ```
+//! The cross blocks C_t (the segment samples couple consecutive states) make
+//! the state Hessian block-tridiagonal. The sparse form keeps them as they
+//! are; the condensed and Riccati forms fold them into stage form through the
+//! linearised dynamics dy_t = A dy_{t-1} + B dv_{t-1} ([`fold_cross`]).
 //! Three backends, each with its own cache, kept across iterations and replans:
 //! - [`RiccatiQp`]: the QP without the control bounds, exactly, by a Riccati
 //!   recursion in O(K (n_x + n_u)^3); its solution is the bounded QP's when it
@@ -38,6 +43,8 @@ pub(crate) struct QpModel<'a> {
     pub traj: &'a Trajectory,
     /// Stage Hessians H_1..H_K (PSD, or the exact-curvature blend).
     pub hess: &'a [DMatrix<f64>],
+    /// Cross blocks C_1..C_K (index t-1; C_1 = 0), when some is non-zero.
+    pub cross: Option<&'a [DMatrix<f64>]>,
     /// dJ/du at `u`.
     pub grad: &'a [f64],
     pub u: &'a [f64],
@@ -71,6 +78,35 @@ pub(crate) enum QpOutcome {
     /// The backend could not solve it; the text names why (Clarabel's status,
     /// or the Riccati recursion's breakdown).
     Failed(String),
+}
+
+/// The model's cross blocks in stage form: with dy_t = A_{t-1} dy_{t-1} +
+/// B_{t-1} dv_{t-1}, the term dy_{t-1}^T C_t dy_t is
+/// 1/2 dy_{t-1}^T (C_t A + A^T C_t^T) dy_{t-1} + dy_{t-1}^T (C_t B) dv_{t-1}.
+/// Writes the node Hessians plus the first part into `hess_out` (index t-1 for
+/// node t) and N_t = C_{t+1} B_t (n_x x n_u, the term dy_t^T N_t dv_t) into
+/// `n_out` (index t = 0..K-1; N_0 = 0 as dy_0 = 0). Exact on the QP's
+/// feasible set; the folded node blocks need not be PSD (the reduced Hessian
+/// is the same).
+pub(crate) fn fold_cross(
+    traj: &Trajectory,
+    hess: &[DMatrix<f64>],
+    cross: &[DMatrix<f64>],
+    hess_out: &mut [DMatrix<f64>],
+    n_out: &mut [DMatrix<f64>],
+) {
+    let k = hess.len();
+    for t in 0..k {
+        hess_out[t].copy_from(&hess[t]);
+    }
+    n_out[0].fill(0.0);
+    for t in 2..=k {
+        let (c, a, b) = (&cross[t - 1], &traj.a[t - 1], &traj.b[t - 1]);
+        let ca = c * a;
+        hess_out[t - 2] += &ca;
+        hess_out[t - 2] += ca.transpose();
+        n_out[t - 1].gemm(1.0, c, b, 0.0);
+    }
 }
 
 /// A solver of the step's QP.

@@ -3,10 +3,12 @@
 //!
 //! Equality-constrained LQ problem (the QP model at the current iterate):
 //! ```text
-//! min  sum_{t=1..K} [ 1/2 y_t^T H_t y_t + h_t^T y_t ] + sum_{t=0..K-1} v_t^T V v_t
+//! min  sum_{t=1..K} [ 1/2 dy_t^T H_t dy_t + g_t^T dy_t + dy_t^T N_t dv_t ] + sum_{t=0..K-1} v_t^T V v_t
 //! s.t. y_{t+1} = A_t y_t + B_t v_t + c_t,  y_0 = x_0,   y_K = goal
 //! ```
-//! with h_t = g_t - H_t xbar_t and c_t = xbar_{t+1} - A_t xbar_t - B_t ubar_t.
+//! with dy = y - xbar, dv = v - ubar, c_t = xbar_{t+1} - A_t xbar_t - B_t ubar_t,
+//! and the cross terms N_t of the model's C_t folded into stage form
+//! ([`super::fold_cross`]).
 //! The terminal constraint is dualised: for a multiplier lambda the problem is
 //! an unconstrained LQ whose value function is
 //! V_t(x) = 1/2 x^T S_t x + (s_t + Z_t lambda)^T x + const, so the rolled-out
@@ -32,6 +34,9 @@ pub(crate) struct RiccatiQp {
     gain_0: Vec<DVector<f64>>,
     gain_l: Vec<DMatrix<f64>>,
     offsets: Vec<DVector<f64>>,
+    /// The model folded into stage form (when it has cross blocks).
+    fold_hess: Vec<DMatrix<f64>>,
+    fold_n: Vec<DMatrix<f64>>,
 }
 
 impl RiccatiQp {
@@ -41,13 +46,25 @@ impl RiccatiQp {
             gain_0: vec![DVector::zeros(nu); horizon],
             gain_l: vec![DMatrix::zeros(nu, nx); horizon],
             offsets: vec![DVector::zeros(nx); horizon],
+            fold_hess: vec![DMatrix::zeros(nx, nx); horizon],
+            fold_n: vec![DMatrix::zeros(nx, nu); horizon],
         }
     }
 }
 
 impl QpBackend for RiccatiQp {
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
-        match self.solve_lq(model.problem, model.traj, model.hess, model.u, &mut step.controls) {
+        let lambda = match model.cross {
+            Some(cross) => {
+                let (mut hess, mut n) = (std::mem::take(&mut self.fold_hess), std::mem::take(&mut self.fold_n));
+                super::fold_cross(model.traj, model.hess, cross, &mut hess, &mut n);
+                let lambda = self.solve_lq(model.problem, model.traj, &hess, Some(&n), model.u, &mut step.controls);
+                (self.fold_hess, self.fold_n) = (hess, n);
+                lambda
+            }
+            None => self.solve_lq(model.problem, model.traj, model.hess, None, model.u, &mut step.controls),
+        };
+        match lambda {
             Some(lambda) => {
                 step.terminal_multiplier.copy_from_slice(lambda.as_slice());
                 step.bound_duals.iter_mut().for_each(|z| *z = 0.0);
@@ -61,7 +78,8 @@ impl QpBackend for RiccatiQp {
 
 impl RiccatiQp {
     /// Controls (into `controls`) and terminal multiplier of the bound-free QP
-    /// with the stage Hessians `hess`, or `None` when the recursion breaks
+    /// with the stage Hessians `hess` and the state-control cross terms `n`
+    /// (N_t, index t), or `None` when the recursion breaks
     /// down: some Q_uu not positive definite (possible only with indefinite
     /// `hess`: the reduced problem is then not convex), or singular F_K (the
     /// goal is not reachable through the linearised dynamics without the
@@ -71,6 +89,7 @@ impl RiccatiQp {
         problem: &PlanningProblem,
         traj: &Trajectory,
         hess: &[DMatrix<f64>],
+        n: Option<&[DMatrix<f64>]>,
         u: &[f64],
         controls: &mut [f64],
     ) -> Option<DVector<f64>> {
@@ -83,14 +102,22 @@ impl RiccatiQp {
             ct.gemv(-1.0, &traj.a[t], &traj.states[t], 1.0);
             ct.gemv(-1.0, &traj.b[t], &ut, 1.0);
         }
-        self.backward(problem, traj, hess)?;
+        self.backward(problem, traj, hess, n, u)?;
         let lambda = self.forward(problem, traj, controls)?;
         Some(lambda)
     }
 
     /// Backward pass: S, s, Z at t+1 give the policy at t.
-    fn backward(&mut self, problem: &PlanningProblem, traj: &Trajectory, hess: &[DMatrix<f64>]) -> Option<()> {
+    fn backward(
+        &mut self,
+        problem: &PlanningProblem,
+        traj: &Trajectory,
+        hess: &[DMatrix<f64>],
+        n: Option<&[DMatrix<f64>]>,
+        u: &[f64],
+    ) -> Option<()> {
         let nx = problem.state_dim();
+        let nu = problem.control_dim();
         let k = traj.horizon();
         let r = 2.0 * problem.control_weight();
         // Smallest pivot accepted: a fraction of the control weight's smallest diagonal.
@@ -103,9 +130,15 @@ impl RiccatiQp {
             let b = &traj.b[t];
             let sb = &s_mat * b;
             let quu = &r + b.transpose() * &sb;
-            let qux = sb.transpose() * a;
+            let mut qux = sb.transpose() * a;
             let lin = &s_mat * &self.offsets[t] + &s_vec;
-            let qu = b.transpose() * &lin;
+            let mut qu = b.transpose() * &lin;
+            // dy_t^T N_t dv_t in absolute y, v: y^T N v - xbar^T N v - y^T N ubar.
+            let nt = n.filter(|_| t > 0).map(|n| &n[t]);
+            if let Some(nt) = nt {
+                qux += nt.transpose();
+                qu.gemv_tr(-1.0, nt, &traj.states[t], 1.0);
+            }
             let zu = b.transpose() * &z_mat;
             let chol = quu.cholesky()?;
             // Positive definite by a margin (relative to the control weight), so
@@ -119,7 +152,11 @@ impl RiccatiQp {
             if t > 0 {
                 // V_t: S_t = H_t + A^T S A + Q_ux^T K_x (K_x = -Q_uu^{-1} Q_ux), etc.
                 let h = &hess[t - 1];
-                let hterm = &traj.stage_grad[t - 1] - h * &traj.states[t];
+                let mut hterm = &traj.stage_grad[t - 1] - h * &traj.states[t];
+                if let Some(nt) = nt {
+                    let ut = DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
+                    hterm.gemv(-1.0, nt, &ut, 1.0);
+                }
                 let at = a.transpose();
                 let mut s_next = h + &at * &s_mat * a + qux.transpose() * &kx;
                 // Symmetrise against round-off.
@@ -182,12 +219,14 @@ mod tests {
     }
 
     /// The Riccati step against the dense KKT system of the same
-    /// equality-constrained QP (condensed by forward substitution).
+    /// equality-constrained QP (condensed by forward substitution), without
+    /// and with cross blocks between consecutive states.
     #[test]
     fn matches_a_dense_kkt_solve() {
         let problem = PlanningProblem::light_dark().unwrap();
         let (nx, nu, k) = (2, 2, 6);
-        for seed in 0..5u64 {
+        for seed in 0..10u64 {
+            let with_cross = seed >= 5;
             let mut rng = SmallRng::seed_from_u64(seed);
             let mut traj = Trajectory::new(nx, nu, k);
             for t in 0..k {
@@ -196,38 +235,72 @@ mod tests {
                 let l = random(&mut rng, nx, nx);
                 traj.stage_hess[t] = &l * l.transpose();
                 traj.stage_grad[t] = random(&mut rng, nx, 1).column(0).into_owned();
+                if with_cross && t >= 1 {
+                    // A segment-like PSD block on (y_{t-1}, y_t): (1-s, s)(1-s, s)^T (x) L L^T.
+                    let l = random(&mut rng, nx, nx);
+                    let h = &l * l.transpose();
+                    let s = 0.3;
+                    traj.stage_hess[t - 1] += (s * s) * &h;
+                    traj.stage_hess[t] += ((1.0 - s) * (1.0 - s)) * &h;
+                    traj.stage_cross[t] = (s * (1.0 - s)) * &h;
+                }
             }
             for t in 0..=k {
                 traj.states[t] = random(&mut rng, nx, 1).column(0).into_owned();
             }
             let u: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-1.0..1.0)).collect();
             let mut controls = vec![0.0; k * nu];
-            let lambda = RiccatiQp::new(nx, nu, k).solve_lq(&problem, &traj, &traj.stage_hess, &u, &mut controls).unwrap();
+            let mut qp = RiccatiQp::new(nx, nu, k);
+            let lambda = if with_cross {
+                let mut hess = vec![DMatrix::zeros(nx, nx); k];
+                let mut n = vec![DMatrix::zeros(nx, nu); k];
+                crate::solver::backend::fold_cross(&traj, &traj.stage_hess, &traj.stage_cross, &mut hess, &mut n);
+                qp.solve_lq(&problem, &traj, &hess, Some(&n), &u, &mut controls).unwrap()
+            } else {
+                qp.solve_lq(&problem, &traj, &traj.stage_hess, None, &u, &mut controls).unwrap()
+            };
 
-            // y_t = y_aff_t + M_t v.
+            // Y = Y_aff + M v over y_1..y_K; the block-tridiagonal Hessian H.
             let nv = k * nu;
-            let mut y_aff = traj.states[0].clone();
-            let mut m = DMatrix::<f64>::zeros(nx, nv);
-            let mut p = DMatrix::<f64>::identity(nv, nv) * (2.0 * 0.065);
-            let mut q = DVector::<f64>::zeros(nv);
+            let ny = k * nx;
+            let mut y_aff = DVector::<f64>::zeros(ny);
+            let mut m = DMatrix::<f64>::zeros(ny, nv);
+            let mut prev = traj.states[0].clone();
+            let mut mprev = DMatrix::<f64>::zeros(nx, nv);
             for t in 0..k {
                 let ut = DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
                 let c = &traj.states[t + 1] - &traj.a[t] * &traj.states[t] - &traj.b[t] * ut;
-                y_aff = &traj.a[t] * &y_aff + c;
-                m = &traj.a[t] * &m;
-                m.view_mut((0, t * nu), (nx, nu)).copy_from(&traj.b[t]);
-                let h = &traj.stage_hess[t];
-                let lin = &traj.stage_grad[t] - h * &traj.states[t + 1];
-                p += m.transpose() * h * &m;
-                q += m.transpose() * (h * &y_aff + lin);
+                let y = &traj.a[t] * &prev + c;
+                let mut mt = &traj.a[t] * &mprev;
+                mt.view_mut((0, t * nu), (nx, nu)).copy_from(&traj.b[t]);
+                y_aff.rows_mut(t * nx, nx).copy_from(&y);
+                m.view_mut((t * nx, 0), (nx, nv)).copy_from(&mt);
+                prev = y;
+                mprev = mt;
             }
+            let mut hbig = DMatrix::<f64>::zeros(ny, ny);
+            let mut xbar = DVector::<f64>::zeros(ny);
+            let mut g = DVector::<f64>::zeros(ny);
+            for t in 1..=k {
+                hbig.view_mut(((t - 1) * nx, (t - 1) * nx), (nx, nx)).copy_from(&traj.stage_hess[t - 1]);
+                if t >= 2 {
+                    let c = &traj.stage_cross[t - 1];
+                    hbig.view_mut(((t - 2) * nx, (t - 1) * nx), (nx, nx)).copy_from(c);
+                    hbig.view_mut(((t - 1) * nx, (t - 2) * nx), (nx, nx)).copy_from(&c.transpose());
+                }
+                xbar.rows_mut((t - 1) * nx, nx).copy_from(&traj.states[t]);
+                g.rows_mut((t - 1) * nx, nx).copy_from(&traj.stage_grad[t - 1]);
+            }
+            let p = m.transpose() * &hbig * &m + DMatrix::<f64>::identity(nv, nv) * (2.0 * 0.065);
+            let q = m.transpose() * (&hbig * (&y_aff - &xbar) + &g);
+            let term = m.rows((k - 1) * nx, nx).into_owned();
             let mut kkt = DMatrix::<f64>::zeros(nv + nx, nv + nx);
             kkt.view_mut((0, 0), (nv, nv)).copy_from(&p);
-            kkt.view_mut((0, nv), (nv, nx)).copy_from(&m.transpose());
-            kkt.view_mut((nv, 0), (nx, nv)).copy_from(&m);
+            kkt.view_mut((0, nv), (nv, nx)).copy_from(&term.transpose());
+            kkt.view_mut((nv, 0), (nx, nv)).copy_from(&term);
             let mut rhs = DVector::<f64>::zeros(nv + nx);
             rhs.rows_mut(0, nv).copy_from(&(-q));
-            rhs.rows_mut(nv, nx).copy_from(&(problem.goal() - &y_aff));
+            rhs.rows_mut(nv, nx).copy_from(&(problem.goal() - y_aff.rows((k - 1) * nx, nx)));
             let sol = kkt.lu().solve(&rhs).unwrap();
             for j in 0..nv {
                 assert!((controls[j] - sol[j]).abs() < 1e-9 * (1.0 + sol[j].abs()), "seed {seed} v[{j}]: {} vs {}", controls[j], sol[j]);
@@ -249,6 +322,6 @@ mod tests {
             traj.stage_hess[t] = DMatrix::identity(nx, nx) * -10.0;
         }
         let mut controls = vec![0.0; k * nu];
-        assert!(RiccatiQp::new(nx, nu, k).solve_lq(&problem, &traj, &traj.stage_hess, &vec![0.0; k * nu], &mut controls).is_none());
+        assert!(RiccatiQp::new(nx, nu, k).solve_lq(&problem, &traj, &traj.stage_hess, None, &vec![0.0; k * nu], &mut controls).is_none());
     }
 }

@@ -1,7 +1,9 @@
 //! The lifted (sparse) QP: variables [v_0..v_{K-1}, y_1..y_K], the dynamics
 //! as equality rows y_{t+1} - A_t y_t - B_t v_t = c_t (t = 0..K-1, y_0 = x_0
 //! folded into the right-hand side), then y_K = goal, then the bound rows.
-//! P is block diagonal: 2V per control, H_t per state.
+//! P is block diagonal, 2V per control and H_t per state, plus the cross
+//! blocks C_t between y_{t-1} and y_t when the problem has penalties (the
+//! segment samples; the pattern holds them, zero when the model has none).
 
 use nalgebra::DVector;
 
@@ -21,6 +23,8 @@ pub(crate) struct SparseQp {
     /// A's dynamics entries are constant (linear dynamics) and already written.
     a_fixed: bool,
     a_written: bool,
+    /// P's pattern has the cross blocks between consecutive states.
+    with_cross: bool,
 }
 
 impl SparseQp {
@@ -28,9 +32,11 @@ impl SparseQp {
         let (nx, nu, k) = (problem.state_dim(), problem.control_dim(), horizon);
         let nv = k * nu;
         let n_eq = (k + 1) * nx;
-        let mut qp = ClarabelQp::new(p_pattern(nx, nu, k), a_pattern(nx, nu, k, n_eq, rows), n_eq, nx, nv, rows, settings)?;
+        let with_cross = !problem.penalties().is_empty();
+        let p = p_pattern(nx, nu, k, with_cross);
+        let mut qp = ClarabelQp::new(p, a_pattern(nx, nu, k, n_eq, rows), n_eq, nx, nv, rows, settings)?;
         write_constant_entries(&mut qp, nx, nu, k, rows);
-        Ok(Self { qp, nx, nu, horizon: k, a_fixed: problem.dynamics().is_linear(), a_written: false })
+        Ok(Self { qp, nx, nu, horizon: k, a_fixed: problem.dynamics().is_linear(), a_written: false, with_cross })
     }
 
     fn assemble(&mut self, m: &QpModel<'_>) {
@@ -47,18 +53,36 @@ impl SparseQp {
                 }
             }
         }
-        for h in m.hess.iter().take(k) {
+        let cross = if self.with_cross { m.cross } else { None };
+        debug_assert!(m.cross.is_none() || self.with_cross, "cross blocks need the pattern for them");
+        for t in 1..=k {
+            let h = &m.hess[t - 1];
             for i in 0..nx {
+                if self.with_cross && t >= 2 {
+                    for r in 0..nx {
+                        qp.p.nzval[idx] = cross.map_or(0.0, |c| c[t - 1][(r, i)]);
+                        idx += 1;
+                    }
+                }
                 for r in 0..=i {
                     qp.p.nzval[idx] = 0.5 * (h[(r, i)] + h[(i, r)]);
                     idx += 1;
                 }
             }
         }
-        // q: 0 for controls, g_t - H_t xbar_t for y_t.
+        // q: 0 for controls, g_t - (H xbar)_t for y_t (H block-tridiagonal).
         qp.q[..nv].iter_mut().for_each(|v| *v = 0.0);
+        let states = &m.traj.states;
         for t in 1..=k {
-            let hx = &m.hess[t - 1] * &m.traj.states[t];
+            let mut hx = &m.hess[t - 1] * &states[t];
+            if let Some(c) = cross {
+                if t >= 2 {
+                    hx.gemv_tr(1.0, &c[t - 1], &states[t - 1], 1.0);
+                }
+                if t < k {
+                    hx.gemv(1.0, &c[t], &states[t + 1], 1.0);
+                }
+            }
             for i in 0..nx {
                 qp.q[nv + (t - 1) * nx + i] = m.traj.stage_grad[t - 1][i] - hx[i];
             }
@@ -120,8 +144,9 @@ impl QpBackend for SparseQp {
     }
 }
 
-/// P's upper triangle: n_u x n_u per control, n_x x n_x per state.
-fn p_pattern(nx: usize, nu: usize, k: usize) -> clarabel::algebra::CscMatrix<f64> {
+/// P's upper triangle: n_u x n_u per control, n_x x n_x per state, and
+/// (`with_cross`) the full block between y_{t-1} and y_t above each y_t, t >= 2.
+fn p_pattern(nx: usize, nu: usize, k: usize, with_cross: bool) -> clarabel::algebra::CscMatrix<f64> {
     let nv = k * nu;
     let mut pb = CscBuilder::new(nv + k * nx);
     for t in 0..k {
@@ -134,6 +159,11 @@ fn p_pattern(nx: usize, nu: usize, k: usize) -> clarabel::algebra::CscMatrix<f64
     }
     for t in 0..k {
         for i in 0..nx {
+            if with_cross && t >= 1 {
+                for r in 0..nx {
+                    pb.push(nv + (t - 1) * nx + r);
+                }
+            }
             for r in 0..=i {
                 pb.push(nv + t * nx + r);
             }
