@@ -77,8 +77,14 @@ pub(super) fn clarabel_settings(settings: &SqpSettings) -> Result<DefaultSetting
         .input_sparse_dropzeros(false)
         .max_iter(settings.qp_max_iterations)
         .tol_feas(settings.qp_tolerance)
+        // Clarabel stops at an absolute *or* a relative gap. The relative one
+        // alone leaves s^T z ~ tol |QP objective|, and the QP's objective
+        // (q = g - P u with a stiff penalty's P) can be 1e2-1e4 times the
+        // SQP's scale: the SQP's complementarity then stalls just above its
+        // tolerance. So the gap must be small in absolute terms too (or
+        // relative to 1e-4 x tol, which only a huge objective reaches).
         .tol_gap_abs(settings.qp_tolerance)
-        .tol_gap_rel(settings.qp_tolerance)
+        .tol_gap_rel(settings.qp_tolerance * 1e-4)
         .tol_ktratio(1e-8)
         .build()
         .map_err(|e| BeliefPlanError::QpSetup(format!("{e:?}")))
