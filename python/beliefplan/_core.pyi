@@ -281,6 +281,7 @@ class SqpSettings:
     armijo: float
     qp_form: _QpForm
     bound_screening: bool
+    riccati_ipm: bool
     exact_curvature: bool
     penalty_continuation: bool
     continuation_growth: float
@@ -303,6 +304,7 @@ class SqpSettings:
         armijo: float = ...,
         qp_form: _QpForm = ...,
         bound_screening: bool = ...,
+        riccati_ipm: bool = ...,
         exact_curvature: bool = ...,
         penalty_continuation: bool = ...,
         continuation_growth: float = ...,
@@ -361,6 +363,8 @@ class SqpSolution:
     @property
     def bound_free_solves(self) -> int: ...
     @property
+    def ipm_solves(self) -> int: ...
+    @property
     def exact_curvature_steps(self) -> int: ...
     @property
     def kkt_residual(self) -> float: ...
@@ -406,6 +410,8 @@ class TwoPhaseSolution:
     def total_clarabel_solves(self) -> int: ...
     @property
     def total_bound_free_solves(self) -> int: ...
+    @property
+    def total_ipm_solves(self) -> int: ...
     @property
     def total_exact_curvature_steps(self) -> int: ...
     @property

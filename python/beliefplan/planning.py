@@ -37,9 +37,10 @@ class PlanResult:
         Why it is not solved (empty when solved).
     iterations, qp_iterations : int
         SQP iterations and interior-point iterations summed over the QPs.
-    clarabel_solves, bound_free_solves : int
-        QP steps solved by Clarabel, and those whose bound-free solution
-        (Riccati) already met the control bounds (so Clarabel was not needed).
+    clarabel_solves, bound_free_solves, ipm_solves : int
+        QP steps solved by Clarabel, those whose bound-free solution
+        (Riccati) already met the control bounds, and those with active bounds
+        solved by the Riccati interior-point method.
     exact_curvature_steps : int
         Steps taken with the obstacle penalty's exact (indefinite) curvature,
         blended toward its PSD projection as far as convexity needed.
@@ -62,6 +63,7 @@ class PlanResult:
     qp_iterations: int
     clarabel_solves: int
     bound_free_solves: int
+    ipm_solves: int
     exact_curvature_steps: int
     kkt_residual: float
     constraint_violation: float
@@ -101,6 +103,7 @@ class PlanResult:
             "qp_iterations": sol.qp_iterations,
             "clarabel_solves": sol.clarabel_solves,
             "bound_free_solves": sol.bound_free_solves,
+            "ipm_solves": sol.ipm_solves,
             "exact_curvature_steps": sol.exact_curvature_steps,
             "kkt_residual": sol.kkt_residual,
             "constraint_violation": sol.constraint_violation,
@@ -129,6 +132,7 @@ class PlanResult:
             qp_iterations=d.total_qp_iterations,
             clarabel_solves=d.total_clarabel_solves,
             bound_free_solves=d.total_bound_free_solves,
+            ipm_solves=d.total_ipm_solves,
             exact_curvature_steps=d.total_exact_curvature_steps,
             solve_time=d.total_time,
             candidates=list(d.candidates),
@@ -148,7 +152,8 @@ class PlanResult:
             f"       cost: {self.cost:.10g}",
             f"    horizon: {self.horizon}",
             f" iterations: {self.iterations} ({self.bound_free_solves} QPs bound-free by Riccati, "
-            f"{self.clarabel_solves} by Clarabel ({self.qp_form}, {self.qp_iterations} IPM iterations))",
+            f"{self.ipm_solves} by the Riccati IPM, {self.clarabel_solves} by Clarabel ({self.qp_form}); "
+            f"{self.qp_iterations} IPM iterations)",
             f"        kkt: {self.kkt_residual:.3e}",
             f"  violation: {self.constraint_violation:.3e}",
             f" solve_time: {self.solve_time * 1e3:.3f} ms (+ {self.belief_time * 1e3:.3f} ms MAP and scatter)",

@@ -64,6 +64,26 @@ impl BoundRows {
         Self { nu, horizon, radius, upper, lower, columns }
     }
 
+    /// The ball's radius, when the set has one.
+    pub fn radius(&self) -> Option<f64> {
+        self.radius
+    }
+    /// The box's finite upper sides, step-major.
+    pub fn upper_rows(&self) -> &[BoundRow] {
+        &self.upper
+    }
+    /// The box's finite lower sides, step-major.
+    pub fn lower_rows(&self) -> &[BoundRow] {
+        &self.lower
+    }
+    /// n_u and K.
+    pub fn control_dim(&self) -> usize {
+        self.nu
+    }
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
     /// All bound rows.
     pub fn len(&self) -> usize {
         self.cone_rows() + self.upper.len() + self.lower.len()

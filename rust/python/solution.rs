@@ -39,6 +39,8 @@ pub struct PySqpSolution {
     #[pyo3(get)]
     bound_free_solves: usize,
     #[pyo3(get)]
+    ipm_solves: usize,
+    #[pyo3(get)]
     exact_curvature_steps: usize,
     #[pyo3(get)]
     kkt_residual: f64,
@@ -83,6 +85,7 @@ impl PySqpSolution {
             qp_iterations: s.qp_iterations,
             clarabel_solves: s.clarabel_solves,
             bound_free_solves: s.bound_free_solves,
+            ipm_solves: s.ipm_solves,
             exact_curvature_steps: s.exact_curvature_steps,
             kkt_residual: s.kkt_residual,
             constraint_violation: s.constraint_violation,
@@ -132,6 +135,8 @@ pub struct PyTwoPhaseSolution {
     total_clarabel_solves: usize,
     #[pyo3(get)]
     total_bound_free_solves: usize,
+    #[pyo3(get)]
+    total_ipm_solves: usize,
     #[pyo3(get)]
     total_exact_curvature_steps: usize,
     /// Seconds over every solve.
@@ -191,6 +196,7 @@ impl PyTwoPhaseSolution {
             total_qp_iterations: s.total_qp_iterations,
             total_clarabel_solves: s.total_clarabel_solves,
             total_bound_free_solves: s.total_bound_free_solves,
+            total_ipm_solves: s.total_ipm_solves,
             total_exact_curvature_steps: s.total_exact_curvature_steps,
             total_time: s.total_time,
             belief_time,

@@ -359,6 +359,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             qp_iterations: self.counts.qp_iterations,
             clarabel_solves: self.counts.clarabel_solves,
             bound_free_solves: self.counts.bound_free_solves,
+            ipm_solves: self.counts.ipm_solves,
             exact_curvature_steps: self.counts.exact_curvature_steps,
             kkt_residual: nan_unless(self.kkt),
             constraint_violation: feas.max(bound_violation),

@@ -253,8 +253,12 @@ sqp_settings! {
     armijo: f64 = 1e-4;
     /// Condensed or sparse QP.
     qp_form: QpForm = QpForm::Sparse;
-    /// Solve each QP without the bounds first (Riccati); keep it when it meets them, else Clarabel.
+    /// Solve each QP without the bounds first (Riccati); keep it when it meets them.
     bound_screening: bool = true;
+    /// Solve a QP whose bounds are active by the Riccati interior-point method (each
+    /// iteration one O(K) Riccati solve) before Clarabel, which (in `qp_form`) takes over
+    /// only when it fails.
+    riccati_ipm: bool = true;
     /// In that bound-free step, use the penalties' exact (indefinite) Hessians when every
     /// stage's Q_uu stays positive definite with them; else their PSD projection.
     exact_curvature: bool = true;
@@ -271,13 +275,14 @@ sqp_settings! {
     /// clear of the true obstacles; 0 starts from the convex plan only (the paper).
     global_routes: usize = 3;
     /// With `global_routes`: run every start and keep the cheapest good plan (true), or
-    /// (false, the default) try the routes, shortest first, only when the convex start's plan is
-    /// not solved and clear, and stop at the first route whose plan is.
+    /// (false, the default) run the starts in turn and stop at the first plan that is solved
+    /// and clear: the convex start first when the convex plan's path is clear, else the routes
+    /// (shortest first) and the convex start last.
     all_routes: bool = false;
     /// Keep one Clarabel solver per plan, update its data.
     reuse_qp_solver: bool = true;
-    /// Clarabel's feasibility and gap tolerances (below the SQP's own: a QP solved only to
-    /// 1e-8 stalls the line search near the optimum).
+    /// The QP solvers' feasibility and gap tolerances (below the SQP's own: a QP solved only
+    /// to 1e-8 stalls the line search near the optimum).
     qp_tolerance: f64 = 1e-10;
     /// Clarabel's iteration limit.
     qp_max_iterations: u32 = 200;
@@ -364,7 +369,7 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 19);
+        assert_eq!(SqpSettings::FIELDS.len(), 20);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
         assert_eq!(SqpSettings::FIELDS[18], "verbose");
         let mut s = SqpSettings::default();

@@ -81,6 +81,8 @@ pub struct SqpSolution {
     /// QP steps whose bound-free solution (Riccati) already met the bounds,
     /// so it is the QP's solution and Clarabel was not needed.
     pub bound_free_solves: usize,
+    /// QP steps with active bounds solved by the Riccati interior-point method.
+    pub ipm_solves: usize,
     /// Steps taken with the penalties' exact (indefinite) curvature, blended
     /// toward the projection as far as convexity needed: bound-free (Riccati)
     /// ones, and condensed Clarabel ones when a bound was active.

@@ -104,6 +104,7 @@ pub struct TwoPhaseSolution {
     pub total_qp_iterations: u32,
     pub total_clarabel_solves: usize,
     pub total_bound_free_solves: usize,
+    pub total_ipm_solves: usize,
     pub total_exact_curvature_steps: usize,
     /// Seconds over both phases (and the global routes).
     pub total_time: f64,
@@ -131,6 +132,7 @@ struct Counts {
     qp_iterations: u32,
     clarabel_solves: usize,
     bound_free_solves: usize,
+    ipm_solves: usize,
     exact_curvature_steps: usize,
 }
 
@@ -140,6 +142,7 @@ impl Counts {
         self.qp_iterations += s.qp_iterations;
         self.clarabel_solves += s.clarabel_solves;
         self.bound_free_solves += s.bound_free_solves;
+        self.ipm_solves += s.ipm_solves;
         self.exact_curvature_steps += s.exact_curvature_steps;
     }
 }
@@ -325,6 +328,7 @@ impl SqpSolver {
             total_qp_iterations: counts.qp_iterations,
             total_clarabel_solves: counts.clarabel_solves,
             total_bound_free_solves: counts.bound_free_solves,
+            total_ipm_solves: counts.ipm_solves,
             total_exact_curvature_steps: counts.exact_curvature_steps,
             total_time: t0.elapsed().as_secs_f64(),
             candidates,

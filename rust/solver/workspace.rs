@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use nalgebra::DMatrix;
 
-use super::backend::{CondensedQp, QpBackend, QpModel, QpOutcome, QpStep, RiccatiQp, SparseQp};
+use super::backend::{CondensedQp, QpBackend, QpModel, QpOutcome, QpStep, RiccatiIpm, RiccatiQp, SparseQp};
 use super::settings::{QpForm, SqpSettings};
 use super::solution::SqpTimings;
 use super::step::{StepKind, BLEND_TAUS};
@@ -53,6 +53,9 @@ macro_rules! blend_model {
     };
 }
 
+/// Iterations of the Riccati interior-point method before Clarabel takes the QP.
+const IPM_MAX_ITERATIONS: u32 = 60;
+
 /// The Clarabel backend of the settings' form.
 pub(crate) enum BoundedQp {
     Sparse(Box<SparseQp>),
@@ -65,6 +68,7 @@ pub(crate) struct StepCounts {
     pub qp_iterations: u32,
     pub clarabel_solves: usize,
     pub bound_free_solves: usize,
+    pub ipm_solves: usize,
     pub exact_curvature_steps: usize,
 }
 
@@ -92,6 +96,7 @@ pub(crate) struct Workspace {
     pub rows: BoundRows,
     pub step: QpStep,
     riccati: RiccatiQp,
+    ipm: RiccatiIpm,
     bounded: BoundedQp,
     /// The condensed QP of exact-curvature steps with active bounds when the
     /// settings' form is sparse; built on first use.
@@ -102,6 +107,7 @@ impl Workspace {
     pub fn new(problem: &PlanningProblem, horizon: usize, settings: &SqpSettings) -> Result<Self> {
         let (nx, nu, k) = (problem.state_dim(), problem.control_dim(), horizon);
         let rows = problem.control_set().rows(k);
+        let ipm = RiccatiIpm::new(nx, nu, k, &rows, settings.qp_tolerance, IPM_MAX_ITERATIONS);
         let bounded = match settings.qp_form {
             QpForm::Sparse => BoundedQp::Sparse(Box::new(SparseQp::new(problem, k, &rows, settings)?)),
             QpForm::Condensed => BoundedQp::Condensed(Box::new(CondensedQp::new(problem, k, &rows, settings)?)),
@@ -122,6 +128,7 @@ impl Workspace {
             step: QpStep::new(nx, k * nu, rows.len()),
             rows,
             riccati: RiccatiQp::new(nx, nu, k),
+            ipm,
             bounded,
             exact: None,
         })
@@ -197,6 +204,30 @@ impl Workspace {
         matches!(solved, Ok(QpOutcome::Solved))
     }
 
+    /// The bounded QP by the Riccati interior-point method: the exact blend
+    /// (in `self.blend`) when `tau` is given, else (or when that fails) the
+    /// PSD model. `None` when neither solves (Clarabel takes over).
+    fn ipm_step(&mut self, problem: &PlanningProblem, tau: Option<f64>, counts: &mut StepCounts) -> Option<StepKind> {
+        if let Some(tau) = tau {
+            let model = blend_model!(self, problem);
+            let solved = self.ipm.solve(&model, &mut self.step);
+            counts.qp_iterations += self.step.iterations;
+            if matches!(solved, Ok(QpOutcome::Solved)) {
+                counts.ipm_solves += 1;
+                counts.exact_curvature_steps += 1;
+                return Some(StepKind::ExactQp { tau });
+            }
+        }
+        let model = psd_model!(self, problem);
+        let solved = self.ipm.solve(&model, &mut self.step);
+        counts.qp_iterations += self.step.iterations;
+        if matches!(solved, Ok(QpOutcome::Solved)) {
+            counts.ipm_solves += 1;
+            return Some(StepKind::Qp);
+        }
+        None
+    }
+
     /// Computes the step's QP solution into `self.step` (the order of
     /// [`super::step`]); `psd_only` skips the exact-curvature steps.
     pub fn compute_step(
@@ -220,6 +251,12 @@ impl Workspace {
                 }
                 Ok(Err(tau)) => blend_tau = tau,
                 Err(e) => return Err(StepFailure::Failed(e.to_string())),
+            }
+        }
+        if settings.riccati_ipm {
+            if let Some(kind) = self.ipm_step(problem, blend_tau.filter(|_| flags.exact_qp_enabled), counts) {
+                timings.qp += tq.elapsed().as_secs_f64();
+                return Ok(kind);
             }
         }
         counts.clarabel_solves += 1;

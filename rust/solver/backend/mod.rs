@@ -24,10 +24,12 @@
 mod clarabel;
 mod condensed;
 mod riccati;
+mod riccati_ipm;
 mod sparse;
 
 pub(crate) use condensed::CondensedQp;
 pub(crate) use riccati::RiccatiQp;
+pub(crate) use riccati_ipm::RiccatiIpm;
 pub(crate) use sparse::SparseQp;
 
 use nalgebra::DMatrix;

@@ -28,6 +28,13 @@ use crate::cost::Trajectory;
 use crate::error::Result;
 use crate::problem::PlanningProblem;
 
+/// Extra per-stage control terms of an LQ solve: 1/2 v_t^T ruu_t v_t + ru_t^T v_t
+/// (the interior-point method's barrier model of the control bounds).
+pub(crate) struct StageExtra {
+    pub ruu: Vec<DMatrix<f64>>,
+    pub ru: Vec<DVector<f64>>,
+}
+
 /// The bound-free backend; its per-step gain buffers are kept between solves.
 pub(crate) struct RiccatiQp {
     gain_x: Vec<DMatrix<f64>>,
@@ -37,6 +44,9 @@ pub(crate) struct RiccatiQp {
     /// The model folded into stage form (when it has cross blocks).
     fold_hess: Vec<DMatrix<f64>>,
     fold_n: Vec<DMatrix<f64>>,
+    /// The terminal target of the next solves instead of the problem's goal
+    /// (the interior-point method solves for steps: y_K = goal - x_K(v)).
+    pub(super) target: Option<DVector<f64>>,
 }
 
 impl RiccatiQp {
@@ -48,22 +58,14 @@ impl RiccatiQp {
             offsets: vec![DVector::zeros(nx); horizon],
             fold_hess: vec![DMatrix::zeros(nx, nx); horizon],
             fold_n: vec![DMatrix::zeros(nx, nu); horizon],
+            target: None,
         }
     }
 }
 
 impl QpBackend for RiccatiQp {
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
-        let lambda = match model.cross {
-            Some(cross) => {
-                let (mut hess, mut n) = (std::mem::take(&mut self.fold_hess), std::mem::take(&mut self.fold_n));
-                super::fold_cross(model.traj, model.hess, cross, &mut hess, &mut n);
-                let lambda = self.solve_lq(model.problem, model.traj, &hess, Some(&n), model.u, &mut step.controls);
-                (self.fold_hess, self.fold_n) = (hess, n);
-                lambda
-            }
-            None => self.solve_lq(model.problem, model.traj, model.hess, None, model.u, &mut step.controls),
-        };
+        let lambda = self.solve_model(model, None, &mut step.controls);
         match lambda {
             Some(lambda) => {
                 step.terminal_multiplier.copy_from_slice(lambda.as_slice());
@@ -77,6 +79,35 @@ impl QpBackend for RiccatiQp {
 }
 
 impl RiccatiQp {
+    /// The model's LQ solve (its cross blocks folded), with `extra` stage
+    /// terms; the terminal multiplier, or `None` on a breakdown.
+    pub(super) fn solve_model(&mut self, model: &QpModel<'_>, extra: Option<&StageExtra>, controls: &mut [f64]) -> Option<DVector<f64>> {
+        self.solve_model_on(model, model.traj, model.u, extra, controls)
+    }
+
+    /// [`Self::solve_model`] with the trajectory data `traj` (Jacobians,
+    /// states, stage gradients) and linearisation controls `u` given apart
+    /// from the model's Hessians (the interior-point method's step form).
+    pub(super) fn solve_model_on(
+        &mut self,
+        model: &QpModel<'_>,
+        traj: &Trajectory,
+        u: &[f64],
+        extra: Option<&StageExtra>,
+        controls: &mut [f64],
+    ) -> Option<DVector<f64>> {
+        match model.cross {
+            Some(cross) => {
+                let (mut hess, mut n) = (std::mem::take(&mut self.fold_hess), std::mem::take(&mut self.fold_n));
+                super::fold_cross(traj, model.hess, cross, &mut hess, &mut n);
+                let lambda = self.solve_lq(model.problem, traj, &hess, Some(&n), extra, u, controls);
+                (self.fold_hess, self.fold_n) = (hess, n);
+                lambda
+            }
+            None => self.solve_lq(model.problem, traj, model.hess, None, extra, u, controls),
+        }
+    }
+
     /// Controls (into `controls`) and terminal multiplier of the bound-free QP
     /// with the stage Hessians `hess` and the state-control cross terms `n`
     /// (N_t, index t), or `None` when the recursion breaks
@@ -84,12 +115,13 @@ impl RiccatiQp {
     /// `hess`: the reduced problem is then not convex), or singular F_K (the
     /// goal is not reachable through the linearised dynamics without the
     /// bounds either; Clarabel then decides).
-    fn solve_lq(
+    pub(super) fn solve_lq(
         &mut self,
         problem: &PlanningProblem,
         traj: &Trajectory,
         hess: &[DMatrix<f64>],
         n: Option<&[DMatrix<f64>]>,
+        extra: Option<&StageExtra>,
         u: &[f64],
         controls: &mut [f64],
     ) -> Option<DVector<f64>> {
@@ -102,7 +134,7 @@ impl RiccatiQp {
             ct.gemv(-1.0, &traj.a[t], &traj.states[t], 1.0);
             ct.gemv(-1.0, &traj.b[t], &ut, 1.0);
         }
-        self.backward(problem, traj, hess, n, u)?;
+        self.backward(problem, traj, hess, n, extra, u)?;
         let lambda = self.forward(problem, traj, controls)?;
         Some(lambda)
     }
@@ -114,6 +146,7 @@ impl RiccatiQp {
         traj: &Trajectory,
         hess: &[DMatrix<f64>],
         n: Option<&[DMatrix<f64>]>,
+        extra: Option<&StageExtra>,
         u: &[f64],
     ) -> Option<()> {
         let nx = problem.state_dim();
@@ -129,12 +162,16 @@ impl RiccatiQp {
             let a = &traj.a[t];
             let b = &traj.b[t];
             let sb = &s_mat * b;
-            let quu = &r + b.transpose() * &sb;
+            let mut quu = &r + b.transpose() * &sb;
             let mut qux = sb.transpose() * a;
             let lin = &s_mat * &self.offsets[t] + &s_vec;
             let mut qu = b.transpose() * &lin;
             // dy_t^T N_t dv_t in absolute y, v: y^T N v - xbar^T N v - y^T N ubar.
             let nt = n.filter(|_| t > 0).map(|n| &n[t]);
+            if let Some(e) = extra {
+                quu += &e.ruu[t];
+                qu += &e.ru[t];
+            }
             if let Some(nt) = nt {
                 qux += nt.transpose();
                 qu.gemv_tr(-1.0, nt, &traj.states[t], 1.0);
@@ -192,7 +229,7 @@ impl RiccatiQp {
             v0.push(va);
             vl.push(vf);
         }
-        let rhs = problem.goal() - &a_t;
+        let rhs = self.target.as_ref().unwrap_or(problem.goal()) - &a_t;
         let lambda = f_t.lu().solve(&rhs)?;
         if lambda.iter().any(|v| !v.is_finite()) {
             return None;
@@ -255,9 +292,9 @@ mod tests {
                 let mut hess = vec![DMatrix::zeros(nx, nx); k];
                 let mut n = vec![DMatrix::zeros(nx, nu); k];
                 crate::solver::backend::fold_cross(&traj, &traj.stage_hess, &traj.stage_cross, &mut hess, &mut n);
-                qp.solve_lq(&problem, &traj, &hess, Some(&n), &u, &mut controls).unwrap()
+                qp.solve_lq(&problem, &traj, &hess, Some(&n), None, &u, &mut controls).unwrap()
             } else {
-                qp.solve_lq(&problem, &traj, &traj.stage_hess, None, &u, &mut controls).unwrap()
+                qp.solve_lq(&problem, &traj, &traj.stage_hess, None, None, &u, &mut controls).unwrap()
             };
 
             // Y = Y_aff + M v over y_1..y_K; the block-tridiagonal Hessian H.
@@ -322,6 +359,6 @@ mod tests {
             traj.stage_hess[t] = DMatrix::identity(nx, nx) * -10.0;
         }
         let mut controls = vec![0.0; k * nu];
-        assert!(RiccatiQp::new(nx, nu, k).solve_lq(&problem, &traj, &traj.stage_hess, None, &vec![0.0; k * nu], &mut controls).is_none());
+        assert!(RiccatiQp::new(nx, nu, k).solve_lq(&problem, &traj, &traj.stage_hess, None, None, &vec![0.0; k * nu], &mut controls).is_none());
     }
 }

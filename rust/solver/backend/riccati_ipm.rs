@@ -1,0 +1,810 @@
+//! The SQP step's QP *with* the control bounds by a primal-dual
+//! interior-point method whose Newton systems are Riccati solves: O(K (n_x +
+//! n_u)^3) per iteration, against a general sparse factorisation for
+//! Clarabel. The structure is the one MPC solvers exploit (HPIPM's Riccati
+//! IPM): every bound touches one stage's control, so the scaled barrier's
+//! curvature is block diagonal in the controls and each Newton system is an
+//! equality-constrained LQ problem.
+//!
+//! The bounds are cones on affine functions of the controls, as Clarabel
+//! poses them (the same rows, [`BoundRows`]): per step the second-order cone
+//! s = (r, v_t) (|v_t| <= r), and the box sides s = h - v_j, s = v_j - l in
+//! the nonnegative orthant; s = h - G v. Nesterov-Todd scaling W per cone
+//! (W z = W^{-1} s = lambda) and Mehrotra's predictor-corrector, as in
+//! CVXOPT's cone QP solver. Eliminating ds and dz leaves
+//! (P + G^T W^{-2} G) dv + C^T lambda_K = -grad - G^T z - G^T W^{-2} (r_z + W (lambda \ d_s)),
+//! a Riccati solve with the extra stage terms ([`StageExtra`]); the terminal
+//! multiplier lambda_K comes out of it. Stops when the dual and primal
+//! residuals and the complementarity meet the tolerance; reports `Failed`
+//! otherwise (an indefinite model, no progress, an infeasible QP): the
+//! workspace then hands the QP to Clarabel, which also tells infeasible from
+//! failed.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::riccati::{RiccatiQp, StageExtra};
+use super::{QpBackend, QpModel, QpOutcome, QpStep};
+use crate::constraints::BoundRows;
+use crate::cost::Trajectory;
+use crate::error::Result;
+
+/// The relative error (dual, primal, gap over the residual's scale) at which
+/// the best iterate is accepted when the Newton systems' accuracy runs out
+/// before the tolerance is met.
+const ACCEPTABLE: f64 = 1e-9;
+
+/// Fraction of the way to the cones' boundary a step may go.
+const STEP_TO_BOUNDARY: f64 = 0.99;
+
+/// One cone of the bounds: its rows (relative, in the [`BoundRows`] layout)
+/// and what it constrains.
+#[derive(Debug, Clone, Copy)]
+enum Cone {
+    /// s = (r, v_t) in the second-order cone; rows base..base + n_u + 1.
+    Ball { stage: usize, radius: f64, base: usize },
+    /// s = sign (bound - v_var) >= 0 (sign +1: upper side, -1: lower side).
+    Side { var: usize, bound: f64, sign: f64, row: usize },
+}
+
+/// Jordan algebra of one cone on slices: the SOC's (x0, x1) or a scalar.
+mod jordan {
+    /// x o y.
+    pub fn product(soc: bool, x: &[f64], y: &[f64], out: &mut [f64]) {
+        if !soc {
+            out[0] = x[0] * y[0];
+            return;
+        }
+        out[0] = x.iter().zip(y).map(|(a, b)| a * b).sum();
+        for i in 1..x.len() {
+            out[i] = x[0] * y[i] + y[0] * x[i];
+        }
+    }
+    /// x0^2 - |x1|^2 as (x0 - |x1|)(x0 + |x1|) (no cancellation near the boundary).
+    pub fn residual(x: &[f64]) -> f64 {
+        let n1 = x[1..].iter().map(|v| v * v).sum::<f64>().sqrt();
+        (x[0] - n1) * (x[0] + n1)
+    }
+    /// u with lambda o u = d.
+    pub fn divide(soc: bool, lambda: &[f64], d: &[f64], out: &mut [f64]) {
+        if !soc {
+            out[0] = d[0] / lambda[0];
+            return;
+        }
+        let n = lambda.len();
+        let det = residual(lambda);
+        let dot: f64 = (1..n).map(|i| lambda[i] * d[i]).sum();
+        out[0] = (lambda[0] * d[0] - dot) / det;
+        for i in 1..n {
+            out[i] = (d[i] - out[0] * lambda[i]) / lambda[0];
+        }
+    }
+    /// The largest a in [0, cap] with x + a d in the cone (interior kept by the caller's fraction).
+    pub fn max_step(soc: bool, x: &[f64], d: &[f64], cap: f64) -> f64 {
+        if !soc {
+            return if d[0] < 0.0 { (-x[0] / d[0]).min(cap) } else { cap };
+        }
+        // (x0 + a d0)^2 - |x1 + a d1|^2 >= 0 and x0 + a d0 >= 0.
+        let n = x.len();
+        let qa = residual(d);
+        let qb = 2.0 * (x[0] * d[0] - (1..n).map(|i| x[i] * d[i]).sum::<f64>());
+        let qc = residual(x).max(0.0);
+        let mut a = cap;
+        if d[0] < 0.0 {
+            a = a.min(-x[0] / d[0]);
+        }
+        // The smallest positive root of qa a^2 + qb a + qc (qc > 0 inside).
+        let root = if qa.abs() < 1e-300 {
+            if qb < 0.0 {
+                -qc / qb
+            } else {
+                f64::INFINITY
+            }
+        } else {
+            let disc = qb * qb - 4.0 * qa * qc;
+            if disc < 0.0 {
+                f64::INFINITY
+            } else {
+                let sq = disc.sqrt();
+                let (r1, r2) = ((-qb - sq) / (2.0 * qa), (-qb + sq) / (2.0 * qa));
+                [r1, r2].into_iter().filter(|r| *r > 0.0).fold(f64::INFINITY, f64::min)
+            }
+        };
+        a.min(root)
+    }
+}
+
+/// Nesterov-Todd scaling of one cone at (s, z): W (symmetric) and W^{-1},
+/// with W z = W^{-1} s = lambda.
+fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut DMatrix<f64>, lambda: &mut [f64]) -> bool {
+    if !soc {
+        if !(s[0] > 0.0 && z[0] > 0.0) {
+            return false;
+        }
+        w[(0, 0)] = (s[0] / z[0]).sqrt();
+        winv[(0, 0)] = 1.0 / w[(0, 0)];
+        lambda[0] = (s[0] * z[0]).sqrt();
+        return true;
+    }
+    let n = s.len();
+    let (ss, zz) = (jordan::residual(s), jordan::residual(z));
+    if !(ss > 0.0 && zz > 0.0 && s[0] > 0.0 && z[0] > 0.0) {
+        return false;
+    }
+    let (sn, zn) = (ss.sqrt(), zz.sqrt());
+    let eta = (sn / zn).sqrt();
+    // w = s / |s|_J + J z / |z|_J, normalised, with w0 = sqrt(1 + |w1|^2) (as Clarabel does).
+    let mut wv = vec![0.0; n];
+    wv[0] = s[0] / sn + z[0] / zn;
+    for i in 1..n {
+        wv[i] = s[i] / sn - z[i] / zn;
+    }
+    let wres = jordan::residual(&wv);
+    if !(wres > 0.0) {
+        return false;
+    }
+    let wscale = wres.sqrt();
+    wv.iter_mut().for_each(|x| *x /= wscale);
+    let w1sq: f64 = wv[1..].iter().map(|x| x * x).sum();
+    wv[0] = (1.0 + w1sq).sqrt();
+    // W = eta [[w0, w1^T], [w1, I + w1 w1^T / (1 + w0)]]; W^{-1} flips the sign of w1, over eta.
+    for i in 0..n {
+        for j in 0..n {
+            let v = if i == 0 && j == 0 {
+                wv[0]
+            } else if i == 0 {
+                wv[j]
+            } else if j == 0 {
+                wv[i]
+            } else {
+                f64::from(u8::from(i == j)) + wv[i] * wv[j] / (1.0 + wv[0])
+            };
+            let sign = if (i == 0) != (j == 0) { -1.0 } else { 1.0 };
+            w[(i, j)] = eta * v;
+            winv[(i, j)] = sign * v / eta;
+        }
+    }
+    // lambda = W z = W^{-1} s, in Clarabel's stable form.
+    let gamma = 0.5 * wscale;
+    lambda[0] = gamma;
+    let (cs, cz) = ((gamma + z[0] / zn) / sn, (gamma + s[0] / sn) / zn);
+    let denom = s[0] / sn + z[0] / zn + 2.0 * gamma;
+    for i in 1..n {
+        lambda[i] = (cs * s[i] + cz * z[i]) / denom;
+    }
+    let scale = (sn * zn).sqrt();
+    lambda.iter_mut().for_each(|x| *x *= scale);
+    true
+}
+
+/// W^{-2} of one SOC from its W^{-1} = (1/eta) [[w0, -w1^T], [-w1, ...]]:
+/// (1/eta^2) (2 v v^T - J), v = (w0, -w1), with 2 w0^2 - 1 computed without cancellation.
+fn soc_winv_squared(winv: &DMatrix<f64>, out: &mut DMatrix<f64>) {
+    let n = winv.nrows();
+    // eta^{-1} w0 = winv[(0,0)], eta^{-1} (-w1) = winv[(0, j)].
+    let inv_eta_sq = {
+        // |W^{-1} row 0|: w0^2 - |w1|^2 = 1, so eta^{-2} = winv00^2 - |winv0j|^2.
+        let w00 = winv[(0, 0)];
+        let t: f64 = (1..n).map(|j| winv[(0, j)] * winv[(0, j)]).sum::<f64>().sqrt();
+        (w00 - t) * (w00 + t)
+    };
+    for i in 0..n {
+        for j in 0..n {
+            let jij = if i == j { if i == 0 { 1.0 } else { -1.0 } } else { 0.0 };
+            out[(i, j)] = 2.0 * winv[(0, i)] * winv[(0, j)] - jij * inv_eta_sq;
+        }
+    }
+}
+
+/// The Riccati interior-point backend and its buffers (kept across solves).
+pub(crate) struct RiccatiIpm {
+    lq: RiccatiQp,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    cones: Vec<Cone>,
+    /// Start of each cone in the stacked s, z (the [`BoundRows`] order).
+    offsets: Vec<usize>,
+    dims: Vec<usize>,
+    rows: usize,
+    extra: StageExtra,
+    w: Vec<DMatrix<f64>>,
+    winv: Vec<DMatrix<f64>>,
+    v: Vec<f64>,
+    dv: Vec<f64>,
+    s: Vec<f64>,
+    z: Vec<f64>,
+    h: Vec<f64>,
+    lambda_sc: Vec<f64>,
+    rz: Vec<f64>,
+    ds: Vec<f64>,
+    dz: Vec<f64>,
+    ds_aff: Vec<f64>,
+    dz_aff: Vec<f64>,
+    d_s: Vec<f64>,
+    lambda: DVector<f64>,
+    grad: Vec<f64>,
+    /// The model re-centred at the iterate: zero states, the Jacobians, and
+    /// the stage gradients at v (each Newton system is solved for the step).
+    delta: Trajectory,
+    zero_controls: Vec<f64>,
+    tolerance: f64,
+    max_iterations: u32,
+}
+
+impl RiccatiIpm {
+    pub fn new(nx: usize, nu: usize, horizon: usize, rows: &BoundRows, tolerance: f64, max_iterations: u32) -> Self {
+        let mut cones = Vec::new();
+        if let Some(radius) = rows.radius() {
+            for stage in 0..horizon {
+                cones.push(Cone::Ball { stage, radius, base: stage * (nu + 1) });
+            }
+        }
+        for b in rows.upper_rows() {
+            cones.push(Cone::Side { var: b.var, bound: b.bound, sign: 1.0, row: b.row });
+        }
+        for b in rows.lower_rows() {
+            cones.push(Cone::Side { var: b.var, bound: b.bound, sign: -1.0, row: b.row });
+        }
+        let dims: Vec<usize> = cones.iter().map(|c| if matches!(c, Cone::Ball { .. }) { nu + 1 } else { 1 }).collect();
+        let offsets: Vec<usize> = cones.iter().map(|c| match *c {
+            Cone::Ball { base, .. } => base,
+            Cone::Side { row, .. } => row,
+        }).collect();
+        let m = rows.len();
+        let mut h = vec![0.0; m];
+        for (c, &o) in cones.iter().zip(&offsets) {
+            match *c {
+                Cone::Ball { radius, .. } => h[o] = radius,
+                Cone::Side { bound, sign, .. } => h[o] = sign * bound,
+            }
+        }
+        let nv = horizon * nu;
+        Self {
+            lq: RiccatiQp::new(nx, nu, horizon),
+            nx,
+            nu,
+            horizon,
+            w: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
+            winv: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
+            cones,
+            offsets,
+            dims,
+            rows: m,
+            extra: StageExtra { ruu: vec![DMatrix::zeros(nu, nu); horizon], ru: vec![DVector::zeros(nu); horizon] },
+            v: vec![0.0; nv],
+            dv: vec![0.0; nv],
+            s: vec![0.0; m],
+            z: vec![0.0; m],
+            h,
+            lambda_sc: vec![0.0; m],
+            rz: vec![0.0; m],
+            ds: vec![0.0; m],
+            dz: vec![0.0; m],
+            ds_aff: vec![0.0; m],
+            dz_aff: vec![0.0; m],
+            d_s: vec![0.0; m],
+            lambda: DVector::zeros(nx),
+            grad: vec![0.0; nv],
+            delta: Trajectory::new(nx, nu, horizon),
+            zero_controls: vec![0.0; nv],
+            tolerance,
+            max_iterations,
+        }
+    }
+
+    fn range(&self, i: usize) -> std::ops::Range<usize> {
+        self.offsets[i]..self.offsets[i] + self.dims[i]
+    }
+
+    /// G x for cone i (G = [0; -I] on v_t for a ball, sign e_var for a side).
+    fn g_times(&self, i: usize, x: &[f64], out: &mut [f64]) {
+        let nu = self.nu;
+        match self.cones[i] {
+            Cone::Ball { stage, .. } => {
+                out[0] = 0.0;
+                for a in 0..nu {
+                    out[1 + a] = -x[stage * nu + a];
+                }
+            }
+            Cone::Side { var, sign, .. } => out[0] = sign * x[var],
+        }
+    }
+
+    /// out += G^T y for cone i.
+    fn add_g_transpose(&self, i: usize, y: &[f64], out: &mut [f64]) {
+        let nu = self.nu;
+        match self.cones[i] {
+            Cone::Ball { stage, .. } => {
+                for a in 0..nu {
+                    out[stage * nu + a] -= y[1 + a];
+                }
+            }
+            Cone::Side { var, sign, .. } => out[var] += sign * y[0],
+        }
+    }
+
+    /// r_z = G v + s - h.
+    fn primal_residual(&mut self) {
+        let mut gv = vec![0.0; self.nu + 1];
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            self.g_times(i, &self.v, &mut gv);
+            for (k, j) in r.enumerate() {
+                self.rz[j] = gv[k] + self.s[j] - self.h[j];
+            }
+        }
+    }
+
+    /// One Newton direction for the complementarity right-hand side `self.d_s`
+    /// (into `self.dv` and (ds, dz) or their affine copies); the terminal
+    /// multiplier of the full step, or `None` when the LQ solve breaks down.
+    fn direction(&mut self, model: &QpModel<'_>, affine: bool, refine: bool) -> Option<DVector<f64>> {
+        let nu = self.nu;
+        for t in 0..self.horizon {
+            self.extra.ruu[t].fill(0.0);
+            self.extra.ru[t].fill(0.0);
+        }
+        let mut u = vec![0.0; self.nu + 1];
+        let mut wu = vec![0.0; self.nu + 1];
+        let mut w2t = vec![0.0; self.nu + 1];
+        let mut b = vec![0.0; self.v.len()];
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            let (soc, n) = (matches!(self.cones[i], Cone::Ball { .. }), self.dims[i]);
+            jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
+            // b = G^T (z + W^{-2} (r_z + W u)) = G^T (z + W^{-1} u + W^{-2} r_z): z and
+            // W^{-1} u cancel to O(|z|), not to O(|W^{-2}|), near the solution.
+            let winv = &self.winv[i];
+            let mut w2 = DMatrix::zeros(n, n);
+            if matches!(self.cones[i], Cone::Ball { .. }) {
+                soc_winv_squared(winv, &mut w2);
+            } else {
+                w2[(0, 0)] = winv[(0, 0)] * winv[(0, 0)];
+            }
+            for a in 0..n {
+                wu[a] = (0..n).map(|c| winv[(a, c)] * u[c]).sum();
+            }
+            for a in 0..n {
+                w2t[a] = self.z[r.start + a] + wu[a] + (0..n).map(|c| w2[(a, c)] * self.rz[r.start + c]).sum::<f64>();
+            }
+            self.add_g_transpose(i, &w2t[..n], &mut b);
+            match self.cones[i] {
+                Cone::Ball { stage, .. } => {
+                    for a in 0..nu {
+                        for c in 0..nu {
+                            self.extra.ruu[stage][(a, c)] += w2[(1 + a, 1 + c)];
+                        }
+                    }
+                }
+                Cone::Side { var, .. } => self.extra.ruu[var / nu][(var % nu, var % nu)] += w2[(0, 0)],
+            }
+        }
+        // The step's LQ: stage gradients at v, control terms b + 2 V v, target goal - x_K(v).
+        let xk = self.recentre(model);
+        let v2 = 2.0 * model.problem.control_weight();
+        for t in 0..self.horizon {
+            let vt = DVector::from_column_slice(&self.v[t * nu..(t + 1) * nu]);
+            let cv = &v2 * vt;
+            for a in 0..nu {
+                self.extra.ru[t][a] = b[t * nu + a] + cv[a];
+            }
+        }
+        self.lq.target = Some(model.problem.goal() - xk);
+        let mut dv = std::mem::take(&mut self.dv);
+        let lambda = self.lq.solve_model_on(model, &self.delta, &self.zero_controls, Some(&self.extra), &mut dv);
+        self.dv = dv;
+        let mut lambda = lambda?;
+        if refine {
+            lambda = self.refine(model, lambda, &b)?;
+        }
+        self.lq.target = None;
+        let mut gdv = vec![0.0; self.nu + 1];
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            let n = self.dims[i];
+            self.g_times(i, &self.dv, &mut gdv);
+            let winv = &self.winv[i];
+            let soc = matches!(self.cones[i], Cone::Ball { .. });
+            // ds = -r_z - G dv (the primal residual's own equation), then dz from
+            // the linearised complementarity W dz + W^{-1} ds = lambda \ d_s: both
+            // without the round-off of W^{-2} (condition ~ 1 / mu^2) near the solution.
+            let ds: Vec<f64> = (0..n).map(|a| -self.rz[r.start + a] - gdv[a]).collect();
+            jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
+            let inner: Vec<f64> = (0..n).map(|a| u[a] - (0..n).map(|c| winv[(a, c)] * ds[c]).sum::<f64>()).collect();
+            let dz: Vec<f64> = (0..n).map(|a| (0..n).map(|c| winv[(a, c)] * inner[c]).sum()).collect();
+            for a in 0..n {
+                let j = r.start + a;
+                let ds = ds[a];
+                if affine {
+                    self.ds_aff[j] = ds;
+                    self.dz_aff[j] = dz[a];
+                } else {
+                    self.ds[j] = ds;
+                    self.dz[j] = dz[a];
+                }
+            }
+        }
+        Some(lambda)
+    }
+
+    /// The largest step in [0, 1] keeping s and z in the cones, times `fraction`.
+    fn step_length(&self, ds: &[f64], dz: &[f64], fraction: f64) -> f64 {
+        let mut alpha = 1.0f64 / fraction;
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            let soc = matches!(self.cones[i], Cone::Ball { .. });
+            alpha = jordan::max_step(soc, &self.s[r.clone()], &ds[r.clone()], alpha);
+            alpha = jordan::max_step(soc, &self.z[r.clone()], &dz[r.clone()], alpha);
+        }
+        (fraction * alpha).min(1.0)
+    }
+
+    /// The cones' degree sum (mu's divisor).
+    fn degree(&self) -> f64 {
+        self.cones.len().max(1) as f64
+    }
+
+    /// One step of iterative refinement of the Newton step (`self.dv`,
+    /// `lambda`): the LQ's residual grad M(v + dv) + D dv + b + C^T lambda and
+    /// x_K(v + dv) - goal, removed by a second solve with the same curvature.
+    fn refine(&mut self, model: &QpModel<'_>, lambda: DVector<f64>, b: &[f64]) -> Option<DVector<f64>> {
+        let (nu, k) = (self.nu, self.horizon);
+        let trial: Vec<f64> = self.v.iter().zip(&self.dv).map(|(a, d)| a + d).collect();
+        let mut res = vec![0.0; trial.len()];
+        self.model_gradient_at(model, &trial, &mut res);
+        model.terminal.add_multiplier_term(lambda.as_slice(), &mut res);
+        for t in 0..k {
+            let dvt = DVector::from_column_slice(&self.dv[t * nu..(t + 1) * nu]);
+            let d = &self.extra.ruu[t] * dvt;
+            for a in 0..nu {
+                res[t * nu + a] += d[a] + b[t * nu + a];
+            }
+        }
+        // x_K(v + dv) through the linearised dynamics.
+        let traj = model.traj;
+        let mut dy = DVector::<f64>::zeros(self.nx);
+        for t in 0..k {
+            let dvt = DVector::from_iterator(nu, (0..nu).map(|a| trial[t * nu + a] - model.u[t * nu + a]));
+            dy = &traj.a[t] * &dy + &traj.b[t] * dvt;
+        }
+        let xk = traj.terminal() + dy;
+        let saved: Vec<DVector<f64>> = self.delta.stage_grad.clone();
+        let saved_ru: Vec<DVector<f64>> = self.extra.ru.clone();
+        self.delta.stage_grad.iter_mut().for_each(|g| g.fill(0.0));
+        for t in 0..k {
+            for a in 0..nu {
+                self.extra.ru[t][a] = res[t * nu + a];
+            }
+        }
+        self.lq.target = Some(model.problem.goal() - xk);
+        let mut delta = vec![0.0; trial.len()];
+        let dl = self.lq.solve_model_on(model, &self.delta, &self.zero_controls, Some(&self.extra), &mut delta);
+        self.delta.stage_grad = saved;
+        self.extra.ru = saved_ru;
+        let dl = dl?;
+        for (d, e) in self.dv.iter_mut().zip(&delta) {
+            *d += e;
+        }
+        Some(lambda + dl)
+    }
+
+    /// Writes the model's stage gradients at `self.v` into `self.delta` (with
+    /// its Jacobians) and returns x_K(v).
+    fn recentre(&mut self, model: &QpModel<'_>) -> DVector<f64> {
+        let (nu, k) = (self.nu, self.horizon);
+        let traj = model.traj;
+        let mut dy = vec![DVector::<f64>::zeros(self.nx); k + 1];
+        for t in 0..k {
+            let dvt = DVector::from_iterator(nu, (0..nu).map(|a| self.v[t * nu + a] - model.u[t * nu + a]));
+            dy[t + 1] = &traj.a[t] * &dy[t] + &traj.b[t] * dvt;
+            self.delta.a[t].copy_from(&traj.a[t]);
+            self.delta.b[t].copy_from(&traj.b[t]);
+        }
+        for t in 1..=k {
+            let mut g = &traj.stage_grad[t - 1] + &model.hess[t - 1] * &dy[t];
+            if let Some(cross) = model.cross {
+                if t >= 2 {
+                    g.gemv_tr(1.0, &cross[t - 1], &dy[t - 1], 1.0);
+                }
+                if t < k {
+                    g.gemv(1.0, &cross[t], &dy[t + 1], 1.0);
+                }
+            }
+            self.delta.stage_grad[t - 1] = g;
+        }
+        traj.terminal() + &dy[k]
+    }
+
+    /// The QP model's gradient at `self.v` (adjoint pass through the linearised dynamics).
+    fn model_gradient(&mut self, model: &QpModel<'_>) {
+        let v = std::mem::take(&mut self.v);
+        let mut grad = std::mem::take(&mut self.grad);
+        self.model_gradient_at(model, &v, &mut grad);
+        (self.v, self.grad) = (v, grad);
+    }
+
+    /// The QP model's gradient at `v` into `grad`.
+    fn model_gradient_at(&self, model: &QpModel<'_>, v_at: &[f64], grad: &mut [f64]) {
+        let (nu, k) = (self.nu, self.horizon);
+        let traj = model.traj;
+        let mut dy = vec![DVector::<f64>::zeros(self.nx); k + 1];
+        for t in 0..k {
+            let dvt = DVector::from_iterator(nu, (0..nu).map(|a| v_at[t * nu + a] - model.u[t * nu + a]));
+            dy[t + 1] = &traj.a[t] * &dy[t] + &traj.b[t] * dvt;
+        }
+        let mut lam = DVector::<f64>::zeros(self.nx);
+        let v2 = 2.0 * model.problem.control_weight();
+        for t in (1..=k).rev() {
+            let mut g = &traj.stage_grad[t - 1] + &model.hess[t - 1] * &dy[t];
+            if let Some(cross) = model.cross {
+                if t >= 2 {
+                    g.gemv_tr(1.0, &cross[t - 1], &dy[t - 1], 1.0);
+                }
+                if t < k {
+                    g.gemv(1.0, &cross[t], &dy[t + 1], 1.0);
+                }
+            }
+            lam = if t < k { g + traj.a[t].transpose() * &lam } else { g };
+            let vt = DVector::from_column_slice(&v_at[(t - 1) * nu..t * nu]);
+            let gv = traj.b[t - 1].transpose() * &lam + &v2 * vt;
+            grad[(t - 1) * nu..t * nu].copy_from_slice(gv.as_slice());
+        }
+    }
+
+    /// |grad + C^T lambda + G^T z|_inf and the scale it is judged against
+    /// (the largest of its three terms, at least 1).
+    fn dual_residual(&mut self, model: &QpModel<'_>) -> (f64, f64) {
+        self.model_gradient(model);
+        let inf = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let mut terminal = vec![0.0; self.grad.len()];
+        model.terminal.add_multiplier_term(self.lambda.as_slice(), &mut terminal);
+        let mut bounds = vec![0.0; self.grad.len()];
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            self.add_g_transpose(i, &self.z[r], &mut bounds);
+        }
+        let scale = inf(&self.grad).max(inf(&terminal)).max(inf(&bounds)).max(1.0);
+        let r: Vec<f64> = (0..self.grad.len()).map(|j| self.grad[j] + terminal[j] + bounds[j]).collect();
+        (inf(&r), scale)
+    }
+
+    /// s inside the cones at the start's distance from the bounds (at least
+    /// `margin`), z the cones' identity.
+    fn start(&mut self, u: &[f64], margin: f64) {
+        self.v.copy_from_slice(u);
+        let mut gv = vec![0.0; self.nu + 1];
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            self.g_times(i, &self.v, &mut gv);
+            for (k, j) in r.clone().enumerate() {
+                self.s[j] = self.h[j] - gv[k];
+                self.z[j] = if k == 0 { 1.0 } else { 0.0 };
+            }
+            let j0 = r.start;
+            match self.cones[i] {
+                Cone::Ball { .. } => {
+                    let tail = (r.start + 1..r.end).map(|j| self.s[j] * self.s[j]).sum::<f64>().sqrt();
+                    self.s[j0] = self.s[j0].max(tail + margin);
+                }
+                Cone::Side { .. } => self.s[j0] = self.s[j0].max(margin),
+            }
+        }
+    }
+}
+
+impl QpBackend for RiccatiIpm {
+    fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
+        debug_assert_eq!(step.bound_duals.len(), self.rows);
+        self.start(model.u, 1e-2);
+        let ncones = self.cones.len();
+        let mut tmp = vec![0.0; self.nu + 1];
+        let mut tmp2 = vec![0.0; self.nu + 1];
+        let mut best = f64::INFINITY;
+        for iteration in 1..=self.max_iterations {
+            self.primal_residual();
+            for i in 0..ncones {
+                let r = self.range(i);
+                let soc = matches!(self.cones[i], Cone::Ball { .. });
+                let (s, z) = (&self.s[r.clone()], &self.z[r.clone()]);
+                if !nt_scaling(soc, s, z, &mut self.w[i], &mut self.winv[i], &mut self.lambda_sc[r.clone()]) {
+                    return Ok(if best <= ACCEPTABLE {
+                        QpOutcome::Solved
+                    } else {
+                        QpOutcome::Failed(format!("Riccati IPM: left the cone at iteration {iteration}"))
+                    });
+                }
+            }
+            let mu = self.s.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>() / self.degree();
+            // Near the solution the barrier's curvature (~ 1 / mu) costs the
+            // Riccati solve its accuracy: refine the corrector's step once.
+            let refine = best < 1e-6;
+            // Predictor: d_s = -lambda o lambda.
+            for i in 0..ncones {
+                let (r, n) = (self.range(i), self.dims[i]);
+                let soc = matches!(self.cones[i], Cone::Ball { .. });
+                jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
+                for (k, j) in r.enumerate() {
+                    self.d_s[j] = -tmp[k];
+                }
+            }
+            if self.direction(model, true, false).is_none() {
+                return Ok(if best <= ACCEPTABLE {
+                    QpOutcome::Solved
+                } else {
+                    QpOutcome::Failed("Riccati IPM: the LQ solve broke down (indefinite model)".into())
+                });
+            }
+            let alpha_aff = self.step_length(&self.ds_aff, &self.dz_aff, 1.0);
+            let mu_aff = (0..self.rows).map(|j| (self.s[j] + alpha_aff * self.ds_aff[j]) * (self.z[j] + alpha_aff * self.dz_aff[j])).sum::<f64>()
+                / self.degree();
+            let sigma = if mu > 0.0 { (mu_aff / mu).clamp(0.0, 1.0).powi(3) } else { 0.0 };
+            // Corrector: d_s = -lambda o lambda - (W^{-1} ds_a) o (W dz_a) + sigma mu e.
+            for i in 0..ncones {
+                let (r, n) = (self.range(i), self.dims[i]);
+                let soc = matches!(self.cones[i], Cone::Ball { .. });
+                let (w, winv) = (&self.w[i], &self.winv[i]);
+                let a: Vec<f64> = (0..n).map(|p| (0..n).map(|c| winv[(p, c)] * self.ds_aff[r.start + c]).sum()).collect();
+                let bz: Vec<f64> = (0..n).map(|p| (0..n).map(|c| w[(p, c)] * self.dz_aff[r.start + c]).sum()).collect();
+                jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
+                jordan::product(soc, &a, &bz, &mut tmp2[..n]);
+                for (k, j) in r.enumerate() {
+                    self.d_s[j] = -tmp[k] - tmp2[k] + if k == 0 { sigma * mu } else { 0.0 };
+                }
+            }
+            let Some(lambda) = self.direction(model, false, refine) else {
+                return Ok(if best <= ACCEPTABLE {
+                    QpOutcome::Solved
+                } else {
+                    QpOutcome::Failed("Riccati IPM: the LQ solve broke down (indefinite model)".into())
+                });
+            };
+            let alpha = self.step_length(&self.ds, &self.dz, STEP_TO_BOUNDARY);
+            for j in 0..self.v.len() {
+                self.v[j] += alpha * self.dv[j];
+            }
+            for j in 0..self.rows {
+                self.s[j] += alpha * self.ds[j];
+                self.z[j] += alpha * self.dz[j];
+            }
+            self.lambda = if alpha >= 1.0 { lambda } else { &self.lambda + alpha * (&lambda - &self.lambda) };
+            self.primal_residual();
+            let primal = self.rz.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            let gap = self.s.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>();
+            let (dual, scale) = self.dual_residual(model);
+            let tol = self.tolerance;
+            let error = (dual / scale).max(primal / scale).max(gap.abs() / scale);
+            if error.is_finite() && error < best {
+                best = error;
+                step.controls.copy_from_slice(&self.v);
+                step.terminal_multiplier.copy_from_slice(self.lambda.as_slice());
+                step.bound_duals.copy_from_slice(&self.z);
+                step.iterations = iteration;
+            }
+            if error <= tol {
+                return Ok(QpOutcome::Solved);
+            }
+            // The Newton systems lose accuracy as mu -> 0 (the barrier's
+            // curvature grows like 1 / mu): once the error stops falling, the
+            // best iterate stands if it meets the acceptable tolerance.
+            let stalled = !(alpha > 1e-10) || self.v.iter().any(|x| !x.is_finite()) || error > 100.0 * best;
+            if stalled {
+                break;
+            }
+        }
+        if best <= ACCEPTABLE {
+            return Ok(QpOutcome::Solved);
+        }
+        Ok(QpOutcome::Failed(format!("Riccati IPM: stopped at a relative error of {best:.1e}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cost::Trajectory;
+    use crate::problem::PlanningProblem;
+    use crate::solver::backend::SparseQp;
+    use crate::solver::settings::SqpSettings;
+    use crate::solver::terminal::TerminalJacobian;
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
+
+    fn random(rng: &mut SmallRng, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
+    }
+
+    /// A random convex LQ model (with cross blocks) at controls `u` whose
+    /// bound-free solution leaves the control set.
+    fn model_data(seed: u64, k: usize) -> (Trajectory, Vec<f64>) {
+        let (nx, nu) = (2, 2);
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let mut traj = Trajectory::new(nx, nu, k);
+        for t in 0..k {
+            traj.a[t] = DMatrix::identity(nx, nx);
+            traj.b[t] = DMatrix::identity(nx, nu);
+            let l = random(&mut rng, nx, nx);
+            traj.stage_hess[t] = &l * l.transpose() * 3.0;
+            traj.stage_grad[t] = (random(&mut rng, nx, 1) * 4.0).column(0).into_owned();
+            if t >= 1 && seed % 2 == 1 {
+                let l = random(&mut rng, nx, nx);
+                let h = &l * l.transpose();
+                traj.stage_hess[t - 1] += 0.25 * &h;
+                traj.stage_hess[t] += 0.25 * &h;
+                traj.stage_cross[t] = 0.25 * &h;
+                traj.has_cross = true;
+            }
+        }
+        let u: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-0.2..0.2)).collect();
+        traj.states[0] = DVector::from_vec(vec![0.0, 0.0]);
+        for t in 0..k {
+            traj.states[t + 1] = &traj.states[t] + DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
+        }
+        (traj, u)
+    }
+
+    /// Same solution as Clarabel on the lifted form, with the ball and with a box.
+    #[test]
+    fn matches_clarabel_on_bounded_models() {
+        let k = 12;
+        for seed in 0..8u64 {
+            let mut problem = PlanningProblem::light_dark().unwrap().with_control_bound(0.5).unwrap();
+            if seed >= 4 {
+                problem = problem.with_control_box(DVector::from_vec(vec![-0.3, -0.4]), DVector::from_vec(vec![0.45, 0.3])).unwrap();
+            }
+            if seed % 2 == 1 {
+                // A (far) penalty, so that the lifted form's pattern holds the cross blocks.
+                let mut pen = crate::cost::ObstaclePenalty::new(2).unwrap();
+                pen.add_axis_aligned(DVector::from_vec(vec![50.0, 50.0]), &[1.0, 1.0], 1.0).unwrap();
+                problem = problem.with_penalty(std::sync::Arc::new(pen)).unwrap();
+            }
+            let (traj, u) = model_data(seed, k);
+            // A goal the bounds let us reach: the rollout of a feasible sequence.
+            let goal = traj.states[0].clone() + DVector::from_vec(vec![0.8, -0.6]);
+            problem.set_goal(goal).unwrap();
+            let mut terminal = TerminalJacobian::new(2, 2, k);
+            terminal.compute(&traj);
+            let grad = vec![0.0; k * 2];
+            let hess = traj.stage_hess.clone();
+            let cross = traj.stage_cross.clone();
+            let model = QpModel {
+                problem: &problem,
+                traj: &traj,
+                hess: &hess,
+                cross: traj.has_cross.then_some(&cross[..]),
+                grad: &grad,
+                u: &u,
+                terminal: &terminal,
+            };
+            let rows = problem.control_set().rows(k);
+            let settings = SqpSettings::default();
+            let mut reference = QpStep::new(2, k * 2, rows.len());
+            let mut sparse = SparseQp::new(&problem, k, &rows, &settings).unwrap();
+            assert_eq!(sparse.solve(&model, &mut reference).unwrap(), QpOutcome::Solved, "seed {seed}: Clarabel");
+            let mut ours = QpStep::new(2, k * 2, rows.len());
+            let mut ipm = RiccatiIpm::new(2, 2, k, &rows, 1e-10, 60);
+            let outcome = ipm.solve(&model, &mut ours).unwrap();
+            assert_eq!(outcome, QpOutcome::Solved, "seed {seed}");
+            let active = reference.controls.chunks(2).filter(|v| (v[0] * v[0] + v[1] * v[1]).sqrt() > 0.5 - 1e-6).count();
+            assert!(active > 0 || seed >= 4, "seed {seed}: the ball is active somewhere");
+            let dmax = (0..k * 2).map(|j| (ours.controls[j] - reference.controls[j]).abs()).fold(0.0, f64::max);
+            let zmax = ours.bound_duals.iter().zip(&reference.bound_duals).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            eprintln!("seed {seed}: |dv| {dmax:.2e} |dz| {zmax:.2e} iterations {} vs Clarabel {}", ours.iterations, reference.iterations);
+            for j in 0..k * 2 {
+                assert!((ours.controls[j] - reference.controls[j]).abs() < 1e-5, "seed {seed} v[{j}]: {} vs {}", ours.controls[j], reference.controls[j]);
+            }
+            for i in 0..2 {
+                let (a, b) = (ours.terminal_multiplier[i], reference.terminal_multiplier[i]);
+                assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "seed {seed} lambda[{i}]: {a} vs {b}");
+            }
+            // The bounds' stationarity terms A_c^T z (the split of z between a ball and a
+            // box side active at the same control is not unique).
+            let (mut ta, mut tb) = (vec![0.0; k * 2], vec![0.0; k * 2]);
+            let ca = rows.dual_terms(&ours.bound_duals, &ours.controls, &mut ta);
+            let cb = rows.dual_terms(&reference.bound_duals, &reference.controls, &mut tb);
+            for j in 0..k * 2 {
+                assert!((ta[j] - tb[j]).abs() < 1e-4 * (1.0 + tb[j].abs()), "seed {seed} A^T z [{j}]: {} vs {}", ta[j], tb[j]);
+            }
+            assert!(ca < 1e-8 && cb < 1e-7, "seed {seed}: complementarity {ca:.1e} (Clarabel {cb:.1e})");
+        }
+    }
+}
