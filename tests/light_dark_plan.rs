@@ -39,7 +39,7 @@ fn qp_paths_agree_bound_free_riccati_sparse_and_condensed_clarabel() {
     let belief = paper_belief(500);
     let mut sols = Vec::new();
     for (form, screening) in [(QpForm::Sparse, true), (QpForm::Sparse, false), (QpForm::Condensed, false)] {
-        let settings = SqpSettings::builder().qp_form(form).bound_screening(screening).build().unwrap();
+        let settings = SqpSettings::builder().qp_form(form).bound_screening(screening).riccati_ipm(false).build().unwrap();
         let mut solver = SqpSolver::new(light_dark_problem(3.16), settings).unwrap();
         let s = solver.plan(&belief, 30, None).unwrap();
         assert_eq!(s.status, SqpStatus::Solved);
@@ -59,23 +59,31 @@ fn qp_paths_agree_bound_free_riccati_sparse_and_condensed_clarabel() {
 }
 
 #[test]
-fn active_control_bound_goes_through_clarabel() {
+fn active_control_bound_goes_through_the_riccati_ipm_or_clarabel() {
     // u_max = 0.3: the unbounded optimum needs |u| up to about 1.1, so the cone binds.
     let belief = paper_belief(500);
     let mut plans = Vec::new();
-    for screening in [true, false] {
-        let settings = SqpSettings::builder().bound_screening(screening).build().unwrap();
+    for (screening, ipm) in [(true, true), (false, true), (true, false), (false, false)] {
+        let settings = SqpSettings::builder().bound_screening(screening).riccati_ipm(ipm).build().unwrap();
         let mut solver = SqpSolver::new(light_dark_problem(0.3), settings).unwrap();
         let s = solver.plan(&belief, 20, None).unwrap();
         assert_eq!(s.status, SqpStatus::Solved, "{}", s.message);
-        assert!(s.clarabel_solves > 0);
+        if ipm {
+            assert!(s.ipm_solves > 0 && s.clarabel_solves == 0, "the Riccati IPM solves every bounded QP");
+        } else {
+            assert!(s.clarabel_solves > 0 && s.ipm_solves == 0);
+        }
         assert!(s.kkt_residual <= 1e-8 && s.constraint_violation <= 1e-8);
         let max_norm = (0..20).map(|t| s.control(t).iter().map(|v| v * v).sum::<f64>().sqrt()).fold(0.0, f64::max);
         assert!(max_norm <= 0.3 + 1e-9 && max_norm > 0.3 - 1e-6, "the bound is active: max |u| = {max_norm}");
         plans.push(s);
     }
-    let d = plans[0].controls.iter().zip(&plans[1].controls).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    assert!(d < 1e-6, "screening on/off differ by {d}");
+    for p in &plans[1..] {
+        let d = plans[0].controls.iter().zip(&p.controls).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        // The same optimum (to the SQP's tolerances; the controls are flat to 1e-6 along the bound).
+        assert!(d < 1e-5, "screening / IPM on or off differ by {d}");
+        assert!((plans[0].cost - p.cost).abs() < 1e-9 * plans[0].cost.abs(), "costs {} vs {}", plans[0].cost, p.cost);
+    }
 }
 
 #[test]

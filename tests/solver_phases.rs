@@ -54,7 +54,7 @@ fn steps_with_an_active_bound_go_to_clarabel_and_stay_in_the_set() {
     let plan = solver.plan(&paper_belief(500), 20, Some(&start)).unwrap();
     assert_eq!(plan.status, SqpStatus::Solved, "{}", plan.message);
     assert!(set.sequence_violation(&plan.controls) <= 1e-9, "violation {}", set.sequence_violation(&plan.controls));
-    assert!(plan.clarabel_solves > 0);
+    assert!(plan.ipm_solves + plan.clarabel_solves > 0);
     assert!(record.lock().unwrap().iterations.iter().any(|s| s.kind == StepKind::Qp));
     assert!(plan.state(20).iter().all(|v| v.abs() < 1e-8));
 }

@@ -371,7 +371,7 @@ mod tests {
     fn fields_get_set_by_name() {
         assert_eq!(SqpSettings::FIELDS.len(), 20);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[18], "verbose");
+        assert_eq!(SqpSettings::FIELDS[19], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();
