@@ -35,6 +35,15 @@ pub(crate) struct StageExtra {
     pub ru: Vec<DVector<f64>>,
 }
 
+/// The curvature of one LQ solve: node Hessians, the state-control cross
+/// terms N_t (index t), and extra control terms.
+#[derive(Clone, Copy)]
+pub(crate) struct LqTerms<'a> {
+    pub hess: &'a [DMatrix<f64>],
+    pub n: Option<&'a [DMatrix<f64>]>,
+    pub extra: Option<&'a StageExtra>,
+}
+
 /// The bound-free backend; its per-step gain buffers are kept between solves.
 pub(crate) struct RiccatiQp {
     gain_x: Vec<DMatrix<f64>>,
@@ -100,11 +109,11 @@ impl RiccatiQp {
             Some(cross) => {
                 let (mut hess, mut n) = (std::mem::take(&mut self.fold_hess), std::mem::take(&mut self.fold_n));
                 super::fold_cross(traj, model.hess, cross, &mut hess, &mut n);
-                let lambda = self.solve_lq(model.problem, traj, &hess, Some(&n), extra, u, controls);
+                let lambda = self.solve_lq(model.problem, traj, LqTerms { hess: &hess, n: Some(&n), extra }, u, controls);
                 (self.fold_hess, self.fold_n) = (hess, n);
                 lambda
             }
-            None => self.solve_lq(model.problem, traj, model.hess, None, extra, u, controls),
+            None => self.solve_lq(model.problem, traj, LqTerms { hess: model.hess, n: None, extra }, u, controls),
         }
     }
 
@@ -119,12 +128,11 @@ impl RiccatiQp {
         &mut self,
         problem: &PlanningProblem,
         traj: &Trajectory,
-        hess: &[DMatrix<f64>],
-        n: Option<&[DMatrix<f64>]>,
-        extra: Option<&StageExtra>,
+        terms: LqTerms<'_>,
         u: &[f64],
         controls: &mut [f64],
     ) -> Option<DVector<f64>> {
+        let LqTerms { hess, n, extra } = terms;
         let nu = problem.control_dim();
         let k = traj.horizon();
         for t in 0..k {
@@ -292,9 +300,9 @@ mod tests {
                 let mut hess = vec![DMatrix::zeros(nx, nx); k];
                 let mut n = vec![DMatrix::zeros(nx, nu); k];
                 crate::solver::backend::fold_cross(&traj, &traj.stage_hess, &traj.stage_cross, &mut hess, &mut n);
-                qp.solve_lq(&problem, &traj, &hess, Some(&n), None, &u, &mut controls).unwrap()
+                qp.solve_lq(&problem, &traj, LqTerms { hess: &hess, n: Some(&n), extra: None }, &u, &mut controls).unwrap()
             } else {
-                qp.solve_lq(&problem, &traj, &traj.stage_hess, None, None, &u, &mut controls).unwrap()
+                qp.solve_lq(&problem, &traj, LqTerms { hess: &traj.stage_hess, n: None, extra: None }, &u, &mut controls).unwrap()
             };
 
             // Y = Y_aff + M v over y_1..y_K; the block-tridiagonal Hessian H.
@@ -359,6 +367,8 @@ mod tests {
             traj.stage_hess[t] = DMatrix::identity(nx, nx) * -10.0;
         }
         let mut controls = vec![0.0; k * nu];
-        assert!(RiccatiQp::new(nx, nu, k).solve_lq(&problem, &traj, &traj.stage_hess, None, None, &vec![0.0; k * nu], &mut controls).is_none());
+        assert!(RiccatiQp::new(nx, nu, k)
+            .solve_lq(&problem, &traj, LqTerms { hess: &traj.stage_hess, n: None, extra: None }, &vec![0.0; k * nu], &mut controls)
+            .is_none());
     }
 }

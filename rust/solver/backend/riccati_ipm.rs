@@ -189,7 +189,15 @@ fn soc_winv_squared(winv: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     };
     for i in 0..n {
         for j in 0..n {
-            let jij = if i == j { if i == 0 { 1.0 } else { -1.0 } } else { 0.0 };
+            let jij = if i == j {
+                if i == 0 {
+                    1.0
+                } else {
+                    -1.0
+                }
+            } else {
+                0.0
+            };
             out[(i, j)] = 2.0 * winv[(0, i)] * winv[(0, j)] - jij * inv_eta_sq;
         }
     }
@@ -246,10 +254,13 @@ impl RiccatiIpm {
             cones.push(Cone::Side { var: b.var, bound: b.bound, sign: -1.0, row: b.row });
         }
         let dims: Vec<usize> = cones.iter().map(|c| if matches!(c, Cone::Ball { .. }) { nu + 1 } else { 1 }).collect();
-        let offsets: Vec<usize> = cones.iter().map(|c| match *c {
-            Cone::Ball { base, .. } => base,
-            Cone::Side { row, .. } => row,
-        }).collect();
+        let offsets: Vec<usize> = cones
+            .iter()
+            .map(|c| match *c {
+                Cone::Ball { base, .. } => base,
+                Cone::Side { row, .. } => row,
+            })
+            .collect();
         let m = rows.len();
         let mut h = vec![0.0; m];
         for (c, &o) in cones.iter().zip(&offsets) {
@@ -635,8 +646,9 @@ impl QpBackend for RiccatiIpm {
                 });
             }
             let alpha_aff = self.step_length(&self.ds_aff, &self.dz_aff, 1.0);
-            let mu_aff = (0..self.rows).map(|j| (self.s[j] + alpha_aff * self.ds_aff[j]) * (self.z[j] + alpha_aff * self.dz_aff[j])).sum::<f64>()
-                / self.degree();
+            let mu_aff =
+                (0..self.rows).map(|j| (self.s[j] + alpha_aff * self.ds_aff[j]) * (self.z[j] + alpha_aff * self.dz_aff[j])).sum::<f64>()
+                    / self.degree();
             let sigma = if mu > 0.0 { (mu_aff / mu).clamp(0.0, 1.0).powi(3) } else { 0.0 };
             // Corrector: d_s = -lambda o lambda - (W^{-1} ds_a) o (W dz_a) + sigma mu e.
             for i in 0..ncones {
@@ -790,7 +802,12 @@ mod tests {
             let zmax = ours.bound_duals.iter().zip(&reference.bound_duals).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             eprintln!("seed {seed}: |dv| {dmax:.2e} |dz| {zmax:.2e} iterations {} vs Clarabel {}", ours.iterations, reference.iterations);
             for j in 0..k * 2 {
-                assert!((ours.controls[j] - reference.controls[j]).abs() < 1e-5, "seed {seed} v[{j}]: {} vs {}", ours.controls[j], reference.controls[j]);
+                assert!(
+                    (ours.controls[j] - reference.controls[j]).abs() < 1e-5,
+                    "seed {seed} v[{j}]: {} vs {}",
+                    ours.controls[j],
+                    reference.controls[j]
+                );
             }
             for i in 0..2 {
                 let (a, b) = (ours.terminal_multiplier[i], reference.terminal_multiplier[i]);
