@@ -1,0 +1,57 @@
+"""Issue 10's cases that used to fail: a plan that tunnels through the box
+between two steps (reported as a success), the far start at the control
+bound (stalled on complementarity), and first plans on generated maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import beliefplan as bp
+from beliefplan.scenarios import random_map
+
+
+@pytest.mark.parametrize("horizon", [20, 40, 60])
+def test_the_tunnelling_start_gives_a_clear_solved_plan(horizon):
+    sc = bp.load_scenario("light-dark-obstacle")
+    b = sc.initial_belief(1000, seed=0)
+    r = bp.plan(sc, b, horizon, start=[2.7, 0.2])
+    # Never a success with a collision; here a solved and clear plan.
+    assert r.collision_free or not r.success
+    assert r.status == "solved", r.message
+    assert r.collision_free
+    assert r.success
+
+
+def test_the_far_start_at_the_bound_is_solved_within_20_iterations():
+    sc = bp.load_scenario("light-dark")
+    b = sc.initial_belief(1000, seed=0)
+    r = bp.plan(sc, b, 50, start=[79, 0])
+    assert r.status == "solved", r.message
+    assert r.iterations <= 20
+    assert np.linalg.norm(np.diff(r.states, axis=0), axis=1).max() <= sc.u_max + 1e-9
+
+
+@pytest.mark.parametrize("seed", [0, 2, 3, 8])
+def test_first_plans_on_generated_maps_are_solved_and_clear(seed):
+    # Maps whose first plans ended max_iterations or numerical_error before
+    # the exact segment Hessian, the start order and the QP accuracy fixes.
+    sc = random_map(seed)
+    b = sc.initial_belief(1000, seed=0)
+    r = bp.plan(sc, b)
+    assert r.status == "solved", r.message
+    assert r.collision_free and r.success
+    chosen = r.candidates[r.chosen]
+    assert chosen["status"] == "solved" and chosen["collision_free"]
+
+
+def test_the_riccati_ipm_and_clarabel_agree_on_a_generated_map():
+    sc = random_map(1)
+    b = sc.initial_belief(1000, seed=0)
+    a = bp.plan(sc, b, settings=bp.SqpSettings(riccati_ipm=True))
+    c = bp.plan(sc, b, settings=bp.SqpSettings(riccati_ipm=False))
+    assert a.status == c.status == "solved"
+    assert a.ipm_solves > 0 and a.clarabel_solves == 0
+    assert c.ipm_solves == 0 and c.clarabel_solves > 0
+    assert abs(a.cost - c.cost) <= 1e-7 * abs(c.cost)
+    assert np.abs(a.controls - c.controls).max() < 1e-4
