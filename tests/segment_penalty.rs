@@ -155,3 +155,29 @@ fn the_two_phase_plan_reports_its_starts_and_its_collision_check() {
     assert_eq!(given.candidates.len(), 1);
     assert_eq!(given.candidates[0].start, solver::two_phase::StartKind::Given);
 }
+
+/// The berth's spread: an extended Kalman filter along the plan. Where the
+/// sensor is uninformative it is the prior propagation (S + t Q for A = I);
+/// where it is informative it shrinks, below the prior and the sensor's own
+/// noise, and never grows past the prior.
+#[test]
+fn the_predicted_spread_shrinks_where_the_plan_localises() {
+    let problem = PlanningProblem::light_dark().unwrap();
+    let scatter = nalgebra::DMatrix::from_diagonal(&DVector::from_vec(vec![0.5, 0.5]));
+    let moments = BeliefMoments::new(DVector::from_vec(vec![2.5, 0.0]), scatter.clone()).unwrap();
+    let k = 12;
+    // Toward the light (x1 = 5, where the light-dark noise is smallest), 0.25 per step.
+    let u: Vec<f64> = (0..k).flat_map(|_| [0.25, 0.0]).collect();
+    let spread = cost::predicted_spread(&problem, &moments, k, &u);
+    assert_eq!(spread.len(), k);
+    let q = problem.dynamics().process_noise_covariance()[(0, 0)];
+    for (t, s) in spread.iter().enumerate() {
+        let prior = scatter[(0, 0)] + (t + 1) as f64 * q;
+        assert!(s[(0, 0)] <= prior + 1e-12 && s[(1, 1)] <= prior + 1e-12, "stage {t}: {s}");
+        assert!(s.symmetric_eigenvalues().iter().all(|&l| l > 0.0), "stage {t}: PD");
+    }
+    assert!(spread[k - 1][(0, 0)] < 0.05 * scatter[(0, 0)], "localised near the light: {}", spread[k - 1]);
+    for t in 1..k {
+        assert!(spread[t].trace() <= spread[t - 1].trace() + 1e-9 + 2.0 * q, "no growth beyond the process noise");
+    }
+}

@@ -60,6 +60,52 @@ impl BeliefMoments {
     }
 }
 
+/// The spread the particle filter is predicted to have at x_1..x_K along
+/// the rollout of `controls`: an extended Kalman filter from the scatter S,
+/// Sigma^- = A Sigma A^T + G Q G^T, then the measurement update at the
+/// predicted state with the sensor's Jacobian H and noise N(x),
+/// Sigma = Sigma^- - Sigma^- H^T (H Sigma^- H^T + N)^{-1} H Sigma^-.
+/// This is the berth of the expected penalty (`covariance_scale`): it
+/// shrinks where the plan localises, as the filter's spread will. (The
+/// belief cost's own Sigma_t = Phi_t S Phi_t^T is the paper's and stays.)
+/// A singular innovation covariance skips that update.
+pub fn predicted_spread(problem: &PlanningProblem, moments: &BeliefMoments, horizon: usize, controls: &[f64]) -> Vec<DMatrix<f64>> {
+    let (nx, nu) = (problem.state_dim(), problem.control_dim());
+    let dynamics = problem.dynamics();
+    let info = problem.information();
+    let nz = info.observation_dim();
+    let mut x = moments.map.clone();
+    let mut xn = DVector::zeros(nx);
+    let mut sigma = moments.scatter.clone();
+    let (mut a, mut b) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
+    let mut g = DMatrix::zeros(nx, dynamics.noise_dim());
+    let (mut h, mut n) = (DMatrix::zeros(nz, nx), DMatrix::zeros(nz, nz));
+    let mut out = Vec::with_capacity(horizon);
+    for t in 0..horizon {
+        let u = DVector::from_column_slice(&controls[t * nu..(t + 1) * nu]);
+        dynamics.jacobians(&x, &u, &mut a, &mut b);
+        dynamics.noise_input(&x, &u, &mut g);
+        let mut prior = &a * &sigma * a.transpose() + &g * dynamics.process_noise_covariance() * g.transpose();
+        prior = 0.5 * (&prior + prior.transpose());
+        dynamics.step(&x, &u, &mut xn);
+        std::mem::swap(&mut x, &mut xn);
+        info.observation_jacobian(&x, &mut h);
+        info.noise_covariance(&x, &mut n);
+        let ph = &prior * h.transpose();
+        let innovation = &h * &ph + &n;
+        sigma = match innovation.cholesky() {
+            Some(c) => {
+                let k = c.solve(&ph.transpose());
+                let post = &prior - ph * k;
+                0.5 * (&post + post.transpose())
+            }
+            None => prior,
+        };
+        out.push(sigma.clone());
+    }
+    out
+}
+
 /// Per-step buffers of one evaluation, allocated once per (K, n_x, n_u) and
 /// reused by the solver across iterations and replans.
 #[derive(Debug, Clone)]
@@ -232,7 +278,12 @@ impl<'p> BeliefCost<'p> {
             longest_step = longest_step.max((&xn - &x).norm());
             std::mem::swap(&mut x, &mut xn);
         }
-        let stage_penalties = Self::spread_penalties(problem, &sigmas, beta);
+        let stage_penalties = if beta > 0.0 && problem.penalties().iter().any(|p| p.under_covariance(&moments.scatter).is_some()) {
+            let spread = predicted_spread(problem, moments, horizon, nominal_controls);
+            Self::spread_penalties(problem, &spread, beta)
+        } else {
+            None
+        };
         let segment_samples =
             if beta > 0.0 && !problem.penalties().is_empty() { problem.segment_samples_for(2.0 * longest_step) } else { 1 };
         Ok(Self {

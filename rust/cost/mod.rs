@@ -5,6 +5,6 @@ pub mod belief_cost;
 pub mod obstacle;
 pub mod penalty;
 
-pub use belief_cost::{BeliefCost, BeliefMoments, Trajectory};
+pub use belief_cost::{predicted_spread, BeliefCost, BeliefMoments, Trajectory};
 pub use obstacle::{Combination, ObstaclePenalty};
 pub use penalty::StatePenalty;
