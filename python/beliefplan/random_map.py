@@ -77,10 +77,20 @@ def _valid(start, goal, rects, poly, beacons, margin: float, spread: float) -> b
 
 
 def random_map_toml(
-    seed: int, n_rectangles: int | None = None, *, margin: float = 0.2, horizon: int = 40, u_max: float = 0.5
+    seed: int,
+    n_rectangles: int | None = None,
+    *,
+    margin: float = 0.2,
+    horizon: int = 40,
+    u_max: float = 0.5,
+    covariance_scale: float = 1.0,
 ) -> str:
     """A random scenario as TOML text (see the module docs); ``n_rectangles``
-    (5-8) is drawn from the seed when omitted. A candidate that fails a check
+    (5-8) is drawn from the seed when omitted. ``covariance_scale`` is the
+    berth (``obstacles.covariance_scale``: the penalty's expectation under the
+    filter's predicted spread; 0 is the paper's penalty at the MAP, whose
+    closed loop collided in 39 of 200 runs on 20 of these maps, 2026-12-16).
+    A candidate that fails a check
     (an end within the margin of an obstacle, a beacon inside one, a goal not
     behind an obstacle, no free route) is redrawn from a seed derived from
     ``seed`` and the attempt number, so the result depends only on the arguments."""
@@ -90,16 +100,29 @@ def random_map_toml(
         raise ValueError(f"n_rectangles must be in 1..12, got {n_rectangles!r}")
     if not (margin > 0 and horizon >= 1 and u_max > 0):
         raise ValueError("need margin > 0, horizon >= 1 and u_max > 0")
+    if not (covariance_scale >= 0 and np.isfinite(covariance_scale)):
+        raise ValueError(f"covariance_scale must be finite and >= 0, got {covariance_scale!r}")
     for attempt in range(_ATTEMPTS):
         rng = np.random.default_rng([int(seed), attempt])
         n = int(rng.integers(5, 9)) if n_rectangles is None else int(n_rectangles)
         start, goal, rects, poly, beacons = _layout(rng, n, margin)
         if _valid(start, goal, rects, poly, beacons, margin=margin, spread=0.1):
-            return _toml(seed, start, goal, rects, poly, beacons, margin=margin, horizon=horizon, u_max=u_max)
+            return _toml(
+                seed,
+                start,
+                goal,
+                rects,
+                poly,
+                beacons,
+                margin=margin,
+                horizon=horizon,
+                u_max=u_max,
+                scale=covariance_scale,
+            )
     raise ValueError(f"no valid map for seed {seed} in {_ATTEMPTS} attempts")
 
 
-def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max) -> str:
+def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max, scale) -> str:
     lines = [
         f"# A random map (beliefplan.scenarios.random_map, seed {seed}).",
         f'name = "random-map-{seed}"',
@@ -126,6 +149,7 @@ def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max) ->
         f"u_max = {float(u_max)}",
         "[obstacles]",
         f"margin = {float(margin)}",
+        f"covariance_scale = {float(scale)}",
         "boundary_value = 100.0",
         "margin_value = 1e-6",
         "max_aspect = 1.0",
@@ -145,11 +169,20 @@ def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max) ->
 
 
 def random_map(
-    seed: int, n_rectangles: int | None = None, *, margin: float = 0.2, horizon: int = 40, u_max: float = 0.5, path=None
+    seed: int,
+    n_rectangles: int | None = None,
+    *,
+    margin: float = 0.2,
+    horizon: int = 40,
+    u_max: float = 0.5,
+    covariance_scale: float = 1.0,
+    path=None,
 ) -> Scenario:
     """:func:`random_map_toml` written to ``path`` (default: a file named by the
     seed and the text's hash in the temporary directory) and loaded."""
-    text = random_map_toml(seed, n_rectangles, margin=margin, horizon=horizon, u_max=u_max)
+    text = random_map_toml(
+        seed, n_rectangles, margin=margin, horizon=horizon, u_max=u_max, covariance_scale=covariance_scale
+    )
     if path is None:
         root = Path(tempfile.gettempdir()) / "beliefplan-maps"
         root.mkdir(parents=True, exist_ok=True)
