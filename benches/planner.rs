@@ -60,7 +60,8 @@ fn plan(c: &mut Criterion) {
             ("clarabel_sparse", QpForm::Sparse, false),
             ("clarabel_condensed", QpForm::Condensed, false),
         ] {
-            let settings = SqpSettings::builder().qp_form(form).bound_screening(screening).build().unwrap();
+            // The Clarabel rows: every QP by Clarabel (no bound-free step, no Riccati IPM).
+            let settings = SqpSettings::builder().qp_form(form).bound_screening(screening).riccati_ipm(screening).build().unwrap();
             let mut solver = SqpSolver::new(problem(), settings).unwrap();
             let id = BenchmarkId::new(format!("{name}/K{k}"), n);
             g.bench_with_input(id, &n, |bench, _| {
