@@ -603,110 +603,129 @@ impl RiccatiIpm {
     }
 }
 
+impl RiccatiIpm {
+    /// The NT scaling of every cone at (s, z); false when one left its cone.
+    fn scale_cones(&mut self) -> bool {
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            let soc = matches!(self.cones[i], Cone::Ball { .. });
+            let (s, z) = (&self.s[r.clone()], &self.z[r.clone()]);
+            if !nt_scaling(soc, s, z, &mut self.w[i], &mut self.winv[i], &mut self.lambda_sc[r]) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// d_s = -lambda o lambda (predictor), or with Mehrotra's correction
+    /// - (W^{-1} ds_a) o (W dz_a) + sigma mu e (corrector, `centring` = Some(sigma mu)).
+    fn complementarity_rhs(&mut self, centring: Option<f64>) {
+        let mut tmp = vec![0.0; self.nu + 1];
+        let mut tmp2 = vec![0.0; self.nu + 1];
+        for i in 0..self.cones.len() {
+            let (r, n) = (self.range(i), self.dims[i]);
+            let soc = matches!(self.cones[i], Cone::Ball { .. });
+            jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
+            tmp2[..n].iter_mut().for_each(|v| *v = 0.0);
+            if centring.is_some() {
+                let (w, winv) = (&self.w[i], &self.winv[i]);
+                let a: Vec<f64> = (0..n).map(|p| (0..n).map(|c| winv[(p, c)] * self.ds_aff[r.start + c]).sum()).collect();
+                let bz: Vec<f64> = (0..n).map(|p| (0..n).map(|c| w[(p, c)] * self.dz_aff[r.start + c]).sum()).collect();
+                jordan::product(soc, &a, &bz, &mut tmp2[..n]);
+            }
+            for (k, j) in r.enumerate() {
+                let shift = if k == 0 { centring.unwrap_or(0.0) } else { 0.0 };
+                self.d_s[j] = -tmp[k] - tmp2[k] + shift;
+            }
+        }
+    }
+
+    /// Mehrotra's centring sigma from the affine step.
+    fn centring(&self, mu: f64) -> f64 {
+        let alpha = self.step_length(&self.ds_aff, &self.dz_aff, 1.0);
+        let mu_aff = (0..self.rows).map(|j| (self.s[j] + alpha * self.ds_aff[j]) * (self.z[j] + alpha * self.dz_aff[j])).sum::<f64>()
+            / self.degree();
+        if mu > 0.0 {
+            (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+        } else {
+            0.0
+        }
+    }
+
+    /// Moves (v, s, z, lambda) by `alpha` along the corrector's direction.
+    fn take_step(&mut self, alpha: f64, lambda: DVector<f64>) {
+        for j in 0..self.v.len() {
+            self.v[j] += alpha * self.dv[j];
+        }
+        for j in 0..self.rows {
+            self.s[j] += alpha * self.ds[j];
+            self.z[j] += alpha * self.dz[j];
+        }
+        self.lambda = if alpha >= 1.0 { lambda } else { &self.lambda + alpha * (&lambda - &self.lambda) };
+    }
+
+    /// The relative error at the iterate: dual and primal residuals and the gap over the scale.
+    fn relative_error(&mut self, model: &QpModel<'_>) -> f64 {
+        self.primal_residual();
+        let primal = self.rz.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let gap = self.s.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>();
+        let (dual, scale) = self.dual_residual(model);
+        (dual / scale).max(primal / scale).max(gap.abs() / scale)
+    }
+}
+
 impl QpBackend for RiccatiIpm {
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
         debug_assert_eq!(step.bound_duals.len(), self.rows);
         self.start(model.u, 1e-2);
-        let ncones = self.cones.len();
-        let mut tmp = vec![0.0; self.nu + 1];
-        let mut tmp2 = vec![0.0; self.nu + 1];
         let mut best = f64::INFINITY;
+        let mut failure = None;
         for iteration in 1..=self.max_iterations {
+            step.iterations = iteration;
             self.primal_residual();
-            for i in 0..ncones {
-                let r = self.range(i);
-                let soc = matches!(self.cones[i], Cone::Ball { .. });
-                let (s, z) = (&self.s[r.clone()], &self.z[r.clone()]);
-                if !nt_scaling(soc, s, z, &mut self.w[i], &mut self.winv[i], &mut self.lambda_sc[r.clone()]) {
-                    return Ok(if best <= ACCEPTABLE {
-                        QpOutcome::Solved
-                    } else {
-                        QpOutcome::Failed(format!("Riccati IPM: left the cone at iteration {iteration}"))
-                    });
-                }
+            if !self.scale_cones() {
+                failure = Some(format!("left the cone at iteration {iteration}"));
+                break;
             }
             let mu = self.s.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>() / self.degree();
             // Near the solution the barrier's curvature (~ 1 / mu) costs the
             // Riccati solve its accuracy: refine the corrector's step once.
             let refine = best < 1e-6;
-            // Predictor: d_s = -lambda o lambda.
-            for i in 0..ncones {
-                let (r, n) = (self.range(i), self.dims[i]);
-                let soc = matches!(self.cones[i], Cone::Ball { .. });
-                jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
-                for (k, j) in r.enumerate() {
-                    self.d_s[j] = -tmp[k];
-                }
-            }
+            self.complementarity_rhs(None);
             if self.direction(model, true, false).is_none() {
-                return Ok(if best <= ACCEPTABLE {
-                    QpOutcome::Solved
-                } else {
-                    QpOutcome::Failed("Riccati IPM: the LQ solve broke down (indefinite model)".into())
-                });
+                failure = Some("the LQ solve broke down (indefinite model)".into());
+                break;
             }
-            let alpha_aff = self.step_length(&self.ds_aff, &self.dz_aff, 1.0);
-            let mu_aff =
-                (0..self.rows).map(|j| (self.s[j] + alpha_aff * self.ds_aff[j]) * (self.z[j] + alpha_aff * self.dz_aff[j])).sum::<f64>()
-                    / self.degree();
-            let sigma = if mu > 0.0 { (mu_aff / mu).clamp(0.0, 1.0).powi(3) } else { 0.0 };
-            // Corrector: d_s = -lambda o lambda - (W^{-1} ds_a) o (W dz_a) + sigma mu e.
-            for i in 0..ncones {
-                let (r, n) = (self.range(i), self.dims[i]);
-                let soc = matches!(self.cones[i], Cone::Ball { .. });
-                let (w, winv) = (&self.w[i], &self.winv[i]);
-                let a: Vec<f64> = (0..n).map(|p| (0..n).map(|c| winv[(p, c)] * self.ds_aff[r.start + c]).sum()).collect();
-                let bz: Vec<f64> = (0..n).map(|p| (0..n).map(|c| w[(p, c)] * self.dz_aff[r.start + c]).sum()).collect();
-                jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
-                jordan::product(soc, &a, &bz, &mut tmp2[..n]);
-                for (k, j) in r.enumerate() {
-                    self.d_s[j] = -tmp[k] - tmp2[k] + if k == 0 { sigma * mu } else { 0.0 };
-                }
-            }
+            let sigma = self.centring(mu);
+            self.complementarity_rhs(Some(sigma * mu));
             let Some(lambda) = self.direction(model, false, refine) else {
-                return Ok(if best <= ACCEPTABLE {
-                    QpOutcome::Solved
-                } else {
-                    QpOutcome::Failed("Riccati IPM: the LQ solve broke down (indefinite model)".into())
-                });
+                failure = Some("the LQ solve broke down (indefinite model)".into());
+                break;
             };
             let alpha = self.step_length(&self.ds, &self.dz, STEP_TO_BOUNDARY);
-            for j in 0..self.v.len() {
-                self.v[j] += alpha * self.dv[j];
-            }
-            for j in 0..self.rows {
-                self.s[j] += alpha * self.ds[j];
-                self.z[j] += alpha * self.dz[j];
-            }
-            self.lambda = if alpha >= 1.0 { lambda } else { &self.lambda + alpha * (&lambda - &self.lambda) };
-            self.primal_residual();
-            let primal = self.rz.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-            let gap = self.s.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>();
-            let (dual, scale) = self.dual_residual(model);
-            let tol = self.tolerance;
-            let error = (dual / scale).max(primal / scale).max(gap.abs() / scale);
+            self.take_step(alpha, lambda);
+            let error = self.relative_error(model);
             if error.is_finite() && error < best {
                 best = error;
                 step.controls.copy_from_slice(&self.v);
                 step.terminal_multiplier.copy_from_slice(self.lambda.as_slice());
                 step.bound_duals.copy_from_slice(&self.z);
-                step.iterations = iteration;
             }
-            if error <= tol {
+            if error <= self.tolerance {
                 return Ok(QpOutcome::Solved);
             }
             // The Newton systems lose accuracy as mu -> 0 (the barrier's
             // curvature grows like 1 / mu): once the error stops falling, the
             // best iterate stands if it meets the acceptable tolerance.
-            let stalled = !(alpha > 1e-10) || self.v.iter().any(|x| !x.is_finite()) || error > 100.0 * best;
-            if stalled {
+            if !(alpha > 1e-10) || self.v.iter().any(|x| !x.is_finite()) || error > 100.0 * best {
                 break;
             }
         }
         if best <= ACCEPTABLE {
             return Ok(QpOutcome::Solved);
         }
-        Ok(QpOutcome::Failed(format!("Riccati IPM: stopped at a relative error of {best:.1e}")))
+        let why = failure.unwrap_or_else(|| format!("stopped at a relative error of {best:.1e}"));
+        Ok(QpOutcome::Failed(format!("Riccati IPM: {why}")))
     }
 }
 
