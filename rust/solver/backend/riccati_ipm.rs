@@ -580,9 +580,12 @@ impl RiccatiIpm {
     }
 
     /// s inside the cones at the start's distance from the bounds (at least
-    /// `margin`), z the cones' identity.
+    /// `margin`), z the cones' identity. Nothing is carried over from an earlier solve (the terminal multiplier
+    /// starts at zero): the same QP gives the same answer whatever the
+    /// workspace's history.
     fn start(&mut self, u: &[f64], margin: f64) {
         self.v.copy_from_slice(u);
+        self.lambda.fill(0.0);
         let mut gv = vec![0.0; self.nu + 1];
         for i in 0..self.cones.len() {
             let r = self.range(i);
@@ -815,6 +818,11 @@ mod tests {
             let mut ipm = RiccatiIpm::new(2, 2, k, &rows, 1e-10, 60);
             let outcome = ipm.solve(&model, &mut ours).unwrap();
             assert_eq!(outcome, QpOutcome::Solved, "seed {seed}");
+            // The same QP again on the used backend: bitwise the same answer.
+            let mut again = QpStep::new(2, k * 2, rows.len());
+            assert_eq!(ipm.solve(&model, &mut again).unwrap(), QpOutcome::Solved);
+            assert_eq!(again.controls, ours.controls, "seed {seed}: the backend's history changed the answer");
+            assert_eq!(again.terminal_multiplier, ours.terminal_multiplier);
             let active = reference.controls.chunks(2).filter(|v| (v[0] * v[0] + v[1] * v[1]).sqrt() > 0.5 - 1e-6).count();
             assert!(active > 0 || seed >= 4, "seed {seed}: the ball is active somewhere");
             let dmax = (0..k * 2).map(|j| (ours.controls[j] - reference.controls[j]).abs()).fold(0.0, f64::max);
