@@ -667,13 +667,17 @@ impl RiccatiIpm {
         self.lambda = if alpha >= 1.0 { lambda } else { &self.lambda + alpha * (&lambda - &self.lambda) };
     }
 
-    /// The relative error at the iterate: dual and primal residuals and the gap over the scale.
+    /// The relative error at the iterate: the dual residual and the gap over
+    /// the dual scale, the primal residual over the bounds' own scale
+    /// (max(1, |h|)): an infeasible QP's multipliers grow without bound, and
+    /// must not make its primal residual look small.
     fn relative_error(&mut self, model: &QpModel<'_>) -> f64 {
         self.primal_residual();
         let primal = self.rz.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let h_scale = self.h.iter().fold(1.0f64, |m, x| m.max(x.abs()));
         let gap = self.s.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>();
         let (dual, scale) = self.dual_residual(model);
-        (dual / scale).max(primal / scale).max(gap.abs() / scale)
+        (dual / scale).max(primal / h_scale).max(gap.abs() / scale)
     }
 }
 
