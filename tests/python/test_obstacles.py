@@ -157,12 +157,20 @@ def test_exact_curvature_gives_the_same_optimum_in_fewer_iterations():
 
 def test_two_walls_phase_two_continues_the_penalty_and_closed_loop_plans_never_fail():
     sc = bp.load_scenario("two-walls")
-    r = bp.plan(sc, sc.initial_belief(1000, seed=0))
+    b = sc.initial_belief(1000, seed=0)
+    # The paper's start: the convex plan runs through both walls, and phase 2
+    # raises beta to 1 in steps from it.
+    r = bp.plan(sc, b, settings={"global_routes": 0})
     assert r.success, r.message
-    # The convex plan runs through both walls: phase 2 raises beta to 1 in steps.
     assert len(r.penalty_weights) > 1 and r.penalty_weights[-1] == 1.0
     assert all(a < b for a, b in itertools.pairwise(r.penalty_weights))
     assert len(r.stage_iterations) == len(r.penalty_weights)
+    # By default a convex plan that crosses an obstacle goes last: a route
+    # starts first, clear of the walls, and needs no continuation.
+    d = bp.plan(sc, b)
+    assert d.success, d.message
+    assert d.candidates[0]["start"] == "route"
+    assert d.penalty_weights[-1] == 1.0
     # Without the continuation the first QPs are too badly scaled for some
     # starts (Clarabel: InsufficientProgress); with it no run's plan fails.
     for i in range(4):
