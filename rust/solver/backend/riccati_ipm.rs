@@ -176,6 +176,33 @@ fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut 
     true
 }
 
+/// The QP model's stage gradients g_t + H_t dy_t (+ the cross blocks' terms)
+/// at controls `v` into `out` (index t-1 for x_t), dy the linearised rollout
+/// of v - u; returns x_K(v).
+fn stage_gradients_at(model: &QpModel<'_>, v: &[f64], out: &mut [DVector<f64>]) -> DVector<f64> {
+    let traj = model.traj;
+    let k = traj.horizon();
+    let nu = traj.b[0].ncols();
+    let mut dy = vec![DVector::<f64>::zeros(traj.a[0].nrows()); k + 1];
+    for t in 0..k {
+        let dvt = DVector::from_iterator(nu, (0..nu).map(|a| v[t * nu + a] - model.u[t * nu + a]));
+        dy[t + 1] = &traj.a[t] * &dy[t] + &traj.b[t] * dvt;
+    }
+    for t in 1..=k {
+        let mut g = &traj.stage_grad[t - 1] + &model.hess[t - 1] * &dy[t];
+        if let Some(cross) = model.cross {
+            if t >= 2 {
+                g.gemv_tr(1.0, &cross[t - 1], &dy[t - 1], 1.0);
+            }
+            if t < k {
+                g.gemv(1.0, &cross[t], &dy[t + 1], 1.0);
+            }
+        }
+        out[t - 1] = g;
+    }
+    traj.terminal() + &dy[k]
+}
+
 /// W^{-2} of one SOC from its W^{-1} = (1/eta) [[w0, -w1^T], [-w1, ...]]:
 /// (1/eta^2) (2 v v^T - J), v = (w0, -w1), with 2 w0^2 - 1 computed without cancellation.
 fn soc_winv_squared(winv: &DMatrix<f64>, out: &mut DMatrix<f64>) {
@@ -502,28 +529,11 @@ impl RiccatiIpm {
     /// Writes the model's stage gradients at `self.v` into `self.delta` (with
     /// its Jacobians) and returns x_K(v).
     fn recentre(&mut self, model: &QpModel<'_>) -> DVector<f64> {
-        let (nu, k) = (self.nu, self.horizon);
-        let traj = model.traj;
-        let mut dy = vec![DVector::<f64>::zeros(self.nx); k + 1];
-        for t in 0..k {
-            let dvt = DVector::from_iterator(nu, (0..nu).map(|a| self.v[t * nu + a] - model.u[t * nu + a]));
-            dy[t + 1] = &traj.a[t] * &dy[t] + &traj.b[t] * dvt;
-            self.delta.a[t].copy_from(&traj.a[t]);
-            self.delta.b[t].copy_from(&traj.b[t]);
+        for t in 0..self.horizon {
+            self.delta.a[t].copy_from(&model.traj.a[t]);
+            self.delta.b[t].copy_from(&model.traj.b[t]);
         }
-        for t in 1..=k {
-            let mut g = &traj.stage_grad[t - 1] + &model.hess[t - 1] * &dy[t];
-            if let Some(cross) = model.cross {
-                if t >= 2 {
-                    g.gemv_tr(1.0, &cross[t - 1], &dy[t - 1], 1.0);
-                }
-                if t < k {
-                    g.gemv(1.0, &cross[t], &dy[t + 1], 1.0);
-                }
-            }
-            self.delta.stage_grad[t - 1] = g;
-        }
-        traj.terminal() + &dy[k]
+        stage_gradients_at(model, &self.v, &mut self.delta.stage_grad)
     }
 
     /// The QP model's gradient at `self.v` (adjoint pass through the linearised dynamics).
@@ -534,28 +544,16 @@ impl RiccatiIpm {
         (self.v, self.grad) = (v, grad);
     }
 
-    /// The QP model's gradient at `v` into `grad`.
+    /// The QP model's gradient at `v` into `grad`: the stage gradients, then the adjoint pass.
     fn model_gradient_at(&self, model: &QpModel<'_>, v_at: &[f64], grad: &mut [f64]) {
         let (nu, k) = (self.nu, self.horizon);
         let traj = model.traj;
-        let mut dy = vec![DVector::<f64>::zeros(self.nx); k + 1];
-        for t in 0..k {
-            let dvt = DVector::from_iterator(nu, (0..nu).map(|a| v_at[t * nu + a] - model.u[t * nu + a]));
-            dy[t + 1] = &traj.a[t] * &dy[t] + &traj.b[t] * dvt;
-        }
+        let mut g = vec![DVector::<f64>::zeros(self.nx); k];
+        stage_gradients_at(model, v_at, &mut g);
         let mut lam = DVector::<f64>::zeros(self.nx);
         let v2 = 2.0 * model.problem.control_weight();
         for t in (1..=k).rev() {
-            let mut g = &traj.stage_grad[t - 1] + &model.hess[t - 1] * &dy[t];
-            if let Some(cross) = model.cross {
-                if t >= 2 {
-                    g.gemv_tr(1.0, &cross[t - 1], &dy[t - 1], 1.0);
-                }
-                if t < k {
-                    g.gemv(1.0, &cross[t], &dy[t + 1], 1.0);
-                }
-            }
-            lam = if t < k { g + traj.a[t].transpose() * &lam } else { g };
+            lam = if t < k { &g[t - 1] + traj.a[t].transpose() * &lam } else { g[t - 1].clone() };
             let vt = DVector::from_column_slice(&v_at[(t - 1) * nu..t * nu]);
             let gv = traj.b[t - 1].transpose() * &lam + &v2 * vt;
             grad[(t - 1) * nu..t * nu].copy_from_slice(gv.as_slice());
