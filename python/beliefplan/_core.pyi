@@ -286,6 +286,8 @@ class SqpSettings:
     penalty_continuation: bool
     continuation_growth: float
     continuation_ratio: float
+    continuation_tolerance: float
+    continuation_stage_iterations: int
     global_routes: int
     all_routes: bool
     reuse_qp_solver: bool
@@ -309,6 +311,8 @@ class SqpSettings:
         penalty_continuation: bool = ...,
         continuation_growth: float = ...,
         continuation_ratio: float = ...,
+        continuation_tolerance: float = ...,
+        continuation_stage_iterations: int = ...,
         global_routes: int = ...,
         all_routes: bool = ...,
         reuse_qp_solver: bool = ...,

@@ -263,12 +263,20 @@ sqp_settings! {
     /// stage's Q_uu stays positive definite with them; else their PSD projection.
     exact_curvature: bool = true;
     /// Two-phase solve: when the start's weighted penalty exceeds `continuation_ratio` times its
-    /// belief cost, phase 2 raises beta geometrically to its value instead of starting there.
+    /// belief cost, phase 2 raises beta in stages to its value instead of starting there: each
+    /// next beta makes the last stage's iterate's penalty that ratio times its belief cost again.
     penalty_continuation: bool = true;
-    /// Factor between successive betas of the continuation.
+    /// Least factor between successive betas of the continuation.
     continuation_growth: f64 = 100.0;
     /// The first beta makes the start's penalty this many times its belief cost.
     continuation_ratio: f64 = 10.0;
+    /// Stationarity and complementarity tolerance of the continuation's intermediate stages
+    /// (relative, as `tol_stationarity`; at least the final ones): each stage's solution is
+    /// only the next stage's start.
+    continuation_tolerance: f64 = 1e-3;
+    /// SQP iterations of an intermediate stage (at most `max_iterations`): its best iterate
+    /// starts the next stage, solved or not.
+    continuation_stage_iterations: usize = 15;
     /// Two-phase solve on a problem with an obstacle map: besides the convex plan, start
     /// phase 2 from this many distinct collision-free global routes (visibility graph over the
     /// obstacles inflated by the map's margin) and keep the cheapest plan that is solved and
@@ -324,6 +332,10 @@ impl SqpSettings {
             return Err(BeliefPlanError::param("continuation_growth", self.continuation_growth, "must be finite and > 1"));
         }
         pos("continuation_ratio", self.continuation_ratio)?;
+        pos("continuation_tolerance", self.continuation_tolerance)?;
+        if self.continuation_stage_iterations == 0 {
+            return Err(BeliefPlanError::param("continuation_stage_iterations", 0, "must be >= 1"));
+        }
         if self.qp_max_iterations == 0 {
             return Err(BeliefPlanError::param("qp_max_iterations", 0, "must be >= 1"));
         }
@@ -364,14 +376,16 @@ mod tests {
         assert!(SqpSettings::builder().time_limit(Some(0.0)).build().is_err());
         assert!(SqpSettings::builder().continuation_growth(1.0).build().is_err());
         assert!(SqpSettings::builder().continuation_ratio(0.0).build().is_err());
+        assert!(SqpSettings::builder().continuation_tolerance(f64::NAN).build().is_err());
+        assert!(SqpSettings::builder().continuation_stage_iterations(0).build().is_err());
         assert!("dense".parse::<QpForm>().is_err());
     }
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 20);
+        assert_eq!(SqpSettings::FIELDS.len(), 22);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[19], "verbose");
+        assert_eq!(SqpSettings::FIELDS[21], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

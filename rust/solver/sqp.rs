@@ -110,6 +110,21 @@ impl SqpSolver {
         initial_controls: Option<&[f64]>,
         beta: f64,
     ) -> Result<SqpSolution> {
+        self.solve_stage(moments, horizon, initial_controls, beta, false)
+    }
+
+    /// [`Self::solve_weighted`]; with `intermediate`, as a continuation's
+    /// intermediate stage (its solution is only the next stage's start): the
+    /// stationarity and complementarity tolerances raised to
+    /// `continuation_tolerance`, at most `continuation_stage_iterations`.
+    pub(crate) fn solve_stage(
+        &mut self,
+        moments: &BeliefMoments,
+        horizon: usize,
+        initial_controls: Option<&[f64]>,
+        beta: f64,
+        intermediate: bool,
+    ) -> Result<SqpSolution> {
         let t0 = Instant::now();
         self.check_solve_input(moments, horizon)?;
         let nu = self.problem.control_dim();
@@ -130,7 +145,18 @@ impl SqpSolver {
             None if self.settings.verbose => Some(&mut stderr),
             None => None,
         };
-        let result = SqpIteration::new(&cost, &self.settings, &mut ws, observer, t0).run();
+        let loosened;
+        let settings = if intermediate {
+            let mut s = self.settings.clone();
+            s.tol_stationarity = s.tol_stationarity.max(s.continuation_tolerance);
+            s.tol_complementarity = s.tol_complementarity.max(s.continuation_tolerance);
+            s.max_iterations = s.max_iterations.min(s.continuation_stage_iterations);
+            loosened = s;
+            &loosened
+        } else {
+            &self.settings
+        };
+        let result = SqpIteration::new(&cost, settings, &mut ws, observer, t0).run();
         self.ws = Some(ws);
         Ok(result)
     }

@@ -238,28 +238,30 @@ impl SqpSolver {
             && self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&s.states, self.problem().state_dim()))
     }
 
-    /// Phase 2 from `start`: the continuation's betas, each solve warm-started from the last.
+    /// Phase 2 from `start`: the continuation's betas, each solve warm-started
+    /// from the last (see [`Self::next_beta`] for how the next is chosen).
     fn phase2(&mut self, moments: &BeliefMoments, horizon: usize, mut start: Vec<f64>, target: f64, counts: &mut Counts) -> Result<Phase2> {
         // The start the solves will use (projected onto the bounds), so the
         // continuation's first beta is judged on it.
         self.problem().control_set().project_sequence(&mut start);
-        let betas = self.continuation(moments, horizon, &start, target)?;
+        let mut b = self.next_beta(moments, horizon, &start, 0.0, target)?;
         let mut u = start;
-        let mut stage_iterations = Vec::with_capacity(betas.len());
-        let mut last = None;
-        for (i, &b) in betas.iter().enumerate() {
-            let sol = self.solve_weighted(moments, horizon, Some(&u), b)?;
+        let (mut betas, mut stage_iterations) = (Vec::new(), Vec::new());
+        loop {
+            let sol = self.solve_stage(moments, horizon, Some(&u), b, b < target)?;
+            betas.push(b);
             stage_iterations.push(sol.iterations);
-            if i + 1 < betas.len() && sol.controls.iter().all(|v| v.is_finite()) {
+            counts.add(&sol);
+            if b >= target {
+                return Ok(Phase2 { solution: sol, betas, stage_iterations });
+            }
+            if sol.controls.iter().all(|v| v.is_finite()) {
                 // The stage's best iterate, solved or not: the next stage starts there.
                 u.copy_from_slice(&sol.controls);
             }
-            counts.add(&sol);
-            last = Some(sol);
+            b = self.next_beta(moments, horizon, &u, b, target)?;
         }
-        Ok(Phase2 { solution: last.expect("at least the target beta"), betas, stage_iterations })
     }
-
     /// Controls following each global route from the MAP to the goal, when
     /// the problem has an obstacle map, routes are asked for and the dynamics
     /// move the position as x' = x + B u; none otherwise or when no route exists.
@@ -338,26 +340,27 @@ impl SqpSolver {
         }
     }
 
-    /// The betas phase 2 solves for, ending at `target`: a geometric
-    /// continuation (`penalty_continuation`) when the start's weighted penalty
-    /// exceeds `continuation_ratio` times its belief cost, else `target` alone.
-    fn continuation(&self, moments: &BeliefMoments, horizon: usize, start: &[f64], target: f64) -> Result<Vec<f64>> {
-        let mut betas = Vec::new();
+    /// The next beta of phase 2 after `last` (0 before the first stage), from
+    /// the stage's iterate `controls`. With `penalty_continuation` it is the
+    /// beta at which the iterate's weighted penalty is `continuation_ratio`
+    /// times its belief cost, but at least `continuation_growth` times `last`;
+    /// `target` when that reaches `target / sqrt(continuation_growth)` (or
+    /// without continuation). The penalty is exponential in the distance to
+    /// the obstacles, so once a stage has pushed the path out of them the next
+    /// beta jumps by many orders of magnitude instead of a fixed factor.
+    fn next_beta(&self, moments: &BeliefMoments, horizon: usize, controls: &[f64], last: f64, target: f64) -> Result<f64> {
         let settings = self.settings();
-        if settings.penalty_continuation {
-            let (belief_cost, penalty) = cost_parts(self, moments, horizon, start)?;
-            let (ratio, growth) = (settings.continuation_ratio, settings.continuation_growth);
-            let floor = belief_cost.abs().max(1e-12);
-            if penalty.is_finite() && target * penalty > ratio * floor {
-                let mut b = ratio * floor / penalty;
-                while b < target / growth.sqrt() {
-                    betas.push(b);
-                    b *= growth;
-                }
-            }
+        if !settings.penalty_continuation {
+            return Ok(target);
         }
-        betas.push(target);
-        Ok(betas)
+        let (belief_cost, penalty) = cost_parts(self, moments, horizon, controls)?;
+        let (ratio, growth) = (settings.continuation_ratio, settings.continuation_growth);
+        let floor = belief_cost.abs().max(1e-12);
+        if !penalty.is_finite() || target * penalty <= ratio * floor {
+            return Ok(target);
+        }
+        let b = (ratio * floor / penalty).max(last * growth);
+        Ok(if b < target / growth.sqrt() { b } else { target })
     }
 }
 

@@ -207,15 +207,27 @@ impl Workspace {
     /// The bounded QP by the Riccati interior-point method: the exact blend
     /// (in `self.blend`) when `tau` is given, else (or when that fails) the
     /// PSD model. `None` when neither solves (Clarabel takes over).
+    ///
+    /// A blend below 1 was chosen because the bound-free recursion broke down
+    /// on the exact curvature; with the bounds the barrier's curvature on the
+    /// active ones can make the exact model convex (the negative curvature of
+    /// a plan at the speed bound lies along the bound's normal), so the exact
+    /// model is tried first then, and its Newton step kept when it solves.
     fn ipm_step(&mut self, problem: &PlanningProblem, tau: Option<f64>, counts: &mut StepCounts) -> Option<StepKind> {
         if let Some(tau) = tau {
-            let model = blend_model!(self, problem);
-            let solved = self.ipm.solve(&model, &mut self.step);
-            counts.qp_iterations += self.step.iterations;
-            if matches!(solved, Ok(QpOutcome::Solved)) {
-                counts.ipm_solves += 1;
-                counts.exact_curvature_steps += 1;
-                return Some(StepKind::ExactQp { tau });
+            let taus: &[f64] = if tau < 1.0 { &[1.0, tau] } else { &[tau] };
+            for (i, &t) in taus.iter().enumerate() {
+                if i > 0 || t != tau {
+                    self.fill_blend(t);
+                }
+                let model = blend_model!(self, problem);
+                let solved = self.ipm.solve(&model, &mut self.step);
+                counts.qp_iterations += self.step.iterations;
+                if matches!(solved, Ok(QpOutcome::Solved)) {
+                    counts.ipm_solves += 1;
+                    counts.exact_curvature_steps += 1;
+                    return Some(StepKind::ExactQp { tau: t });
+                }
             }
         }
         let model = psd_model!(self, problem);

@@ -35,39 +35,89 @@ pub(crate) struct StageExtra {
     pub ru: Vec<DVector<f64>>,
 }
 
-/// The curvature of one LQ solve: node Hessians, the state-control cross
-/// terms N_t (index t), and extra control terms.
-#[derive(Clone, Copy)]
-pub(crate) struct LqTerms<'a> {
-    pub hess: &'a [DMatrix<f64>],
-    pub n: Option<&'a [DMatrix<f64>]>,
-    pub extra: Option<&'a StageExtra>,
-}
-
-/// The bound-free backend; its per-step gain buffers are kept between solves.
+/// The bound-free backend. A solve is three passes over its buffers (kept
+/// between solves, so a solve allocates nothing per stage):
+/// - [`Self::load`] copies the node Hessians, folding the cross blocks into
+///   stage form (N_t) when there are some;
+/// - [`Self::factor`], the matrix pass: S_t, Z_t, the Cholesky factors of
+///   Q_uu, the gains K_x, K_lambda and F_K (depends on the curvature and the
+///   Jacobians only);
+/// - [`Self::solve_factored`], the vector pass: offsets, s_t, k_0, the
+///   forward rollout, lambda and the controls (depends on the gradients).
+///
+/// The interior-point method factors once per iteration and runs the vector
+/// pass for its predictor, corrector and refinement.
 pub(crate) struct RiccatiQp {
+    nx: usize,
+    nu: usize,
+    /// Node Hessians (index t-1 for node t), the cross blocks folded in.
+    hess: Vec<DMatrix<f64>>,
+    /// N_t (index t), valid when `has_n`.
+    n: Vec<DMatrix<f64>>,
+    has_n: bool,
+    /// S_{t+1}, used at stage t.
+    s_next: Vec<DMatrix<f64>>,
+    /// Lower Cholesky factor of Q_uu at stage t.
+    chol: Vec<DMatrix<f64>>,
+    /// Q_ux at stage t (N_t^T included).
+    qux: Vec<DMatrix<f64>>,
     gain_x: Vec<DMatrix<f64>>,
-    gain_0: Vec<DVector<f64>>,
     gain_l: Vec<DMatrix<f64>>,
+    /// The control's lambda part K_x F_t + K_lambda at stage t.
+    vf: Vec<DMatrix<f64>>,
+    /// LU factors of F_K (from the last `factor`).
+    f_lu: Option<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
+    gain_0: Vec<DVector<f64>>,
     offsets: Vec<DVector<f64>>,
-    /// The model folded into stage form (when it has cross blocks).
-    fold_hess: Vec<DMatrix<f64>>,
-    fold_n: Vec<DMatrix<f64>>,
-    /// The terminal target of the next solves instead of the problem's goal
-    /// (the interior-point method solves for steps: y_K = goal - x_K(v)).
-    pub(super) target: Option<DVector<f64>>,
+    // Scratch.
+    s_mat: DMatrix<f64>,
+    z_mat: DMatrix<f64>,
+    sb: DMatrix<f64>,
+    xx: DMatrix<f64>,
+    xx2: DMatrix<f64>,
+    f_t: DMatrix<f64>,
+    f_t2: DMatrix<f64>,
+    s_vec: DVector<f64>,
+    s_vec2: DVector<f64>,
+    lin: DVector<f64>,
+    qu: DVector<f64>,
+    a_t: DVector<f64>,
+    a_t2: DVector<f64>,
+    ut: DVector<f64>,
 }
 
 impl RiccatiQp {
     pub fn new(nx: usize, nu: usize, horizon: usize) -> Self {
+        let m = |r, c| vec![DMatrix::zeros(r, c); horizon];
         Self {
-            gain_x: vec![DMatrix::zeros(nu, nx); horizon],
+            nx,
+            nu,
+            hess: m(nx, nx),
+            n: m(nx, nu),
+            has_n: false,
+            s_next: m(nx, nx),
+            chol: m(nu, nu),
+            qux: m(nu, nx),
+            gain_x: m(nu, nx),
+            gain_l: m(nu, nx),
+            vf: m(nu, nx),
+            f_lu: None,
             gain_0: vec![DVector::zeros(nu); horizon],
-            gain_l: vec![DMatrix::zeros(nu, nx); horizon],
             offsets: vec![DVector::zeros(nx); horizon],
-            fold_hess: vec![DMatrix::zeros(nx, nx); horizon],
-            fold_n: vec![DMatrix::zeros(nx, nu); horizon],
-            target: None,
+            s_mat: DMatrix::zeros(nx, nx),
+            z_mat: DMatrix::zeros(nx, nx),
+            sb: DMatrix::zeros(nx, nu),
+            xx: DMatrix::zeros(nx, nx),
+            xx2: DMatrix::zeros(nx, nx),
+            f_t: DMatrix::zeros(nx, nx),
+            f_t2: DMatrix::zeros(nx, nx),
+            s_vec: DVector::zeros(nx),
+            s_vec2: DVector::zeros(nx),
+            lin: DVector::zeros(nx),
+            qu: DVector::zeros(nu),
+            a_t: DVector::zeros(nx),
+            a_t2: DVector::zeros(nx),
+            ut: DVector::zeros(nu),
         }
     }
 }
@@ -87,170 +137,260 @@ impl QpBackend for RiccatiQp {
     }
 }
 
+/// In-place Cholesky factorisation of the small SPD matrix `m` (its lower
+/// triangle becomes L, the upper is zeroed); false when a pivot's square is
+/// below `pivot_floor` (not positive definite by that margin) or not finite.
+fn cholesky_in_place(m: &mut DMatrix<f64>, pivot_floor: f64) -> bool {
+    let n = m.nrows();
+    for j in 0..n {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= m[(j, k)] * m[(j, k)];
+        }
+        if !(d >= pivot_floor) || !d.is_finite() {
+            return false;
+        }
+        let l = d.sqrt();
+        m[(j, j)] = l;
+        for i in j + 1..n {
+            let mut v = m[(i, j)];
+            for k in 0..j {
+                v -= m[(i, k)] * m[(j, k)];
+            }
+            m[(i, j)] = v / l;
+        }
+        for i in 0..j {
+            m[(i, j)] = 0.0;
+        }
+    }
+    true
+}
+
+/// x <- -(L L^T)^{-1} x for every column of `x`.
+fn neg_chol_solve(l: &DMatrix<f64>, x: &mut DMatrix<f64>) {
+    let n = l.nrows();
+    for c in 0..x.ncols() {
+        for i in 0..n {
+            let mut v = x[(i, c)];
+            for k in 0..i {
+                v -= l[(i, k)] * x[(k, c)];
+            }
+            x[(i, c)] = v / l[(i, i)];
+        }
+        for i in (0..n).rev() {
+            let mut v = x[(i, c)];
+            for k in i + 1..n {
+                v -= l[(k, i)] * x[(k, c)];
+            }
+            x[(i, c)] = v / l[(i, i)];
+        }
+        for i in 0..n {
+            x[(i, c)] = -x[(i, c)];
+        }
+    }
+}
+
 impl RiccatiQp {
     /// The model's LQ solve (its cross blocks folded), with `extra` stage
     /// terms; the terminal multiplier, or `None` on a breakdown.
     pub(super) fn solve_model(&mut self, model: &QpModel<'_>, extra: Option<&StageExtra>, controls: &mut [f64]) -> Option<DVector<f64>> {
-        self.solve_model_on(model, model.traj, model.u, extra, controls)
-    }
-
-    /// [`Self::solve_model`] with the trajectory data `traj` (Jacobians,
-    /// states, stage gradients) and linearisation controls `u` given apart
-    /// from the model's Hessians (the interior-point method's step form).
-    pub(super) fn solve_model_on(
-        &mut self,
-        model: &QpModel<'_>,
-        traj: &Trajectory,
-        u: &[f64],
-        extra: Option<&StageExtra>,
-        controls: &mut [f64],
-    ) -> Option<DVector<f64>> {
-        match model.cross {
-            Some(cross) => {
-                let (mut hess, mut n) = (std::mem::take(&mut self.fold_hess), std::mem::take(&mut self.fold_n));
-                super::fold_cross(traj, model.hess, cross, &mut hess, &mut n);
-                let lambda = self.solve_lq(model.problem, traj, LqTerms { hess: &hess, n: Some(&n), extra }, u, controls);
-                (self.fold_hess, self.fold_n) = (hess, n);
-                lambda
-            }
-            None => self.solve_lq(model.problem, traj, LqTerms { hess: model.hess, n: None, extra }, u, controls),
+        self.load(model.traj, model.hess, model.cross);
+        if !self.factor(model.problem, model.traj, extra) {
+            return None;
         }
+        self.solve_factored(model.problem, model.traj, extra, model.u, None, controls)
     }
 
-    /// Controls (into `controls`) and terminal multiplier of the bound-free QP
-    /// with the stage Hessians `hess` and the state-control cross terms `n`
-    /// (N_t, index t), or `None` when the recursion breaks
-    /// down: some Q_uu not positive definite (possible only with indefinite
-    /// `hess`: the reduced problem is then not convex), or singular F_K (the
-    /// goal is not reachable through the linearised dynamics without the
-    /// bounds either; Clarabel then decides).
-    pub(super) fn solve_lq(
+    /// Copies the node Hessians `hess` (index t-1 for node t), with the
+    /// cross blocks `cross` folded in through `traj`'s Jacobians ([`super::fold_cross`]).
+    pub(super) fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>) {
+        match cross {
+            Some(cross) => super::fold_cross(traj, hess, cross, &mut self.hess, &mut self.n),
+            None => {
+                for (h, src) in self.hess.iter_mut().zip(hess) {
+                    h.copy_from(src);
+                }
+            }
+        }
+        self.has_n = cross.is_some();
+    }
+
+    /// The matrix pass (backward S_t, Z_t, gains; forward F_t) with the loaded
+    /// Hessians, `traj`'s Jacobians and `extra`'s control curvature. False on
+    /// a breakdown: some Q_uu not positive definite (possible only with an
+    /// indefinite model: the reduced problem is then not convex), or a
+    /// singular F_K (the goal is not reachable through the linearised
+    /// dynamics without the bounds either; Clarabel then decides).
+    pub(super) fn factor(&mut self, problem: &PlanningProblem, traj: &Trajectory, extra: Option<&StageExtra>) -> bool {
+        let k = traj.horizon();
+        let r = problem.control_weight();
+        // Smallest pivot accepted: a fraction of the control weight's smallest diagonal.
+        let pivot_floor = 1e-10 * 2.0 * r.diagonal().iter().fold(f64::INFINITY, |m, v| m.min(v.abs()));
+        self.s_mat.copy_from(&self.hess[k - 1]);
+        self.z_mat.fill_with_identity();
+        for t in (0..k).rev() {
+            let (a, b) = (&traj.a[t], &traj.b[t]);
+            self.s_next[t].copy_from(&self.s_mat);
+            self.sb.gemm(1.0, &self.s_mat, b, 0.0);
+            let quu = &mut self.chol[t];
+            quu.copy_from(r);
+            *quu *= 2.0;
+            quu.gemm_tr(1.0, b, &self.sb, 1.0);
+            if let Some(e) = extra {
+                *quu += &e.ruu[t];
+            }
+            let qux = &mut self.qux[t];
+            qux.gemm_tr(1.0, &self.sb, a, 0.0);
+            if self.has_n && t > 0 {
+                *qux += self.n[t].transpose();
+            }
+            // Positive definite by a margin (relative to the control weight), so
+            // an indefinite model cannot slip through on round-off.
+            if !cholesky_in_place(quu, pivot_floor) {
+                return false;
+            }
+            self.gain_x[t].copy_from(qux);
+            neg_chol_solve(&self.chol[t], &mut self.gain_x[t]);
+            self.gain_l[t].gemm_tr(1.0, b, &self.z_mat, 0.0);
+            neg_chol_solve(&self.chol[t], &mut self.gain_l[t]);
+            if t > 0 {
+                // S_t = H_t + A^T S A + Q_ux^T K_x, Z_t = A^T Z + Q_ux^T K_lambda.
+                self.xx.gemm(1.0, &self.s_mat, a, 0.0);
+                self.xx2.copy_from(&self.hess[t - 1]);
+                self.xx2.gemm_tr(1.0, a, &self.xx, 1.0);
+                self.xx2.gemm_tr(1.0, &self.qux[t], &self.gain_x[t], 1.0);
+                // Symmetrised against round-off.
+                for i in 0..self.nx {
+                    for j in 0..i {
+                        let v = 0.5 * (self.xx2[(i, j)] + self.xx2[(j, i)]);
+                        self.xx2[(i, j)] = v;
+                        self.xx2[(j, i)] = v;
+                    }
+                }
+                std::mem::swap(&mut self.s_mat, &mut self.xx2);
+                self.xx.gemm_tr(1.0, a, &self.z_mat, 0.0);
+                self.xx.gemm_tr(1.0, &self.qux[t], &self.gain_l[t], 1.0);
+                std::mem::swap(&mut self.z_mat, &mut self.xx);
+            }
+        }
+        // F_{t+1} = A F_t + B (K_x F_t + K_lambda), F_0 = 0.
+        self.f_t.fill(0.0);
+        for t in 0..k {
+            self.vf[t].copy_from(&self.gain_l[t]);
+            self.vf[t].gemm(1.0, &self.gain_x[t], &self.f_t, 1.0);
+            self.f_t2.gemm(1.0, &traj.a[t], &self.f_t, 0.0);
+            self.f_t2.gemm(1.0, &traj.b[t], &self.vf[t], 1.0);
+            std::mem::swap(&mut self.f_t, &mut self.f_t2);
+        }
+        let lu = self.f_t.clone().lu();
+        let ok = lu.is_invertible();
+        self.f_lu = Some(lu);
+        ok
+    }
+
+    /// The vector pass on the last [`Self::factor`]: the controls (into
+    /// `controls`) and the terminal multiplier of the bound-free LQ with
+    /// `traj`'s stage gradients and states, linearisation controls `u`,
+    /// `extra`'s control gradients, and the terminal target `target` (the
+    /// problem's goal when `None`); `None` when the result is not finite.
+    pub(super) fn solve_factored(
         &mut self,
         problem: &PlanningProblem,
         traj: &Trajectory,
-        terms: LqTerms<'_>,
+        extra: Option<&StageExtra>,
         u: &[f64],
+        target: Option<&DVector<f64>>,
         controls: &mut [f64],
     ) -> Option<DVector<f64>> {
-        let LqTerms { hess, n, extra } = terms;
-        let nu = problem.control_dim();
+        let nu = self.nu;
         let k = traj.horizon();
         for t in 0..k {
-            let ut = DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
+            self.ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
             let ct = &mut self.offsets[t];
             ct.copy_from(&traj.states[t + 1]);
             ct.gemv(-1.0, &traj.a[t], &traj.states[t], 1.0);
-            ct.gemv(-1.0, &traj.b[t], &ut, 1.0);
+            ct.gemv(-1.0, &traj.b[t], &self.ut, 1.0);
         }
-        self.backward(problem, traj, hess, n, extra, u)?;
-        let lambda = self.forward(problem, traj, controls)?;
-        Some(lambda)
-    }
-
-    /// Backward pass: S, s, Z at t+1 give the policy at t.
-    fn backward(
-        &mut self,
-        problem: &PlanningProblem,
-        traj: &Trajectory,
-        hess: &[DMatrix<f64>],
-        n: Option<&[DMatrix<f64>]>,
-        extra: Option<&StageExtra>,
-        u: &[f64],
-    ) -> Option<()> {
-        let nx = problem.state_dim();
-        let nu = problem.control_dim();
-        let k = traj.horizon();
-        let r = 2.0 * problem.control_weight();
-        // Smallest pivot accepted: a fraction of the control weight's smallest diagonal.
-        let pivot_floor = 1e-10 * r.diagonal().iter().fold(f64::INFINITY, |m, v| m.min(v.abs()));
-        let mut s_mat = hess[k - 1].clone();
-        let mut s_vec = &traj.stage_grad[k - 1] - &hess[k - 1] * &traj.states[k];
-        let mut z_mat = DMatrix::<f64>::identity(nx, nx);
+        // s_K = g_K - H_K x_K.
+        self.s_vec.copy_from(&traj.stage_grad[k - 1]);
+        self.s_vec.gemv(-1.0, &self.hess[k - 1], &traj.states[k], 1.0);
         for t in (0..k).rev() {
-            let a = &traj.a[t];
-            let b = &traj.b[t];
-            let sb = &s_mat * b;
-            let mut quu = &r + b.transpose() * &sb;
-            let mut qux = sb.transpose() * a;
-            let lin = &s_mat * &self.offsets[t] + &s_vec;
-            let mut qu = b.transpose() * &lin;
-            // dy_t^T N_t dv_t in absolute y, v: y^T N v - xbar^T N v - y^T N ubar.
-            let nt = n.filter(|_| t > 0).map(|n| &n[t]);
+            let (a, b) = (&traj.a[t], &traj.b[t]);
+            // lin = S_{t+1} c_t + s_{t+1}; q_u = B^T lin + ru_t (- N_t^T x_t).
+            self.lin.copy_from(&self.s_vec);
+            self.lin.gemv(1.0, &self.s_next[t], &self.offsets[t], 1.0);
+            self.qu.gemv_tr(1.0, b, &self.lin, 0.0);
             if let Some(e) = extra {
-                quu += &e.ruu[t];
-                qu += &e.ru[t];
+                self.qu += &e.ru[t];
             }
+            let nt = (self.has_n && t > 0).then(|| &self.n[t]);
             if let Some(nt) = nt {
-                qux += nt.transpose();
-                qu.gemv_tr(-1.0, nt, &traj.states[t], 1.0);
+                self.qu.gemv_tr(-1.0, nt, &traj.states[t], 1.0);
             }
-            let zu = b.transpose() * &z_mat;
-            let chol = quu.cholesky()?;
-            // Positive definite by a margin (relative to the control weight), so
-            // an indefinite model cannot slip through on round-off.
-            if chol.l_dirty().diagonal().iter().any(|d| !(d * d >= pivot_floor)) {
-                return None;
-            }
-            let kx = -chol.solve(&qux);
-            let k0 = -chol.solve(&qu);
-            let kl = -chol.solve(&zu);
+            let k0 = &mut self.gain_0[t];
+            k0.copy_from(&self.qu);
+            neg_chol_solve_vec(&self.chol[t], k0);
             if t > 0 {
-                // V_t: S_t = H_t + A^T S A + Q_ux^T K_x (K_x = -Q_uu^{-1} Q_ux), etc.
-                let h = &hess[t - 1];
-                let mut hterm = &traj.stage_grad[t - 1] - h * &traj.states[t];
+                // s_t = g_t - H_t x_t (- N_t u_t) + A^T lin + Q_ux^T k_0.
+                self.s_vec2.copy_from(&traj.stage_grad[t - 1]);
+                self.s_vec2.gemv(-1.0, &self.hess[t - 1], &traj.states[t], 1.0);
                 if let Some(nt) = nt {
-                    let ut = DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
-                    hterm.gemv(-1.0, nt, &ut, 1.0);
+                    self.ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
+                    self.s_vec2.gemv(-1.0, nt, &self.ut, 1.0);
                 }
-                let at = a.transpose();
-                let mut s_next = h + &at * &s_mat * a + qux.transpose() * &kx;
-                // Symmetrise against round-off.
-                s_next = 0.5 * (&s_next + s_next.transpose());
-                let s_vec_next = hterm + &at * &lin + qux.transpose() * &k0;
-                let z_next = &at * &z_mat + qux.transpose() * &kl;
-                s_mat = s_next;
-                s_vec = s_vec_next;
-                z_mat = z_next;
+                self.s_vec2.gemv_tr(1.0, a, &self.lin, 1.0);
+                self.s_vec2.gemv_tr(1.0, &self.qux[t], &self.gain_0[t], 1.0);
+                std::mem::swap(&mut self.s_vec, &mut self.s_vec2);
             }
-            self.gain_x[t] = kx;
-            self.gain_0[t] = k0;
-            self.gain_l[t] = kl;
         }
-        Some(())
-    }
-
-    /// Forward pass, affine in lambda (x_t = a_t + F_t lambda), then lambda
-    /// from F_K lambda = goal - a_K and the controls.
-    fn forward(&mut self, problem: &PlanningProblem, traj: &Trajectory, controls: &mut [f64]) -> Option<DVector<f64>> {
-        let nx = problem.state_dim();
-        let nu = problem.control_dim();
-        let k = traj.horizon();
-        let mut a_t = traj.states[0].clone();
-        let mut f_t = DMatrix::<f64>::zeros(nx, nx);
-        let mut v0 = Vec::with_capacity(k);
-        let mut vl = Vec::with_capacity(k);
+        // Forward: a_{t+1} = A a_t + B (K_x a_t + k_0) + c_t; v_t = (K_x a_t + k_0) + vf_t lambda.
+        self.a_t.copy_from(&traj.states[0]);
         for t in 0..k {
-            let va = &self.gain_x[t] * &a_t + &self.gain_0[t];
-            let vf = &self.gain_x[t] * &f_t + &self.gain_l[t];
-            a_t = &traj.a[t] * &a_t + &traj.b[t] * &va + &self.offsets[t];
-            f_t = &traj.a[t] * &f_t + &traj.b[t] * &vf;
-            v0.push(va);
-            vl.push(vf);
+            self.ut.copy_from(&self.gain_0[t]);
+            self.ut.gemv(1.0, &self.gain_x[t], &self.a_t, 1.0);
+            controls[t * nu..(t + 1) * nu].copy_from_slice(self.ut.as_slice());
+            self.a_t2.copy_from(&self.offsets[t]);
+            self.a_t2.gemv(1.0, &traj.a[t], &self.a_t, 1.0);
+            self.a_t2.gemv(1.0, &traj.b[t], &self.ut, 1.0);
+            std::mem::swap(&mut self.a_t, &mut self.a_t2);
         }
-        let rhs = self.target.as_ref().unwrap_or(problem.goal()) - &a_t;
-        let lambda = f_t.lu().solve(&rhs)?;
+        let target = target.unwrap_or(problem.goal());
+        let rhs = target - &self.a_t;
+        let lambda = self.f_lu.as_ref()?.solve(&rhs)?;
         if lambda.iter().any(|v| !v.is_finite()) {
             return None;
         }
         for t in 0..k {
-            let vt = &v0[t] + &vl[t] * &lambda;
-            controls[t * nu..(t + 1) * nu].copy_from_slice(vt.as_slice());
+            self.ut.gemv(1.0, &self.vf[t], &lambda, 0.0);
+            for (c, d) in controls[t * nu..(t + 1) * nu].iter_mut().zip(self.ut.iter()) {
+                *c += d;
+            }
         }
         if controls.iter().any(|v| !v.is_finite()) {
             return None;
         }
         Some(lambda)
     }
+}
+
+/// x <- -(L L^T)^{-1} x.
+fn neg_chol_solve_vec(l: &DMatrix<f64>, x: &mut DVector<f64>) {
+    let n = l.nrows();
+    for i in 0..n {
+        let mut v = x[i];
+        for k in 0..i {
+            v -= l[(i, k)] * x[k];
+        }
+        x[i] = v / l[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut v = x[i];
+        for k in i + 1..n {
+            v -= l[(k, i)] * x[k];
+        }
+        x[i] = v / l[(i, i)];
+    }
+    x.neg_mut();
 }
 
 #[cfg(test)]
@@ -296,14 +436,9 @@ mod tests {
             let u: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-1.0..1.0)).collect();
             let mut controls = vec![0.0; k * nu];
             let mut qp = RiccatiQp::new(nx, nu, k);
-            let lambda = if with_cross {
-                let mut hess = vec![DMatrix::zeros(nx, nx); k];
-                let mut n = vec![DMatrix::zeros(nx, nu); k];
-                crate::solver::backend::fold_cross(&traj, &traj.stage_hess, &traj.stage_cross, &mut hess, &mut n);
-                qp.solve_lq(&problem, &traj, LqTerms { hess: &hess, n: Some(&n), extra: None }, &u, &mut controls).unwrap()
-            } else {
-                qp.solve_lq(&problem, &traj, LqTerms { hess: &traj.stage_hess, n: None, extra: None }, &u, &mut controls).unwrap()
-            };
+            qp.load(&traj, &traj.stage_hess, with_cross.then_some(&traj.stage_cross[..]));
+            assert!(qp.factor(&problem, &traj, None));
+            let lambda = qp.solve_factored(&problem, &traj, None, &u, None, &mut controls).unwrap();
 
             // Y = Y_aff + M v over y_1..y_K; the block-tridiagonal Hessian H.
             let nv = k * nu;
@@ -366,9 +501,8 @@ mod tests {
             traj.b[t] = DMatrix::identity(nx, nu);
             traj.stage_hess[t] = DMatrix::identity(nx, nx) * -10.0;
         }
-        let mut controls = vec![0.0; k * nu];
-        assert!(RiccatiQp::new(nx, nu, k)
-            .solve_lq(&problem, &traj, LqTerms { hess: &traj.stage_hess, n: None, extra: None }, &vec![0.0; k * nu], &mut controls)
-            .is_none());
+        let mut qp = RiccatiQp::new(nx, nu, k);
+        qp.load(&traj, &traj.stage_hess, None);
+        assert!(!qp.factor(&problem, &traj, None));
     }
 }

@@ -176,31 +176,90 @@ fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut 
     true
 }
 
-/// The QP model's stage gradients g_t + H_t dy_t (+ the cross blocks' terms)
-/// at controls `v` into `out` (index t-1 for x_t), dy the linearised rollout
-/// of v - u; returns x_K(v).
-fn stage_gradients_at(model: &QpModel<'_>, v: &[f64], out: &mut [DVector<f64>]) -> DVector<f64> {
-    let traj = model.traj;
-    let k = traj.horizon();
-    let nu = traj.b[0].ncols();
-    let mut dy = vec![DVector::<f64>::zeros(traj.a[0].nrows()); k + 1];
-    for t in 0..k {
-        let dvt = DVector::from_iterator(nu, (0..nu).map(|a| v[t * nu + a] - model.u[t * nu + a]));
-        dy[t + 1] = &traj.a[t] * &dy[t] + &traj.b[t] * dvt;
+/// Buffers of the linearised rollouts and adjoint passes.
+struct RolloutScratch {
+    /// dy_0..dy_K.
+    dy: Vec<DVector<f64>>,
+    /// Stage gradients (index t-1 for x_t).
+    g: Vec<DVector<f64>>,
+    lam: DVector<f64>,
+    lam2: DVector<f64>,
+    du: DVector<f64>,
+}
+
+impl RolloutScratch {
+    fn new(nx: usize, nu: usize, horizon: usize) -> Self {
+        Self {
+            dy: vec![DVector::zeros(nx); horizon + 1],
+            g: vec![DVector::zeros(nx); horizon],
+            lam: DVector::zeros(nx),
+            lam2: DVector::zeros(nx),
+            du: DVector::zeros(nu),
+        }
     }
-    for t in 1..=k {
-        let mut g = &traj.stage_grad[t - 1] + &model.hess[t - 1] * &dy[t];
-        if let Some(cross) = model.cross {
-            if t >= 2 {
-                g.gemv_tr(1.0, &cross[t - 1], &dy[t - 1], 1.0);
+
+    /// dy (into `self.dy`) of the linearised rollout of v - u.
+    fn rollout(&mut self, model: &QpModel<'_>, v: &[f64]) {
+        let traj = model.traj;
+        let nu = self.du.len();
+        for t in 0..traj.horizon() {
+            for a in 0..nu {
+                self.du[a] = v[t * nu + a] - model.u[t * nu + a];
             }
-            if t < k {
-                g.gemv(1.0, &cross[t], &dy[t + 1], 1.0);
+            let (head, tail) = self.dy.split_at_mut(t + 1);
+            let next = &mut tail[0];
+            next.gemv(1.0, &traj.a[t], &head[t], 0.0);
+            next.gemv(1.0, &traj.b[t], &self.du, 1.0);
+        }
+    }
+
+    /// The QP model's stage gradients g_t + H_t dy_t (+ the cross blocks'
+    /// terms) at controls `v` into `out` (index t-1 for x_t); writes x_K(v)
+    /// into `xk`.
+    fn stage_gradients(&mut self, model: &QpModel<'_>, v: &[f64], out: &mut [DVector<f64>], xk: &mut DVector<f64>) {
+        self.rollout(model, v);
+        let traj = model.traj;
+        let k = traj.horizon();
+        for t in 1..=k {
+            let g = &mut out[t - 1];
+            g.copy_from(&traj.stage_grad[t - 1]);
+            g.gemv(1.0, &model.hess[t - 1], &self.dy[t], 1.0);
+            if let Some(cross) = model.cross {
+                if t >= 2 {
+                    g.gemv_tr(1.0, &cross[t - 1], &self.dy[t - 1], 1.0);
+                }
+                if t < k {
+                    g.gemv(1.0, &cross[t], &self.dy[t + 1], 1.0);
+                }
             }
         }
-        out[t - 1] = g;
+        xk.copy_from(&traj.terminal());
+        *xk += &self.dy[k];
     }
-    traj.terminal() + &dy[k]
+
+    /// The QP model's gradient at `v` into `grad`: the stage gradients, then
+    /// the adjoint pass.
+    fn model_gradient(&mut self, model: &QpModel<'_>, v: &[f64], grad: &mut [f64], xk: &mut DVector<f64>) {
+        let mut g = std::mem::take(&mut self.g);
+        self.stage_gradients(model, v, &mut g, xk);
+        let traj = model.traj;
+        let (k, nu) = (traj.horizon(), self.du.len());
+        let v2 = model.problem.control_weight();
+        for t in (1..=k).rev() {
+            // lam_t = g_t + A_t^T lam_{t+1}.
+            self.lam2.copy_from(&g[t - 1]);
+            if t < k {
+                self.lam2.gemv_tr(1.0, &traj.a[t], &self.lam, 1.0);
+            }
+            std::mem::swap(&mut self.lam, &mut self.lam2);
+            self.du.gemv_tr(1.0, &traj.b[t - 1], &self.lam, 0.0);
+            for a in 0..nu {
+                let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * v[(t - 1) * nu + c]).sum();
+                grad[(t - 1) * nu + a] = self.du[a] + cv;
+            }
+        }
+        self.g = g;
+    }
 }
 
 /// W^{-2} of one SOC from its W^{-1} = (1/eta) [[w0, -w1^T], [-w1, ...]]:
@@ -244,6 +303,14 @@ pub(crate) struct RiccatiIpm {
     extra: StageExtra,
     w: Vec<DMatrix<f64>>,
     winv: Vec<DMatrix<f64>>,
+    /// W^{-2} per cone at the iteration's scaling.
+    w2: Vec<DMatrix<f64>>,
+    /// goal - x_K(v) at the iteration's v (the Newton systems' terminal target).
+    target: DVector<f64>,
+    /// G^T (...) of the direction's right-hand side.
+    rhs_b: Vec<f64>,
+    scratch: RolloutScratch,
+    xk: DVector<f64>,
     v: Vec<f64>,
     dv: Vec<f64>,
     s: Vec<f64>,
@@ -304,6 +371,11 @@ impl RiccatiIpm {
             horizon,
             w: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
             winv: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
+            w2: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
+            target: DVector::zeros(nx),
+            rhs_b: vec![0.0; nv],
+            scratch: RolloutScratch::new(nx, nu, horizon),
+            xk: DVector::zeros(nx),
             cones,
             offsets,
             dims,
@@ -373,32 +445,54 @@ impl RiccatiIpm {
         }
     }
 
-    /// One Newton direction for the complementarity right-hand side `self.d_s`
-    /// (into `self.dv` and (ds, dz) or their affine copies); the terminal
-    /// multiplier of the full step, or `None` when the LQ solve breaks down.
-    fn direction(&mut self, model: &QpModel<'_>, affine: bool, refine: bool) -> Option<DVector<f64>> {
+    /// The barrier's curvature at the iteration's scaling: W^{-2} per cone
+    /// and G^T W^{-2} G into the stage terms `extra.ruu`, then the LQ's
+    /// factorisation (shared by the iteration's directions). False when the
+    /// LQ breaks down (an indefinite model).
+    fn factor_iteration(&mut self, model: &QpModel<'_>) -> bool {
         let nu = self.nu;
         for t in 0..self.horizon {
             self.extra.ruu[t].fill(0.0);
-            self.extra.ru[t].fill(0.0);
         }
+        for i in 0..self.cones.len() {
+            let (winv, w2) = (&self.winv[i], &mut self.w2[i]);
+            match self.cones[i] {
+                Cone::Ball { stage, .. } => {
+                    soc_winv_squared(winv, w2);
+                    for a in 0..nu {
+                        for c in 0..nu {
+                            self.extra.ruu[stage][(a, c)] += w2[(1 + a, 1 + c)];
+                        }
+                    }
+                }
+                Cone::Side { var, .. } => {
+                    w2[(0, 0)] = winv[(0, 0)] * winv[(0, 0)];
+                    self.extra.ruu[var / nu][(var % nu, var % nu)] += w2[(0, 0)];
+                }
+            }
+        }
+        self.lq.factor(model.problem, model.traj, Some(&self.extra))
+    }
+
+    /// One Newton direction for the complementarity right-hand side `self.d_s`
+    /// (into `self.dv` and (ds, dz) or their affine copies) on the
+    /// iteration's factorisation ([`Self::factor_iteration`]) and re-centred
+    /// model ([`Self::recentre`]); the terminal multiplier of the full step,
+    /// or `None` when the LQ solve breaks down.
+    fn direction(&mut self, model: &QpModel<'_>, affine: bool, refine: bool) -> Option<DVector<f64>> {
+        let nu = self.nu;
         let mut u = vec![0.0; self.nu + 1];
         let mut wu = vec![0.0; self.nu + 1];
         let mut w2t = vec![0.0; self.nu + 1];
-        let mut b = vec![0.0; self.v.len()];
+        let mut b = std::mem::take(&mut self.rhs_b);
+        b.fill(0.0);
         for i in 0..self.cones.len() {
             let r = self.range(i);
             let (soc, n) = (matches!(self.cones[i], Cone::Ball { .. }), self.dims[i]);
             jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
             // b = G^T (z + W^{-2} (r_z + W u)) = G^T (z + W^{-1} u + W^{-2} r_z): z and
             // W^{-1} u cancel to O(|z|), not to O(|W^{-2}|), near the solution.
-            let winv = &self.winv[i];
-            let mut w2 = DMatrix::zeros(n, n);
-            if matches!(self.cones[i], Cone::Ball { .. }) {
-                soc_winv_squared(winv, &mut w2);
-            } else {
-                w2[(0, 0)] = winv[(0, 0)] * winv[(0, 0)];
-            }
+            let (winv, w2) = (&self.winv[i], &self.w2[i]);
             for a in 0..n {
                 wu[a] = (0..n).map(|c| winv[(a, c)] * u[c]).sum();
             }
@@ -406,37 +500,26 @@ impl RiccatiIpm {
                 w2t[a] = self.z[r.start + a] + wu[a] + (0..n).map(|c| w2[(a, c)] * self.rz[r.start + c]).sum::<f64>();
             }
             self.add_g_transpose(i, &w2t[..n], &mut b);
-            match self.cones[i] {
-                Cone::Ball { stage, .. } => {
-                    for a in 0..nu {
-                        for c in 0..nu {
-                            self.extra.ruu[stage][(a, c)] += w2[(1 + a, 1 + c)];
-                        }
-                    }
-                }
-                Cone::Side { var, .. } => self.extra.ruu[var / nu][(var % nu, var % nu)] += w2[(0, 0)],
-            }
         }
         // The step's LQ: stage gradients at v, control terms b + 2 V v, target goal - x_K(v).
-        let xk = self.recentre(model);
-        let v2 = 2.0 * model.problem.control_weight();
+        let v2 = model.problem.control_weight();
         for t in 0..self.horizon {
-            let vt = DVector::from_column_slice(&self.v[t * nu..(t + 1) * nu]);
-            let cv = &v2 * vt;
             for a in 0..nu {
-                self.extra.ru[t][a] = b[t * nu + a] + cv[a];
+                let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * self.v[t * nu + c]).sum();
+                self.extra.ru[t][a] = b[t * nu + a] + cv;
             }
         }
-        self.lq.target = Some(model.problem.goal() - xk);
-        let mut dv = std::mem::take(&mut self.dv);
-        let lambda = self.lq.solve_model_on(model, &self.delta, &self.zero_controls, Some(&self.extra), &mut dv);
-        self.dv = dv;
-        let mut lambda = lambda?;
-        if refine {
-            lambda = self.refine(model, lambda, &b)?;
-        }
-        self.lq.target = None;
+        let lambda =
+            self.lq.solve_factored(model.problem, &self.delta, Some(&self.extra), &self.zero_controls, Some(&self.target), &mut self.dv);
+        let lambda = match lambda {
+            Some(l) if refine => self.refine(model, l, &b),
+            other => other,
+        };
+        self.rhs_b = b;
+        let lambda = lambda?;
         let mut gdv = vec![0.0; self.nu + 1];
+        let mut ds = vec![0.0; self.nu + 1];
+        let mut inner = vec![0.0; self.nu + 1];
         for i in 0..self.cones.len() {
             let r = self.range(i);
             let n = self.dims[i];
@@ -446,19 +529,22 @@ impl RiccatiIpm {
             // ds = -r_z - G dv (the primal residual's own equation), then dz from
             // the linearised complementarity W dz + W^{-1} ds = lambda \ d_s: both
             // without the round-off of W^{-2} (condition ~ 1 / mu^2) near the solution.
-            let ds: Vec<f64> = (0..n).map(|a| -self.rz[r.start + a] - gdv[a]).collect();
+            for a in 0..n {
+                ds[a] = -self.rz[r.start + a] - gdv[a];
+            }
             jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
-            let inner: Vec<f64> = (0..n).map(|a| u[a] - (0..n).map(|c| winv[(a, c)] * ds[c]).sum::<f64>()).collect();
-            let dz: Vec<f64> = (0..n).map(|a| (0..n).map(|c| winv[(a, c)] * inner[c]).sum()).collect();
+            for a in 0..n {
+                inner[a] = u[a] - (0..n).map(|c| winv[(a, c)] * ds[c]).sum::<f64>();
+            }
             for a in 0..n {
                 let j = r.start + a;
-                let ds = ds[a];
+                let dz: f64 = (0..n).map(|c| winv[(a, c)] * inner[c]).sum();
                 if affine {
-                    self.ds_aff[j] = ds;
-                    self.dz_aff[j] = dz[a];
+                    self.ds_aff[j] = ds[a];
+                    self.dz_aff[j] = dz;
                 } else {
-                    self.ds[j] = ds;
-                    self.dz[j] = dz[a];
+                    self.ds[j] = ds[a];
+                    self.dz[j] = dz;
                 }
             }
         }
@@ -489,23 +575,18 @@ impl RiccatiIpm {
         let (nu, k) = (self.nu, self.horizon);
         let trial: Vec<f64> = self.v.iter().zip(&self.dv).map(|(a, d)| a + d).collect();
         let mut res = vec![0.0; trial.len()];
-        self.model_gradient_at(model, &trial, &mut res);
+        // The model's gradient and x_K at v + dv.
+        let mut xk = DVector::zeros(self.nx);
+        self.scratch.model_gradient(model, &trial, &mut res, &mut xk);
         model.terminal.add_multiplier_term(lambda.as_slice(), &mut res);
         for t in 0..k {
-            let dvt = DVector::from_column_slice(&self.dv[t * nu..(t + 1) * nu]);
-            let d = &self.extra.ruu[t] * dvt;
+            let ruu = &self.extra.ruu[t];
             for a in 0..nu {
-                res[t * nu + a] += d[a] + b[t * nu + a];
+                let d: f64 = (0..nu).map(|c| ruu[(a, c)] * self.dv[t * nu + c]).sum();
+                res[t * nu + a] += d + b[t * nu + a];
             }
         }
-        // x_K(v + dv) through the linearised dynamics.
-        let traj = model.traj;
-        let mut dy = DVector::<f64>::zeros(self.nx);
-        for t in 0..k {
-            let dvt = DVector::from_iterator(nu, (0..nu).map(|a| trial[t * nu + a] - model.u[t * nu + a]));
-            dy = &traj.a[t] * &dy + &traj.b[t] * dvt;
-        }
-        let xk = traj.terminal() + dy;
+        let target = model.problem.goal() - xk;
         let saved: Vec<DVector<f64>> = self.delta.stage_grad.clone();
         let saved_ru: Vec<DVector<f64>> = self.extra.ru.clone();
         self.delta.stage_grad.iter_mut().for_each(|g| g.fill(0.0));
@@ -514,9 +595,8 @@ impl RiccatiIpm {
                 self.extra.ru[t][a] = res[t * nu + a];
             }
         }
-        self.lq.target = Some(model.problem.goal() - xk);
         let mut delta = vec![0.0; trial.len()];
-        let dl = self.lq.solve_model_on(model, &self.delta, &self.zero_controls, Some(&self.extra), &mut delta);
+        let dl = self.lq.solve_factored(model.problem, &self.delta, Some(&self.extra), &self.zero_controls, Some(&target), &mut delta);
         self.delta.stage_grad = saved;
         self.extra.ru = saved_ru;
         let dl = dl?;
@@ -526,38 +606,17 @@ impl RiccatiIpm {
         Some(lambda + dl)
     }
 
-    /// Writes the model's stage gradients at `self.v` into `self.delta` (with
-    /// its Jacobians) and returns x_K(v).
-    fn recentre(&mut self, model: &QpModel<'_>) -> DVector<f64> {
-        for t in 0..self.horizon {
-            self.delta.a[t].copy_from(&model.traj.a[t]);
-            self.delta.b[t].copy_from(&model.traj.b[t]);
-        }
-        stage_gradients_at(model, &self.v, &mut self.delta.stage_grad)
+    /// Writes the model's stage gradients at `self.v` into `self.delta` and
+    /// goal - x_K(v) into `self.target`.
+    fn recentre(&mut self, model: &QpModel<'_>) {
+        self.scratch.stage_gradients(model, &self.v, &mut self.delta.stage_grad, &mut self.xk);
+        self.target.copy_from(model.problem.goal());
+        self.target -= &self.xk;
     }
 
-    /// The QP model's gradient at `self.v` (adjoint pass through the linearised dynamics).
+    /// The QP model's gradient at `self.v` into `self.grad` (adjoint pass through the linearised dynamics).
     fn model_gradient(&mut self, model: &QpModel<'_>) {
-        let v = std::mem::take(&mut self.v);
-        let mut grad = std::mem::take(&mut self.grad);
-        self.model_gradient_at(model, &v, &mut grad);
-        (self.v, self.grad) = (v, grad);
-    }
-
-    /// The QP model's gradient at `v` into `grad`: the stage gradients, then the adjoint pass.
-    fn model_gradient_at(&self, model: &QpModel<'_>, v_at: &[f64], grad: &mut [f64]) {
-        let (nu, k) = (self.nu, self.horizon);
-        let traj = model.traj;
-        let mut g = vec![DVector::<f64>::zeros(self.nx); k];
-        stage_gradients_at(model, v_at, &mut g);
-        let mut lam = DVector::<f64>::zeros(self.nx);
-        let v2 = 2.0 * model.problem.control_weight();
-        for t in (1..=k).rev() {
-            lam = if t < k { &g[t - 1] + traj.a[t].transpose() * &lam } else { g[t - 1].clone() };
-            let vt = DVector::from_column_slice(&v_at[(t - 1) * nu..t * nu]);
-            let gv = traj.b[t - 1].transpose() * &lam + &v2 * vt;
-            grad[(t - 1) * nu..t * nu].copy_from_slice(gv.as_slice());
-        }
+        self.scratch.model_gradient(model, &self.v, &mut self.grad, &mut self.xk);
     }
 
     /// |grad + C^T lambda + G^T z|_inf and the scale it is judged against
@@ -683,6 +742,13 @@ impl QpBackend for RiccatiIpm {
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
         debug_assert_eq!(step.bound_duals.len(), self.rows);
         self.start(model.u, 1e-2);
+        // The Jacobians and the model's curvature are the QP's: copied (the
+        // cross blocks folded) once for all its Newton systems.
+        self.lq.load(model.traj, model.hess, model.cross);
+        for t in 0..self.horizon {
+            self.delta.a[t].copy_from(&model.traj.a[t]);
+            self.delta.b[t].copy_from(&model.traj.b[t]);
+        }
         let mut best = f64::INFINITY;
         let mut failure = None;
         for iteration in 1..=self.max_iterations {
@@ -696,6 +762,11 @@ impl QpBackend for RiccatiIpm {
             // Near the solution the barrier's curvature (~ 1 / mu) costs the
             // Riccati solve its accuracy: refine the corrector's step once.
             let refine = best < 1e-6;
+            if !self.factor_iteration(model) {
+                failure = Some("the LQ solve broke down (indefinite model)".into());
+                break;
+            }
+            self.recentre(model);
             self.complementarity_rhs(None);
             if self.direction(model, true, false).is_none() {
                 failure = Some("the LQ solve broke down (indefinite model)".into());
