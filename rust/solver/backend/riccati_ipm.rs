@@ -233,7 +233,7 @@ impl RolloutScratch {
                 }
             }
         }
-        xk.copy_from(&traj.terminal());
+        xk.copy_from(traj.terminal());
         *xk += &self.dy[k];
     }
 
