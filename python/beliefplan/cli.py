@@ -119,6 +119,7 @@ def _cmd_evaluate(args) -> int:
         ("plan p99 ms", "plan_time_ms_p99", "{:.3f}"),
         ("run ms", "run_time_ms_mean", "{:.1f}"),
         ("collided", "runs_with_collision", "{}"),
+        ("unconverged plans", "unconverged_plans", "{}"),
     ]
     print("| " + " | ".join(c[0] for c in cols) + " |")
     print("|" + "|".join("---" for _ in cols) + "|")

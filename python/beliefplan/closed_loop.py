@@ -13,6 +13,7 @@ along the plan in NumPy.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -76,7 +77,10 @@ class RunResult:
         P(b, r, goal) and ESS / N after each filter update.
     plans : list of ndarray, shape (K + 1, n_x)
         The MAP trajectory of every plan made; ``plan_steps`` the step each
-        was made at, ``plan_times`` its time in seconds.
+        was made at, ``plan_times`` its time in seconds, ``plan_statuses``
+        its solver status (``solved``, or ``max_iterations``, ``time_limit``,
+        ...: the loop executes an unconverged plan's controls, and says so;
+        ``unconverged_plans`` counts them).
     particle_snapshots : dict
         ``{step: (particles, weights)}`` at the steps ``run(record_particles=...)`` asked for.
     success, reached, collisions, final_true_error, final_estimate_error, control_effort
@@ -97,6 +101,7 @@ class RunResult:
     plan_times: np.ndarray
     plan_steps: np.ndarray
     plans: list = field(default_factory=list)
+    plan_statuses: list = field(default_factory=list)
     goal: np.ndarray = field(default_factory=lambda: np.zeros(0))
     goal_radius: float = 0.0
     wall_time: float = 0.0
@@ -107,6 +112,11 @@ class RunResult:
     @property
     def steps(self) -> int:
         return int(self.controls.shape[0])
+
+    @property
+    def unconverged_plans(self) -> int:
+        """Plans executed whose solver status is not ``solved``."""
+        return sum(st != "solved" for st in self.plan_statuses)
 
     @property
     def reached(self) -> bool:
@@ -146,6 +156,7 @@ class RunResult:
             f"RunResult(scenario={self.scenario!r}, policy={self.policy!r}, status={self.status!r}, "
             f"steps={self.steps}, success={self.success}, final_true_error={self.final_true_error:.4f}, "
             f"final_estimate_error={self.final_estimate_error:.4f}, plans={len(self.plans)}, "
+            f"unconverged_plans={self.unconverged_plans}, "
             f"wall_time={self.wall_time * 1e3:.1f} ms)"
         )
 
@@ -156,13 +167,16 @@ class RunResult:
 @dataclass(frozen=True)
 class Plan:
     """A plan a policy made: ``controls`` (K, n_u), the ``states`` (K + 1, n_x)
-    it expects (the MAP trajectory, or Platt's hypothesis), its ``horizon`` K
-    and the seconds it took."""
+    it expects (the MAP trajectory, or Platt's hypothesis), its ``horizon`` K,
+    the seconds it took and the solver's ``status`` (``solved``, or why the
+    plan executed is not a converged one: ``max_iterations``, ``time_limit``,
+    ...)."""
 
     controls: np.ndarray
     states: np.ndarray
     horizon: int
     seconds: float
+    status: str = "solved"
 
 
 @dataclass(frozen=True)
@@ -306,7 +320,7 @@ class BeliefPolicy:
         if res is None or not np.all(np.isfinite(res.controls)) or res.status in ("infeasible", "numerical_error"):
             raise PlanFailed(errors[-1] if res is None else f"{res.status}: {res.message}")
         # The plan's time includes the belief pass (this step's MAP estimate and the scatter).
-        plan = Plan(res.controls, res.states, k, res.solve_time + res.belief_time + estimate.seconds)
+        plan = Plan(res.controls, res.states, k, res.solve_time + res.belief_time + estimate.seconds, res.status)
         self.execution.start(plan)
         return plan
 
@@ -350,7 +364,7 @@ class PlattPolicy:
             why, d = f"{d['status']} ({d['solver_status']})", None
         if d is None:
             raise PlanFailed(why)
-        plan = Plan(d["controls"], d["states"], len(d["controls"]), d["setup_time"] + d["solve_time"])
+        plan = Plan(d["controls"], d["states"], len(d["controls"]), d["setup_time"] + d["solve_time"], str(d["status"]))
         self.execution.start(plan)
         self.information_at_plan = self._information(belief, plan.controls, estimate)
         return plan
@@ -480,12 +494,14 @@ class _History:
         self.plans: list[np.ndarray] = []
         self.plan_times: list[float] = []
         self.plan_steps: list[int] = []
+        self.plan_statuses: list[str] = []
         self.snapshots: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def add_plan(self, plan: Plan, step: int) -> None:
         self.plans.append(plan.states)
         self.plan_times.append(plan.seconds)
         self.plan_steps.append(step)
+        self.plan_statuses.append(plan.status)
 
     def add_step(self, x: np.ndarray, u: np.ndarray, x_map: np.ndarray, prob: float, ess: float) -> None:
         self.true_states.append(x)
@@ -529,7 +545,12 @@ def _simulate(
             hist.snapshot(t + 1, belief)
     if hist.probs[-1] >= cfg.threshold:
         return hist, "goal_reached", ""
-    return hist, "step_limit", f"{cfg.max_steps} steps without reaching P(b, r, goal) >= {cfg.threshold}"
+    message = f"{cfg.max_steps} steps without reaching P(b, r, goal) >= {cfg.threshold}"
+    unconverged = [st for st in hist.plan_statuses if st != "solved"]
+    if unconverged:
+        counts = ", ".join(f"{n} {st}" for st, n in sorted(Counter(unconverged).items()))
+        message += f"; {len(unconverged)} of {len(hist.plan_statuses)} plans executed were not converged ({counts})"
+    return hist, "step_limit", message
 
 
 def run(
@@ -621,6 +642,7 @@ def run(
         plan_times=np.array(hist.plan_times),
         plan_steps=np.array(hist.plan_steps, dtype=int),
         plans=hist.plans,
+        plan_statuses=hist.plan_statuses,
         goal=sc.goal.copy(),
         goal_radius=cfg.radius,
         wall_time=time.perf_counter() - t_start,

@@ -52,6 +52,7 @@ def _one_run(args):
         "final_estimate_error": r.final_estimate_error,
         "control_effort": r.control_effort,
         "plans": len(r.plans),
+        "unconverged_plans": r.unconverged_plans,
         "collisions": r.collisions,
         "plan_time_mean": float(np.mean(r.plan_times)) if len(r.plan_times) else float("nan"),
         "plan_times": r.plan_times.tolist(),
@@ -71,7 +72,8 @@ class Evaluation:
     records : list of dict
         One per run, in run order: ``seed``, ``status``, ``success``,
         ``reached``, ``steps``, ``final_true_error``, ``final_estimate_error``,
-        ``control_effort``, ``plans``, ``collisions``, ``plan_times``, ...
+        ``control_effort``, ``plans``, ``unconverged_plans`` (plans executed
+        whose solver status is not ``solved``), ``collisions``, ``plan_times``, ...
     success_rate, reached_rate : float
 
     Methods
@@ -119,6 +121,8 @@ class Evaluation:
             "final_estimate_error_mean": float(np.mean(self._col("final_estimate_error"))),
             "control_effort_mean": float(np.mean(self._col("control_effort"))),
             "runs_with_collision": int(np.sum(self._col("collisions") > 0)),
+            "plans": int(np.sum(self._col("plans"))) if self.records else 0,
+            "unconverged_plans": int(np.sum(self._col("unconverged_plans"))) if self.records else 0,
             "plan_time_ms_p50": q(pt, 50) * 1e3,
             "plan_time_ms_p90": q(pt, 90) * 1e3,
             "plan_time_ms_p99": q(pt, 99) * 1e3,

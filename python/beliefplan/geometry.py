@@ -17,6 +17,7 @@ __all__ = [
     "ConvexPolygon",
     "GlobalRoutes",
     "Route",
+    "covering_count",
     "covering_ellipses",
     "global_routes",
     "path_collisions",
@@ -107,17 +108,30 @@ def _min_area_frame(v: np.ndarray):
     return best[1], best[2], best[3]
 
 
+def covering_count(shape: ConvexPolygon, max_aspect: float = 2.0) -> int:
+    """How many ellipses :func:`covering_ellipses` uses for ``shape``."""
+    if not (max_aspect >= 1.0 and np.isfinite(max_aspect)):
+        raise ValueError(f"max_aspect must be a finite number >= 1, got {max_aspect!r}")
+    _, lo, hi = _min_area_frame(shape.vertices)
+    size = hi - lo
+    long_axis = int(np.argmax(size))
+    short = size[1 - long_axis]
+    ratio = size[long_axis] / (max_aspect * short) if short > 0 else np.inf
+    if not ratio < 1e15:
+        return 10**15  # "more than anything could hold": the caller's limit names the shape
+    return max(1, int(np.ceil(ratio)))
+
+
 def covering_ellipses(shape: ConvexPolygon, max_aspect: float = 2.0):
     """Ellipses whose union contains ``shape``: its least-area edge-aligned
     bounding rectangle, cut along its long side into pieces with side ratio
     at most ``max_aspect``, each covered by the ellipse through its corners
     (semi-axes w / sqrt 2 and h / sqrt 2). Returns a list of
     ``(center, semi_axes, axes)`` with ``axes`` the ellipse's orthonormal frame."""
+    pieces = covering_count(shape, max_aspect)
     axes, lo, hi = _min_area_frame(shape.vertices)
     size = hi - lo
     long_axis = int(np.argmax(size))
-    short = size[1 - long_axis]
-    pieces = max(1, int(np.ceil(size[long_axis] / (max_aspect * short))))
     out = []
     for k in range(pieces):
         plo, phi = lo.copy(), hi.copy()

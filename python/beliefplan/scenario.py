@@ -19,7 +19,7 @@ import tomllib
 
 from . import _core
 from .belief import ParticleBelief
-from .geometry import ConvexPolygon, covering_ellipses, point_inside, rectangle
+from .geometry import ConvexPolygon, covering_count, covering_ellipses, point_inside, rectangle
 
 __all__ = [
     "DynamicsSpec",
@@ -139,14 +139,52 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+#: The largest scenario file read (bytes): a scenario is a few kilobytes; a
+#: device or a runaway file must not be read until memory runs out.
+MAX_SCENARIO_BYTES = 4 * 1024 * 1024
+
+#: The most covering ellipses a scenario's obstacles may need in all (the
+#: house needs 146): a sliver at a small ``max_aspect`` would need millions.
+MAX_COVERING_ELLIPSES = 5000
+
+
+def _read_text(path: Path) -> str:
+    """The file's text, read with a size limit; a clear error for what is not
+    a readable regular UTF-8 file of at most :data:`MAX_SCENARIO_BYTES`."""
+    try:
+        resolved = path.resolve(strict=True)
+    except RuntimeError:
+        raise ScenarioError(f"{path}: the path is a symbolic-link loop") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
+    if resolved.is_dir():
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
+    if not resolved.is_file():
+        raise ScenarioError(f"{path}: is not a regular file (a device or a pipe), not a scenario file")
+    try:
+        with open(resolved, "rb") as f:
+            raw = f.read(MAX_SCENARIO_BYTES + 1)
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read ({e.strerror or e})") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES} bytes; a scenario file is a few kilobytes")
+    try:
+        # utf-8-sig: a byte-order mark (as some editors write) is not an error.
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {e.start}); TOML files are UTF-8") from None
+
+
 def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     if path.resolve() in seen:
         raise ScenarioError(f"{path}: 'extends' forms a cycle")
+    text = _read_text(path)
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: not valid TOML here: nested too deeply") from None
     base = data.pop("extends", None)
     if base is not None:
         if not isinstance(base, str):
@@ -443,10 +481,24 @@ def _penalty_levels(path: Path, obstacles_t: dict) -> tuple[float, float, float]
 
 
 def _covering_penalty(
-    shapes: list[ConvexPolygon], n: int, levels: tuple[float, float, float], spread: float, max_aspect: float
+    path: Path,
+    shapes: list[ConvexPolygon],
+    n: int,
+    levels: tuple[float, float, float],
+    spread: float,
+    max_aspect: float,
 ) -> _core.ObstaclePenalty:
-    """Each shape covered by ellipses in the plane of the first two coordinates."""
+    """Each shape covered by ellipses in the plane of the first two coordinates
+    (at most :data:`MAX_COVERING_ELLIPSES` in all)."""
     margin, pb, eps = levels
+    counts = [covering_count(shape, max_aspect) for shape in shapes]
+    if sum(counts) > MAX_COVERING_ELLIPSES:
+        i = int(np.argmax(counts))
+        raise ScenarioError(
+            f"{path}: the obstacles need {sum(counts)} covering ellipses at obstacles.max_aspect = {max_aspect:g} "
+            f"(limit {MAX_COVERING_ELLIPSES}); obstacle {i} alone needs {counts[i]}: it is a sliver. "
+            "Raise obstacles.max_aspect or give the obstacle some thickness"
+        )
     penalty = _core.ObstaclePenalty(n)
     penalty.covariance_scale = spread
     for shape in shapes:
@@ -466,7 +518,10 @@ def _covering_penalty(
 
 def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) -> ObstacleSpec:
     shapes = _obstacle_shapes(path, obstacles_t)
-    max_aspect = float(obstacles_t.get("max_aspect", 2.0))
+    max_aspect = obstacles_t.get("max_aspect", 2.0)
+    if isinstance(max_aspect, bool) or not isinstance(max_aspect, (int, float)) or not (1 <= max_aspect < float("inf")):
+        raise ScenarioError(f"{path}: key 'obstacles.max_aspect' must be a finite number >= 1, got {max_aspect!r}")
+    max_aspect = float(max_aspect)
     if not shapes:
         return ObstacleSpec(shapes, None, max_aspect)
     if n < 2:
@@ -478,7 +533,7 @@ def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) ->
     spread = obstacles_t.get("covariance_scale", 0.0)
     if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (0 <= spread < float("inf")):
         raise ScenarioError(f"{path}: key 'obstacles.covariance_scale' must be a number >= 0, got {spread!r}")
-    penalty = _covering_penalty(shapes, n, levels, float(spread), max_aspect)
+    penalty = _covering_penalty(path, shapes, n, levels, float(spread), max_aspect)
     samples = obstacles_t.get("segment_samples")
     if samples is not None and not 1 <= samples <= 1024:
         raise ScenarioError(f"{path}: key 'obstacles.segment_samples' must be in 1..1024, got {samples}")
