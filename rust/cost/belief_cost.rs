@@ -411,7 +411,7 @@ impl<'p> BeliefCost<'p> {
         let (mut total, mut penalty) = (0.0, 0.0);
         // A penalty whose bound over the segment stays at its threshold has no sample that counts.
         let (a, b) = (&traj.states[t - 1], &traj.states[t]);
-        let near: Vec<bool> = self.problem.penalties().iter().map(|p| p.segment_bound(a, b) > p.segment_threshold()).collect();
+        let near: Vec<bool> = self.problem.penalties().iter().map(|p| p.segment_bound_exceeds(a, b, p.segment_threshold())).collect();
         if !near.iter().any(|&n| n) {
             return (0.0, 0.0);
         }

@@ -29,6 +29,29 @@ pub struct PenaltyEllipsoid {
     pub center: DVector<f64>,
     pub shape: DMatrix<f64>,
     pub log_scale: f64,
+    /// Half-widths of the axis-aligned box around `center` outside which the
+    /// term is negligible (q >= ln M - [`NEGLIGIBLE_LOG`]): the box of that
+    /// level set, sqrt(L (A^{-1})_ii) (infinite when A is not invertible).
+    reach: DVector<f64>,
+}
+
+impl PenaltyEllipsoid {
+    fn new(center: DVector<f64>, shape: DMatrix<f64>, log_scale: f64) -> Self {
+        let level = (log_scale - NEGLIGIBLE_LOG).max(0.0);
+        let n = center.len();
+        let reach = match shape.clone().cholesky().map(|c| c.inverse()) {
+            Some(inv) => DVector::from_fn(n, |i, _| (level * inv[(i, i)].max(0.0)).sqrt()),
+            None => DVector::from_element(n, f64::INFINITY),
+        };
+        Self { center, shape, log_scale, reach }
+    }
+
+    /// Whether the box from `lo` to `hi` (per coordinate) can hold a point
+    /// where the term is not negligible.
+    #[inline]
+    fn reaches(&self, lo: &[f64], hi: &[f64]) -> bool {
+        (0..lo.len()).all(|i| lo[i] <= self.center[i] + self.reach[i] && hi[i] >= self.center[i] - self.reach[i])
+    }
 }
 
 /// How the ellipsoids' penalties combine.
@@ -123,7 +146,7 @@ impl ObstaclePenalty {
             if !(det > 0.0) || check_pd("expected obstacle shape", &shape).is_err() {
                 return Err(BeliefPlanError::param("covariance", "indefinite", "must be positive semi-definite"));
             }
-            out.ellipsoids.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale - 0.5 * det.ln() });
+            out.ellipsoids.push(PenaltyEllipsoid::new(e.center.clone(), shape, e.log_scale - 0.5 * det.ln()));
         }
         Ok(out)
     }
@@ -161,7 +184,7 @@ impl ObstaclePenalty {
         let lambda_max = shape.symmetric_eigenvalues().max();
         self.min_feature = self.min_feature.min(1.0 / lambda_max.sqrt());
         self.min_boundary = self.min_boundary.min(scale / std::f64::consts::E);
-        self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln() });
+        self.ellipsoids.push(PenaltyEllipsoid::new(center, shape, scale.ln()));
         Ok(())
     }
 
@@ -219,7 +242,7 @@ impl ObstaclePenalty {
         check_len("obstacle centre", n, center.len())?;
         self.min_feature = self.min_feature.min(semi_axes.iter().copied().fold(f64::INFINITY, f64::min));
         self.min_boundary = self.min_boundary.min(boundary_value);
-        self.ellipsoids.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
+        self.ellipsoids.push(PenaltyEllipsoid::new(center, shape, boundary_value.ln() + kappa));
         Ok(())
     }
 
@@ -325,8 +348,14 @@ impl ObstaclePenalty {
     }
 }
 
-/// Below this log-penalty a term is skipped (e^-700 ~ 1e-304: nothing in double precision).
-const NEGLIGIBLE_LOG: f64 = -700.0;
+/// Below this log-penalty a term of the cost's penalty is skipped: e^-46 ~
+/// 1e-20, against a belief cost of order 1e-2 and more and a margin value of
+/// 1e-6, below the round-off of the cost, its gradient (the stiffest ellipse
+/// multiplies it by |2 A d|, at most ~1e4 on the built-in and generated
+/// maps) and its Hessian. Most ellipses of a large map are that far from
+/// most states, and their exponential and derivatives are then not computed
+/// (`value` still sums every term).
+const NEGLIGIBLE_LOG: f64 = -46.0;
 
 impl StatePenalty for ObstaclePenalty {
     fn state_dim(&self) -> usize {
@@ -341,12 +370,51 @@ impl StatePenalty for ObstaclePenalty {
             Combination::Max => peaks.fold(0.0, f64::max),
         }
     }
+    /// In the log domain: the largest peak log(M) - min_s q(s) decides unless
+    /// it lies within log(count) below log(threshold) (sum) ; only then are
+    /// the peaks exponentiated and summed. Most segments are decided without
+    /// an exponential.
+    fn segment_bound_exceeds(&self, a: &DVector<f64>, b: &DVector<f64>, threshold: f64) -> bool {
+        if self.ellipsoids.is_empty() {
+            return 0.0 > threshold;
+        }
+        if !(threshold > 0.0) {
+            return self.segment_bound(a, b) > threshold;
+        }
+        let log_t = threshold.ln();
+        let mut top = f64::NEG_INFINITY;
+        // An ellipsoid whose box misses the segment's is negligible along it
+        // (its peak below e^NEGLIGIBLE_LOG, ~1e-20: the decision is the bound's
+        // to round-off).
+        let n = a.len();
+        let (mut lo, mut hi) = ([0.0f64; 8], [0.0f64; 8]);
+        let boxed = n <= 8;
+        if boxed {
+            for i in 0..n {
+                (lo[i], hi[i]) = (a[i].min(b[i]), a[i].max(b[i]));
+            }
+        }
+        for e in self.ellipsoids.iter().filter(|e| !boxed || e.reaches(&lo[..n], &hi[..n])) {
+            let lv = e.log_scale - Self::segment_min_quadratic(e, a, b);
+            if lv > log_t {
+                return true; // one peak alone exceeds it (sum and max alike)
+            }
+            top = top.max(lv);
+        }
+        match self.combination {
+            Combination::Max => false,
+            // The sum is at most count * e^top.
+            Combination::Sum if top + (self.ellipsoids.len() as f64).ln() <= log_t => false,
+            Combination::Sum => self.segment_bound(a, b) > threshold,
+        }
+    }
     fn penalty(&self, x: &DVector<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
         grad.fill(0.0);
         hess.fill(0.0);
         if self.combination == Combination::Sum {
             let mut total = 0.0;
-            for e in &self.ellipsoids {
+            let p = x.as_slice();
+            for e in self.ellipsoids.iter().filter(|e| e.reaches(p, p)) {
                 let lv = e.log_scale - Self::quadratic(e, x);
                 if lv > NEGLIGIBLE_LOG {
                     let f = lv.exp();
@@ -417,11 +485,58 @@ mod tests {
             let densest = (0..=2000).map(|i| p.value(&(&a + (i as f64 / 2000.0) * (&b - &a)))).fold(0.0, f64::max);
             assert!(densest <= bound * (1.0 + 1e-9), "sampled {densest} above the bound {bound}");
         }
+        // The log-domain decision agrees with the bound's value at every
+        // threshold above the negligible level (e^-46 ~ 1e-20, where terms are pruned).
+        for comb in [Combination::Sum, Combination::Max] {
+            let q = p.clone().with_combination(comb);
+            for _ in 0..200 {
+                let (a, b) = (v(&[next(), next()]), v(&[next(), next()]));
+                let bound = q.segment_bound(&a, &b);
+                let near = if bound > 1e-15 { [bound * 0.999, bound * 1.001] } else { [1e-15, 1e-14] };
+                for t in [1e-12, 1e-6, 1e-2, 1.0, 50.0, 100.0, 1e4, near[0], near[1]] {
+                    assert_eq!(q.segment_bound_exceeds(&a, &b, t), bound > t, "{comb:?} bound {bound} threshold {t}");
+                }
+            }
+        }
         let mut lone = ObstaclePenalty::new(2).unwrap();
         lone.add_from_geometry(v(&[0.0, 0.0]), &[0.3, 0.3], None, 0.1, 100.0, 1e-6).unwrap();
         let (a, b) = (v(&[-1.0, 0.2]), v(&[1.0, 0.2]));
         let at_nearest = lone.value(&v(&[0.0, 0.2]));
         assert!((lone.segment_bound(&a, &b) / at_nearest - 1.0).abs() < 1e-12);
+    }
+
+    /// The cost's penalty (negligible terms pruned by their boxes, then by
+    /// value) equals the full sum `value` to round-off, near and far, also
+    /// under a spread and in three dimensions.
+    #[test]
+    fn pruned_penalty_matches_the_full_sum() {
+        for n in [2usize, 3] {
+            let mut p = ObstaclePenalty::new(n).unwrap();
+            for k in 0..40 {
+                let mut c = DVector::zeros(n);
+                c[0] = (k % 8) as f64 * 0.7;
+                c[1] = (k / 8) as f64 * 0.9;
+                if n == 2 {
+                    let semi = [0.2 + 0.05 * (k % 3) as f64, 0.1 + 0.04 * (k % 5) as f64];
+                    p.add_from_geometry(c, &semi, None, 0.1, 100.0, 1e-6).unwrap();
+                } else {
+                    // A heading-like third coordinate the penalty hardly depends on.
+                    let diag = [30.0 + (k % 3) as f64, 50.0 + 7.0 * (k % 5) as f64, 1e-9];
+                    p.add_axis_aligned(c, &diag, 1e8).unwrap();
+                }
+            }
+            let wide = p.expected_under(&(0.05 * DMatrix::<f64>::identity(n, n))).unwrap();
+            for q in [&p, &wide] {
+                let (mut g, mut h) = (DVector::zeros(n), DMatrix::zeros(n, n));
+                for i in 0..400 {
+                    let mut x = DVector::zeros(n);
+                    x[0] = -3.0 + 0.031 * i as f64;
+                    x[1] = -2.0 + 0.023 * ((i * 7) % 400) as f64;
+                    let (fast, full) = (q.penalty(&x, &mut g, &mut h), q.value(&x));
+                    assert!((fast - full).abs() <= 1e-18 + 1e-14 * full, "n {n} x {x:?}: {fast} vs {full}");
+                }
+            }
+        }
     }
 
     #[test]

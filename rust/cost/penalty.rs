@@ -52,4 +52,10 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     fn segment_bound(&self, _a: &DVector<f64>, _b: &DVector<f64>) -> f64 {
         f64::INFINITY
     }
+
+    /// Whether [`Self::segment_bound`] exceeds `threshold` (an implementation
+    /// may decide it without the bound's full value).
+    fn segment_bound_exceeds(&self, a: &DVector<f64>, b: &DVector<f64>, threshold: f64) -> bool {
+        self.segment_bound(a, b) > threshold
+    }
 }
