@@ -147,6 +147,8 @@ pub struct Trajectory {
     /// Set once constant Jacobians (linear dynamics) have been written.
     jacobians_fixed: bool,
     scratch_g: DVector<f64>,
+    /// A segment sample's point.
+    scratch_x: DVector<f64>,
     scratch_h: DMatrix<f64>,
     scratch_p: DMatrix<f64>,
 }
@@ -171,6 +173,7 @@ impl Trajectory {
             adjoint: vec![DVector::zeros(nx); horizon],
             jacobians_fixed: false,
             scratch_g: DVector::zeros(nx),
+            scratch_x: DVector::zeros(nx),
             scratch_h: DMatrix::zeros(nx, nx),
             scratch_p: DMatrix::zeros(nx, nx),
         }
@@ -411,18 +414,30 @@ impl<'p> BeliefCost<'p> {
         let (mut total, mut penalty) = (0.0, 0.0);
         // A penalty whose bound over the segment stays at its threshold has no sample that counts.
         let (a, b) = (&traj.states[t - 1], &traj.states[t]);
-        let near: Vec<bool> = self.problem.penalties().iter().map(|p| p.segment_bound_exceeds(a, b, p.segment_threshold())).collect();
+        let pens = self.problem.penalties();
+        let exceeds = |p: &std::sync::Arc<dyn StatePenalty>| p.segment_bound_exceeds(a, b, p.segment_threshold());
+        let (mut few, many);
+        let near: &[bool] = if pens.len() <= 8 {
+            few = [false; 8];
+            for (n, p) in few.iter_mut().zip(pens) {
+                *n = exceeds(p);
+            }
+            &few[..pens.len()]
+        } else {
+            many = pens.iter().map(exceeds).collect::<Vec<bool>>();
+            &many
+        };
         if !near.iter().any(|&n| n) {
             return (0.0, 0.0);
         }
-        let mut point = traj.states[t].clone();
+        let mut point = std::mem::take(&mut traj.scratch_x);
         for j in 1..m {
             let s = j as f64 / m as f64;
             point.copy_from(&traj.states[t - 1]);
             point.axpy(s, &traj.states[t], 1.0 - s);
             // The problem's own penalties (at the MAP), not their expectation
             // under the spread: this term is about the MAP path cutting an obstacle.
-            for (pen, &near) in self.problem.penalties().iter().zip(&near) {
+            for (pen, &near) in pens.iter().zip(near) {
                 if !near {
                     continue;
                 }
@@ -447,7 +462,8 @@ impl<'p> BeliefCost<'p> {
                 traj.scratch_p.copy_from(&traj.scratch_h);
                 crate::models::project_psd(&mut traj.scratch_p);
                 let (he, hp) = (&traj.scratch_h, &traj.scratch_p);
-                if (he - hp).amax() > 1e-8 * hp.amax().max(he.amax()).max(1.0) {
+                let differs = he.iter().zip(hp.iter()).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+                if differs > 1e-8 * hp.amax().max(he.amax()).max(1.0) {
                     traj.curvature_differs = true;
                 }
                 traj.stage_grad[t - 1].axpy(f * s * d1, &traj.scratch_g, 1.0);
@@ -464,6 +480,7 @@ impl<'p> BeliefCost<'p> {
                 }
             }
         }
+        traj.scratch_x = point;
         (total, penalty)
     }
 
@@ -479,7 +496,8 @@ impl<'p> BeliefCost<'p> {
         crate::models::project_psd(h);
         // Only curvature that matters at the stage's scale counts: a
         // far-away ellipsoid's e^-600 makes every Hessian "indefinite".
-        if (&*he - &*h).amax() > 1e-8 * h.amax().max(he.amax()).max(1.0) {
+        let differs = he.iter().zip(h.iter()).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        if differs > 1e-8 * h.amax().max(he.amax()).max(1.0) {
             traj.curvature_differs = true;
         }
     }

@@ -2,6 +2,7 @@
 //! derivatives, and the state-penalty hook used for obstacles.
 
 pub mod belief_cost;
+mod box_grid;
 pub mod obstacle;
 pub mod penalty;
 

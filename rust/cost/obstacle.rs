@@ -19,6 +19,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::box_grid::BoxGrid;
 use super::penalty::StatePenalty;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::dynamics::check_pd;
@@ -29,28 +30,20 @@ pub struct PenaltyEllipsoid {
     pub center: DVector<f64>,
     pub shape: DMatrix<f64>,
     pub log_scale: f64,
-    /// Half-widths of the axis-aligned box around `center` outside which the
-    /// term is negligible (q >= ln M - [`NEGLIGIBLE_LOG`]): the box of that
-    /// level set, sqrt(L (A^{-1})_ii) (infinite when A is not invertible).
-    reach: DVector<f64>,
 }
 
 impl PenaltyEllipsoid {
-    fn new(center: DVector<f64>, shape: DMatrix<f64>, log_scale: f64) -> Self {
-        let level = (log_scale - NEGLIGIBLE_LOG).max(0.0);
-        let n = center.len();
-        let reach = match shape.clone().cholesky().map(|c| c.inverse()) {
-            Some(inv) => DVector::from_fn(n, |i, _| (level * inv[(i, i)].max(0.0)).sqrt()),
-            None => DVector::from_element(n, f64::INFINITY),
-        };
-        Self { center, shape, log_scale, reach }
-    }
-
-    /// Whether the box from `lo` to `hi` (per coordinate) can hold a point
-    /// where the term is not negligible.
-    #[inline]
-    fn reaches(&self, lo: &[f64], hi: &[f64]) -> bool {
-        (0..lo.len()).all(|i| lo[i] <= self.center[i] + self.reach[i] && hi[i] >= self.center[i] - self.reach[i])
+    /// The axis-aligned box (lo, hi per coordinate, appended to `out`)
+    /// outside which the term is negligible (q >= ln M - [`NEGLIGIBLE_LOG`]):
+    /// the box of that level set, c_i -+ sqrt(L (A^{-1})_ii); unbounded when
+    /// A is not invertible.
+    fn push_box(&self, out: &mut Vec<f64>) {
+        let level = (self.log_scale - NEGLIGIBLE_LOG).max(0.0);
+        let n = self.center.len();
+        let inv = self.shape.clone().cholesky().map(|c| c.inverse());
+        let reach = |i: usize| inv.as_ref().map_or(f64::INFINITY, |m| (level * m[(i, i)].max(0.0)).sqrt());
+        out.extend((0..n).map(|i| self.center[i] - reach(i)));
+        out.extend((0..n).map(|i| self.center[i] + reach(i)));
     }
 }
 
@@ -70,6 +63,12 @@ pub enum Combination {
 pub struct ObstaclePenalty {
     dim: usize,
     ellipsoids: Vec<PenaltyEllipsoid>,
+    /// Each ellipsoid's box of non-negligible values, contiguous (lo then hi,
+    /// 2 n_x values per ellipsoid; [`PenaltyEllipsoid::push_box`]).
+    boxes: Vec<f64>,
+    /// The boxes bucketed in the plane of coordinates 0 and 1, built on first
+    /// use (none below [`GRID_MIN_ELLIPSOIDS`] ellipsoids or in one dimension).
+    grid: std::sync::OnceLock<Option<BoxGrid>>,
     combination: Combination,
     covariance_scale: f64,
     /// The smallest semi-axis of a covering ellipsoid (from its geometry), or
@@ -89,11 +88,51 @@ impl ObstaclePenalty {
         Ok(Self {
             dim,
             ellipsoids: Vec::new(),
+            boxes: Vec::new(),
+            grid: std::sync::OnceLock::new(),
             combination: Combination::default(),
             covariance_scale: 0.0,
             min_feature: f64::INFINITY,
             min_boundary: f64::INFINITY,
         })
+    }
+
+    fn push(&mut self, e: PenaltyEllipsoid) {
+        e.push_box(&mut self.boxes);
+        self.ellipsoids.push(e);
+        self.grid = std::sync::OnceLock::new();
+    }
+
+    fn grid(&self) -> Option<&BoxGrid> {
+        self.grid
+            .get_or_init(|| {
+                let n = self.dim;
+                (n >= 2 && self.ellipsoids.len() >= GRID_MIN_ELLIPSOIDS).then(|| {
+                    BoxGrid::build(self.ellipsoids.len(), |i| {
+                        let b = &self.boxes[2 * n * i..2 * n * (i + 1)];
+                        ([b[0], b[1]], [b[n], b[n + 1]])
+                    })
+                })
+            })
+            .as_ref()
+    }
+
+    /// Calls `f(i)` for every ellipsoid i whose box meets the box from `lo`
+    /// to `hi` (all coordinates), through the grid when there is one, until
+    /// `f` returns true; returns whether it did.
+    fn any_near(&self, lo: &[f64], hi: &[f64], mut f: impl FnMut(usize) -> bool) -> bool {
+        match self.grid() {
+            Some(g) => g.any([lo[0], lo[1]], [hi[0], hi[1]], |i| self.reaches(i, lo, hi) && f(i)),
+            None => (0..self.ellipsoids.len()).any(|i| self.reaches(i, lo, hi) && f(i)),
+        }
+    }
+
+    /// Whether ellipsoid `i`'s box meets the box from `lo` to `hi`.
+    #[inline]
+    fn reaches(&self, i: usize, lo: &[f64], hi: &[f64]) -> bool {
+        let n = lo.len();
+        let b = &self.boxes[2 * n * i..2 * n * (i + 1)];
+        (0..n).all(|j| lo[j] <= b[n + j] && hi[j] >= b[j])
     }
 
     /// Penalise the expectation of the penalty under the belief's spread
@@ -129,6 +168,8 @@ impl ObstaclePenalty {
         let mut out = Self {
             dim: n,
             ellipsoids: Vec::with_capacity(self.ellipsoids.len()),
+            boxes: Vec::with_capacity(self.boxes.len()),
+            grid: std::sync::OnceLock::new(),
             combination: self.combination,
             covariance_scale: 0.0,
             min_feature: self.min_feature,
@@ -146,7 +187,7 @@ impl ObstaclePenalty {
             if !(det > 0.0) || check_pd("expected obstacle shape", &shape).is_err() {
                 return Err(BeliefPlanError::param("covariance", "indefinite", "must be positive semi-definite"));
             }
-            out.ellipsoids.push(PenaltyEllipsoid::new(e.center.clone(), shape, e.log_scale - 0.5 * det.ln()));
+            out.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale - 0.5 * det.ln() });
         }
         Ok(out)
     }
@@ -184,7 +225,7 @@ impl ObstaclePenalty {
         let lambda_max = shape.symmetric_eigenvalues().max();
         self.min_feature = self.min_feature.min(1.0 / lambda_max.sqrt());
         self.min_boundary = self.min_boundary.min(scale / std::f64::consts::E);
-        self.ellipsoids.push(PenaltyEllipsoid::new(center, shape, scale.ln()));
+        self.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln() });
         Ok(())
     }
 
@@ -242,7 +283,7 @@ impl ObstaclePenalty {
         check_len("obstacle centre", n, center.len())?;
         self.min_feature = self.min_feature.min(semi_axes.iter().copied().fold(f64::INFINITY, f64::min));
         self.min_boundary = self.min_boundary.min(boundary_value);
-        self.ellipsoids.push(PenaltyEllipsoid::new(center, shape, boundary_value.ln() + kappa));
+        self.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
         Ok(())
     }
 
@@ -348,6 +389,9 @@ impl ObstaclePenalty {
     }
 }
 
+/// Ellipsoids from which on the penalty buckets their boxes in a grid.
+const GRID_MIN_ELLIPSOIDS: usize = 8;
+
 /// Below this log-penalty a term of the cost's penalty is skipped: e^-46 ~
 /// 1e-20, against a belief cost of order 1e-2 and more and a margin value of
 /// 1e-6, below the round-off of the cost, its gradient (the stiffest ellipse
@@ -388,18 +432,20 @@ impl StatePenalty for ObstaclePenalty {
         // to round-off).
         let n = a.len();
         let (mut lo, mut hi) = ([0.0f64; 8], [0.0f64; 8]);
-        let boxed = n <= 8;
-        if boxed {
-            for i in 0..n {
-                (lo[i], hi[i]) = (a[i].min(b[i]), a[i].max(b[i]));
-            }
+        if n > 8 {
+            return self.segment_bound(a, b) > threshold;
         }
-        for e in self.ellipsoids.iter().filter(|e| !boxed || e.reaches(&lo[..n], &hi[..n])) {
+        for i in 0..n {
+            (lo[i], hi[i]) = (a[i].min(b[i]), a[i].max(b[i]));
+        }
+        let exceeds = self.any_near(&lo[..n], &hi[..n], |i| {
+            let e = &self.ellipsoids[i];
             let lv = e.log_scale - Self::segment_min_quadratic(e, a, b);
-            if lv > log_t {
-                return true; // one peak alone exceeds it (sum and max alike)
-            }
             top = top.max(lv);
+            lv > log_t // one peak alone exceeds it (sum and max alike)
+        });
+        if exceeds {
+            return true;
         }
         match self.combination {
             Combination::Max => false,
@@ -414,14 +460,16 @@ impl StatePenalty for ObstaclePenalty {
         if self.combination == Combination::Sum {
             let mut total = 0.0;
             let p = x.as_slice();
-            for e in self.ellipsoids.iter().filter(|e| e.reaches(p, p)) {
+            self.any_near(p, p, |i| {
+                let e = &self.ellipsoids[i];
                 let lv = e.log_scale - Self::quadratic(e, x);
                 if lv > NEGLIGIBLE_LOG {
                     let f = lv.exp();
                     Self::accumulate(e, x, f, grad, hess);
                     total += f;
                 }
-            }
+                false
+            });
             return total;
         }
         let Some((i, lv)) = self.active(x) else {
@@ -534,6 +582,16 @@ mod tests {
                     x[1] = -2.0 + 0.023 * ((i * 7) % 400) as f64;
                     let (fast, full) = (q.penalty(&x, &mut g, &mut h), q.value(&x));
                     assert!((fast - full).abs() <= 1e-18 + 1e-14 * full, "n {n} x {x:?}: {fast} vs {full}");
+                    // Segments through the grid: the test agrees with the full bound.
+                    let mut y = x.clone();
+                    y[0] += 0.4 * ((i % 7) as f64 - 3.0) / 3.0;
+                    y[1] += 0.3 * ((i % 5) as f64 - 2.0) / 2.0;
+                    let bound = q.segment_bound(&x, &y);
+                    for t in [1e-6, 1.0, 100.0] {
+                        if (bound / t - 1.0).abs() > 1e-9 {
+                            assert_eq!(q.segment_bound_exceeds(&x, &y, t), bound > t, "n {n} segment {x:?} {y:?} threshold {t}");
+                        }
+                    }
                 }
             }
         }
