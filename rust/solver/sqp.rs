@@ -137,6 +137,7 @@ impl SqpSolver {
         };
         self.problem.control_set().project_sequence(&mut u0);
         let mut ws = self.take_workspace(horizon)?;
+        ws.begin_solve();
         let cost = BeliefCost::with_penalty_weight(&self.problem, moments, horizon, &u0, beta)?.without_terminal_stage();
         ws.u.copy_from_slice(&u0);
         let mut stderr = StderrObserver;

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use nalgebra::DMatrix;
 
-use super::backend::{CondensedQp, QpBackend, QpModel, QpOutcome, QpStep, RiccatiIpm, RiccatiQp, SparseQp};
+use super::backend::{CondensedQp, ForgetSolver, QpBackend, QpModel, QpOutcome, QpStep, RiccatiIpm, RiccatiQp, SparseQp};
 use super::settings::{QpForm, SqpSettings};
 use super::solution::SqpTimings;
 use super::step::{StepKind, BLEND_TAUS};
@@ -132,6 +132,19 @@ impl Workspace {
             bounded,
             exact: None,
         })
+    }
+
+    /// At the start of an SQP solve: the Clarabel solvers kept from an
+    /// earlier solve are dropped (the buffers stay), so a solve's result
+    /// depends on its input only, not on the workspace's history.
+    pub fn begin_solve(&mut self) {
+        match &mut self.bounded {
+            BoundedQp::Sparse(s) => s.forget_solver(),
+            BoundedQp::Condensed(c) => c.forget_solver(),
+        }
+        if let Some(e) = self.exact.as_mut() {
+            e.forget_solver();
+        }
     }
 
     pub fn matches(&self, horizon: usize, form: QpForm, nx: usize, nu: usize) -> bool {

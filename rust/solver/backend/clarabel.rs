@@ -137,6 +137,16 @@ impl ClarabelQp {
         })
     }
 
+    /// Drops the solver: the next QP sets one up from its own data. Called
+    /// at the start of every SQP solve, so a solver is reused only within a
+    /// solve: Clarabel's `update_*` keep the equilibration of the data the
+    /// solver was set up with, and a solver carried over from an earlier
+    /// plan made the same input give different plans (controls apart by up
+    /// to 0.6 on generated maps) depending on the planner's history.
+    pub fn forget(&mut self) {
+        self.solver = None;
+    }
+
     /// Solves the QP with the current data into `step`.
     pub fn solve(&mut self, step: &mut QpStep) -> Result<QpOutcome> {
         let setup = |e| BeliefPlanError::QpSetup(format!("{e:?}"));

@@ -7,7 +7,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::clarabel::{write_bound_entries, ClarabelQp, CscBuilder};
-use super::{QpBackend, QpModel, QpOutcome, QpStep};
+use super::{ForgetSolver, QpBackend, QpModel, QpOutcome, QpStep};
 use crate::constraints::BoundRows;
 use crate::error::Result;
 use crate::problem::PlanningProblem;
@@ -158,6 +158,12 @@ impl CondensedQp {
         for r in 0..nx {
             self.qp.b[r] = goal[r] - xk[r] + cu[r];
         }
+    }
+}
+
+impl ForgetSolver for CondensedQp {
+    fn forget_solver(&mut self) {
+        self.qp.forget();
     }
 }
 

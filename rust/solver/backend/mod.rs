@@ -116,3 +116,10 @@ pub(crate) trait QpBackend {
     /// Solves the QP of `model` into `step`.
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome>;
 }
+
+/// A backend that keeps a QP solver between QPs: [`ForgetSolver::forget_solver`]
+/// drops it, so the next QP starts from its own data (no state from an
+/// earlier solve).
+pub(crate) trait ForgetSolver {
+    fn forget_solver(&mut self);
+}

@@ -8,7 +8,7 @@
 use nalgebra::DVector;
 
 use super::clarabel::{write_bound_entries, ClarabelQp, CscBuilder};
-use super::{QpBackend, QpModel, QpOutcome, QpStep};
+use super::{ForgetSolver, QpBackend, QpModel, QpOutcome, QpStep};
 use crate::constraints::BoundRows;
 use crate::error::Result;
 use crate::problem::PlanningProblem;
@@ -134,6 +134,12 @@ impl SparseQp {
         }
         let terminal = k * nx;
         self.qp.b[terminal..terminal + nx].copy_from_slice(m.problem.goal().as_slice());
+    }
+}
+
+impl ForgetSolver for SparseQp {
+    fn forget_solver(&mut self) {
+        self.qp.forget();
     }
 }
 
