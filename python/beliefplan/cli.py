@@ -292,9 +292,43 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_output(path: str, option: str) -> None:
+    """An output file the command will write: checked before any work, so a
+    bad path fails at once (not after every run) with one line."""
+    import os
+
+    if path == "":
+        raise ValueError(f"{option}: the path is empty")
+    if os.path.isdir(path):
+        raise ValueError(f"{option} {path!r} is a directory; give a file name")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise ValueError(f"{option} {path!r}: the directory {parent!r} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {path!r}: the directory {parent!r} is not writable")
+
+
+def _check_args(args) -> None:
+    """Arguments every command checks before its work: output paths, counts."""
+    for attr in ("json", "plot", "gif"):
+        path = getattr(args, attr, None)
+        if path is not None:
+            _check_output(path, f"--{attr}")
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    out = getattr(args, "out", None)
+    if args.command == "figures" and out is not None:
+        import os
+
+        if os.path.exists(out) and not os.path.isdir(out):
+            raise ValueError(f"--out {out!r} is not a directory")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        _check_args(args)
         return args.func(args)
     except BrokenPipeError:
         # Output piped into a reader that stopped (`beliefplan run ... | head`): end quietly.
@@ -302,7 +336,8 @@ def main(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
-    except (ScenarioError, ValueError) as e:
+    except (ScenarioError, ValueError, OverflowError) as e:
+        # OverflowError: an integer argument too large for the core (--horizon 10**23, --seed 2**64).
         print(f"beliefplan: error: {e}", file=sys.stderr)
         return 2
 
