@@ -83,10 +83,12 @@ def _cmd_evaluate(args) -> int:
     from .evaluation import default_executor
 
     sc = load_scenario(args.scenario)
-    policies = args.policy.split(",") if args.policy else ["belief", "baseline"]
-    bad = [p for p in policies if p not in POLICIES]
+    policies = args.policy.split(",") if args.policy is not None else ["belief", "baseline"]
+    bad = [repr(p) for p in policies if p not in POLICIES]
     if bad:
         raise ValueError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)} (comma-separated)")
+    if len(set(policies)) != len(policies):
+        raise ValueError(f"--policy: {args.policy!r} names a policy twice")
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
     summaries, evaluations = [], []

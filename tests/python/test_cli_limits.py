@@ -36,3 +36,9 @@ def test_workers_figures_out_and_huge_integers(tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
     assert main(["plan", "light-dark", "--seed", "18446744073709551616"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_an_empty_or_repeated_policy_is_an_error_not_the_default(capsys):
+    _fails_fast(["evaluate", "light-dark", "--runs", "2", "--policy", ""], capsys, "unknown ''")
+    _fails_fast(["evaluate", "light-dark", "--runs", "2", "--policy", "belief,"], capsys, "unknown ''")
+    _fails_fast(["evaluate", "light-dark", "--runs", "2", "--policy", "belief,belief"], capsys, "twice")
