@@ -21,7 +21,8 @@
 //! This backend reports a breakdown (`Failed`) when some Q_uu is not positive
 //! definite (an indefinite model) or F_K is singular.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::allocator::Allocator;
+use nalgebra::{DMatrix, DVector, DefaultAllocator, Dim, Dyn, OMatrix, OVector, U2, U3, U4};
 
 use super::{QpBackend, QpModel, QpOutcome, QpStep};
 use crate::cost::Trajectory;
@@ -37,8 +38,8 @@ pub(crate) struct StageExtra {
 
 /// The bound-free backend. A solve is three passes over its buffers (kept
 /// between solves, so a solve allocates nothing per stage):
-/// - [`Self::load`] copies the node Hessians, folding the cross blocks into
-///   stage form (N_t) when there are some;
+/// - [`Self::load`] copies the Jacobians and the node Hessians, folding the
+///   cross blocks into stage form (N_t) when there are some;
 /// - [`Self::factor`], the matrix pass: S_t, Z_t, the Cholesky factors of
 ///   Q_uu, the gains K_x, K_lambda and F_K (depends on the curvature and the
 ///   Jacobians only);
@@ -47,78 +48,101 @@ pub(crate) struct StageExtra {
 ///
 /// The interior-point method factors once per iteration and runs the vector
 /// pass for its predictor, corrector and refinement.
+///
+/// The recursion works on blocks of n_x and n_u rows. For the dimensions of
+/// the usual robots ((n_x, n_u) = (2, 2), (3, 2), (3, 3), (4, 2)) it runs on
+/// fixed-size blocks, whose products the compiler unrolls (a 2 x 2 product
+/// is a few instructions, against a loop over runtime sizes); other
+/// dimensions take the same code on runtime-sized blocks.
 pub(crate) struct RiccatiQp {
-    nx: usize,
-    nu: usize,
-    /// Node Hessians (index t-1 for node t), the cross blocks folded in.
-    hess: Vec<DMatrix<f64>>,
-    /// N_t (index t), valid when `has_n`.
-    n: Vec<DMatrix<f64>>,
-    has_n: bool,
-    /// S_{t+1}, used at stage t.
-    s_next: Vec<DMatrix<f64>>,
-    /// Lower Cholesky factor of Q_uu at stage t.
-    chol: Vec<DMatrix<f64>>,
-    /// Q_ux at stage t (N_t^T included).
-    qux: Vec<DMatrix<f64>>,
-    gain_x: Vec<DMatrix<f64>>,
-    gain_l: Vec<DMatrix<f64>>,
-    /// The control's lambda part K_x F_t + K_lambda at stage t.
-    vf: Vec<DMatrix<f64>>,
-    /// LU factors of F_K (from the last `factor`).
-    f_lu: Option<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
-    gain_0: Vec<DVector<f64>>,
-    offsets: Vec<DVector<f64>>,
-    // Scratch.
-    s_mat: DMatrix<f64>,
-    z_mat: DMatrix<f64>,
-    sb: DMatrix<f64>,
-    xx: DMatrix<f64>,
-    xx2: DMatrix<f64>,
-    f_t: DMatrix<f64>,
-    f_t2: DMatrix<f64>,
-    s_vec: DVector<f64>,
-    s_vec2: DVector<f64>,
-    lin: DVector<f64>,
-    qu: DVector<f64>,
-    a_t: DVector<f64>,
-    a_t2: DVector<f64>,
-    ut: DVector<f64>,
+    core: Core,
+}
+
+/// The recursion at one pair of block dimensions.
+enum Core {
+    Dynamic(Box<LqCore<Dyn, Dyn>>),
+    S22(Box<LqCore<U2, U2>>),
+    S32(Box<LqCore<U3, U2>>),
+    S33(Box<LqCore<U3, U3>>),
+    S42(Box<LqCore<U4, U2>>),
+}
+
+/// Runs `$body` on the core whatever its block dimensions.
+macro_rules! with_core {
+    ($self:expr, $c:ident => $body:expr) => {
+        match &mut $self.core {
+            Core::Dynamic($c) => $body,
+            Core::S22($c) => $body,
+            Core::S32($c) => $body,
+            Core::S33($c) => $body,
+            Core::S42($c) => $body,
+        }
+    };
 }
 
 impl RiccatiQp {
     pub fn new(nx: usize, nu: usize, horizon: usize) -> Self {
-        let m = |r, c| vec![DMatrix::zeros(r, c); horizon];
-        Self {
-            nx,
-            nu,
-            hess: m(nx, nx),
-            n: m(nx, nu),
-            has_n: false,
-            s_next: m(nx, nx),
-            chol: m(nu, nu),
-            qux: m(nu, nx),
-            gain_x: m(nu, nx),
-            gain_l: m(nu, nx),
-            vf: m(nu, nx),
-            f_lu: None,
-            gain_0: vec![DVector::zeros(nu); horizon],
-            offsets: vec![DVector::zeros(nx); horizon],
-            s_mat: DMatrix::zeros(nx, nx),
-            z_mat: DMatrix::zeros(nx, nx),
-            sb: DMatrix::zeros(nx, nu),
-            xx: DMatrix::zeros(nx, nx),
-            xx2: DMatrix::zeros(nx, nx),
-            f_t: DMatrix::zeros(nx, nx),
-            f_t2: DMatrix::zeros(nx, nx),
-            s_vec: DVector::zeros(nx),
-            s_vec2: DVector::zeros(nx),
-            lin: DVector::zeros(nx),
-            qu: DVector::zeros(nu),
-            a_t: DVector::zeros(nx),
-            a_t2: DVector::zeros(nx),
-            ut: DVector::zeros(nu),
+        let core = match (nx, nu) {
+            (2, 2) => Core::S22(Box::new(LqCore::new(U2, U2, horizon))),
+            (3, 2) => Core::S32(Box::new(LqCore::new(U3, U2, horizon))),
+            (3, 3) => Core::S33(Box::new(LqCore::new(U3, U3, horizon))),
+            (4, 2) => Core::S42(Box::new(LqCore::new(U4, U2, horizon))),
+            _ => Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))),
+        };
+        Self { core }
+    }
+
+    /// The same backend on runtime-sized blocks whatever the dimensions (the
+    /// fixed-size cores are checked against it).
+    #[cfg(test)]
+    pub fn new_dynamic(nx: usize, nu: usize, horizon: usize) -> Self {
+        Self { core: Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))) }
+    }
+
+    /// The model's LQ solve (its cross blocks folded), with `extra` stage
+    /// terms; the terminal multiplier, or `None` on a breakdown.
+    pub(super) fn solve_model(&mut self, model: &QpModel<'_>, extra: Option<&StageExtra>, controls: &mut [f64]) -> Option<DVector<f64>> {
+        self.load(model.traj, model.hess, model.cross);
+        if !self.factor(model.problem, model.traj, extra) {
+            return None;
         }
+        self.solve_factored(model.problem, model.traj, extra, model.u, None, controls)
+    }
+
+    /// Copies `traj`'s Jacobians and the node Hessians `hess` (index t-1 for
+    /// node t), with the cross blocks `cross` folded in through the
+    /// Jacobians ([`super::fold_cross`]). [`Self::factor`] and
+    /// [`Self::solve_factored`] use these Jacobians.
+    pub(super) fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>) {
+        with_core!(self, c => c.load(traj, hess, cross))
+    }
+
+    /// The matrix pass (backward S_t, Z_t, gains; forward F_t) with the loaded
+    /// Hessians and Jacobians and `extra`'s control curvature, over `traj`'s
+    /// horizon. False on a breakdown: some Q_uu not positive definite
+    /// (possible only with an indefinite model: the reduced problem is then
+    /// not convex), or a singular F_K (the goal is not reachable through the
+    /// linearised dynamics without the bounds either; Clarabel then decides).
+    pub(super) fn factor(&mut self, problem: &PlanningProblem, traj: &Trajectory, extra: Option<&StageExtra>) -> bool {
+        with_core!(self, c => c.factor(problem, traj.horizon(), extra))
+    }
+
+    /// The vector pass on the last [`Self::factor`]: the controls (into
+    /// `controls`) and the terminal multiplier of the bound-free LQ with
+    /// `traj`'s stage gradients and states, linearisation controls `u`,
+    /// `extra`'s control gradients, and the terminal target `target` (the
+    /// problem's goal when `None`); `None` when the result is not finite.
+    pub(super) fn solve_factored(
+        &mut self,
+        problem: &PlanningProblem,
+        traj: &Trajectory,
+        extra: Option<&StageExtra>,
+        u: &[f64],
+        target: Option<&DVector<f64>>,
+        controls: &mut [f64],
+    ) -> Option<DVector<f64>> {
+        let target = target.unwrap_or(problem.goal());
+        with_core!(self, c => c.solve_factored(traj, extra, u, target, controls))
     }
 }
 
@@ -137,10 +161,379 @@ impl QpBackend for RiccatiQp {
     }
 }
 
+/// The allocations of an LQ with state blocks of dimension `X` and control
+/// blocks of dimension `U`.
+pub(crate) trait LqAllocator<X: Dim, U: Dim>:
+    Allocator<X, X> + Allocator<X, U> + Allocator<U, X> + Allocator<U, U> + Allocator<X> + Allocator<U>
+{
+}
+
+impl<X: Dim, U: Dim, A> LqAllocator<X, U> for A where
+    A: Allocator<X, X> + Allocator<X, U> + Allocator<U, X> + Allocator<U, U> + Allocator<X> + Allocator<U>
+{
+}
+
+/// The recursion's buffers at block dimensions (X, U).
+struct LqCore<X: Dim, U: Dim>
+where
+    DefaultAllocator: LqAllocator<X, U>,
+{
+    /// A_t, B_t (from the last `load`).
+    a: Vec<OMatrix<f64, X, X>>,
+    b: Vec<OMatrix<f64, X, U>>,
+    /// Node Hessians (index t-1 for node t), the cross blocks folded in.
+    hess: Vec<OMatrix<f64, X, X>>,
+    /// N_t (index t), valid when `has_n`.
+    n: Vec<OMatrix<f64, X, U>>,
+    has_n: bool,
+    /// Dynamic copies for `fold_cross` (used only with cross blocks).
+    fold_hess: Vec<DMatrix<f64>>,
+    fold_n: Vec<DMatrix<f64>>,
+    /// S_{t+1}, used at stage t.
+    s_next: Vec<OMatrix<f64, X, X>>,
+    /// Lower Cholesky factor of Q_uu at stage t.
+    chol: Vec<OMatrix<f64, U, U>>,
+    /// Q_ux at stage t (N_t^T included).
+    qux: Vec<OMatrix<f64, U, X>>,
+    gain_x: Vec<OMatrix<f64, U, X>>,
+    gain_l: Vec<OMatrix<f64, U, X>>,
+    /// The control's lambda part K_x F_t + K_lambda at stage t.
+    vf: Vec<OMatrix<f64, U, X>>,
+    /// LU factors of F_K with partial pivoting (from the last `factor`) and its row order.
+    f_lu: OMatrix<f64, X, X>,
+    f_perm: Vec<usize>,
+    f_ok: bool,
+    gain_0: Vec<OVector<f64, U>>,
+    offsets: Vec<OVector<f64, X>>,
+    // Scratch.
+    r2: OMatrix<f64, U, U>,
+    s_mat: OMatrix<f64, X, X>,
+    z_mat: OMatrix<f64, X, X>,
+    sb: OMatrix<f64, X, U>,
+    xx: OMatrix<f64, X, X>,
+    xx2: OMatrix<f64, X, X>,
+    f_t: OMatrix<f64, X, X>,
+    f_t2: OMatrix<f64, X, X>,
+    s_vec: OVector<f64, X>,
+    s_vec2: OVector<f64, X>,
+    lin: OVector<f64, X>,
+    qu: OVector<f64, U>,
+    a_t: OVector<f64, X>,
+    a_t2: OVector<f64, X>,
+    x_t: OVector<f64, X>,
+    ut: OVector<f64, U>,
+}
+
+/// Copies a runtime-sized matrix into a block of the same shape (both column-major).
+fn copy_in<R: Dim, C: Dim>(out: &mut OMatrix<f64, R, C>, src: &DMatrix<f64>)
+where
+    DefaultAllocator: Allocator<R, C>,
+{
+    out.as_mut_slice().copy_from_slice(src.as_slice());
+}
+
+/// out += src (a runtime-sized matrix of the same shape).
+fn add_in<R: Dim, C: Dim>(out: &mut OMatrix<f64, R, C>, src: &[f64])
+where
+    DefaultAllocator: Allocator<R, C>,
+{
+    for (o, s) in out.as_mut_slice().iter_mut().zip(src) {
+        *o += s;
+    }
+}
+
+impl<X: Dim, U: Dim> LqCore<X, U>
+where
+    DefaultAllocator: LqAllocator<X, U>,
+{
+    fn new(x: X, u: U, horizon: usize) -> Self {
+        let xx = || OMatrix::<f64, X, X>::zeros_generic(x, x);
+        let xu = || OMatrix::<f64, X, U>::zeros_generic(x, u);
+        let ux = || OMatrix::<f64, U, X>::zeros_generic(u, x);
+        let (nx, nu) = (x.value(), u.value());
+        Self {
+            a: vec![xx(); horizon],
+            b: vec![xu(); horizon],
+            hess: vec![xx(); horizon],
+            n: vec![xu(); horizon],
+            has_n: false,
+            fold_hess: vec![DMatrix::zeros(nx, nx); horizon],
+            fold_n: vec![DMatrix::zeros(nx, nu); horizon],
+            s_next: vec![xx(); horizon],
+            chol: vec![OMatrix::<f64, U, U>::zeros_generic(u, u); horizon],
+            qux: vec![ux(); horizon],
+            gain_x: vec![ux(); horizon],
+            gain_l: vec![ux(); horizon],
+            vf: vec![ux(); horizon],
+            f_lu: xx(),
+            f_perm: (0..nx).collect(),
+            f_ok: false,
+            gain_0: vec![OVector::<f64, U>::zeros_generic(u, nalgebra::U1); horizon],
+            offsets: vec![OVector::<f64, X>::zeros_generic(x, nalgebra::U1); horizon],
+            r2: OMatrix::<f64, U, U>::zeros_generic(u, u),
+            s_mat: xx(),
+            z_mat: xx(),
+            sb: xu(),
+            xx: xx(),
+            xx2: xx(),
+            f_t: xx(),
+            f_t2: xx(),
+            s_vec: OVector::<f64, X>::zeros_generic(x, nalgebra::U1),
+            s_vec2: OVector::<f64, X>::zeros_generic(x, nalgebra::U1),
+            lin: OVector::<f64, X>::zeros_generic(x, nalgebra::U1),
+            qu: OVector::<f64, U>::zeros_generic(u, nalgebra::U1),
+            a_t: OVector::<f64, X>::zeros_generic(x, nalgebra::U1),
+            a_t2: OVector::<f64, X>::zeros_generic(x, nalgebra::U1),
+            x_t: OVector::<f64, X>::zeros_generic(x, nalgebra::U1),
+            ut: OVector::<f64, U>::zeros_generic(u, nalgebra::U1),
+        }
+    }
+
+    fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>) {
+        for t in 0..traj.horizon() {
+            copy_in(&mut self.a[t], &traj.a[t]);
+            copy_in(&mut self.b[t], &traj.b[t]);
+        }
+        match cross {
+            Some(cross) => {
+                super::fold_cross(traj, hess, cross, &mut self.fold_hess, &mut self.fold_n);
+                for t in 0..hess.len() {
+                    copy_in(&mut self.hess[t], &self.fold_hess[t]);
+                    copy_in(&mut self.n[t], &self.fold_n[t]);
+                }
+            }
+            None => {
+                for (h, src) in self.hess.iter_mut().zip(hess) {
+                    copy_in(h, src);
+                }
+            }
+        }
+        self.has_n = cross.is_some();
+    }
+
+    fn factor(&mut self, problem: &PlanningProblem, k: usize, extra: Option<&StageExtra>) -> bool {
+        let r = problem.control_weight();
+        // Smallest pivot accepted: a fraction of the control weight's smallest diagonal.
+        let pivot_floor = 1e-10 * 2.0 * r.diagonal().iter().fold(f64::INFINITY, |m, v| m.min(v.abs()));
+        copy_in(&mut self.r2, r);
+        self.r2 *= 2.0;
+        self.s_mat.copy_from(&self.hess[k - 1]);
+        self.z_mat.fill_with_identity();
+        for t in (0..k).rev() {
+            let (a, b) = (&self.a[t], &self.b[t]);
+            self.s_next[t].copy_from(&self.s_mat);
+            self.sb.gemm(1.0, &self.s_mat, b, 0.0);
+            let quu = &mut self.chol[t];
+            quu.copy_from(&self.r2);
+            quu.gemm_tr(1.0, b, &self.sb, 1.0);
+            if let Some(e) = extra {
+                add_in(quu, e.ruu[t].as_slice());
+            }
+            let qux = &mut self.qux[t];
+            qux.gemm_tr(1.0, &self.sb, a, 0.0);
+            if self.has_n && t > 0 {
+                *qux += self.n[t].transpose();
+            }
+            // Positive definite by a margin (relative to the control weight), so
+            // an indefinite model cannot slip through on round-off.
+            if !cholesky_in_place(quu, pivot_floor) {
+                return false;
+            }
+            self.gain_x[t].copy_from(qux);
+            neg_chol_solve(&self.chol[t], &mut self.gain_x[t]);
+            self.gain_l[t].gemm_tr(1.0, b, &self.z_mat, 0.0);
+            neg_chol_solve(&self.chol[t], &mut self.gain_l[t]);
+            if t > 0 {
+                // S_t = H_t + A^T S A + Q_ux^T K_x, Z_t = A^T Z + Q_ux^T K_lambda.
+                self.xx.gemm(1.0, &self.s_mat, a, 0.0);
+                self.xx2.copy_from(&self.hess[t - 1]);
+                self.xx2.gemm_tr(1.0, a, &self.xx, 1.0);
+                self.xx2.gemm_tr(1.0, &self.qux[t], &self.gain_x[t], 1.0);
+                // Symmetrised against round-off.
+                let nx = self.xx2.nrows();
+                for i in 0..nx {
+                    for j in 0..i {
+                        let v = 0.5 * (self.xx2[(i, j)] + self.xx2[(j, i)]);
+                        self.xx2[(i, j)] = v;
+                        self.xx2[(j, i)] = v;
+                    }
+                }
+                std::mem::swap(&mut self.s_mat, &mut self.xx2);
+                self.xx.gemm_tr(1.0, a, &self.z_mat, 0.0);
+                self.xx.gemm_tr(1.0, &self.qux[t], &self.gain_l[t], 1.0);
+                std::mem::swap(&mut self.z_mat, &mut self.xx);
+            }
+        }
+        // F_{t+1} = A F_t + B (K_x F_t + K_lambda), F_0 = 0.
+        self.f_t.fill(0.0);
+        for t in 0..k {
+            self.vf[t].copy_from(&self.gain_l[t]);
+            self.vf[t].gemm(1.0, &self.gain_x[t], &self.f_t, 1.0);
+            self.f_t2.gemm(1.0, &self.a[t], &self.f_t, 0.0);
+            self.f_t2.gemm(1.0, &self.b[t], &self.vf[t], 1.0);
+            std::mem::swap(&mut self.f_t, &mut self.f_t2);
+        }
+        self.f_lu.copy_from(&self.f_t);
+        self.f_ok = lu_in_place(&mut self.f_lu, &mut self.f_perm);
+        self.f_ok
+    }
+
+    fn solve_factored(
+        &mut self,
+        traj: &Trajectory,
+        extra: Option<&StageExtra>,
+        u: &[f64],
+        target: &DVector<f64>,
+        controls: &mut [f64],
+    ) -> Option<DVector<f64>> {
+        let nu = self.ut.nrows();
+        let k = traj.horizon();
+        for t in 0..k {
+            self.ut.as_mut_slice().copy_from_slice(&u[t * nu..(t + 1) * nu]);
+            self.x_t.as_mut_slice().copy_from_slice(traj.states[t].as_slice());
+            let ct = &mut self.offsets[t];
+            ct.as_mut_slice().copy_from_slice(traj.states[t + 1].as_slice());
+            ct.gemv(-1.0, &self.a[t], &self.x_t, 1.0);
+            ct.gemv(-1.0, &self.b[t], &self.ut, 1.0);
+        }
+        // s_K = g_K - H_K x_K.
+        self.s_vec.as_mut_slice().copy_from_slice(traj.stage_grad[k - 1].as_slice());
+        self.x_t.as_mut_slice().copy_from_slice(traj.states[k].as_slice());
+        self.s_vec.gemv(-1.0, &self.hess[k - 1], &self.x_t, 1.0);
+        for t in (0..k).rev() {
+            let (a, b) = (&self.a[t], &self.b[t]);
+            // lin = S_{t+1} c_t + s_{t+1}; q_u = B^T lin + ru_t (- N_t^T x_t).
+            self.lin.copy_from(&self.s_vec);
+            self.lin.gemv(1.0, &self.s_next[t], &self.offsets[t], 1.0);
+            self.qu.gemv_tr(1.0, b, &self.lin, 0.0);
+            if let Some(e) = extra {
+                add_in(&mut self.qu, e.ru[t].as_slice());
+            }
+            let with_n = self.has_n && t > 0;
+            self.x_t.as_mut_slice().copy_from_slice(traj.states[t].as_slice());
+            if with_n {
+                self.qu.gemv_tr(-1.0, &self.n[t], &self.x_t, 1.0);
+            }
+            let k0 = &mut self.gain_0[t];
+            k0.copy_from(&self.qu);
+            neg_chol_solve(&self.chol[t], k0);
+            if t > 0 {
+                // s_t = g_t - H_t x_t (- N_t u_t) + A^T lin + Q_ux^T k_0.
+                self.s_vec2.as_mut_slice().copy_from_slice(traj.stage_grad[t - 1].as_slice());
+                self.s_vec2.gemv(-1.0, &self.hess[t - 1], &self.x_t, 1.0);
+                if with_n {
+                    self.ut.as_mut_slice().copy_from_slice(&u[t * nu..(t + 1) * nu]);
+                    self.s_vec2.gemv(-1.0, &self.n[t], &self.ut, 1.0);
+                }
+                self.s_vec2.gemv_tr(1.0, a, &self.lin, 1.0);
+                self.s_vec2.gemv_tr(1.0, &self.qux[t], &self.gain_0[t], 1.0);
+                std::mem::swap(&mut self.s_vec, &mut self.s_vec2);
+            }
+        }
+        // Forward: a_{t+1} = A a_t + B (K_x a_t + k_0) + c_t; v_t = (K_x a_t + k_0) + vf_t lambda.
+        self.a_t.as_mut_slice().copy_from_slice(traj.states[0].as_slice());
+        for t in 0..k {
+            self.ut.copy_from(&self.gain_0[t]);
+            self.ut.gemv(1.0, &self.gain_x[t], &self.a_t, 1.0);
+            controls[t * nu..(t + 1) * nu].copy_from_slice(self.ut.as_slice());
+            self.a_t2.copy_from(&self.offsets[t]);
+            self.a_t2.gemv(1.0, &self.a[t], &self.a_t, 1.0);
+            self.a_t2.gemv(1.0, &self.b[t], &self.ut, 1.0);
+            std::mem::swap(&mut self.a_t, &mut self.a_t2);
+        }
+        // rhs = target - a_K, in place of a_t2.
+        for (r, (g, a)) in self.a_t2.as_mut_slice().iter_mut().zip(target.iter().zip(self.a_t.iter())) {
+            *r = g - a;
+        }
+        if !self.f_ok {
+            return None;
+        }
+        let lambda = &mut self.s_vec;
+        lu_solve(&self.f_lu, &self.f_perm, &self.a_t2, lambda);
+        if lambda.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let lambda = &self.s_vec;
+        for t in 0..k {
+            self.ut.gemv(1.0, &self.vf[t], lambda, 0.0);
+            for (c, d) in controls[t * nu..(t + 1) * nu].iter_mut().zip(self.ut.iter()) {
+                *c += d;
+            }
+        }
+        if controls.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        Some(DVector::from_column_slice(lambda.as_slice()))
+    }
+}
+
+/// In-place LU factorisation with partial pivoting of the small square `m`
+/// (L below the diagonal, unit diagonal implied; U on and above), the row
+/// order into `perm`; false when a pivot is zero or not finite (singular).
+fn lu_in_place<D: Dim>(m: &mut OMatrix<f64, D, D>, perm: &mut [usize]) -> bool
+where
+    DefaultAllocator: Allocator<D, D>,
+{
+    let n = m.nrows();
+    for (i, p) in perm.iter_mut().enumerate() {
+        *p = i;
+    }
+    for j in 0..n {
+        let mut best = j;
+        for i in j + 1..n {
+            if m[(i, j)].abs() > m[(best, j)].abs() {
+                best = i;
+            }
+        }
+        let pivot = m[(best, j)];
+        if pivot == 0.0 || !pivot.is_finite() {
+            return false;
+        }
+        if best != j {
+            m.swap_rows(best, j);
+            perm.swap(best, j);
+        }
+        for i in j + 1..n {
+            let f = m[(i, j)] / pivot;
+            m[(i, j)] = f;
+            for c in j + 1..n {
+                let v = m[(j, c)];
+                m[(i, c)] -= f * v;
+            }
+        }
+    }
+    true
+}
+
+/// x = M^{-1} b from [`lu_in_place`]'s factors and row order.
+fn lu_solve<D: Dim>(lu: &OMatrix<f64, D, D>, perm: &[usize], b: &OVector<f64, D>, x: &mut OVector<f64, D>)
+where
+    DefaultAllocator: Allocator<D, D> + Allocator<D>,
+{
+    let n = lu.nrows();
+    for i in 0..n {
+        let mut v = b[perm[i]];
+        for k in 0..i {
+            v -= lu[(i, k)] * x[k];
+        }
+        x[i] = v;
+    }
+    for i in (0..n).rev() {
+        let mut v = x[i];
+        for k in i + 1..n {
+            v -= lu[(i, k)] * x[k];
+        }
+        x[i] = v / lu[(i, i)];
+    }
+}
+
 /// In-place Cholesky factorisation of the small SPD matrix `m` (its lower
 /// triangle becomes L, the upper is zeroed); false when a pivot's square is
 /// below `pivot_floor` (not positive definite by that margin) or not finite.
-fn cholesky_in_place(m: &mut DMatrix<f64>, pivot_floor: f64) -> bool {
+fn cholesky_in_place<D: Dim>(m: &mut OMatrix<f64, D, D>, pivot_floor: f64) -> bool
+where
+    DefaultAllocator: Allocator<D, D>,
+{
     let n = m.nrows();
     for j in 0..n {
         let mut d = m[(j, j)];
@@ -167,7 +560,10 @@ fn cholesky_in_place(m: &mut DMatrix<f64>, pivot_floor: f64) -> bool {
 }
 
 /// x <- -(L L^T)^{-1} x for every column of `x`.
-fn neg_chol_solve(l: &DMatrix<f64>, x: &mut DMatrix<f64>) {
+fn neg_chol_solve<D: Dim, C: Dim>(l: &OMatrix<f64, D, D>, x: &mut OMatrix<f64, D, C>)
+where
+    DefaultAllocator: Allocator<D, D> + Allocator<D, C>,
+{
     let n = l.nrows();
     for c in 0..x.ncols() {
         for i in 0..n {
@@ -188,209 +584,6 @@ fn neg_chol_solve(l: &DMatrix<f64>, x: &mut DMatrix<f64>) {
             x[(i, c)] = -x[(i, c)];
         }
     }
-}
-
-impl RiccatiQp {
-    /// The model's LQ solve (its cross blocks folded), with `extra` stage
-    /// terms; the terminal multiplier, or `None` on a breakdown.
-    pub(super) fn solve_model(&mut self, model: &QpModel<'_>, extra: Option<&StageExtra>, controls: &mut [f64]) -> Option<DVector<f64>> {
-        self.load(model.traj, model.hess, model.cross);
-        if !self.factor(model.problem, model.traj, extra) {
-            return None;
-        }
-        self.solve_factored(model.problem, model.traj, extra, model.u, None, controls)
-    }
-
-    /// Copies the node Hessians `hess` (index t-1 for node t), with the
-    /// cross blocks `cross` folded in through `traj`'s Jacobians ([`super::fold_cross`]).
-    pub(super) fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>) {
-        match cross {
-            Some(cross) => super::fold_cross(traj, hess, cross, &mut self.hess, &mut self.n),
-            None => {
-                for (h, src) in self.hess.iter_mut().zip(hess) {
-                    h.copy_from(src);
-                }
-            }
-        }
-        self.has_n = cross.is_some();
-    }
-
-    /// The matrix pass (backward S_t, Z_t, gains; forward F_t) with the loaded
-    /// Hessians, `traj`'s Jacobians and `extra`'s control curvature. False on
-    /// a breakdown: some Q_uu not positive definite (possible only with an
-    /// indefinite model: the reduced problem is then not convex), or a
-    /// singular F_K (the goal is not reachable through the linearised
-    /// dynamics without the bounds either; Clarabel then decides).
-    pub(super) fn factor(&mut self, problem: &PlanningProblem, traj: &Trajectory, extra: Option<&StageExtra>) -> bool {
-        let k = traj.horizon();
-        let r = problem.control_weight();
-        // Smallest pivot accepted: a fraction of the control weight's smallest diagonal.
-        let pivot_floor = 1e-10 * 2.0 * r.diagonal().iter().fold(f64::INFINITY, |m, v| m.min(v.abs()));
-        self.s_mat.copy_from(&self.hess[k - 1]);
-        self.z_mat.fill_with_identity();
-        for t in (0..k).rev() {
-            let (a, b) = (&traj.a[t], &traj.b[t]);
-            self.s_next[t].copy_from(&self.s_mat);
-            self.sb.gemm(1.0, &self.s_mat, b, 0.0);
-            let quu = &mut self.chol[t];
-            quu.copy_from(r);
-            *quu *= 2.0;
-            quu.gemm_tr(1.0, b, &self.sb, 1.0);
-            if let Some(e) = extra {
-                *quu += &e.ruu[t];
-            }
-            let qux = &mut self.qux[t];
-            qux.gemm_tr(1.0, &self.sb, a, 0.0);
-            if self.has_n && t > 0 {
-                *qux += self.n[t].transpose();
-            }
-            // Positive definite by a margin (relative to the control weight), so
-            // an indefinite model cannot slip through on round-off.
-            if !cholesky_in_place(quu, pivot_floor) {
-                return false;
-            }
-            self.gain_x[t].copy_from(qux);
-            neg_chol_solve(&self.chol[t], &mut self.gain_x[t]);
-            self.gain_l[t].gemm_tr(1.0, b, &self.z_mat, 0.0);
-            neg_chol_solve(&self.chol[t], &mut self.gain_l[t]);
-            if t > 0 {
-                // S_t = H_t + A^T S A + Q_ux^T K_x, Z_t = A^T Z + Q_ux^T K_lambda.
-                self.xx.gemm(1.0, &self.s_mat, a, 0.0);
-                self.xx2.copy_from(&self.hess[t - 1]);
-                self.xx2.gemm_tr(1.0, a, &self.xx, 1.0);
-                self.xx2.gemm_tr(1.0, &self.qux[t], &self.gain_x[t], 1.0);
-                // Symmetrised against round-off.
-                for i in 0..self.nx {
-                    for j in 0..i {
-                        let v = 0.5 * (self.xx2[(i, j)] + self.xx2[(j, i)]);
-                        self.xx2[(i, j)] = v;
-                        self.xx2[(j, i)] = v;
-                    }
-                }
-                std::mem::swap(&mut self.s_mat, &mut self.xx2);
-                self.xx.gemm_tr(1.0, a, &self.z_mat, 0.0);
-                self.xx.gemm_tr(1.0, &self.qux[t], &self.gain_l[t], 1.0);
-                std::mem::swap(&mut self.z_mat, &mut self.xx);
-            }
-        }
-        // F_{t+1} = A F_t + B (K_x F_t + K_lambda), F_0 = 0.
-        self.f_t.fill(0.0);
-        for t in 0..k {
-            self.vf[t].copy_from(&self.gain_l[t]);
-            self.vf[t].gemm(1.0, &self.gain_x[t], &self.f_t, 1.0);
-            self.f_t2.gemm(1.0, &traj.a[t], &self.f_t, 0.0);
-            self.f_t2.gemm(1.0, &traj.b[t], &self.vf[t], 1.0);
-            std::mem::swap(&mut self.f_t, &mut self.f_t2);
-        }
-        let lu = self.f_t.clone().lu();
-        let ok = lu.is_invertible();
-        self.f_lu = Some(lu);
-        ok
-    }
-
-    /// The vector pass on the last [`Self::factor`]: the controls (into
-    /// `controls`) and the terminal multiplier of the bound-free LQ with
-    /// `traj`'s stage gradients and states, linearisation controls `u`,
-    /// `extra`'s control gradients, and the terminal target `target` (the
-    /// problem's goal when `None`); `None` when the result is not finite.
-    pub(super) fn solve_factored(
-        &mut self,
-        problem: &PlanningProblem,
-        traj: &Trajectory,
-        extra: Option<&StageExtra>,
-        u: &[f64],
-        target: Option<&DVector<f64>>,
-        controls: &mut [f64],
-    ) -> Option<DVector<f64>> {
-        let nu = self.nu;
-        let k = traj.horizon();
-        for t in 0..k {
-            self.ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
-            let ct = &mut self.offsets[t];
-            ct.copy_from(&traj.states[t + 1]);
-            ct.gemv(-1.0, &traj.a[t], &traj.states[t], 1.0);
-            ct.gemv(-1.0, &traj.b[t], &self.ut, 1.0);
-        }
-        // s_K = g_K - H_K x_K.
-        self.s_vec.copy_from(&traj.stage_grad[k - 1]);
-        self.s_vec.gemv(-1.0, &self.hess[k - 1], &traj.states[k], 1.0);
-        for t in (0..k).rev() {
-            let (a, b) = (&traj.a[t], &traj.b[t]);
-            // lin = S_{t+1} c_t + s_{t+1}; q_u = B^T lin + ru_t (- N_t^T x_t).
-            self.lin.copy_from(&self.s_vec);
-            self.lin.gemv(1.0, &self.s_next[t], &self.offsets[t], 1.0);
-            self.qu.gemv_tr(1.0, b, &self.lin, 0.0);
-            if let Some(e) = extra {
-                self.qu += &e.ru[t];
-            }
-            let nt = (self.has_n && t > 0).then(|| &self.n[t]);
-            if let Some(nt) = nt {
-                self.qu.gemv_tr(-1.0, nt, &traj.states[t], 1.0);
-            }
-            let k0 = &mut self.gain_0[t];
-            k0.copy_from(&self.qu);
-            neg_chol_solve_vec(&self.chol[t], k0);
-            if t > 0 {
-                // s_t = g_t - H_t x_t (- N_t u_t) + A^T lin + Q_ux^T k_0.
-                self.s_vec2.copy_from(&traj.stage_grad[t - 1]);
-                self.s_vec2.gemv(-1.0, &self.hess[t - 1], &traj.states[t], 1.0);
-                if let Some(nt) = nt {
-                    self.ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
-                    self.s_vec2.gemv(-1.0, nt, &self.ut, 1.0);
-                }
-                self.s_vec2.gemv_tr(1.0, a, &self.lin, 1.0);
-                self.s_vec2.gemv_tr(1.0, &self.qux[t], &self.gain_0[t], 1.0);
-                std::mem::swap(&mut self.s_vec, &mut self.s_vec2);
-            }
-        }
-        // Forward: a_{t+1} = A a_t + B (K_x a_t + k_0) + c_t; v_t = (K_x a_t + k_0) + vf_t lambda.
-        self.a_t.copy_from(&traj.states[0]);
-        for t in 0..k {
-            self.ut.copy_from(&self.gain_0[t]);
-            self.ut.gemv(1.0, &self.gain_x[t], &self.a_t, 1.0);
-            controls[t * nu..(t + 1) * nu].copy_from_slice(self.ut.as_slice());
-            self.a_t2.copy_from(&self.offsets[t]);
-            self.a_t2.gemv(1.0, &traj.a[t], &self.a_t, 1.0);
-            self.a_t2.gemv(1.0, &traj.b[t], &self.ut, 1.0);
-            std::mem::swap(&mut self.a_t, &mut self.a_t2);
-        }
-        let target = target.unwrap_or(problem.goal());
-        let rhs = target - &self.a_t;
-        let lambda = self.f_lu.as_ref()?.solve(&rhs)?;
-        if lambda.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        for t in 0..k {
-            self.ut.gemv(1.0, &self.vf[t], &lambda, 0.0);
-            for (c, d) in controls[t * nu..(t + 1) * nu].iter_mut().zip(self.ut.iter()) {
-                *c += d;
-            }
-        }
-        if controls.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        Some(lambda)
-    }
-}
-
-/// x <- -(L L^T)^{-1} x.
-fn neg_chol_solve_vec(l: &DMatrix<f64>, x: &mut DVector<f64>) {
-    let n = l.nrows();
-    for i in 0..n {
-        let mut v = x[i];
-        for k in 0..i {
-            v -= l[(i, k)] * x[k];
-        }
-        x[i] = v / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut v = x[i];
-        for k in i + 1..n {
-            v -= l[(k, i)] * x[k];
-        }
-        x[i] = v / l[(i, i)];
-    }
-    x.neg_mut();
 }
 
 #[cfg(test)]
@@ -488,6 +681,52 @@ mod tests {
             for i in 0..nx {
                 assert!((lambda[i] - sol[nv + i]).abs() < 1e-8 * (1.0 + sol[nv + i].abs()), "seed {seed} lambda[{i}]");
             }
+        }
+    }
+
+    /// The fixed-size core gives the runtime-sized core's answer (the same
+    /// operations in the same order), with and without cross blocks and extra terms.
+    #[test]
+    fn fixed_size_core_matches_the_runtime_sized_one() {
+        let problem = PlanningProblem::light_dark().unwrap();
+        let (nx, nu, k) = (2, 2, 7);
+        for seed in 0..6u64 {
+            let mut rng = SmallRng::seed_from_u64(100 + seed);
+            let mut traj = Trajectory::new(nx, nu, k);
+            for t in 0..k {
+                traj.a[t] = DMatrix::identity(nx, nx) + 0.3 * random(&mut rng, nx, nx);
+                traj.b[t] = DMatrix::identity(nx, nu) + 0.3 * random(&mut rng, nx, nu);
+                let l = random(&mut rng, nx, nx);
+                traj.stage_hess[t] = &l * l.transpose();
+                traj.stage_grad[t] = random(&mut rng, nx, 1).column(0).into_owned();
+                if seed % 2 == 1 && t >= 1 {
+                    traj.stage_cross[t] = 0.1 * random(&mut rng, nx, nx);
+                }
+            }
+            for t in 0..=k {
+                traj.states[t] = random(&mut rng, nx, 1).column(0).into_owned();
+            }
+            let extra = StageExtra {
+                ruu: (0..k).map(|_| DMatrix::identity(nu, nu) * rng.random_range(0.0..2.0)).collect(),
+                ru: (0..k).map(|_| random(&mut rng, nu, 1).column(0).into_owned()).collect(),
+            };
+            let u: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let cross = (seed % 2 == 1).then_some(&traj.stage_cross[..]);
+            let with_extra = seed >= 2;
+            let mut out = Vec::new();
+            for mut qp in [RiccatiQp::new(nx, nu, k), RiccatiQp::new_dynamic(nx, nu, k)] {
+                assert!(matches!(qp.core, Core::S22(_)) == out.is_empty());
+                qp.load(&traj, &traj.stage_hess, cross);
+                let e = with_extra.then_some(&extra);
+                assert!(qp.factor(&problem, &traj, e));
+                let mut controls = vec![0.0; k * nu];
+                let lambda = qp.solve_factored(&problem, &traj, e, &u, None, &mut controls).unwrap();
+                out.push((controls, lambda));
+            }
+            for (a, b) in out[0].0.iter().zip(&out[1].0) {
+                assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "seed {seed}: {a} vs {b}");
+            }
+            assert!((&out[0].1 - &out[1].1).amax() <= 1e-10 * (1.0 + out[1].1.amax()));
         }
     }
 

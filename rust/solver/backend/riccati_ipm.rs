@@ -115,7 +115,7 @@ mod jordan {
 
 /// Nesterov-Todd scaling of one cone at (s, z): W (symmetric) and W^{-1},
 /// with W z = W^{-1} s = lambda.
-fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut DMatrix<f64>, lambda: &mut [f64]) -> bool {
+fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut DMatrix<f64>, lambda: &mut [f64], wv: &mut [f64]) -> bool {
     if !soc {
         if !(s[0] > 0.0 && z[0] > 0.0) {
             return false;
@@ -133,12 +133,12 @@ fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut 
     let (sn, zn) = (ss.sqrt(), zz.sqrt());
     let eta = (sn / zn).sqrt();
     // w = s / |s|_J + J z / |z|_J, normalised, with w0 = sqrt(1 + |w1|^2) (as Clarabel does).
-    let mut wv = vec![0.0; n];
+    let wv = &mut wv[..n];
     wv[0] = s[0] / sn + z[0] / zn;
     for i in 1..n {
         wv[i] = s[i] / sn - z[i] / zn;
     }
-    let wres = jordan::residual(&wv);
+    let wres = jordan::residual(wv);
     if !(wres > 0.0) {
         return false;
     }
@@ -289,10 +289,43 @@ fn soc_winv_squared(winv: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     }
 }
 
+/// Per-cone vectors (n_u + 1 each) and per-control vectors (K n_u each) of
+/// one iteration, so that an iteration allocates nothing.
+#[derive(Default)]
+struct IterationScratch {
+    c1: Vec<f64>,
+    c2: Vec<f64>,
+    c3: Vec<f64>,
+    c4: Vec<f64>,
+    v1: Vec<f64>,
+    v2: Vec<f64>,
+    v3: Vec<f64>,
+    /// Stage gradients and control terms set aside during a refinement.
+    saved_grad: Vec<DVector<f64>>,
+    saved_ru: Vec<DVector<f64>>,
+}
+
+impl IterationScratch {
+    fn new(nx: usize, nu: usize, horizon: usize) -> Self {
+        let c = || vec![0.0; nu + 1];
+        let v = || vec![0.0; horizon * nu];
+        Self {
+            c1: c(),
+            c2: c(),
+            c3: c(),
+            c4: c(),
+            v1: v(),
+            v2: v(),
+            v3: v(),
+            saved_grad: vec![DVector::zeros(nx); horizon],
+            saved_ru: vec![DVector::zeros(nu); horizon],
+        }
+    }
+}
+
 /// The Riccati interior-point backend and its buffers (kept across solves).
 pub(crate) struct RiccatiIpm {
     lq: RiccatiQp,
-    nx: usize,
     nu: usize,
     horizon: usize,
     cones: Vec<Cone>,
@@ -329,6 +362,7 @@ pub(crate) struct RiccatiIpm {
     /// the stage gradients at v (each Newton system is solved for the step).
     delta: Trajectory,
     zero_controls: Vec<f64>,
+    work: IterationScratch,
     tolerance: f64,
     max_iterations: u32,
 }
@@ -366,7 +400,6 @@ impl RiccatiIpm {
         let nv = horizon * nu;
         Self {
             lq: RiccatiQp::new(nx, nu, horizon),
-            nx,
             nu,
             horizon,
             w: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
@@ -397,6 +430,7 @@ impl RiccatiIpm {
             grad: vec![0.0; nv],
             delta: Trajectory::new(nx, nu, horizon),
             zero_controls: vec![0.0; nv],
+            work: IterationScratch::new(nx, nu, horizon),
             tolerance,
             max_iterations,
         }
@@ -435,7 +469,7 @@ impl RiccatiIpm {
 
     /// r_z = G v + s - h.
     fn primal_residual(&mut self) {
-        let mut gv = vec![0.0; self.nu + 1];
+        let mut gv = std::mem::take(&mut self.work.c1);
         for i in 0..self.cones.len() {
             let r = self.range(i);
             self.g_times(i, &self.v, &mut gv);
@@ -443,6 +477,7 @@ impl RiccatiIpm {
                 self.rz[j] = gv[k] + self.s[j] - self.h[j];
             }
         }
+        self.work.c1 = gv;
     }
 
     /// The barrier's curvature at the iteration's scaling: W^{-2} per cone
@@ -481,9 +516,9 @@ impl RiccatiIpm {
     /// or `None` when the LQ solve breaks down.
     fn direction(&mut self, model: &QpModel<'_>, affine: bool, refine: bool) -> Option<DVector<f64>> {
         let nu = self.nu;
-        let mut u = vec![0.0; self.nu + 1];
-        let mut wu = vec![0.0; self.nu + 1];
-        let mut w2t = vec![0.0; self.nu + 1];
+        let mut u = std::mem::take(&mut self.work.c1);
+        let mut wu = std::mem::take(&mut self.work.c2);
+        let mut w2t = std::mem::take(&mut self.work.c3);
         let mut b = std::mem::take(&mut self.rhs_b);
         b.fill(0.0);
         for i in 0..self.cones.len() {
@@ -516,10 +551,13 @@ impl RiccatiIpm {
             other => other,
         };
         self.rhs_b = b;
-        let lambda = lambda?;
-        let mut gdv = vec![0.0; self.nu + 1];
-        let mut ds = vec![0.0; self.nu + 1];
-        let mut inner = vec![0.0; self.nu + 1];
+        let Some(lambda) = lambda else {
+            (self.work.c1, self.work.c2, self.work.c3) = (u, wu, w2t);
+            return None;
+        };
+        // Reused: gdv in wu, ds in w2t, inner in c4.
+        let (mut gdv, mut ds) = (wu, w2t);
+        let mut inner = std::mem::take(&mut self.work.c4);
         for i in 0..self.cones.len() {
             let r = self.range(i);
             let n = self.dims[i];
@@ -548,6 +586,7 @@ impl RiccatiIpm {
                 }
             }
         }
+        (self.work.c1, self.work.c2, self.work.c3, self.work.c4) = (u, gdv, ds, inner);
         Some(lambda)
     }
 
@@ -573,10 +612,14 @@ impl RiccatiIpm {
     /// x_K(v + dv) - goal, removed by a second solve with the same curvature.
     fn refine(&mut self, model: &QpModel<'_>, lambda: DVector<f64>, b: &[f64]) -> Option<DVector<f64>> {
         let (nu, k) = (self.nu, self.horizon);
-        let trial: Vec<f64> = self.v.iter().zip(&self.dv).map(|(a, d)| a + d).collect();
-        let mut res = vec![0.0; trial.len()];
+        let mut trial = std::mem::take(&mut self.work.v1);
+        let mut res = std::mem::take(&mut self.work.v2);
+        let mut delta = std::mem::take(&mut self.work.v3);
+        for ((t, a), d) in trial.iter_mut().zip(&self.v).zip(&self.dv) {
+            *t = a + d;
+        }
         // The model's gradient and x_K at v + dv.
-        let mut xk = DVector::zeros(self.nx);
+        let mut xk = std::mem::replace(&mut self.xk, DVector::zeros(0));
         self.scratch.model_gradient(model, &trial, &mut res, &mut xk);
         model.terminal.add_multiplier_term(lambda.as_slice(), &mut res);
         for t in 0..k {
@@ -586,24 +629,29 @@ impl RiccatiIpm {
                 res[t * nu + a] += d + b[t * nu + a];
             }
         }
-        let target = model.problem.goal() - xk;
-        let saved: Vec<DVector<f64>> = self.delta.stage_grad.clone();
-        let saved_ru: Vec<DVector<f64>> = self.extra.ru.clone();
+        // The terminal target goal - x_K(v + dv), in xk.
+        xk.neg_mut();
+        xk += model.problem.goal();
+        // The current stage gradients and control terms are set aside (swapped, not copied).
+        std::mem::swap(&mut self.delta.stage_grad, &mut self.work.saved_grad);
+        std::mem::swap(&mut self.extra.ru, &mut self.work.saved_ru);
         self.delta.stage_grad.iter_mut().for_each(|g| g.fill(0.0));
         for t in 0..k {
             for a in 0..nu {
                 self.extra.ru[t][a] = res[t * nu + a];
             }
         }
-        let mut delta = vec![0.0; trial.len()];
-        let dl = self.lq.solve_factored(model.problem, &self.delta, Some(&self.extra), &self.zero_controls, Some(&target), &mut delta);
-        self.delta.stage_grad = saved;
-        self.extra.ru = saved_ru;
-        let dl = dl?;
-        for (d, e) in self.dv.iter_mut().zip(&delta) {
-            *d += e;
+        let dl = self.lq.solve_factored(model.problem, &self.delta, Some(&self.extra), &self.zero_controls, Some(&xk), &mut delta);
+        std::mem::swap(&mut self.delta.stage_grad, &mut self.work.saved_grad);
+        std::mem::swap(&mut self.extra.ru, &mut self.work.saved_ru);
+        if dl.is_some() {
+            for (d, e) in self.dv.iter_mut().zip(&delta) {
+                *d += e;
+            }
         }
-        Some(lambda + dl)
+        self.xk = xk;
+        (self.work.v1, self.work.v2, self.work.v3) = (trial, res, delta);
+        Some(lambda + dl?)
     }
 
     /// Writes the model's stage gradients at `self.v` into `self.delta` and
@@ -624,16 +672,19 @@ impl RiccatiIpm {
     fn dual_residual(&mut self, model: &QpModel<'_>) -> (f64, f64) {
         self.model_gradient(model);
         let inf = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let mut terminal = vec![0.0; self.grad.len()];
+        let mut terminal = std::mem::take(&mut self.work.v1);
+        terminal.fill(0.0);
         model.terminal.add_multiplier_term(self.lambda.as_slice(), &mut terminal);
-        let mut bounds = vec![0.0; self.grad.len()];
+        let mut bounds = std::mem::take(&mut self.work.v2);
+        bounds.fill(0.0);
         for i in 0..self.cones.len() {
             let r = self.range(i);
             self.add_g_transpose(i, &self.z[r], &mut bounds);
         }
         let scale = inf(&self.grad).max(inf(&terminal)).max(inf(&bounds)).max(1.0);
-        let r: Vec<f64> = (0..self.grad.len()).map(|j| self.grad[j] + terminal[j] + bounds[j]).collect();
-        (inf(&r), scale)
+        let residual = (0..self.grad.len()).fold(0.0f64, |m, j| m.max((self.grad[j] + terminal[j] + bounds[j]).abs()));
+        (self.work.v1, self.work.v2) = (terminal, bounds);
+        (residual, scale)
     }
 
     /// s inside the cones at the start's distance from the bounds (at least
@@ -643,7 +694,7 @@ impl RiccatiIpm {
     fn start(&mut self, u: &[f64], margin: f64) {
         self.v.copy_from_slice(u);
         self.lambda.fill(0.0);
-        let mut gv = vec![0.0; self.nu + 1];
+        let mut gv = std::mem::take(&mut self.work.c1);
         for i in 0..self.cones.len() {
             let r = self.range(i);
             self.g_times(i, &self.v, &mut gv);
@@ -660,6 +711,7 @@ impl RiccatiIpm {
                 Cone::Side { .. } => self.s[j0] = self.s[j0].max(margin),
             }
         }
+        self.work.c1 = gv;
     }
 }
 
@@ -670,7 +722,7 @@ impl RiccatiIpm {
             let r = self.range(i);
             let soc = matches!(self.cones[i], Cone::Ball { .. });
             let (s, z) = (&self.s[r.clone()], &self.z[r.clone()]);
-            if !nt_scaling(soc, s, z, &mut self.w[i], &mut self.winv[i], &mut self.lambda_sc[r]) {
+            if !nt_scaling(soc, s, z, &mut self.w[i], &mut self.winv[i], &mut self.lambda_sc[r], &mut self.work.c1) {
                 return false;
             }
         }
@@ -680,8 +732,10 @@ impl RiccatiIpm {
     /// d_s = -lambda o lambda (predictor), or with Mehrotra's correction
     /// - (W^{-1} ds_a) o (W dz_a) + sigma mu e (corrector, `centring` = Some(sigma mu)).
     fn complementarity_rhs(&mut self, centring: Option<f64>) {
-        let mut tmp = vec![0.0; self.nu + 1];
-        let mut tmp2 = vec![0.0; self.nu + 1];
+        let mut tmp = std::mem::take(&mut self.work.c1);
+        let mut tmp2 = std::mem::take(&mut self.work.c2);
+        let mut a = std::mem::take(&mut self.work.c3);
+        let mut bz = std::mem::take(&mut self.work.c4);
         for i in 0..self.cones.len() {
             let (r, n) = (self.range(i), self.dims[i]);
             let soc = matches!(self.cones[i], Cone::Ball { .. });
@@ -689,15 +743,18 @@ impl RiccatiIpm {
             tmp2[..n].iter_mut().for_each(|v| *v = 0.0);
             if centring.is_some() {
                 let (w, winv) = (&self.w[i], &self.winv[i]);
-                let a: Vec<f64> = (0..n).map(|p| (0..n).map(|c| winv[(p, c)] * self.ds_aff[r.start + c]).sum()).collect();
-                let bz: Vec<f64> = (0..n).map(|p| (0..n).map(|c| w[(p, c)] * self.dz_aff[r.start + c]).sum()).collect();
-                jordan::product(soc, &a, &bz, &mut tmp2[..n]);
+                for p in 0..n {
+                    a[p] = (0..n).map(|c| winv[(p, c)] * self.ds_aff[r.start + c]).sum();
+                    bz[p] = (0..n).map(|c| w[(p, c)] * self.dz_aff[r.start + c]).sum();
+                }
+                jordan::product(soc, &a[..n], &bz[..n], &mut tmp2[..n]);
             }
             for (k, j) in r.enumerate() {
                 let shift = if k == 0 { centring.unwrap_or(0.0) } else { 0.0 };
                 self.d_s[j] = -tmp[k] - tmp2[k] + shift;
             }
         }
+        (self.work.c1, self.work.c2, self.work.c3, self.work.c4) = (tmp, tmp2, a, bz);
     }
 
     /// Mehrotra's centring sigma from the affine step.
@@ -721,7 +778,13 @@ impl RiccatiIpm {
             self.s[j] += alpha * self.ds[j];
             self.z[j] += alpha * self.dz[j];
         }
-        self.lambda = if alpha >= 1.0 { lambda } else { &self.lambda + alpha * (&lambda - &self.lambda) };
+        if alpha >= 1.0 {
+            self.lambda = lambda;
+        } else {
+            for (l, n) in self.lambda.iter_mut().zip(lambda.iter()) {
+                *l += alpha * (n - *l);
+            }
+        }
     }
 
     /// The relative error at the iterate: the dual residual and the gap over
