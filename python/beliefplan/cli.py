@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from .closed_loop import HORIZON_POLICIES, POLICIES, run
-from .evaluation import evaluate
+from .evaluation import EvaluationInterrupted, evaluate, terminate_workers
 from .planning import Planner
 from .scenario import ScenarioError, builtin_scenarios, load_scenario
 
@@ -92,7 +92,9 @@ def _cmd_evaluate(args) -> int:
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
     summaries, evaluations = [], []
-    with default_executor(args.workers) as ex:
+    interrupted = None
+    ex = default_executor(args.workers)
+    try:
         for pol in policies:
             ev = evaluate(
                 sc,
@@ -108,6 +110,52 @@ def _cmd_evaluate(args) -> int:
             )
             summaries.append(ev.summary())
             evaluations.append(ev)
+            if any(f["error"].startswith("BrokenProcessPool") for f in ev.failed):
+                # A worker died (the OOM killer): the pool is broken; the next policy gets a new one.
+                ex.shutdown(wait=False, cancel_futures=True)
+                ex = default_executor(args.workers)
+    except EvaluationInterrupted as e:
+        # Ctrl-C: the queued runs are cancelled and the workers ended now; the
+        # runs that finished are reported (and written to --json).
+        terminate_workers(ex)
+        interrupted = e.evaluation
+        if interrupted.records:
+            summaries.append(interrupted.summary())
+            evaluations.append(interrupted)
+    finally:
+        if interrupted is None:
+            ex.shutdown()
+    if interrupted is not None:
+        sys.stderr.write("\n")
+    if summaries:
+        _print_evaluation_table(sc, args, summaries)
+    if args.json:
+        with open(args.json, "w") as f:
+            # One entry per policy: its summary, its finished runs' records and its failed runs.
+            out = [
+                {**s, "records": ev.records, "failed": ev.failed} for s, ev in zip(summaries, evaluations, strict=True)
+            ]
+            json.dump(_to_json(out), f, indent=2)
+        print(f"wrote {args.json}")
+    if args.plot and evaluations:
+        _save_plot(args.plot, lambda ax: _plots().plot_evaluation(evaluations, ax))
+    failed = [(ev.policy, f["seed"]) for ev in evaluations for f in ev.failed]
+    if failed:
+        seeds = ", ".join(f"{pol} seed {seed}" for pol, seed in failed[:10]) + (" ..." if len(failed) > 10 else "")
+        first = next(f["error"] for ev in evaluations for f in ev.failed)
+        print(f"beliefplan: {len(failed)} runs failed ({seeds}): {first}", file=sys.stderr)
+    if interrupted is not None:
+        done = sum(len(ev.records) for ev in evaluations)
+        print(
+            f"beliefplan: interrupted: {done} runs finished ({interrupted.policy}: "
+            f"{len(interrupted.records)} of {interrupted.runs})",
+            file=sys.stderr,
+        )
+        return 130
+    return 1 if failed else 0
+
+
+def _print_evaluation_table(sc, args, summaries) -> None:
     print(f"scenario {sc.name}: {args.runs} runs per policy, seed {args.seed}, horizon policy {args.horizon_policy}")
     cols = [
         ("policy", "policy", "{}"),
@@ -131,13 +179,6 @@ def _cmd_evaluate(args) -> int:
     if "belief" in by and "baseline" in by and by["baseline"]["final_true_error_mean"] > 0:
         ratio = by["belief"]["final_true_error_mean"] / by["baseline"]["final_true_error_mean"]
         print(f"final true error, belief / baseline: {ratio:.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(_to_json(summaries), f, indent=2)
-        print(f"wrote {args.json}")
-    if args.plot:
-        _save_plot(args.plot, lambda ax: _plots().plot_evaluation(evaluations, ax))
-    return 0
 
 
 def _cmd_scenarios(args) -> int:
@@ -338,6 +379,9 @@ def main(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except KeyboardInterrupt:
+        print("\nbeliefplan: interrupted", file=sys.stderr)
+        return 130
     except (ScenarioError, ValueError, OverflowError) as e:
         # OverflowError: an integer argument too large for the core (--horizon 10**23, --seed 2**64).
         print(f"beliefplan: error: {e}", file=sys.stderr)
