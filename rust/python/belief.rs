@@ -5,14 +5,47 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArr
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use super::convert::{array2, dmat_to_py, rows, to_py, vecn};
+use std::sync::RwLock;
+
+use super::convert::{array2, dmat_to_py, read, rows, to_py, vecn, write};
 use crate::belief::{GaussianMixture, ParticleBelief};
 
 /// A weighted particle set (Rust core). Use `beliefplan.ParticleBelief`.
-#[pyclass(name = "ParticleBelief", module = "beliefplan._core", from_py_object)]
-#[derive(Clone)]
+///
+/// Shared between threads behind a read-write lock: a filter update takes it
+/// for writing, plans and getters for reading, each with the GIL released
+/// while it waits and computes (a guard never spans a GIL release), so
+/// threads sharing a belief take turns instead of failing.
+#[pyclass(name = "ParticleBelief", module = "beliefplan._core", frozen, from_py_object)]
 pub struct PyParticleBelief {
-    pub(crate) inner: ParticleBelief,
+    inner: RwLock<ParticleBelief>,
+}
+
+impl Clone for PyParticleBelief {
+    fn clone(&self) -> Self {
+        Self::from_inner(read(&self.inner).clone())
+    }
+}
+
+impl PyParticleBelief {
+    pub(crate) fn from_inner(b: ParticleBelief) -> Self {
+        Self { inner: RwLock::new(b) }
+    }
+
+    /// The belief for reading (take it inside `py.detach`, or briefly).
+    pub(crate) fn read(&self) -> std::sync::RwLockReadGuard<'_, ParticleBelief> {
+        read(&self.inner)
+    }
+
+    /// The belief for writing (take it inside `py.detach`).
+    pub(crate) fn write(&self) -> std::sync::RwLockWriteGuard<'_, ParticleBelief> {
+        write(&self.inner)
+    }
+
+    /// `f` on the belief, read-locked with the GIL released.
+    fn with<R: Send>(&self, py: Python<'_>, f: impl FnOnce(&ParticleBelief) -> R + Send) -> R {
+        py.detach(|| f(&self.read()))
+    }
 }
 
 #[pymethods]
@@ -32,50 +65,57 @@ impl PyParticleBelief {
             (w, None) => ParticleBelief::new(p, d, w.map(|w| w.as_array().to_vec())),
         }
         .map_err(to_py)?;
-        Ok(Self { inner })
+        Ok(Self::from_inner(inner))
     }
     #[getter]
     fn particles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        array2(py, self.inner.particles().to_vec(), self.inner.len(), self.inner.dim())
+        let (p, n, d) = self.with(py, |b| (b.particles().to_vec(), b.len(), b.dim()));
+        array2(py, p, n, d)
     }
     #[getter]
     fn weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, self.inner.weights())
+        let w = self.with(py, |b| b.weights().to_vec());
+        PyArray1::from_vec(py, w)
     }
     #[getter]
     fn log_weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, self.inner.log_weights())
+        let w = self.with(py, |b| b.log_weights().to_vec());
+        PyArray1::from_vec(py, w)
     }
     #[getter]
-    fn n_particles(&self) -> usize {
-        self.inner.len()
+    fn n_particles(&self, py: Python<'_>) -> usize {
+        self.with(py, |b| b.len())
     }
     #[getter]
-    fn dim(&self) -> usize {
-        self.inner.dim()
+    fn dim(&self, py: Python<'_>) -> usize {
+        self.with(py, |b| b.dim())
     }
-    fn __len__(&self) -> usize {
-        self.inner.len()
+    fn __len__(&self, py: Python<'_>) -> usize {
+        self.with(py, |b| b.len())
     }
     fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, self.inner.mean().as_slice())
-    }
-    fn covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        dmat_to_py(py, &self.inner.covariance())
-    }
-    fn scatter_about<'py>(&self, py: Python<'py>, point: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let s = self.inner.scatter_about(&vecn(&point)).map_err(to_py)?;
-        Ok(dmat_to_py(py, &s))
-    }
-    fn effective_sample_size(&self) -> f64 {
-        self.inner.effective_sample_size()
-    }
-    fn map_estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let m = py.detach(|| self.inner.map_estimate());
+        let m = self.with(py, |b| b.mean());
         PyArray1::from_slice(py, m.as_slice())
     }
-    fn goal_probability(&self, goal: PyReadonlyArray1<'_, f64>, radius: f64) -> PyResult<f64> {
-        self.inner.goal_probability(goal.as_slice()?, radius).map_err(to_py)
+    fn covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let c = self.with(py, |b| b.covariance());
+        dmat_to_py(py, &c)
+    }
+    fn scatter_about<'py>(&self, py: Python<'py>, point: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let point = vecn(&point);
+        let s = self.with(py, |b| b.scatter_about(&point)).map_err(to_py)?;
+        Ok(dmat_to_py(py, &s))
+    }
+    fn effective_sample_size(&self, py: Python<'_>) -> f64 {
+        self.with(py, |b| b.effective_sample_size())
+    }
+    fn map_estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let m = self.with(py, |b| b.map_estimate());
+        PyArray1::from_slice(py, m.as_slice())
+    }
+    fn goal_probability(&self, py: Python<'_>, goal: PyReadonlyArray1<'_, f64>, radius: f64) -> PyResult<f64> {
+        let goal = goal.as_slice()?.to_vec();
+        self.with(py, |b| b.goal_probability(&goal, radius)).map_err(to_py)
     }
 }
 
@@ -109,7 +149,7 @@ impl PyGaussianMixture {
     /// N equally weighted particles drawn with `seed`.
     fn sample(&self, py: Python<'_>, n: usize, seed: u64) -> PyResult<PyParticleBelief> {
         let b = py.detach(|| self.inner.sample(n, seed)).map_err(to_py)?;
-        Ok(PyParticleBelief { inner: b })
+        Ok(PyParticleBelief::from_inner(b))
     }
     #[getter]
     fn dim(&self) -> usize {

@@ -18,6 +18,20 @@ pub(crate) fn to_py(e: BeliefPlanError) -> PyErr {
     }
 }
 
+/// The lock's guard, whatever a panicking holder left (the data stays
+/// consistent: every core call either completes or returns an error).
+pub(crate) fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+pub(crate) fn read<T>(m: &std::sync::RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
+    m.read().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+pub(crate) fn write<T>(m: &std::sync::RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
+    m.write().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 pub(crate) fn mat(a: &PyReadonlyArray2<'_, f64>) -> DMatrix<f64> {
     let v = a.as_array();
     DMatrix::from_fn(v.nrows(), v.ncols(), |i, j| v[(i, j)])

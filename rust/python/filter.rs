@@ -5,7 +5,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::belief::{PyGaussianMixture, PyParticleBelief};
-use super::convert::{to_py, vecn};
+use std::sync::Mutex;
+
+use super::convert::{lock, to_py, vecn};
 use super::models::dynamics_arc;
 use super::sensors::information_arc;
 use crate::filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem, UpdateReport};
@@ -21,9 +23,11 @@ fn report_dict<'py>(py: Python<'py>, r: &UpdateReport) -> PyResult<Bound<'py, Py
 }
 
 /// The bootstrap particle filter; updates a ParticleBelief in place.
-#[pyclass(name = "ParticleFilter", module = "beliefplan._core")]
+/// Threads sharing a filter (or a belief) take turns: the filter's lock,
+/// then the belief's write lock, both taken with the GIL released.
+#[pyclass(name = "ParticleFilter", module = "beliefplan._core", frozen)]
 pub struct PyParticleFilter {
-    inner: ParticleFilter,
+    inner: Mutex<ParticleFilter>,
 }
 
 #[pymethods]
@@ -42,37 +46,29 @@ impl PyParticleFilter {
         let settings =
             FilterSettings { ess_threshold, scheme: scheme.parse::<ResamplingScheme>().map_err(to_py)?, roughening, parallel_threshold };
         let inner = ParticleFilter::new(dynamics_arc(dynamics)?, information_arc(sensor)?, settings, seed).map_err(to_py)?;
-        Ok(Self { inner })
+        Ok(Self { inner: Mutex::new(inner) })
     }
     /// x_i <- f(x_i, u, w_i) for every particle.
-    fn predict(&mut self, py: Python<'_>, belief: &mut PyParticleBelief, u: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
+    fn predict(&self, py: Python<'_>, belief: &PyParticleBelief, u: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
         let u = u.as_array().to_vec();
-        let (f, b) = (&mut self.inner, &mut belief.inner);
-        py.detach(|| f.predict(b, &u)).map_err(to_py)
+        py.detach(|| lock(&self.inner).predict(&mut belief.write(), &u)).map_err(to_py)
     }
     /// Bayesian update with z, resampling when ESS / N < ess_threshold.
-    fn update<'py>(
-        &mut self,
-        py: Python<'py>,
-        belief: &mut PyParticleBelief,
-        z: PyReadonlyArray1<'_, f64>,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    fn update<'py>(&self, py: Python<'py>, belief: &PyParticleBelief, z: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyDict>> {
         let z = z.as_array().to_vec();
-        let (f, b) = (&mut self.inner, &mut belief.inner);
-        let r = py.detach(|| f.update(b, &z)).map_err(to_py)?;
+        let r = py.detach(|| lock(&self.inner).update(&mut belief.write(), &z)).map_err(to_py)?;
         report_dict(py, &r)
     }
     /// predict(u) then update(z); on error the belief is left as it was.
     fn step<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
-        belief: &mut PyParticleBelief,
+        belief: &PyParticleBelief,
         u: PyReadonlyArray1<'_, f64>,
         z: PyReadonlyArray1<'_, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (u, z) = (u.as_array().to_vec(), z.as_array().to_vec());
-        let (f, b) = (&mut self.inner, &mut belief.inner);
-        let r = py.detach(|| f.step(b, &u, &z)).map_err(to_py)?;
+        let r = py.detach(|| lock(&self.inner).step(&mut belief.write(), &u, &z)).map_err(to_py)?;
         report_dict(py, &r)
     }
 }

@@ -5,7 +5,9 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use super::belief::PyParticleBelief;
-use super::convert::{array2, rows, to_py, vecn};
+use std::sync::Mutex;
+
+use super::convert::{array2, lock, rows, to_py, vecn};
 use super::problem::PyProblem;
 use super::settings::PySqpSettings;
 use super::solution::{PySqpSolution, PyTwoPhaseSolution};
@@ -14,28 +16,34 @@ use crate::cost::{BeliefCost, BeliefMoments};
 use crate::solver::{SqpSettings, SqpSolver};
 
 /// `plan` on the belief's planning moments (`planning_moments`), with the
-/// GIL released; returns the plan and the seconds the O(N) belief pass took.
+/// GIL released (the solver's and the belief's locks taken there); returns
+/// the plan and the seconds the O(N) belief pass took.
 fn plan_released<T: Send>(
     py: Python<'_>,
-    solver: &mut SqpSolver,
-    belief: &ParticleBelief,
+    solver: &Mutex<SqpSolver>,
+    belief: &PyParticleBelief,
     start: Option<PyReadonlyArray1<'_, f64>>,
     plan: impl FnOnce(&mut SqpSolver, &BeliefMoments) -> crate::error::Result<T> + Send,
 ) -> PyResult<(T, f64)> {
     let start = start.map(|s| vecn(&s));
-    let t0 = std::time::Instant::now();
     py.detach(|| -> crate::error::Result<(T, f64)> {
-        let moments = planning_moments(belief, solver.problem().state_dim(), start)?;
+        let mut solver = lock(solver);
+        let t0 = std::time::Instant::now();
+        let moments = {
+            let b: &ParticleBelief = &belief.read();
+            planning_moments(b, solver.problem().state_dim(), start)?
+        };
         let prep = t0.elapsed().as_secs_f64();
-        Ok((plan(solver, &moments)?, prep))
+        Ok((plan(&mut solver, &moments)?, prep))
     })
     .map_err(to_py)
 }
 
 /// The SQP planner for one problem; keeps its workspace between plans.
-#[pyclass(name = "Planner", module = "beliefplan._core")]
+/// Threads sharing a planner take turns (a lock, waited for with the GIL released).
+#[pyclass(name = "Planner", module = "beliefplan._core", frozen)]
 pub struct PyPlanner {
-    inner: SqpSolver,
+    inner: Mutex<SqpSolver>,
 }
 
 #[pymethods]
@@ -44,14 +52,14 @@ impl PyPlanner {
     #[pyo3(signature = (problem, settings=None))]
     fn new(problem: &PyProblem, settings: Option<&PySqpSettings>) -> PyResult<Self> {
         let s = settings.map_or_else(SqpSettings::default, |s| s.inner.clone());
-        Ok(Self { inner: SqpSolver::new(problem.inner.clone(), s).map_err(to_py)? })
+        Ok(Self { inner: Mutex::new(SqpSolver::new(problem.inner.clone(), s).map_err(to_py)?) })
     }
 
     /// Plans from a belief (its MAP and scatter), or from `start` with the
     /// belief's scatter about it.
     #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
     fn plan(
-        &mut self,
+        &self,
         py: Python<'_>,
         belief: &PyParticleBelief,
         horizon: usize,
@@ -59,7 +67,7 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PySqpSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = plan_released(py, &mut self.inner, &belief.inner, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))?;
+        let (sol, prep) = plan_released(py, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))?;
         PySqpSolution::new(py, &sol, prep)
     }
 
@@ -67,7 +75,7 @@ impl PyPlanner {
     /// solution, with the penalty continuation).
     #[pyo3(signature = (belief, horizon, initial_controls=None, start=None))]
     fn plan_two_phase(
-        &mut self,
+        &self,
         py: Python<'_>,
         belief: &PyParticleBelief,
         horizon: usize,
@@ -75,14 +83,14 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PyTwoPhaseSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) =
-            plan_released(py, &mut self.inner, &belief.inner, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))?;
+        let (sol, prep) = plan_released(py, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))?;
         PyTwoPhaseSolution::new(py, &sol, prep)
     }
 
     #[getter]
-    fn settings(&self) -> PySqpSettings {
-        PySqpSettings { inner: self.inner.settings().clone() }
+    fn settings(&self, py: Python<'_>) -> PySqpSettings {
+        let inner = py.detach(|| lock(&self.inner).settings().clone());
+        PySqpSettings { inner }
     }
 }
 
@@ -106,9 +114,9 @@ pub(crate) fn evaluate_cost<'py>(
     let u = rows(&controls);
     let start = start.map(|s| vecn(&s));
     let p = &problem.inner;
-    let b = &belief.inner;
     let (c, g) = py
         .detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
+            let b: &ParticleBelief = &belief.read();
             let moments = planning_moments(b, p.state_dim(), start)?;
             let cost = BeliefCost::new(p, &moments, k, &u)?;
             if reference {

@@ -161,11 +161,14 @@ impl PyPlattPlanner {
         hypothesis: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PyPlattSolution> {
         let h = hypothesis.map(|v| vecn(&v));
-        let (b, planner) = (&belief.inner, &self.inner);
+        let planner = &self.inner;
         let s = py
-            .detach(|| match h {
-                Some(h) => planner.solve(b, &h, horizon),
-                None => planner.plan(b, horizon),
+            .detach(|| {
+                let b = belief.read();
+                match h {
+                    Some(h) => planner.solve(&b, &h, horizon),
+                    None => planner.plan(&b, horizon),
+                }
             })
             .map_err(to_py)?;
         Ok(PyPlattSolution::new(py, &s))
