@@ -10,6 +10,10 @@ __all__ = ["ParticleBelief"]
 
 
 def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
+    if value is None:
+        raise ValueError(f"{name} must be an array, got None")
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name} must be real, got complex values")
     try:
         a = np.ascontiguousarray(value, dtype=np.float64)
     except (TypeError, ValueError):

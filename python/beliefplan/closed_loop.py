@@ -23,7 +23,7 @@ import numpy as np
 from . import _core
 from .belief import ParticleBelief
 from .filter import ParticleFilter, TrueSystem
-from .planning import Planner
+from .planning import MAX_HORIZON, Planner
 from .scenario import LightDarkSpec, Scenario, load_scenario
 
 __all__ = [
@@ -458,8 +458,8 @@ def _validate(
     _check_choice("policy", policy, POLICIES)
     _check_choice("horizon_policy", horizon_policy, HORIZON_POLICIES)
     k_full = sc.horizon if horizon is None else horizon
-    if not _is_int(k_full, 1):
-        raise ValueError(f"horizon must be an integer >= 1, got {k_full!r}")
+    if not _is_int(k_full, 1) or k_full > MAX_HORIZON:
+        raise ValueError(f"horizon must be an integer in 1..{MAX_HORIZON}, got {k_full!r}")
     if not _is_int(max_steps, 1):
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
     radius = sc.goal_radius if goal_radius is None else float(goal_radius)
@@ -472,8 +472,8 @@ def _validate(
         raise ValueError(f"platt_replan_ratio must be in (0, 1), got {platt_replan_ratio}")
     if not (deviation_tolerance > 0):
         raise ValueError(f"deviation_tolerance must be > 0, got {deviation_tolerance}")
-    if not _is_int(seed, 0):
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if not _is_int(seed, 0) or seed >= 2**64:
+        raise ValueError(f"seed must be an integer in 0..2**64 - 1, got {seed!r}")
     record = []
     for step in record_particles:
         if not _is_int(step, 0):
@@ -616,9 +616,10 @@ def run(
     )
     fc = FilterConfig() if filter is None else filter
     belief = sc.initial_belief(n_particles, seed=cfg.seed)
-    truth = TrueSystem(sc, cfg.seed + 1_000_003)
+    # The true system's and the filter's streams: offsets of the seed, modulo 2^64.
+    truth = TrueSystem(sc, (cfg.seed + 1_000_003) % 2**64)
     pf = ParticleFilter(
-        sc, cfg.seed + 2_000_006, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening
+        sc, (cfg.seed + 2_000_006) % 2**64, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening
     )
     agent: Policy
     if policy == "platt":

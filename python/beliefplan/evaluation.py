@@ -280,6 +280,8 @@ def evaluate(
     """
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
         raise ValueError(f"runs must be a positive integer, got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     sc = load_scenario(scenario)
     ref = str(sc.path)  # workers load the scenario from its file (core objects do not pickle)
     jobs = [(ref, policy, run_seed(seed, i), run_kwargs) for i in range(runs)]

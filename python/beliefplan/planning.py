@@ -11,7 +11,10 @@ from . import _core
 from .belief import ParticleBelief, _as_float_array
 from .scenario import Scenario, load_scenario
 
-__all__ = ["PlanResult", "Planner", "SqpSettings", "evaluate_cost", "plan"]
+__all__ = ["MAX_HORIZON", "PlanResult", "Planner", "SqpSettings", "evaluate_cost", "plan"]
+
+#: The longest horizon K a plan accepts (its buffers grow linearly in K).
+MAX_HORIZON = 1_000_000
 
 SqpSettings = _core.SqpSettings
 
@@ -241,8 +244,8 @@ class Planner:
         """
         belief = _check_belief(belief)
         k = self.scenario.horizon if horizon is None else horizon
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-            raise ValueError(f"horizon must be an integer >= 1, got {k!r}")
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= MAX_HORIZON:
+            raise ValueError(f"horizon must be an integer in 1..{MAX_HORIZON}, got {k!r}")
         u0 = None
         if initial_controls is not None:
             u0 = _as_float_array("initial_controls", initial_controls, 2)

@@ -38,14 +38,13 @@ impl ParticleBelief {
                 if let Some((index, &value)) = w.iter().enumerate().find(|(_, &v)| v < 0.0) {
                     return Err(BeliefPlanError::NegativeWeight { index, value });
                 }
-                let total: f64 = w.iter().sum();
-                if !(total > 0.0) {
+                // Scaled by the largest first, so weights near f64::MAX do not overflow the sum.
+                let max = w.iter().cloned().fold(0.0f64, f64::max);
+                if !(max > 0.0) {
                     return Err(BeliefPlanError::ZeroTotalWeight);
                 }
-                if !total.is_finite() {
-                    return Err(BeliefPlanError::param("weights", "sum = inf", "weights overflow; pass log-weights instead"));
-                }
-                w.iter().map(|&v| (v / total).ln()).collect()
+                let total: f64 = w.iter().map(|&v| v / max).sum();
+                w.iter().map(|&v| (v / max / total).ln()).collect()
             }
         };
         let mut b = Self { dim, particles, log_weights, weights: Vec::new() };
@@ -311,6 +310,13 @@ fn scatter_d<const D: usize>(dim: usize, particles: &[f64], weights: &[f64], p: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weights_near_the_largest_float_are_normalised() {
+        let b = ParticleBelief::new(vec![0.0, 1.0, 2.0], 1, Some(vec![1e308, 1e308, 0.5e308])).unwrap();
+        let w = b.weights();
+        assert!((w[0] - 0.4).abs() < 1e-15 && (w[2] - 0.2).abs() < 1e-15, "{w:?}");
+    }
 
     #[test]
     fn weights_normalise_and_log_weights_agree() {

@@ -53,18 +53,27 @@ impl PyParticleBelief {
     #[new]
     #[pyo3(signature = (particles, weights=None, log_weights=None))]
     fn new(
+        py: Python<'_>,
         particles: PyReadonlyArray2<'_, f64>,
         weights: Option<PyReadonlyArray1<'_, f64>>,
         log_weights: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Self> {
         let d = particles.shape()[1];
-        let p = rows(&particles);
-        let inner = match (weights, log_weights) {
+        // The copy and the checks run with the GIL released (0.1 s at N = 2e6).
+        let p = match particles.as_slice() {
+            Ok(s) => py.detach(|| s.to_vec()),
+            Err(_) => rows(&particles),
+        };
+        let (w, lw) = match (weights, log_weights) {
             (Some(_), Some(_)) => return Err(PyValueError::new_err("give weights or log_weights, not both")),
-            (None, Some(l)) => ParticleBelief::from_log_weights(p, d, l.as_array().to_vec()),
-            (w, None) => ParticleBelief::new(p, d, w.map(|w| w.as_array().to_vec())),
-        }
-        .map_err(to_py)?;
+            (w, l) => (w.map(|w| w.as_array().to_vec()), l.map(|l| l.as_array().to_vec())),
+        };
+        let inner = py
+            .detach(|| match lw {
+                Some(l) => ParticleBelief::from_log_weights(p, d, l),
+                None => ParticleBelief::new(p, d, w),
+            })
+            .map_err(to_py)?;
         Ok(Self::from_inner(inner))
     }
     #[getter]
@@ -114,7 +123,7 @@ impl PyParticleBelief {
         PyArray1::from_slice(py, m.as_slice())
     }
     fn goal_probability(&self, py: Python<'_>, goal: PyReadonlyArray1<'_, f64>, radius: f64) -> PyResult<f64> {
-        let goal = goal.as_slice()?.to_vec();
+        let goal = goal.as_array().to_vec();
         self.with(py, |b| b.goal_probability(&goal, radius)).map_err(to_py)
     }
 }

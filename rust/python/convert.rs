@@ -37,6 +37,25 @@ pub(crate) fn mat(a: &PyReadonlyArray2<'_, f64>) -> DMatrix<f64> {
     DMatrix::from_fn(v.nrows(), v.ncols(), |i, j| v[(i, j)])
 }
 
+/// [`vecn`], refusing NaN and infinite entries with a ValueError naming `name`.
+pub(crate) fn finite_vecn(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<DVector<f64>> {
+    let v = vecn(a);
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(PyValueError::new_err(format!("{name} must be finite, got {} at index {i}", v[i]))),
+        None => Ok(v),
+    }
+}
+
+/// [`rows`], refusing NaN and infinite entries with a ValueError naming `name`.
+pub(crate) fn finite_rows(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
+    let v = rows(a);
+    let cols = a.as_array().ncols().max(1);
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(PyValueError::new_err(format!("{name} must be finite, got {} at row {}, column {}", v[i], i / cols, i % cols))),
+        None => Ok(v),
+    }
+}
+
 pub(crate) fn vecn(a: &PyReadonlyArray1<'_, f64>) -> DVector<f64> {
     DVector::from_iterator(a.as_array().len(), a.as_array().iter().copied())
 }

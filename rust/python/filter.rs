@@ -96,7 +96,7 @@ impl PyTrueSystem {
     }
     /// Applies u with process noise; returns the new state.
     fn step<'py>(&mut self, py: Python<'py>, u: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let x = self.inner.step(u.as_slice()?).map_err(to_py)?;
+        let x = self.inner.step(&u.as_array().to_vec()).map_err(to_py)?;
         Ok(PyArray1::from_slice(py, x.as_slice()))
     }
     /// An observation with the sensor's noise.

@@ -7,7 +7,7 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use super::convert::{dmat_to_py, mat, to_py, vecn};
+use super::convert::{dmat_to_py, finite_vecn, mat, to_py};
 use crate::models::{Dynamics, LinearDynamics};
 
 /// x' = A x + B u + G w, w ~ N(0, Q).
@@ -48,7 +48,7 @@ impl PyLinearDynamics {
         x: PyReadonlyArray1<'_, f64>,
         u: PyReadonlyArray1<'_, f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (x, u) = (vecn(&x), vecn(&u));
+        let (x, u) = (finite_vecn("x", &x)?, finite_vecn("u", &u)?);
         if x.len() != self.inner.state_dim() || u.len() != self.inner.control_dim() {
             return Err(PyValueError::new_err(format!(
                 "step needs x of length {} and u of length {}, got {} and {}",

@@ -4,7 +4,7 @@ use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods}
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use super::convert::{mat, rows, to_py, vecn};
+use super::convert::{finite_rows, finite_vecn, mat, to_py, vecn};
 use crate::cost::{Combination, ObstaclePenalty, StatePenalty};
 
 /// The obstacle penalty over ellipsoids M exp(-(x - c)^T A (x - c)): their
@@ -56,7 +56,7 @@ impl PyObstaclePenalty {
     }
     /// f(x).
     fn value(&self, x: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
-        let x = vecn(&x);
+        let x = finite_vecn("x", &x)?;
         if x.len() != StatePenalty::state_dim(&self.inner) {
             return Err(PyValueError::new_err(format!("x must have length {}, got {}", StatePenalty::state_dim(&self.inner), x.len())));
         }
@@ -65,7 +65,7 @@ impl PyObstaclePenalty {
     /// f at each row of `points` (M, n_x): the plots' penalty field in one call.
     fn values<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let dim = points.shape()[1];
-        let p = rows(&points);
+        let p = finite_rows("points", &points)?;
         let v = py.detach(|| self.inner.values(&p, dim)).map_err(to_py)?;
         Ok(PyArray1::from_vec(py, v))
     }

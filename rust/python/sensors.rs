@@ -48,7 +48,7 @@ impl PyLightDarkSensor {
 
 impl PyLightDarkSensor {
     fn check(&self, x: &PyReadonlyArray1<'_, f64>) -> PyResult<DVector<f64>> {
-        let x = vecn(x);
+        let x = super::convert::finite_vecn("x", x)?;
         if x.len() != self.inner.state_dim() {
             return Err(PyValueError::new_err(format!("x must have length {}, got {}", self.inner.state_dim(), x.len())));
         }

@@ -24,6 +24,11 @@ fn to_setting(name: &str, v: &Bound<'_, PyAny>) -> PyResult<SettingValue> {
     let kind = SqpSettings::kind(name).ok_or_else(|| {
         PyValueError::new_err(format!("unknown SqpSettings field {name:?}; the fields are {}", SqpSettings::FIELDS.join(", ")))
     })?;
+    // True is an int to Python; as a count or a tolerance it is a mistake.
+    let is_bool = v.is_instance_of::<pyo3::types::PyBool>();
+    if is_bool && !matches!(kind, SettingKind::Bool) {
+        return Err(PyValueError::new_err(format!("invalid SqpSettings.{name} = {}: a number is needed, not a bool", v.repr()?)));
+    }
     let value = match kind {
         SettingKind::Int => v.extract::<u64>().map(SettingValue::Int),
         SettingKind::Float => v.extract::<f64>().map(SettingValue::Float),
