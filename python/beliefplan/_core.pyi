@@ -58,8 +58,8 @@ class ParticleBelief:
         """Weighted scatter about `point`: S = sum_i w_i (x^i - p)(x^i - p)^T."""
     def effective_sample_size(self) -> float:
         """Effective sample size 1 / sum w_i^2, in [1, N]."""
-    def map_estimate(self) -> _F64:
-        """The MAP estimate (the mode of the belief) with default settings."""
+    def map_estimate(self, grid: bool = False) -> _F64:
+        """The MAP estimate (the mode of the belief); `grid`: the binned KDE over all particles."""
     def goal_probability(self, goal: _F64, radius: float) -> float:
         """P(b, r, x_g): the belief mass strictly within distance `radius` of `goal`."""
 

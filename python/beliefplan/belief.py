@@ -97,9 +97,15 @@ class ParticleBelief:
         """``1 / sum_i w_i^2``."""
         return self._core.effective_sample_size()
 
-    def map_estimate(self) -> np.ndarray:
-        """The MAP estimate: the mode of a kernel density estimate (O(N), deterministic)."""
-        return self._core.map_estimate()
+    def map_estimate(self, grid: bool = False) -> np.ndarray:
+        """The MAP estimate: the mode of a kernel density estimate (O(N), deterministic).
+
+        ``grid=True`` (1- to 3-D beliefs of more than 2048 particles): the mode
+        of a binned Gaussian KDE over all particles, whose error keeps falling
+        with N and which does not depend on the particles' order; the default
+        estimator works on a 2048-particle subsample there. The planner uses
+        the default (``benches/map_accuracy.py`` compares the two)."""
+        return self._core.map_estimate(bool(grid))
 
     def goal_probability(self, goal, radius: float) -> float:
         """``P(b, r, x_goal)``: the belief mass strictly within ``radius`` of ``goal``."""

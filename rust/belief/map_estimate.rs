@@ -17,6 +17,10 @@
 //!    the kernel's ellipsoid: no exponentials.
 //!
 //! Deterministic: no random numbers, the same belief gives the same estimate.
+//!
+//! With `grid` (1- to 3-D, above S particles) the estimate is instead the
+//! mode of a binned Gaussian KDE over all of them ([`super::grid_mode`]): its
+//! error keeps falling with N, and it does not depend on the particles' order.
 
 use nalgebra::DVector;
 
@@ -39,11 +43,24 @@ pub struct MapEstimator {
     pub full_iterations: usize,
     /// Multiplier on the rule-of-thumb bandwidth. Default 1.
     pub bandwidth_scale: f64,
+    /// The binned KDE over all particles for 1- to 3-D beliefs of more than
+    /// `density_sample` particles. Default false (for now: at N = 1e5 it
+    /// takes about twice the sampled estimator's time, benches/map_accuracy.py);
+    /// true: more accurate as N grows, and independent of the particles' order.
+    pub grid: bool,
 }
 
 impl Default for MapEstimator {
     fn default() -> Self {
-        Self { candidates: 16, density_sample: 2048, refine: 2, subsample_iterations: 200, full_iterations: 0, bandwidth_scale: 1.0 }
+        Self {
+            candidates: 16,
+            density_sample: 2048,
+            refine: 2,
+            subsample_iterations: 200,
+            full_iterations: 0,
+            bandwidth_scale: 1.0,
+            grid: false,
+        }
     }
 }
 
@@ -196,13 +213,23 @@ fn quantile_spread(values: &mut [f64]) -> f64 {
 }
 
 impl MapEstimator {
-    /// The mode of `belief`.
+    /// The mode of `belief`: for 1- to 3-D beliefs of more than
+    /// `density_sample` particles (where the sampled estimator would use a
+    /// subsample, and its answer would depend on the particles' order) the
+    /// binned Gaussian KDE over all of them ([`super::grid_mode`]), otherwise
+    /// the Epanechnikov estimator of the module docs on all particles.
     pub fn estimate(&self, belief: &ParticleBelief) -> DVector<f64> {
         let d = belief.dim();
         let n = belief.len();
         let w = belief.weights();
         if n == 1 {
             return DVector::from_column_slice(belief.particle(0));
+        }
+        if self.grid && d <= super::grid_mode::MAX_GRID_DIM && n > self.density_sample {
+            let n_eff = belief.effective_sample_size();
+            if let Some(m) = super::grid_mode::grid_mode(belief.particles(), w, d, n_eff, self.bandwidth_scale) {
+                return DVector::from_vec(m);
+            }
         }
         let all = Cloud { dim: d, points: std::borrow::Cow::Borrowed(belief.particles()), weights: std::borrow::Cow::Borrowed(w) };
         // Density subsample.

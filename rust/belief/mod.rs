@@ -2,6 +2,7 @@
 //! and the Gaussian mixtures that scenarios sample initial beliefs from.
 
 pub mod gaussian_mixture;
+pub mod grid_mode;
 pub mod map_estimate;
 pub mod particle_belief;
 pub mod planning_view;

@@ -273,6 +273,12 @@ impl ParticleBelief {
     pub fn map_estimate(&self) -> DVector<f64> {
         MapEstimator::default().estimate(self)
     }
+
+    /// The MAP estimate by the binned KDE over all particles (1- to 3-D,
+    /// above the sampled estimator's subsample; [`MapEstimator::grid`]).
+    pub fn map_estimate_grid(&self) -> DVector<f64> {
+        MapEstimator { grid: true, ..MapEstimator::default() }.estimate(self)
+    }
 }
 
 /// Weighted mean; D = 0 means `dim` at run time (see `dispatch_dim`).

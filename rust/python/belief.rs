@@ -118,8 +118,9 @@ impl PyParticleBelief {
     fn effective_sample_size(&self, py: Python<'_>) -> f64 {
         self.with(py, |b| b.effective_sample_size())
     }
-    fn map_estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let m = self.with(py, |b| b.map_estimate());
+    #[pyo3(signature = (grid=false))]
+    fn map_estimate<'py>(&self, py: Python<'py>, grid: bool) -> Bound<'py, PyArray1<f64>> {
+        let m = self.with(py, |b| if grid { b.map_estimate_grid() } else { b.map_estimate() });
         PyArray1::from_slice(py, m.as_slice())
     }
     fn goal_probability(&self, py: Python<'_>, goal: PyReadonlyArray1<'_, f64>, radius: f64) -> PyResult<f64> {

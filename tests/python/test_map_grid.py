@@ -1,0 +1,44 @@
+"""The binned-KDE MAP estimate (`map_estimate(grid=True)`, issue 14 item 1):
+the heavier mode of a mixture, independent of the particles' order, and
+closer to the exact mode than the default estimator's subsample at large N."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import beliefplan as bp
+
+
+def _mixture(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    k = rng.choice(2, size=n, p=[0.7, 0.3])
+    return np.array([[1.75, 0.0], [2.6, 1.0]])[k] + 0.25 * rng.standard_normal((n, 2))
+
+
+def test_grid_map_is_the_heavier_mode_and_order_free():
+    p = _mixture(20_000, 0)
+    b = bp.ParticleBelief(p)
+    m = b.map_estimate(grid=True)
+    assert np.linalg.norm(m - [1.75, 0.0]) < 0.06  # the exact mode: (1.75, 0.0) to 1e-6
+    order = np.random.default_rng(1).permutation(len(p))
+    m2 = bp.ParticleBelief(p[order]).map_estimate(grid=True)
+    assert np.abs(m - m2).max() < 1e-9
+
+
+def test_grid_map_follows_the_weights_in_three_dimensions():
+    rng = np.random.default_rng(2)
+    a = rng.normal([0.0, 0.0, 0.0], 0.2, size=(5_000, 3))
+    c = rng.normal([2.0, 1.0, -1.0], 0.2, size=(5_000, 3))
+    w = np.r_[np.ones(5_000), 3 * np.ones(5_000)]
+    m = bp.ParticleBelief(np.r_[a, c], weights=w).map_estimate(grid=True)
+    assert np.linalg.norm(m - [2.0, 1.0, -1.0]) < 0.15
+
+
+def test_grid_map_error_falls_with_n_where_the_subsample_stalls():
+    exact = np.array([1.75, 0.0])  # the mixture's exact mode to 1e-6 (benches/map_accuracy.py)
+    err = {False: [], True: []}
+    for seed in range(4):
+        b = bp.ParticleBelief(_mixture(200_000, 10 + seed))
+        for grid in (False, True):
+            err[grid].append(np.linalg.norm(b.map_estimate(grid=grid) - exact))
+    assert np.sqrt(np.mean(np.square(err[True]))) < np.sqrt(np.mean(np.square(err[False])))
