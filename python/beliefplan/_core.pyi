@@ -58,6 +58,10 @@ class ParticleBelief:
         """Weighted scatter about `point`: S = sum_i w_i (x^i - p)(x^i - p)^T."""
     def effective_sample_size(self) -> float:
         """Effective sample size 1 / sum w_i^2, in [1, N]."""
+    @staticmethod
+    def _restore(particles: _F64, log_weights: _F64, weights: _F64) -> ParticleBelief:
+        """Rebuilds a belief exactly from (particles, log_weights, weights) as
+        another holds them (pickling; `ParticleBelief::from_parts`)."""
     def map_estimate(self, grid: bool = False) -> _F64:
         """The MAP estimate (the mode of the belief); `grid`: the binned KDE over all particles."""
     def goal_probability(self, goal: _F64, radius: float) -> float:

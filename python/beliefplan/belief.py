@@ -55,20 +55,33 @@ class ParticleBelief:
         obj._core = core
         return obj
 
+    def __reduce__(self):
+        # Pickled (and copied) exactly: the particles, the normalised
+        # log-weights and their weights, bit for bit.
+        c = self._core
+        return (_restore, (c.particles, c.log_weights, c.weights))
+
+    def __copy__(self) -> ParticleBelief:
+        return _restore(self._core.particles, self._core.log_weights, self._core.weights)
+
+    def __deepcopy__(self, memo) -> ParticleBelief:
+        return self.__copy__()
+
     @property
     def particles(self) -> np.ndarray:
-        """(N, n_x) particle states (a copy)."""
-        return self._core.particles
+        """(N, n_x) particle states: a read-only copy (writing into it raises;
+        build a new belief from a changed copy, ``belief.particles.copy()``)."""
+        return _read_only(self._core.particles)
 
     @property
     def weights(self) -> np.ndarray:
-        """(N,) normalised weights."""
-        return self._core.weights
+        """(N,) normalised weights (a read-only copy)."""
+        return _read_only(self._core.weights)
 
     @property
     def log_weights(self) -> np.ndarray:
-        """(N,) normalised log-weights (log-sum-exp 0)."""
-        return self._core.log_weights
+        """(N,) normalised log-weights, log-sum-exp 0 (a read-only copy)."""
+        return _read_only(self._core.log_weights)
 
     @property
     def n_particles(self) -> int:
@@ -117,3 +130,13 @@ class ParticleBelief:
             f"ParticleBelief(n_particles={self.n_particles}, dim={self.dim}, "
             f"map={np.array2string(m, precision=4)}, ess={self.effective_sample_size():.1f})"
         )
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+def _restore(particles: np.ndarray, log_weights: np.ndarray, weights: np.ndarray) -> ParticleBelief:
+    """A belief rebuilt exactly from its parts (``ParticleBelief.__reduce__``)."""
+    return ParticleBelief._wrap(_core.ParticleBelief._restore(particles, log_weights, weights))

@@ -693,6 +693,11 @@ class Scenario:
     obstacle_max_aspect: float = field(default=2.0, repr=False)
     initial_path: np.ndarray | None = field(default=None, repr=False)
 
+    def __reduce__(self):
+        # Pickled and copied as its merged TOML, rebuilt (and validated) on
+        # loading: the core objects it holds do not pickle.
+        return (_scenario_from_data, (str(self.path), self.data))
+
     def path_controls(self, start, horizon: int) -> np.ndarray | None:
         """Controls that follow ``initial_path`` (waypoints between the start and
         the goal) in ``horizon`` equal steps, for holonomic models x' = x + u;
@@ -765,7 +770,16 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     if isinstance(name_or_path, Scenario):
         return name_or_path
     path = _resolve(name_or_path)
-    data = _read(path)
+    return _build_scenario(path, _read(path))
+
+
+def _scenario_from_data(path: str, data: dict) -> Scenario:
+    """A scenario rebuilt from its merged TOML (``Scenario.__reduce__``)."""
+    return _build_scenario(Path(path), data)
+
+
+def _build_scenario(path: Path, data: dict) -> Scenario:
+    """The scenario of the merged TOML ``data`` read from ``path`` (named in errors)."""
     _check_schema(path, data)
     dynamics = _build_dynamics(path, data["dynamics"])
     n = dynamics.state_dim

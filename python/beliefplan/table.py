@@ -152,14 +152,14 @@ def solve_ipopt(p: LightDarkProblem, tol: float = 1e-8, repeats: int = 1) -> dic
     k = p.horizon
     u = ca.SX.sym("u", 2 * k)
     x = ca.SX(p.x0.reshape(2, 1))
-    f = 0
-    g = []
+    f = ca.SX(0)
+    bounds = []
     for t in range(k):
         ut = u[2 * t : 2 * t + 2]
         x = x + ut
         f = f + p.tr / (1 + 2 * ca.fmax(x[0], 0)) + p.v * ca.dot(ut, ut)
-        g.append(ca.dot(ut, ut))
-    g = ca.vertcat(x - ca.DM(p.goal), *g)
+        bounds.append(ca.dot(ut, ut))
+    g = ca.vertcat(x - ca.DM(p.goal), *bounds)
     solver = ca.nlpsol(
         "s",
         "ipopt",

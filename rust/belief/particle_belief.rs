@@ -65,6 +65,26 @@ impl ParticleBelief {
         Ok(b)
     }
 
+    /// A belief rebuilt exactly from its parts (`particles`, normalised
+    /// `log_weights` and their `weights`, as another belief holds them: a
+    /// pickle's round trip), without renormalising; the parts are checked to
+    /// be one belief's (lengths, finiteness, weights = exp(log-weights) to
+    /// 1e-12, summing to 1 to 1e-9).
+    pub fn from_parts(particles: Vec<f64>, dim: usize, log_weights: Vec<f64>, weights: Vec<f64>) -> Result<Self> {
+        let n = Self::check_particles(&particles, dim)?;
+        check_len("log-weights", n, log_weights.len())?;
+        check_len("weights", n, weights.len())?;
+        if let Some(index) = log_weights.iter().position(|v| v.is_nan() || *v > 1e-12) {
+            return Err(BeliefPlanError::NonFinite { what: "normalised log-weights".into(), index });
+        }
+        let consistent = log_weights.iter().zip(&weights).all(|(l, w)| (l.exp() - w).abs() <= 1e-12 * w.max(1e-300).max(l.exp()));
+        let total: f64 = weights.iter().sum();
+        if !consistent || !((total - 1.0).abs() <= 1e-9) {
+            return Err(BeliefPlanError::param("weights", total, "are not exp(log-weights) of one normalised belief"));
+        }
+        Ok(Self { dim, particles, log_weights, weights })
+    }
+
     fn check_particles(particles: &[f64], dim: usize) -> Result<usize> {
         if dim == 0 {
             return Err(BeliefPlanError::param("state dimension", 0, "must be >= 1"));

@@ -76,6 +76,20 @@ impl PyParticleBelief {
             .map_err(to_py)?;
         Ok(Self::from_inner(inner))
     }
+    /// Rebuilds a belief exactly from (particles, log_weights, weights) as
+    /// another holds them (pickling; `ParticleBelief::from_parts`).
+    #[staticmethod]
+    fn _restore(
+        py: Python<'_>,
+        particles: PyReadonlyArray2<'_, f64>,
+        log_weights: PyReadonlyArray1<'_, f64>,
+        weights: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        let d = particles.shape()[1];
+        let (p, l, w) = (rows(&particles), log_weights.as_array().to_vec(), weights.as_array().to_vec());
+        let inner = py.detach(|| ParticleBelief::from_parts(p, d, l, w)).map_err(to_py)?;
+        Ok(Self::from_inner(inner))
+    }
     #[getter]
     fn particles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         let (p, n, d) = self.with(py, |b| (b.particles().to_vec(), b.len(), b.dim()));

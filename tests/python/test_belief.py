@@ -72,11 +72,14 @@ def test_accepts_lists_and_int_arrays():
     np.testing.assert_allclose(b.mean(), [1.5, 3.0])
 
 
-def test_particles_property_is_a_copy(weighted):
+def test_particles_property_is_a_read_only_copy(weighted):
     particles, _ = weighted
     b = ParticleBelief(particles)
     p = b.particles
-    p[0, 0] = 1e6
+    with pytest.raises(ValueError, match="read-only"):
+        p[0, 0] = 1e6
+    q = p.copy()
+    q[0, 0] = 1e6
     assert b.particles[0, 0] == particles[0, 0]
 
 
