@@ -9,12 +9,9 @@ import numpy as np
 
 from . import _core
 from .belief import ParticleBelief, _as_float_array
-from .scenario import Scenario, load_scenario
+from .scenario import MAX_HORIZON, Scenario, load_scenario
 
 __all__ = ["MAX_HORIZON", "PlanResult", "Planner", "SqpSettings", "evaluate_cost", "plan"]
-
-#: The longest horizon K a plan accepts (its buffers grow linearly in K).
-MAX_HORIZON = 1_000_000
 
 SqpSettings = _core.SqpSettings
 

@@ -37,6 +37,9 @@ class ScenarioError(ValueError):
 
 
 # Allowed keys per table: key -> expected type(s) description.
+#: The longest horizon K a plan accepts (its buffers grow linearly in K).
+MAX_HORIZON = 1_000_000
+
 _SCHEMA: dict[str, dict[str, Any]] = {
     "": {
         "name": str,
@@ -130,10 +133,20 @@ def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
 
 
 def _merge(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base``: tables merge key by key, except a table
+    that names another ``kind`` (a range sensor over light-dark's), which
+    replaces the base's (the other kind's keys would not apply)."""
     out = copy.deepcopy(base)
     for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+        base_t = out.get(k)
+        same_kind = not (
+            isinstance(v, dict)
+            and isinstance(base_t, dict)
+            and "kind" in v
+            and v["kind"] != base_t.get("kind", v["kind"])
+        )
+        if isinstance(v, dict) and isinstance(base_t, dict) and same_kind:
+            out[k] = _merge(base_t, v)
         else:
             out[k] = copy.deepcopy(v)
     return out
@@ -214,7 +227,16 @@ def _check_table(path: Path, table: str, data: dict) -> None:
             raise ScenarioError(f"{path}: missing required key {key!r} in {where}")
 
 
+def _has_bool(value: Any) -> bool:
+    """A bool anywhere in a (nested) list: TOML's true / false are not numbers here."""
+    if isinstance(value, bool):
+        return True
+    return isinstance(value, list) and any(_has_bool(v) for v in value)
+
+
 def _matrix(path: Path, key: str, value: Any, n: int | None = None, m: int | None = None) -> np.ndarray:
+    if _has_bool(value):
+        raise ScenarioError(f"{path}: key {key!r} must hold numbers, not true / false")
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -232,6 +254,8 @@ def _matrix(path: Path, key: str, value: Any, n: int | None = None, m: int | Non
 
 
 def _vector(path: Path, key: str, value: Any, n: int) -> np.ndarray:
+    if _has_bool(value):
+        raise ScenarioError(f"{path}: key {key!r} must hold numbers, not true / false")
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -356,6 +380,13 @@ class InitialBeliefSpec:
 def _check_schema(path: Path, data: dict) -> None:
     """Every table's keys and value types, before anything is built."""
     _check_table(path, "", data)
+    # An unsupported kind first: its table's other keys are another kind's.
+    kinds = {"dynamics": ("linear",), "sensor": tuple(_SENSOR_KEYS), "initial_belief": ("gaussian-mixture",)}
+    for t, allowed in kinds.items():
+        kind = data[t].get("kind") if isinstance(data[t], dict) else None
+        if isinstance(kind, str) and kind not in allowed:
+            use = " or ".join(repr(k) for k in allowed)
+            raise ScenarioError(f"{path}: {t} kind {kind!r} is not supported; use {use}")
     for t in ("dynamics", "sensor", "goal", "planner", "initial_belief"):
         _check_table(path, t, data[t])
     for c in data["initial_belief"]["components"]:
@@ -423,8 +454,22 @@ def _landmark_sensor(path: Path, kind: str, sen: dict, n: int) -> SensorSpec:
     return SensorSpec(kind, model, landmarks=lm)
 
 
+#: The keys each sensor kind reads (another kind's key is an error, not ignored).
+_SENSOR_KEYS = {
+    "light-dark": {"kind", "axis", "gain", "offset", "dark_extension"},
+    "range": {"kind", "landmarks", "sigma0", "sigma1", "weight", "position"},
+    "bearing": {"kind", "landmarks", "sigma0", "sigma1", "weight", "position", "power", "heading"},
+}
+
+
 def _build_sensor(path: Path, sen: dict, n: int) -> SensorSpec:
     kind = sen["kind"]
+    unused = sorted(set(sen) - _SENSOR_KEYS.get(kind, set(sen)))
+    if unused:
+        raise ScenarioError(
+            f"{path}: key 'sensor.{unused[0]}' is not used by a {kind} sensor "
+            f"(its keys: {', '.join(sorted(_SENSOR_KEYS[kind]))})"
+        )
     if sen.get("axis", 0) < 0:
         raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
     if kind not in ("light-dark", "range", "bearing"):
@@ -522,11 +567,11 @@ def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) ->
     if isinstance(max_aspect, bool) or not isinstance(max_aspect, (int, float)) or not (1 <= max_aspect < float("inf")):
         raise ScenarioError(f"{path}: key 'obstacles.max_aspect' must be a finite number >= 1, got {max_aspect!r}")
     max_aspect = float(max_aspect)
+    levels = _penalty_levels(path, obstacles_t)  # checked with or without shapes
     if not shapes:
         return ObstacleSpec(shapes, None, max_aspect)
     if n < 2:
         raise ScenarioError(f"{path}: obstacles need a state with a planar position (n_x >= 2)")
-    levels = _penalty_levels(path, obstacles_t)
     i = point_inside(goal[:2], shapes)
     if i is not None:
         raise ScenarioError(f"{path}: the goal {goal.tolist()} is inside obstacle {i}")
@@ -555,8 +600,8 @@ def _build_planner(
     path: Path, pl: dict, dynamics: DynamicsSpec, sensor: SensorSpec, goal: GoalSpec, obstacles: ObstacleSpec
 ) -> PlannerSpec:
     horizon = pl["horizon"]
-    if horizon < 1:
-        raise ScenarioError(f"{path}: key 'planner.horizon' must be >= 1, got {horizon}")
+    if not 1 <= horizon <= MAX_HORIZON:
+        raise ScenarioError(f"{path}: key 'planner.horizon' must be in 1..{MAX_HORIZON}, got {horizon}")
     nu = dynamics.control_dim
     v = _square(path, "planner.control_weight", pl["control_weight"], nu)
     u_max = pl.get("u_max")
@@ -773,6 +818,18 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     return _build_scenario(path, _read(path))
 
 
+def _check_no_overflow(path: Path, dynamics: DynamicsSpec, means: np.ndarray, horizon: int) -> None:
+    """The initial belief's means rolled out with zero controls over the
+    horizon stay finite (A = 1e308 would give NaN plans, not an error)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        x_k = np.linalg.matrix_power(dynamics.a, int(horizon)) @ np.asarray(means, dtype=float).T
+    if not np.all(np.isfinite(x_k)):
+        raise ScenarioError(
+            f"{path}: key 'dynamics.A': the state overflows within the horizon of {horizon} steps "
+            "(the initial belief's means rolled out with zero controls are not finite)"
+        )
+
+
 def _scenario_from_data(path: str, data: dict) -> Scenario:
     """A scenario rebuilt from its merged TOML (``Scenario.__reduce__``)."""
     return _build_scenario(Path(path), data)
@@ -788,6 +845,7 @@ def _build_scenario(path: Path, data: dict) -> Scenario:
     obstacles = _build_obstacles(path, data.get("obstacles", {}), n, goal.state)
     planner = _build_planner(path, data["planner"], dynamics, sensor, goal, obstacles)
     belief = _build_initial_belief(path, data["initial_belief"], n, obstacles.shapes)
+    _check_no_overflow(path, dynamics, belief.means, planner.horizon)
     initial_path = _build_initial_path(path, data["planner"], dynamics, obstacles.shapes)
     return Scenario(
         name=data["name"],

@@ -4,6 +4,7 @@ what the obstacles' covering may cost, and says which key or file is wrong."""
 from __future__ import annotations
 
 import os
+import re
 import textwrap
 import time
 from pathlib import Path
@@ -92,3 +93,40 @@ def test_bom_latin1_deep_nesting_and_link_loops(tmp_path):
     os.symlink(loop, loop)
     with pytest.raises(ScenarioError, match="loop"):
         load_scenario(loop)
+
+
+# ------------------------------------------------- item 9: accepted that should not be
+
+_LIGHT_DARK = (Path(__file__).parents[2] / "python/beliefplan/scenarios/light-dark.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            ("A = [[1.0, 0.0], [0.0, 1.0]]", "A = [[true, false], [false, true]]"),
+            "'dynamics.A' must hold numbers, not true",
+        ),
+        (("[sensor]", "[sensor]\nweight = 0.5"), "'sensor.weight' is not used by a light-dark sensor"),
+        (("[sensor]", "[sensor]\nlandmarks = [[0.0, 0.0]]"), "'sensor.landmarks' is not used by a light-dark sensor"),
+        (("A = [[1.0, 0.0], [0.0, 1.0]]", "A = [[1e308, 0.0], [0.0, 1.0]]"), "'dynamics.A': the state overflows"),
+    ],
+)
+def test_keys_accepted_before_are_errors_naming_them(tmp_path, edit, message):
+    old, new = edit
+    assert old in _LIGHT_DARK
+    path = tmp_path / "s.toml"
+    path.write_text(_LIGHT_DARK.replace(old, new, 1))
+    with pytest.raises(ScenarioError, match=message) as e:
+        load_scenario(path)
+    assert str(path) in str(e.value)
+
+
+def test_a_negative_margin_without_shapes_and_a_huge_horizon_are_errors(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(_LIGHT_DARK + "\n[obstacles]\nmargin = -5\n")
+    with pytest.raises(ScenarioError, match=r"'obstacles.margin' must be > 0"):
+        load_scenario(path)
+    path.write_text(re.sub(r"horizon = \d+", "horizon = 9223372036854775807", _LIGHT_DARK))
+    with pytest.raises(ScenarioError, match=r"'planner.horizon' must be in 1\.\.1000000"):
+        load_scenario(path)
