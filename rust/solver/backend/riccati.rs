@@ -596,6 +596,16 @@ mod tests {
         DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
     }
 
+    /// Random Jacobians near the identity, a PSD node Hessian and a gradient at stage t.
+    fn random_stage(rng: &mut SmallRng, traj: &mut Trajectory, t: usize) {
+        let (nx, nu) = (traj.a[t].nrows(), traj.b[t].ncols());
+        traj.a[t] = DMatrix::identity(nx, nx) + 0.3 * random(rng, nx, nx);
+        traj.b[t] = DMatrix::identity(nx, nu) + 0.3 * random(rng, nx, nu);
+        let l = random(rng, nx, nx);
+        traj.stage_hess[t] = &l * l.transpose();
+        traj.stage_grad[t] = random(rng, nx, 1).column(0).into_owned();
+    }
+
     /// The Riccati step against the dense KKT system of the same
     /// equality-constrained QP (condensed by forward substitution), without
     /// and with cross blocks between consecutive states.
@@ -608,11 +618,7 @@ mod tests {
             let mut rng = SmallRng::seed_from_u64(seed);
             let mut traj = Trajectory::new(nx, nu, k);
             for t in 0..k {
-                traj.a[t] = DMatrix::identity(nx, nx) + 0.3 * random(&mut rng, nx, nx);
-                traj.b[t] = DMatrix::identity(nx, nu) + 0.3 * random(&mut rng, nx, nu);
-                let l = random(&mut rng, nx, nx);
-                traj.stage_hess[t] = &l * l.transpose();
-                traj.stage_grad[t] = random(&mut rng, nx, 1).column(0).into_owned();
+                random_stage(&mut rng, &mut traj, t);
                 if with_cross && t >= 1 {
                     // A segment-like PSD block on (y_{t-1}, y_t): (1-s, s)(1-s, s)^T (x) L L^T.
                     let l = random(&mut rng, nx, nx);
@@ -694,11 +700,7 @@ mod tests {
             let mut rng = SmallRng::seed_from_u64(100 + seed);
             let mut traj = Trajectory::new(nx, nu, k);
             for t in 0..k {
-                traj.a[t] = DMatrix::identity(nx, nx) + 0.3 * random(&mut rng, nx, nx);
-                traj.b[t] = DMatrix::identity(nx, nu) + 0.3 * random(&mut rng, nx, nu);
-                let l = random(&mut rng, nx, nx);
-                traj.stage_hess[t] = &l * l.transpose();
-                traj.stage_grad[t] = random(&mut rng, nx, 1).column(0).into_owned();
+                random_stage(&mut rng, &mut traj, t);
                 if seed % 2 == 1 && t >= 1 {
                     traj.stage_cross[t] = 0.1 * random(&mut rng, nx, nx);
                 }
