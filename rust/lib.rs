@@ -67,6 +67,8 @@ pub use constraints::ControlSet;
 pub use cost::{BeliefCost, BeliefMoments, ObstaclePenalty, StatePenalty};
 pub use error::{BeliefPlanError, Result};
 pub use filter::{FilterSettings, ParticleFilter, ResamplingScheme, TrueSystem};
-pub use models::{BearingSensor, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeSensor};
+pub use models::{
+    BearingSensor, Dynamics, InformationModel, Landmark, LightDarkSensor, LinearDynamics, RangeBearingSensor, RangeSensor, UnicycleDynamics,
+};
 pub use problem::PlanningProblem;
 pub use solver::{QpForm, SqpSettings, SqpSolution, SqpSolver, SqpStatus, TwoPhaseSolution};

@@ -24,6 +24,8 @@ pub struct PlanningProblem {
     dynamics: Arc<dyn Dynamics>,
     information: Arc<dyn InformationModel>,
     goal: DVector<f64>,
+    /// The goal's components: x_K[i] = goal[i] where `goal_mask[i]` (all by default).
+    goal_mask: Vec<bool>,
     control_weight: DMatrix<f64>,
     controls: ControlSet,
     information_scale: f64,
@@ -73,6 +75,7 @@ impl PlanningProblem {
             dynamics,
             information,
             goal,
+            goal_mask: vec![true; nx],
             control_weight,
             controls: ControlSet::unbounded(nu),
             information_scale: 1.0,
@@ -248,6 +251,58 @@ impl PlanningProblem {
     }
     pub fn control_dim(&self) -> usize {
         self.dynamics.control_dim()
+    }
+
+    /// A goal on some components only: the terminal constraint, the goal
+    /// probability and the success test use `indices` (distinct, at least
+    /// one); the goal's other entries are ignored. An angle component
+    /// ([`Dynamics::angles`]) is met on the circle.
+    pub fn with_goal_indices(mut self, indices: &[usize]) -> Result<Self> {
+        let nx = self.state_dim();
+        if indices.is_empty() {
+            return Err(BeliefPlanError::param("goal indices", "[]", "need at least one state component"));
+        }
+        crate::models::angle::check_angles("goal indices", indices, nx)?;
+        self.goal_mask = (0..nx).map(|i| indices.contains(&i)).collect();
+        Ok(self)
+    }
+
+    /// Which components the goal constrains.
+    pub fn goal_mask(&self) -> &[bool] {
+        &self.goal_mask
+    }
+
+    /// The components the goal constrains, in increasing order.
+    pub fn goal_indices(&self) -> Vec<usize> {
+        (0..self.goal_mask.len()).filter(|&i| self.goal_mask[i]).collect()
+    }
+
+    /// True when the goal constrains every component.
+    pub fn goal_is_full(&self) -> bool {
+        self.goal_mask.iter().all(|&m| m)
+    }
+
+    /// The state components that are angles (the dynamics').
+    pub fn angles(&self) -> &[usize] {
+        self.dynamics.angles()
+    }
+
+    /// `out = goal - x` on the goal's components (the shortest arc on an
+    /// angle), 0 on the others: the terminal constraint's residual.
+    pub fn goal_residual(&self, x: &[f64], out: &mut [f64]) {
+        for (i, (o, (g, xi))) in out.iter_mut().zip(self.goal.iter().zip(x)).enumerate() {
+            *o = if self.goal_mask[i] { g - xi } else { 0.0 };
+        }
+        for &i in self.dynamics.angles() {
+            out[i] = crate::models::angle::wrap_angle(out[i]);
+        }
+    }
+
+    /// |goal - x|_2 over the goal's components ([`Self::goal_residual`]).
+    pub fn goal_distance(&self, x: &[f64]) -> f64 {
+        let mut r = vec![0.0; x.len()];
+        self.goal_residual(x, &mut r);
+        r.iter().map(|v| v * v).sum::<f64>().sqrt()
     }
 
     /// Replaces the goal (for example between replans or in a sweep).

@@ -189,13 +189,18 @@ fn unicycle_plans_to_the_goal_pose_and_toward_the_landmark() {
 #[test]
 fn uncontrollable_linearisation_is_a_status_not_a_panic() {
     // At v = 0 the unicycle's linearisation cannot move sideways: the first QP
-    // has no feasible point for a goal off the heading line.
+    // from zero controls has no feasible point for a goal off the heading line.
     let moments = BeliefMoments::new(DVector::zeros(3), DMatrix::identity(3, 3) * 0.05).unwrap();
     let mut solver = SqpSolver::new(problem(1.0), SqpSettings::default()).unwrap();
-    let plan = solver.solve(&moments, 20, None).unwrap();
+    let plan = solver.solve(&moments, 20, Some(&[0.0; 40])).unwrap();
     assert_eq!(plan.status, SqpStatus::Infeasible);
     assert!(plan.message.contains("linearised"), "{}", plan.message);
     assert_eq!(plan.controls.len(), 40);
+    // Without a start, the planner fits the straight line first (off zero controls) and solves.
+    let plan = solver.solve(&moments, 20, None).unwrap();
+    assert_eq!(plan.status, SqpStatus::Solved, "{}", plan.message);
+    let xk = plan.state(20);
+    assert!((xk[0] - 3.0).abs() <= 1e-8 && (xk[1] - 1.0).abs() <= 1e-8 && xk[2].abs() <= 1e-8, "{xk:?}");
 }
 
 #[test]

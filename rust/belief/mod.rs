@@ -1,6 +1,7 @@
 //! The belief: a weighted particle set, its MAP (mode) estimate, its scatter,
 //! and the Gaussian mixtures that scenarios sample initial beliefs from.
 
+pub mod circular;
 pub mod gaussian_mixture;
 pub mod grid_mode;
 pub mod map_estimate;

@@ -9,17 +9,19 @@ use crate::error::{check_len, BeliefPlanError, Result};
 
 /// The moments a plan starts from: the belief's MAP (default estimator) and
 /// its scatter, or, with `start`, the scatter about `start`. The belief must
-/// have the problem's `state_dim`, and `start` as many entries.
-pub fn planning_moments(belief: &ParticleBelief, state_dim: usize, start: Option<DVector<f64>>) -> Result<BeliefMoments> {
+/// have the problem's `state_dim`, and `start` as many entries. The
+/// components `angles` are angles (the MAP on the circle, wrapped differences).
+pub fn planning_moments(belief: &ParticleBelief, state_dim: usize, start: Option<DVector<f64>>, angles: &[usize]) -> Result<BeliefMoments> {
     if belief.dim() != state_dim {
         return Err(BeliefPlanError::shape("belief dimension", state_dim, belief.dim()));
     }
     match start {
         Some(s) => {
             check_len("start", belief.dim(), s.len())?;
-            BeliefMoments::about(belief, s)
+            let scatter = belief.scatter_about_on(&s, angles)?;
+            Ok(BeliefMoments { map: s, scatter })
         }
-        None => Ok(BeliefMoments::from_belief(belief, &MapEstimator::default())),
+        None => BeliefMoments::from_belief_on(belief, &MapEstimator::default(), angles),
     }
 }
 
@@ -34,15 +36,15 @@ mod tests {
     #[test]
     fn map_or_start_and_shape_errors() {
         let b = belief();
-        let m = planning_moments(&b, 2, None).unwrap();
+        let m = planning_moments(&b, 2, None, &[]).unwrap();
         let reference = BeliefMoments::from_belief(&b, &MapEstimator::default());
         assert_eq!(m.map, reference.map);
         assert_eq!(m.scatter, reference.scatter);
         let start = DVector::from_vec(vec![0.5, -1.0]);
-        let m = planning_moments(&b, 2, Some(start.clone())).unwrap();
+        let m = planning_moments(&b, 2, Some(start.clone()), &[]).unwrap();
         assert_eq!(m.map, start);
         assert_eq!(m.scatter, b.scatter_about(&start).unwrap());
-        assert!(planning_moments(&b, 3, None).unwrap_err().to_string().contains("belief dimension"));
-        assert!(planning_moments(&b, 2, Some(DVector::zeros(3))).unwrap_err().to_string().contains("start"));
+        assert!(planning_moments(&b, 3, None, &[]).unwrap_err().to_string().contains("belief dimension"));
+        assert!(planning_moments(&b, 2, Some(DVector::zeros(3)), &[]).unwrap_err().to_string().contains("start"));
     }
 }

@@ -53,6 +53,14 @@ impl BeliefMoments {
         Self { map, scatter }
     }
 
+    /// [`Self::from_belief`] for a state whose components `angles` are
+    /// angles: the MAP on the circle and the scatter of wrapped differences.
+    pub fn from_belief_on(belief: &ParticleBelief, estimator: &MapEstimator, angles: &[usize]) -> Result<Self> {
+        let map = estimator.estimate_on(belief, angles)?;
+        let scatter = belief.scatter_about_on(&map, angles)?;
+        Ok(Self { map, scatter })
+    }
+
     /// The scatter of `belief` about a given start state (instead of its MAP).
     pub fn about(belief: &ParticleBelief, start: DVector<f64>) -> Result<Self> {
         let scatter = belief.scatter_about(&start)?;
@@ -139,6 +147,12 @@ pub struct Trajectory {
     pub stage_cross_exact: Vec<DMatrix<f64>>,
     /// True when some cross block is non-zero (segment samples active).
     pub has_cross: bool,
+    /// The dynamics' curvature between x_t and u_t (index t; t = 0 unused,
+    /// x_0 is fixed): the Lagrangian's term dy_t^T P_t dv_t, written with the
+    /// dynamics' state curvature in `stage_hess_exact` by
+    /// [`BeliefCost::add_dynamics_curvature`] (nonlinear models only).
+    pub input_cross: Vec<DMatrix<f64>>,
+    pub has_input_cross: bool,
     /// The unweighted sum of the penalties over the stages of the last
     /// [`BeliefCost::stage_costs`] (0 when its cost weighs them by beta = 0).
     pub penalty: f64,
@@ -169,6 +183,8 @@ impl Trajectory {
             stage_cross: vec![DMatrix::zeros(nx, nx); horizon],
             stage_cross_exact: vec![DMatrix::zeros(nx, nx); horizon],
             has_cross: false,
+            input_cross: vec![DMatrix::zeros(nx, nu); horizon],
+            has_input_cross: false,
             penalty: 0.0,
             adjoint: vec![DVector::zeros(nx); horizon],
             jacobians_fixed: false,
@@ -347,6 +363,11 @@ impl<'p> BeliefCost<'p> {
     pub fn without_terminal_stage(mut self) -> Self {
         self.terminal_stage = false;
         self
+    }
+
+    /// Whether [`Self::stage_costs`] includes the stage at t = K.
+    pub fn includes_terminal_stage(&self) -> bool {
+        self.terminal_stage
     }
 
     /// The stage cost at t = K of a rolled-out trajectory (uncertainty and
@@ -547,6 +568,7 @@ impl<'p> BeliefCost<'p> {
     pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {
         let k = self.horizon;
         traj.curvature_differs = false;
+        traj.has_input_cross = false;
         traj.penalty = 0.0;
         if traj.has_cross {
             traj.stage_cross.iter_mut().chain(traj.stage_cross_exact.iter_mut()).for_each(|c| c.fill(0.0));
@@ -596,6 +618,48 @@ impl<'p> BeliefCost<'p> {
             dyn_.jacobians(&traj.states[t], &traj.controls[t], &mut traj.a[t], &mut traj.b[t]);
         }
         traj.jacobians_fixed = dyn_.is_linear();
+    }
+
+    /// Adds the dynamics' curvature to the exact model (nonlinear dynamics
+    /// only; call after [`Self::gradient`], whose adjoint it uses): with the
+    /// costates mu_t = dJ/dx_t + Phi(K, t)^T nu of the Lagrangian
+    /// J + nu^T (x_K - goal) (`nu`: the last QP's terminal multiplier), stage
+    /// t adds sum_i mu_{t+1,i} d^2 f_i to `stage_hess_exact` (the x_t block)
+    /// and `input_cross` (the x_t, u_t block). The curvature in u alone is
+    /// left out (none for control-affine models such as the unicycle).
+    pub fn add_dynamics_curvature(&self, traj: &mut Trajectory, nu_terminal: &[f64]) {
+        let dyn_ = self.problem.dynamics();
+        if dyn_.is_linear() {
+            return;
+        }
+        let (k, nx) = (self.horizon, traj.states[0].len());
+        // Without penalties the exact stage Hessians were not written (they equal the PSD ones).
+        if !self.penalised() {
+            for t in 0..k {
+                let (h, he) = (&traj.stage_hess[t], &mut traj.stage_hess_exact[t]);
+                he.copy_from(h);
+            }
+        }
+        let mut w = DVector::from_column_slice(nu_terminal);
+        let mut w2 = DVector::zeros(nx);
+        let mut hxx = DMatrix::zeros(nx, nx);
+        let mut mu = DVector::zeros(nx);
+        for t in (1..=k).rev() {
+            // mu_t = adjoint_t + w_t; stage t-1 maps (x_{t-1}, u_{t-1}) to x_t.
+            mu.copy_from(&traj.adjoint[t - 1]);
+            mu += &w;
+            let s = t - 1;
+            if s >= 1 {
+                let (states, hx, cross) = (&traj.states, &mut hxx, &mut traj.input_cross[s]);
+                dyn_.curvature(&states[s], &traj.controls[s], &mu, hx, cross);
+                traj.stage_hess_exact[s - 1] += &hxx;
+            }
+            w2.gemv_tr(1.0, &traj.a[s], &w, 0.0);
+            std::mem::swap(&mut w, &mut w2);
+        }
+        traj.input_cross[0].fill(0.0);
+        traj.has_input_cross = k > 1;
+        traj.curvature_differs |= k > 1;
     }
 
     /// Gradient dJ/du (flat) by the adjoint recursion, from the stage
@@ -653,7 +717,14 @@ impl<'p> BeliefCost<'p> {
         self.rollout(u, &mut traj);
         let mut w = DMatrix::zeros(nx, nx);
         let mut dw = vec![DMatrix::zeros(nx, nx); nx];
-        let mut devs: Vec<DVector<f64>> = (0..belief.len()).map(|i| DVector::from_column_slice(belief.particle(i)) - &self.x0).collect();
+        // Deviations from the MAP, on the circle for an angle component.
+        let mut devs: Vec<DVector<f64>> = (0..belief.len())
+            .map(|i| {
+                let mut d = DVector::zeros(nx);
+                crate::models::angle::state_difference(belief.particle(i), self.x0.as_slice(), p.angles(), d.as_mut_slice());
+                d
+            })
+            .collect();
         let d0 = devs.clone();
         let mut total = 0.0;
         for t in 1..=self.horizon {

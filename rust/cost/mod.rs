@@ -3,6 +3,7 @@
 
 pub mod belief_cost;
 mod box_grid;
+mod lagrangian_check;
 pub mod obstacle;
 pub mod penalty;
 

@@ -16,6 +16,7 @@ use rayon::prelude::*;
 use super::resampling::{resample_indices_into, ResamplingScheme};
 use crate::belief::ParticleBelief;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::models::angle::wrap_angle;
 use crate::models::{Dynamics, InformationModel};
 
 /// Particles per chunk of parallel work (and per RNG stream).
@@ -138,6 +139,14 @@ impl ParticleFilter {
                 }
             }
             dynamics.step_particles(chunk, &uvec, &noise);
+            let angles = dynamics.angles();
+            if !angles.is_empty() {
+                for p in chunk.chunks_exact_mut(d) {
+                    for &i in angles {
+                        p[i] = wrap_angle(p[i]);
+                    }
+                }
+            }
         };
         let n = belief.len();
         // Keep the particles to restore them if the model diverges (or a later update fails in `step`).

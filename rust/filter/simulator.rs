@@ -65,6 +65,9 @@ impl TrueSystem {
         if let Some(i) = out.iter().position(|v| !v.is_finite()) {
             return Err(BeliefPlanError::NonFinite { what: "true state after the step (the motion model diverged)".into(), index: i });
         }
+        for &i in self.dynamics.angles() {
+            out[i] = crate::models::angle::wrap_angle(out[i]);
+        }
         self.state = out;
         Ok(&self.state)
     }

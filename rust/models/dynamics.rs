@@ -65,6 +65,49 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
         false
     }
 
+    /// The curvature of `mu^T f` at (x, u): `hxx = sum_i mu_i d^2 f_i / dx^2`
+    /// (n_x x n_x) and `hxu = sum_i mu_i d^2 f_i / dx du` (n_x x n_u), the
+    /// dynamics' part of the SQP's Lagrangian Hessian (mu: the costate of
+    /// x_{t+1}). The default differences the Jacobians centrally; a linear
+    /// model has none (it is not called then).
+    fn curvature(&self, x: &DVector<f64>, u: &DVector<f64>, mu: &DVector<f64>, hxx: &mut DMatrix<f64>, hxu: &mut DMatrix<f64>) {
+        let (nx, nu) = (self.state_dim(), self.control_dim());
+        let (mut a, mut b) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
+        let (mut gp, mut gm) = (DVector::zeros(nx), DVector::zeros(nx));
+        let mut at = |xp: &DVector<f64>, up: &DVector<f64>, out: &mut DVector<f64>| {
+            self.jacobians(xp, up, &mut a, &mut b);
+            out.gemv_tr(1.0, &a, mu, 0.0);
+        };
+        let (mut xp, mut up) = (x.clone(), u.clone());
+        for j in 0..nx {
+            let h = 1e-6 * x[j].abs().max(1.0);
+            xp[j] = x[j] + h;
+            at(&xp, u, &mut gp);
+            xp[j] = x[j] - h;
+            at(&xp, u, &mut gm);
+            xp[j] = x[j];
+            hxx.set_column(j, &((&gp - &gm) / (2.0 * h)));
+        }
+        let sym = 0.5 * (&*hxx + hxx.transpose());
+        hxx.copy_from(&sym);
+        for j in 0..nu {
+            let h = 1e-6 * u[j].abs().max(1.0);
+            up[j] = u[j] + h;
+            at(x, &up, &mut gp);
+            up[j] = u[j] - h;
+            at(x, &up, &mut gm);
+            up[j] = u[j];
+            hxu.set_column(j, &((&gp - &gm) / (2.0 * h)));
+        }
+    }
+
+    /// The state components that are angles (a heading): the particle filter
+    /// wraps them to (-pi, pi] after each prediction, and the belief's MAP,
+    /// scatter and goal tests take differences on the circle. Default: none.
+    fn angles(&self) -> &[usize] {
+        &[]
+    }
+
     /// An upper bound on |x_K - x_0|_2 over all control sequences with
     /// |u_t|_2 <= u_max, when the model can give one cheaply (used to reject
     /// an unreachable goal before solving). `None` when no such bound is known.

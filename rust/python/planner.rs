@@ -31,7 +31,7 @@ fn plan_released<T: Send>(
         let t0 = std::time::Instant::now();
         let moments = {
             let b: &ParticleBelief = &belief.read();
-            planning_moments(b, solver.problem().state_dim(), start)?
+            planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?
         };
         let prep = t0.elapsed().as_secs_f64();
         Ok((plan(&mut solver, &moments)?, prep))
@@ -117,7 +117,7 @@ pub(crate) fn evaluate_cost<'py>(
     let (c, g) = py
         .detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
             let b: &ParticleBelief = &belief.read();
-            let moments = planning_moments(b, p.state_dim(), start)?;
+            let moments = planning_moments(b, p.state_dim(), start, p.angles())?;
             let cost = BeliefCost::new(p, &moments, k, &u)?;
             if reference {
                 cost.evaluate_reference(b, &u)

@@ -61,8 +61,9 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
 }
 
-fn terminal_violation(traj: &Trajectory, goal: &nalgebra::DVector<f64>) -> (f64, f64) {
-    let c = traj.terminal() - goal;
+fn terminal_violation(traj: &Trajectory, problem: &crate::problem::PlanningProblem) -> (f64, f64) {
+    let mut c = traj.terminal().clone();
+    problem.goal_residual(traj.terminal().as_slice(), c.as_mut_slice());
     (c.amax(), c.abs().sum())
 }
 
@@ -80,6 +81,8 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         cost.rollout(&ws.u, &mut ws.traj);
         let j = cost.stage_costs(&mut ws.traj, true);
         cost.gradient(&mut ws.traj, &mut ws.grad);
+        // No multiplier yet (and none from the workspace's history): the first curvature is J's alone.
+        cost.add_dynamics_curvature(&mut ws.traj, &vec![0.0; ws.nx]);
         ws.terminal.compute(&ws.traj);
         timings.evaluation += te.elapsed().as_secs_f64();
         timings.setup = t0.elapsed().as_secs_f64();
@@ -204,7 +207,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     fn line_search(&mut self) -> Result<f64, f64> {
         let te = Instant::now();
         let ws = &mut *self.ws;
-        let goal = self.cost.problem().goal();
+        let goal = self.cost.problem();
         let v = &ws.step.controls;
         let (_, c1) = terminal_violation(&ws.traj, goal);
         let mut dir = 0.0;
@@ -224,9 +227,29 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let (_, ct) = terminal_violation(&ws.trial, goal);
             let mt = jt + self.mu * ct;
             let slack = 1e-13 * m0.abs().max(1.0);
-            if mt.is_finite() && mt <= m0 + self.settings.armijo * alpha * dmerit.min(0.0) + slack {
+            let bound = m0 + self.settings.armijo * alpha * dmerit.min(0.0) + slack;
+            if mt.is_finite() && mt <= bound {
                 accepted = Some(alpha);
                 break;
+            }
+            // A full step of a nonlinear model rejected: the second-order
+            // correction (the full step moved back onto the linearised
+            // terminal constraint by the minimum-norm change), as SQP methods
+            // do against the Maratos effect of an l1 merit.
+            if alpha == 1.0 && !goal.dynamics().is_linear() {
+                let mut r = ws.trial.terminal().clone();
+                goal.goal_residual(ws.trial.terminal().as_slice(), r.as_mut_slice());
+                ws.u_soc.copy_from_slice(&ws.u_trial);
+                if ws.terminal.correct(goal.control_set(), goal.goal_mask(), &mut ws.u_soc, &r) {
+                    self.cost.rollout(&ws.u_soc, &mut ws.trial);
+                    let js = self.cost.stage_costs(&mut ws.trial, false);
+                    let (_, cs) = terminal_violation(&ws.trial, goal);
+                    if (js + self.mu * cs).is_finite() && js + self.mu * cs <= bound {
+                        std::mem::swap(&mut ws.u_trial, &mut ws.u_soc);
+                        accepted = Some(alpha);
+                        break;
+                    }
+                }
             }
             alpha *= 0.5;
         }
@@ -253,18 +276,18 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         let te = Instant::now();
         let ws = &mut *self.ws;
         let problem = self.cost.problem();
-        let goal = problem.goal();
-        let (feas0, _) = terminal_violation(&ws.traj, goal);
+        let (feas0, _) = terminal_violation(&ws.traj, problem);
         let mut terminal_current = false;
         if feas0 > 0.1 * self.settings.tol_feasibility {
             ws.terminal.compute(&ws.traj);
             terminal_current = true;
-            let r = goal - ws.traj.terminal();
+            let mut r = ws.traj.terminal().clone();
+            problem.goal_residual(ws.traj.terminal().as_slice(), r.as_mut_slice());
             ws.u_trial.copy_from_slice(&ws.u);
-            if ws.terminal.correct(problem.control_set(), &mut ws.u_trial, &r) {
+            if ws.terminal.correct(problem.control_set(), problem.goal_mask(), &mut ws.u_trial, &r) {
                 self.cost.rollout(&ws.u_trial, &mut ws.trial);
                 let jt = self.cost.stage_costs(&mut ws.trial, true);
-                if terminal_violation(&ws.trial, goal).0 < feas0 && jt.is_finite() {
+                if terminal_violation(&ws.trial, problem).0 < feas0 && jt.is_finite() {
                     std::mem::swap(&mut ws.u, &mut ws.u_trial);
                     std::mem::swap(&mut ws.traj, &mut ws.trial);
                     self.j = jt;
@@ -273,6 +296,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             }
         }
         self.cost.gradient(&mut ws.traj, &mut ws.grad);
+        self.cost.add_dynamics_curvature(&mut ws.traj, &ws.step.terminal_multiplier);
         if !terminal_current {
             ws.terminal.compute(&ws.traj);
         }
@@ -299,7 +323,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         self.kkt = inf_norm(&r);
         self.scale = inf_norm(&ws.grad).max(lambda_term).max(dual_term).max(1.0);
         self.timings.assembly += ta.elapsed().as_secs_f64();
-        terminal_violation(&ws.traj, self.cost.problem().goal()).0
+        terminal_violation(&ws.traj, self.cost.problem()).0
     }
 
     /// The status the solve ends with at this iterate, if it ends.
@@ -339,10 +363,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     fn into_solution(self, stop: Stop) -> SqpSolution {
         let ws = self.ws;
         let problem = self.cost.problem();
-        let (feas, _) = terminal_violation(&ws.traj, problem.goal());
+        let (feas, _) = terminal_violation(&ws.traj, problem);
         let bound_violation = problem.control_set().sequence_violation(&ws.u);
         // The objective reported includes the terminal stage the iteration left out.
-        let cost_value = self.j + self.cost.terminal_stage_cost(&mut ws.traj);
+        let cost_value = if self.cost.includes_terminal_stage() { self.j } else { self.j + self.cost.terminal_stage_cost(&mut ws.traj) };
         let mut timings = self.timings;
         timings.total = self.t0.elapsed().as_secs_f64();
         let nan_unless = |v: f64| if self.have_duals { v } else { f64::NAN };

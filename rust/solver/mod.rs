@@ -9,6 +9,7 @@ pub mod solution;
 pub mod sqp;
 pub mod step;
 mod terminal;
+mod tracking;
 pub mod two_phase;
 mod workspace;
 

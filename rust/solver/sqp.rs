@@ -88,12 +88,13 @@ impl SqpSolver {
     /// Plans from a particle belief: its MAP and scatter (one O(N) pass), then [`Self::solve`].
     pub fn plan(&mut self, belief: &ParticleBelief, horizon: usize, initial_controls: Option<&[f64]>) -> Result<SqpSolution> {
         check_len("belief dimension", self.problem.state_dim(), belief.dim())?;
-        let moments = BeliefMoments::from_belief(belief, &self.map_estimator);
+        let moments = BeliefMoments::from_belief_on(belief, &self.map_estimator, self.problem.angles())?;
         self.solve(&moments, horizon, initial_controls)
     }
 
     /// Solves the planning problem from `moments` over `horizon` steps,
-    /// starting from `initial_controls` (flat K x n_u; zeros when `None`),
+    /// starting from `initial_controls` (flat K x n_u; when `None`, zeros for
+    /// linear dynamics and a fit to the straight line to the goal otherwise),
     /// projected onto the control set.
     ///
     /// Errors only for bad input; every outcome of a started solve is a status.
@@ -133,12 +134,21 @@ impl SqpSolver {
                 check_initial_controls(u, horizon, nu)?;
                 u.to_vec()
             }
+            // Nonlinear dynamics: a fit to the straight line to the goal
+            // (linearised at zero controls, a unicycle cannot move sideways).
+            None if !self.problem.dynamics().is_linear() => {
+                let targets = super::tracking::straight_line_targets(&self.problem, &moments.map, horizon);
+                super::tracking::tracking_controls(&self.problem, &moments.map, &targets, self.problem.goal_mask())
+            }
             None => vec![0.0; horizon * nu],
         };
         self.problem.control_set().project_sequence(&mut u0);
         let mut ws = self.take_workspace(horizon)?;
         ws.begin_solve();
-        let cost = BeliefCost::with_penalty_weight(&self.problem, moments, horizon, &u0, beta)?.without_terminal_stage();
+        let cost = BeliefCost::with_penalty_weight(&self.problem, moments, horizon, &u0, beta)?;
+        // x_K is the goal: its stage cost is a constant, left out of the
+        // iteration, unless the goal leaves some of x_K free.
+        let cost = if self.problem.goal_is_full() { cost.without_terminal_stage() } else { cost };
         ws.u.copy_from_slice(&u0);
         let mut stderr = StderrObserver;
         let observer: Option<&mut dyn SqpObserver> = match self.observer.as_deref_mut() {
@@ -183,7 +193,7 @@ impl SqpSolver {
         check_finite("MAP state", moments.map.as_slice())?;
         if let Some(umax) = self.problem.u_max() {
             if let Some(reach) = self.problem.dynamics().reach_bound(horizon, umax) {
-                let distance = (self.problem.goal() - &moments.map).norm();
+                let distance = self.problem.goal_distance(moments.map.as_slice());
                 if distance > reach * (1.0 + 1e-12) {
                     return Err(BeliefPlanError::GoalUnreachable { distance, reach, horizon, u_max: umax });
                 }

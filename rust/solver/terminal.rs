@@ -48,10 +48,10 @@ impl TerminalJacobian {
         }
     }
 
-    /// Minimum-norm correction of `u` toward `C du = residual`, moving only
+    /// Minimum-norm correction of `u` toward `C du = residual` on the goal's components (`mask`), moving only
     /// the controls off their bounds (so the bounds stay met). False when no
     /// correction applies (nothing free, singular, or the result would leave the set).
-    pub fn correct(&self, set: &ControlSet, u: &mut [f64], residual: &DVector<f64>) -> bool {
+    pub fn correct(&self, set: &ControlSet, mask: &[bool], u: &mut [f64], residual: &DVector<f64>) -> bool {
         let (nx, nu) = (self.c.nrows(), self.nu);
         let free: Vec<usize> = (0..self.horizon * nu).filter(|&j| free_component(set, u, j)).collect();
         if free.is_empty() {
@@ -63,6 +63,16 @@ impl TerminalJacobian {
                 for b in 0..nx {
                     m[(a, b)] += self.c[(a, j)] * self.c[(b, j)];
                 }
+            }
+        }
+        // The components the goal leaves free: their rows drop out (residual 0, y = 0).
+        for (a, &constrained) in mask.iter().enumerate() {
+            if !constrained {
+                for b in 0..nx {
+                    m[(a, b)] = 0.0;
+                    m[(b, a)] = 0.0;
+                }
+                m[(a, a)] = 1.0;
             }
         }
         let Some(chol) = m.cholesky() else {

@@ -156,7 +156,7 @@ impl SqpSolver {
         initial_controls: Option<&[f64]>,
     ) -> Result<TwoPhaseSolution> {
         check_len("belief dimension", self.problem().state_dim(), belief.dim())?;
-        let moments = BeliefMoments::from_belief(belief, self.map_estimator());
+        let moments = BeliefMoments::from_belief_on(belief, self.map_estimator(), self.problem().angles())?;
         self.solve_two_phase(&moments, horizon, initial_controls)
     }
 
@@ -273,9 +273,11 @@ impl SqpSolver {
         if k == 0 {
             return Vec::new();
         }
-        let Some(b_pos) = position_input_matrix(self, map, moments) else {
+        let (pi, pj) = map.position();
+        if !(problem.goal_mask()[pi] && problem.goal_mask()[pj]) {
             return Vec::new();
-        };
+        }
+        let b_pos = position_input_matrix(self, map, moments);
         let mut settings = map.route_settings().clone();
         settings.routes = k;
         let goal = map.point(problem.goal().as_slice());
@@ -286,8 +288,14 @@ impl SqpSolver {
         let mut out = Vec::new();
         for (index, route) in found.routes.iter().enumerate() {
             let Ok(points) = resample(&route.points, horizon) else { continue };
-            let Ok(rc) = route_controls(&points, &b_pos, problem.u_max()) else { continue };
-            let controls: Vec<f64> = (0..horizon).flat_map(|t| (0..nu).map(move |i| (t, i))).map(|(t, i)| rc.controls[(t, i)]).collect();
+            let controls: Vec<f64> = match &b_pos {
+                Some(b_pos) => {
+                    let Ok(rc) = route_controls(&points, b_pos, problem.u_max()) else { continue };
+                    (0..horizon).flat_map(|t| (0..nu).map(move |i| (t, i))).map(|(t, i)| rc.controls[(t, i)]).collect()
+                }
+                // Other dynamics follow the route's points by the tracking fit.
+                None => route_tracking(problem, moments, &points, (pi, pj)),
+            };
             if controls.iter().all(|v| v.is_finite()) {
                 out.push((StartKind::Route { index, length: route.length }, controls));
             }
@@ -377,6 +385,33 @@ fn position_input_matrix(solver: &SqpSolver, map: &ObstacleMap, moments: &Belief
     let (i, j) = map.position();
     let identity_rows = [i, j].iter().all(|&r| (0..nx).all(|c| a[(r, c)] == if r == c { 1.0 } else { 0.0 }));
     identity_rows.then(|| DMatrix::from_fn(2, nu, |r, c| b[(if r == 0 { i } else { j }, c)]))
+}
+
+/// Controls whose rollout follows a route's resampled `points` (x_1..x_K on
+/// the position components), ending at the goal on the goal's components.
+fn route_tracking(
+    problem: &crate::problem::PlanningProblem,
+    moments: &BeliefMoments,
+    points: &[[f64; 2]],
+    position: (usize, usize),
+) -> Vec<f64> {
+    let horizon = points.len() - 1;
+    let nx = problem.state_dim();
+    let mut mask = vec![false; nx];
+    (mask[position.0], mask[position.1]) = (true, true);
+    let mut targets: Vec<DVector<f64>> = points[1..]
+        .iter()
+        .map(|p| {
+            let mut t = moments.map.clone();
+            (t[position.0], t[position.1]) = (p[0], p[1]);
+            t
+        })
+        .collect();
+    // The last target is the goal itself (its other components too).
+    let mut r = DVector::zeros(nx);
+    problem.goal_residual(moments.map.as_slice(), r.as_mut_slice());
+    targets[horizon - 1] = &moments.map + r;
+    super::tracking::tracking_controls(problem, &moments.map, &targets, &mask)
 }
 
 /// (cost without the penalties, unweighted sum of the penalties over x_1..x_K) at

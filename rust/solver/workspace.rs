@@ -31,6 +31,7 @@ macro_rules! psd_model {
             traj: &$ws.traj,
             hess: &$ws.traj.stage_hess,
             cross: $ws.traj.has_cross.then_some(&$ws.traj.stage_cross[..]),
+            input_cross: None,
             grad: &$ws.grad,
             u: &$ws.u,
             terminal: &$ws.terminal,
@@ -46,6 +47,7 @@ macro_rules! blend_model {
             traj: &$ws.traj,
             hess: &$ws.blend,
             cross: $ws.traj.has_cross.then_some(&$ws.blend_cross[..]),
+            input_cross: $ws.traj.has_input_cross.then_some(&$ws.blend_input[..]),
             grad: &$ws.grad,
             u: &$ws.u,
             terminal: &$ws.terminal,
@@ -88,10 +90,14 @@ pub(crate) struct Workspace {
     pub grad: Vec<f64>,
     pub u: Vec<f64>,
     pub u_trial: Vec<f64>,
+    /// The second-order correction's trial (nonlinear dynamics).
+    pub u_soc: Vec<f64>,
     /// Stage Hessians between the projected and the exact ones (curvature steps).
     pub blend: Vec<DMatrix<f64>>,
     /// Cross blocks between the projected and the exact ones.
     pub blend_cross: Vec<DMatrix<f64>>,
+    /// The dynamics' state-control curvature scaled as the blend (tau P_t).
+    pub blend_input: Vec<DMatrix<f64>>,
     pub terminal: TerminalJacobian,
     pub rows: BoundRows,
     pub step: QpStep,
@@ -122,8 +128,10 @@ impl Workspace {
             grad: vec![0.0; k * nu],
             u: vec![0.0; k * nu],
             u_trial: vec![0.0; k * nu],
+            u_soc: vec![0.0; k * nu],
             blend: vec![DMatrix::zeros(nx, nx); k],
             blend_cross: vec![DMatrix::zeros(nx, nx); k],
+            blend_input: vec![DMatrix::zeros(nx, nu); k],
             terminal: TerminalJacobian::new(nx, nu, k),
             step: QpStep::new(nx, k * nu, rows.len()),
             rows,
@@ -164,6 +172,10 @@ impl Workspace {
             if traj.has_cross {
                 blend_into(&mut self.blend_cross[t], &traj.stage_cross[t], &traj.stage_cross_exact[t], tau);
             }
+            if traj.has_input_cross {
+                self.blend_input[t].copy_from(&traj.input_cross[t]);
+                self.blend_input[t] *= tau;
+            }
         }
     }
 
@@ -184,6 +196,13 @@ impl Workspace {
                     break;
                 }
             }
+        }
+        // No blend of a nonlinear model's exact curvature solved without the
+        // bounds: with them the barrier's curvature on the active bounds may
+        // still make it convex (a unicycle at its speed bound), so the
+        // interior-point method tries it (the last blend is in `self.blend`).
+        if exact && blend_tau.is_none() && self.traj.has_input_cross && problem.control_set().is_bounded() {
+            blend_tau = BLEND_TAUS.last().copied();
         }
         let model = psd_model!(self, problem);
         if self.riccati.solve(&model, &mut self.step)? == QpOutcome::Solved && self.rows_contain(problem) {

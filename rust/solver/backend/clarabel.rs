@@ -100,21 +100,22 @@ pub(super) struct ClarabelQp {
     solver: Option<DefaultSolver<f64>>,
     settings: DefaultSettings<f64>,
     reuse: bool,
-    /// Controls (the first variables), equality rows, the terminal rows' start, state dimension.
+    /// Controls (the first variables), equality rows, the terminal rows' start,
+    /// and the state component of each terminal row (the goal's components).
     nv: usize,
     n_eq: usize,
     terminal_row: usize,
-    nx: usize,
+    goal_rows: Vec<usize>,
 }
 
 impl ClarabelQp {
     /// A QP with patterns `p` and `a` whose rows are `n_eq` equalities (the
-    /// last `nx` of them x_K = goal) and then `rows`.
+    /// last of them x_K[i] = goal[i], one per entry of `goal_rows`) and then `rows`.
     pub fn new(
         p: CscMatrix<f64>,
         a: CscMatrix<f64>,
         n_eq: usize,
-        nx: usize,
+        goal_rows: Vec<usize>,
         nv: usize,
         rows: &BoundRows,
         settings: &SqpSettings,
@@ -132,8 +133,8 @@ impl ClarabelQp {
             reuse: settings.reuse_qp_solver,
             nv,
             n_eq,
-            terminal_row: n_eq - nx,
-            nx,
+            terminal_row: n_eq - goal_rows.len(),
+            goal_rows,
         })
     }
 
@@ -175,7 +176,11 @@ impl ClarabelQp {
         if outcome == QpOutcome::Solved {
             let (x, z) = (&s.solution.x, &s.solution.z);
             step.controls.copy_from_slice(&x[..self.nv]);
-            step.terminal_multiplier.copy_from_slice(&z[self.terminal_row..self.terminal_row + self.nx]);
+            // Components the goal leaves free have no row: their multiplier is 0.
+            step.terminal_multiplier.iter_mut().for_each(|l| *l = 0.0);
+            for (r, &i) in self.goal_rows.iter().enumerate() {
+                step.terminal_multiplier[i] = z[self.terminal_row + r];
+            }
             step.bound_duals.copy_from_slice(&z[self.n_eq..]);
         }
         Ok(outcome)

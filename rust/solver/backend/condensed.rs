@@ -16,7 +16,8 @@ use crate::solver::settings::SqpSettings;
 /// Clarabel on the condensed form, with the buffers of the reduction.
 pub(crate) struct CondensedQp {
     qp: ClarabelQp,
-    nx: usize,
+    /// The state component of each terminal row.
+    goal_rows: Vec<usize>,
     nu: usize,
     horizon: usize,
     a_fixed: bool,
@@ -44,21 +45,23 @@ impl CondensedQp {
             }
             pb.end_column();
         }
-        let mut ab = CscBuilder::new(nx + rows.len());
+        let goal_rows = problem.goal_indices();
+        let ng = goal_rows.len();
+        let mut ab = CscBuilder::new(ng + rows.len());
         for j in 0..nv {
-            for r in 0..nx {
+            for r in 0..ng {
                 ab.push(r);
             }
-            ab.push_bounds(rows.column(j), nx);
+            ab.push_bounds(rows.column(j), ng);
             ab.end_column();
         }
-        let mut qp = ClarabelQp::new(pb.finish(), ab.finish(), nx, nx, nv, rows, settings)?;
+        let mut qp = ClarabelQp::new(pb.finish(), ab.finish(), ng, goal_rows.clone(), nv, rows, settings)?;
         for j in 0..nv {
-            write_bound_entries(&mut qp.a.nzval, qp.a.colptr[j] + nx, rows.column(j));
+            write_bound_entries(&mut qp.a.nzval, qp.a.colptr[j] + ng, rows.column(j));
         }
         Ok(Self {
             qp,
-            nx,
+            goal_rows,
             nu,
             horizon: k,
             a_fixed: problem.dynamics().is_linear(),
@@ -82,9 +85,22 @@ impl CondensedQp {
     fn reduced_hessian(&mut self, m: &QpModel<'_>) {
         let (nu, k) = (self.nu, self.horizon);
         let traj = m.traj;
-        let folded = m.cross.is_some();
-        if let Some(cross) = m.cross {
-            super::fold_cross(traj, m.hess, cross, &mut self.fold_hess, &mut self.fold_n);
+        let folded = m.cross.is_some() || m.input_cross.is_some();
+        match m.cross {
+            Some(cross) => super::fold_cross(traj, m.hess, cross, &mut self.fold_hess, &mut self.fold_n),
+            None if folded => {
+                for (h, src) in self.fold_hess.iter_mut().zip(m.hess) {
+                    h.copy_from(src);
+                }
+                self.fold_n.iter_mut().for_each(|n| n.fill(0.0));
+            }
+            None => {}
+        }
+        // The dynamics' state-control curvature joins the folded N_t (N_0 stays 0).
+        if let Some(p) = m.input_cross {
+            for (n, pt) in self.fold_n.iter_mut().zip(p).take(k).skip(1) {
+                *n += pt;
+            }
         }
         let hess: &[DMatrix<f64>] = if folded { &self.fold_hess } else { m.hess };
         let v2 = 2.0 * m.problem.control_weight();
@@ -126,7 +142,7 @@ impl CondensedQp {
     }
 
     fn assemble(&mut self, m: &QpModel<'_>) {
-        let (nx, nv) = (self.nx, self.horizon * self.nu);
+        let nv = self.horizon * self.nu;
         self.reduced_hessian(m);
         // Symmetrise exactly (the diagonal blocks come from one product); column j holds rows 0..=j.
         let mut idx = 0;
@@ -146,17 +162,18 @@ impl CondensedQp {
         if !(self.a_fixed && self.a_written) {
             for j in 0..nv {
                 let start = self.qp.a.colptr[j];
-                for r in 0..nx {
-                    self.qp.a.nzval[start + r] = c[(r, j)];
+                for (r, &i) in self.goal_rows.iter().enumerate() {
+                    self.qp.a.nzval[start + r] = c[(i, j)];
                 }
             }
             self.a_written = true;
         }
-        // b_eq = goal - x_K + C u.
+        // b_eq = goal - x_K + C u on the goal's components.
         let cu = c * &uvec;
-        let (goal, xk) = (m.problem.goal(), m.traj.terminal());
-        for r in 0..nx {
-            self.qp.b[r] = goal[r] - xk[r] + cu[r];
+        let mut residual = cu.clone();
+        m.problem.goal_residual(m.traj.terminal().as_slice(), residual.as_mut_slice());
+        for (r, &i) in self.goal_rows.iter().enumerate() {
+            self.qp.b[r] = residual[i] + cu[i];
         }
     }
 }

@@ -7,6 +7,9 @@
 //!        + sum_t v_t^T V v_t
 //! s.t.   linearised dynamics,  y_K = goal,  v_t in the control set
 //! ```
+//! (plus, in the exact models of nonlinear dynamics, sum_t dy_t^T P_t dv_t and
+//! the dynamics' state curvature inside H_t: the Lagrangian's second-order
+//! terms, [`crate::cost::BeliefCost::add_dynamics_curvature`]).
 //! The cross blocks C_t (the segment samples couple consecutive states) make
 //! the state Hessian block-tridiagonal. The sparse form keeps them as they
 //! are; the condensed and Riccati forms fold them into stage form through the
@@ -47,6 +50,9 @@ pub(crate) struct QpModel<'a> {
     pub hess: &'a [DMatrix<f64>],
     /// Cross blocks C_1..C_K (index t-1; C_1 = 0), when some is non-zero.
     pub cross: Option<&'a [DMatrix<f64>]>,
+    /// State-control blocks P_t (index t; P_0 unused), the term
+    /// dy_t^T P_t dv_t: the nonlinear dynamics' curvature, in exact models only.
+    pub input_cross: Option<&'a [DMatrix<f64>]>,
     /// dJ/du at `u`.
     pub grad: &'a [f64],
     pub u: &'a [f64],

@@ -56,6 +56,9 @@ pub(crate) struct StageExtra {
 /// dimensions take the same code on runtime-sized blocks.
 pub(crate) struct RiccatiQp {
     core: Core,
+    /// The terminal target and residual when the goal has an angle.
+    target: DVector<f64>,
+    residual: DVector<f64>,
 }
 
 /// The recursion at one pair of block dimensions.
@@ -89,20 +92,24 @@ impl RiccatiQp {
             (4, 2) => Core::S42(Box::new(LqCore::new(U4, U2, horizon))),
             _ => Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))),
         };
-        Self { core }
+        Self { core, target: DVector::zeros(nx), residual: DVector::zeros(nx) }
     }
 
     /// The same backend on runtime-sized blocks whatever the dimensions (the
     /// fixed-size cores are checked against it).
     #[cfg(test)]
     pub fn new_dynamic(nx: usize, nu: usize, horizon: usize) -> Self {
-        Self { core: Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))) }
+        Self {
+            core: Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))),
+            target: DVector::zeros(nx),
+            residual: DVector::zeros(nx),
+        }
     }
 
     /// The model's LQ solve (its cross blocks folded), with `extra` stage
     /// terms; the terminal multiplier, or `None` on a breakdown.
     pub(super) fn solve_model(&mut self, model: &QpModel<'_>, extra: Option<&StageExtra>, controls: &mut [f64]) -> Option<DVector<f64>> {
-        self.load(model.traj, model.hess, model.cross);
+        self.load(model.traj, model.hess, model.cross, model.input_cross);
         if !self.factor(model.problem, model.traj, extra) {
             return None;
         }
@@ -113,8 +120,14 @@ impl RiccatiQp {
     /// node t), with the cross blocks `cross` folded in through the
     /// Jacobians ([`super::fold_cross`]). [`Self::factor`] and
     /// [`Self::solve_factored`] use these Jacobians.
-    pub(super) fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>) {
-        with_core!(self, c => c.load(traj, hess, cross))
+    pub(super) fn load(
+        &mut self,
+        traj: &Trajectory,
+        hess: &[DMatrix<f64>],
+        cross: Option<&[DMatrix<f64>]>,
+        input_cross: Option<&[DMatrix<f64>]>,
+    ) {
+        with_core!(self, c => c.load(traj, hess, cross, input_cross))
     }
 
     /// The matrix pass (backward S_t, Z_t, gains; forward F_t) with the loaded
@@ -141,7 +154,18 @@ impl RiccatiQp {
         target: Option<&DVector<f64>>,
         controls: &mut [f64],
     ) -> Option<DVector<f64>> {
-        let target = target.unwrap_or(problem.goal());
+        let target = match target {
+            Some(t) => t,
+            None if problem.angles().iter().any(|&i| problem.goal_mask()[i]) => {
+                // The goal's angles taken nearest the trajectory's terminal heading.
+                let xk = traj.terminal();
+                self.target.copy_from(xk);
+                problem.goal_residual(xk.as_slice(), self.residual.as_mut_slice());
+                self.target += &self.residual;
+                &self.target
+            }
+            None => problem.goal(),
+        };
         with_core!(self, c => c.solve_factored(traj, extra, u, target, controls))
     }
 }
@@ -203,6 +227,10 @@ where
     f_lu: OMatrix<f64, X, X>,
     f_perm: Vec<usize>,
     f_ok: bool,
+    /// The components the goal leaves free (from the last `factor`): their
+    /// rows of F_K are replaced by identity rows and their right-hand sides
+    /// by 0, so lambda is 0 there and the rest solves F_K[G, G] lambda_G = r_G.
+    free: Vec<usize>,
     gain_0: Vec<OVector<f64, U>>,
     offsets: Vec<OVector<f64, X>>,
     // Scratch.
@@ -267,6 +295,7 @@ where
             vf: vec![ux(); horizon],
             f_lu: xx(),
             f_perm: (0..nx).collect(),
+            free: Vec::with_capacity(nx),
             f_ok: false,
             gain_0: vec![OVector::<f64, U>::zeros_generic(u, nalgebra::U1); horizon],
             offsets: vec![OVector::<f64, X>::zeros_generic(x, nalgebra::U1); horizon],
@@ -289,7 +318,7 @@ where
         }
     }
 
-    fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>) {
+    fn load(&mut self, traj: &Trajectory, hess: &[DMatrix<f64>], cross: Option<&[DMatrix<f64>]>, input_cross: Option<&[DMatrix<f64>]>) {
         for t in 0..traj.horizon() {
             copy_in(&mut self.a[t], &traj.a[t]);
             copy_in(&mut self.b[t], &traj.b[t]);
@@ -306,9 +335,18 @@ where
                 for (h, src) in self.hess.iter_mut().zip(hess) {
                     copy_in(h, src);
                 }
+                if input_cross.is_some() {
+                    self.n.iter_mut().for_each(|n| n.fill(0.0));
+                }
             }
         }
-        self.has_n = cross.is_some();
+        // The dynamics' curvature between x_t and u_t joins N_t (x_0 is fixed: N_0 stays 0).
+        if let Some(p) = input_cross {
+            for (n, pt) in self.n.iter_mut().zip(p).take(traj.horizon()).skip(1) {
+                add_in(n, pt.as_slice());
+            }
+        }
+        self.has_n = cross.is_some() || input_cross.is_some();
     }
 
     fn factor(&mut self, problem: &PlanningProblem, k: usize, extra: Option<&StageExtra>) -> bool {
@@ -374,6 +412,13 @@ where
             std::mem::swap(&mut self.f_t, &mut self.f_t2);
         }
         self.f_lu.copy_from(&self.f_t);
+        self.free.clear();
+        self.free.extend(problem.goal_mask().iter().enumerate().filter(|(_, &c)| !c).map(|(i, _)| i));
+        for &i in &self.free {
+            for j in 0..self.f_lu.ncols() {
+                self.f_lu[(i, j)] = if i == j { 1.0 } else { 0.0 };
+            }
+        }
         self.f_ok = lu_in_place(&mut self.f_lu, &mut self.f_perm);
         self.f_ok
     }
@@ -444,6 +489,9 @@ where
         // rhs = target - a_K, in place of a_t2.
         for (r, (g, a)) in self.a_t2.as_mut_slice().iter_mut().zip(target.iter().zip(self.a_t.iter())) {
             *r = g - a;
+        }
+        for &i in &self.free {
+            self.a_t2[i] = 0.0;
         }
         if !self.f_ok {
             return None;
@@ -635,7 +683,7 @@ mod tests {
             let u: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-1.0..1.0)).collect();
             let mut controls = vec![0.0; k * nu];
             let mut qp = RiccatiQp::new(nx, nu, k);
-            qp.load(&traj, &traj.stage_hess, with_cross.then_some(&traj.stage_cross[..]));
+            qp.load(&traj, &traj.stage_hess, with_cross.then_some(&traj.stage_cross[..]), None);
             assert!(qp.factor(&problem, &traj, None));
             let lambda = qp.solve_factored(&problem, &traj, None, &u, None, &mut controls).unwrap();
 
@@ -718,7 +766,7 @@ mod tests {
             let mut out = Vec::new();
             for mut qp in [RiccatiQp::new(nx, nu, k), RiccatiQp::new_dynamic(nx, nu, k)] {
                 assert!(matches!(qp.core, Core::S22(_)) == out.is_empty());
-                qp.load(&traj, &traj.stage_hess, cross);
+                qp.load(&traj, &traj.stage_hess, cross, None);
                 let e = with_extra.then_some(&extra);
                 assert!(qp.factor(&problem, &traj, e));
                 let mut controls = vec![0.0; k * nu];
@@ -743,7 +791,7 @@ mod tests {
             traj.stage_hess[t] = DMatrix::identity(nx, nx) * -10.0;
         }
         let mut qp = RiccatiQp::new(nx, nu, k);
-        qp.load(&traj, &traj.stage_hess, None);
+        qp.load(&traj, &traj.stage_hess, None, None);
         assert!(!qp.factor(&problem, &traj, None));
     }
 }

@@ -232,6 +232,14 @@ impl RolloutScratch {
                     g.gemv(1.0, &cross[t], &self.dy[t + 1], 1.0);
                 }
             }
+            // The dynamics' state-control curvature: d/dy_t of dy_t^T P_t dv_t.
+            if let (Some(p), true) = (model.input_cross, t < k) {
+                let nu = self.du.len();
+                for a in 0..nu {
+                    self.du[a] = v[t * nu + a] - model.u[t * nu + a];
+                }
+                g.gemv(1.0, &p[t], &self.du, 1.0);
+            }
         }
         xk.copy_from(traj.terminal());
         *xk += &self.dy[k];
@@ -253,6 +261,10 @@ impl RolloutScratch {
             }
             std::mem::swap(&mut self.lam, &mut self.lam2);
             self.du.gemv_tr(1.0, &traj.b[t - 1], &self.lam, 0.0);
+            // d/dv_{t-1} of dy_{t-1}^T P_{t-1} dv_{t-1} (P_0 unused: dy_0 = 0).
+            if let (Some(p), true) = (model.input_cross, t >= 2) {
+                self.du.gemv_tr(1.0, &p[t - 1], &self.dy[t - 1], 1.0);
+            }
             for a in 0..nu {
                 let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * v[(t - 1) * nu + c]).sum();
                 grad[(t - 1) * nu + a] = self.du[a] + cv;
@@ -340,6 +352,8 @@ pub(crate) struct RiccatiIpm {
     w2: Vec<DMatrix<f64>>,
     /// goal - x_K(v) at the iteration's v (the Newton systems' terminal target).
     target: DVector<f64>,
+    /// A copy of x_K for the refinement's residual.
+    target_scratch: DVector<f64>,
     /// G^T (...) of the direction's right-hand side.
     rhs_b: Vec<f64>,
     scratch: RolloutScratch,
@@ -406,6 +420,7 @@ impl RiccatiIpm {
             winv: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
             w2: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
             target: DVector::zeros(nx),
+            target_scratch: DVector::zeros(nx),
             rhs_b: vec![0.0; nv],
             scratch: RolloutScratch::new(nx, nu, horizon),
             xk: DVector::zeros(nx),
@@ -629,9 +644,9 @@ impl RiccatiIpm {
                 res[t * nu + a] += d + b[t * nu + a];
             }
         }
-        // The terminal target goal - x_K(v + dv), in xk.
-        xk.neg_mut();
-        xk += model.problem.goal();
+        // The terminal target goal - x_K(v + dv) (on the goal's components), in xk.
+        self.target_scratch.copy_from(&xk);
+        model.problem.goal_residual(self.target_scratch.as_slice(), xk.as_mut_slice());
         // The current stage gradients and control terms are set aside (swapped, not copied).
         std::mem::swap(&mut self.delta.stage_grad, &mut self.work.saved_grad);
         std::mem::swap(&mut self.extra.ru, &mut self.work.saved_ru);
@@ -658,8 +673,7 @@ impl RiccatiIpm {
     /// goal - x_K(v) into `self.target`.
     fn recentre(&mut self, model: &QpModel<'_>) {
         self.scratch.stage_gradients(model, &self.v, &mut self.delta.stage_grad, &mut self.xk);
-        self.target.copy_from(model.problem.goal());
-        self.target -= &self.xk;
+        model.problem.goal_residual(self.xk.as_slice(), self.target.as_mut_slice());
     }
 
     /// The QP model's gradient at `self.v` into `self.grad` (adjoint pass through the linearised dynamics).
@@ -807,7 +821,7 @@ impl QpBackend for RiccatiIpm {
         self.start(model.u, 1e-2);
         // The Jacobians and the model's curvature are the QP's: copied (the
         // cross blocks folded) once for all its Newton systems.
-        self.lq.load(model.traj, model.hess, model.cross);
+        self.lq.load(model.traj, model.hess, model.cross, model.input_cross);
         for t in 0..self.horizon {
             self.delta.a[t].copy_from(&model.traj.a[t]);
             self.delta.b[t].copy_from(&model.traj.b[t]);
@@ -941,6 +955,7 @@ mod tests {
                 traj: &traj,
                 hess: &hess,
                 cross: traj.has_cross.then_some(&cross[..]),
+                input_cross: None,
                 grad: &grad,
                 u: &u,
                 terminal: &terminal,

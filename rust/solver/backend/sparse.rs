@@ -31,11 +31,13 @@ impl SparseQp {
     pub fn new(problem: &PlanningProblem, horizon: usize, rows: &BoundRows, settings: &SqpSettings) -> Result<Self> {
         let (nx, nu, k) = (problem.state_dim(), problem.control_dim(), horizon);
         let nv = k * nu;
-        let n_eq = (k + 1) * nx;
+        let goal_rows = problem.goal_indices();
+        let n_eq = k * nx + goal_rows.len();
         let with_cross = !problem.penalties().is_empty();
         let p = p_pattern(nx, nu, k, with_cross);
-        let mut qp = ClarabelQp::new(p, a_pattern(nx, nu, k, n_eq, rows), n_eq, nx, nv, rows, settings)?;
-        write_constant_entries(&mut qp, nx, nu, k, rows);
+        let mask = problem.goal_mask();
+        let mut qp = ClarabelQp::new(p, a_pattern(nx, nu, k, n_eq, rows, mask), n_eq, goal_rows, nv, rows, settings)?;
+        write_constant_entries(&mut qp, nx, nu, k, rows, mask);
         Ok(Self { qp, nx, nu, horizon: k, a_fixed: problem.dynamics().is_linear(), a_written: false, with_cross })
     }
 
@@ -55,6 +57,7 @@ impl SparseQp {
         }
         let cross = if self.with_cross { m.cross } else { None };
         debug_assert!(m.cross.is_none() || self.with_cross, "cross blocks need the pattern for them");
+        debug_assert!(m.input_cross.is_none(), "the lifted form takes the PSD model only");
         for t in 1..=k {
             let h = &m.hess[t - 1];
             for i in 0..nx {
@@ -132,8 +135,17 @@ impl SparseQp {
             rhs.gemv(-1.0, &traj.b[t], &ut, 1.0);
             self.qp.b[t * nx..(t + 1) * nx].copy_from_slice(rhs.as_slice());
         }
+        // y_K[i] = goal[i] on the goal's components (an angle taken nearest x_K's).
         let terminal = k * nx;
-        self.qp.b[terminal..terminal + nx].copy_from_slice(m.problem.goal().as_slice());
+        let (problem, xk) = (m.problem, traj.terminal());
+        problem.goal_residual(xk.as_slice(), rhs.as_mut_slice());
+        let mut row = terminal;
+        for i in 0..nx {
+            if problem.goal_mask()[i] {
+                self.qp.b[row] = if problem.angles().contains(&i) { xk[i] + rhs[i] } else { problem.goal()[i] };
+                row += 1;
+            }
+        }
     }
 }
 
@@ -180,8 +192,9 @@ fn p_pattern(nx: usize, nu: usize, k: usize, with_cross: bool) -> clarabel::alge
 }
 
 /// A's pattern: control columns (-B_t in block t, then the bound rows), y_t
-/// columns (+I in block t-1, then -A_t in block t, or +I in the terminal rows for t = K).
-fn a_pattern(nx: usize, nu: usize, k: usize, n_eq: usize, rows: &BoundRows) -> clarabel::algebra::CscMatrix<f64> {
+/// columns (+I in block t-1, then -A_t in block t, or +I in the terminal rows
+/// for t = K: one row per component the goal constrains, `mask`).
+fn a_pattern(nx: usize, nu: usize, k: usize, n_eq: usize, rows: &BoundRows, mask: &[bool]) -> clarabel::algebra::CscMatrix<f64> {
     let mut ab = CscBuilder::new(n_eq + rows.len());
     for j in 0..k * nu {
         let t = j / nu;
@@ -192,14 +205,16 @@ fn a_pattern(nx: usize, nu: usize, k: usize, n_eq: usize, rows: &BoundRows) -> c
         ab.end_column();
     }
     for t in 1..=k {
-        for i in 0..nx {
+        let mut terminal_row = k * nx;
+        for (i, &constrained) in mask.iter().enumerate().take(nx) {
             ab.push((t - 1) * nx + i);
             if t < k {
                 for r in 0..nx {
                     ab.push(t * nx + r);
                 }
-            } else {
-                ab.push(k * nx + i);
+            } else if constrained {
+                ab.push(terminal_row);
+                terminal_row += 1;
             }
             ab.end_column();
         }
@@ -208,17 +223,17 @@ fn a_pattern(nx: usize, nu: usize, k: usize, n_eq: usize, rows: &BoundRows) -> c
 }
 
 /// The entries of A that never change, written from the layout (O(nnz)).
-fn write_constant_entries(qp: &mut ClarabelQp, nx: usize, nu: usize, k: usize, rows: &BoundRows) {
+fn write_constant_entries(qp: &mut ClarabelQp, nx: usize, nu: usize, k: usize, rows: &BoundRows, mask: &[bool]) {
     let nv = k * nu;
     let a = &mut qp.a;
     for j in 0..nv {
         write_bound_entries(&mut a.nzval, a.colptr[j] + nx, rows.column(j));
     }
     for t in 1..=k {
-        for i in 0..nx {
+        for (i, &constrained) in mask.iter().enumerate().take(nx) {
             let j = nv + (t - 1) * nx + i;
             a.nzval[a.colptr[j]] = 1.0;
-            if t == k {
+            if t == k && constrained {
                 a.nzval[a.colptr[j] + 1] = 1.0;
             }
         }
