@@ -12,7 +12,8 @@ __version__: str
 _F64 = NDArray[np.float64]
 
 # The observation models the bindings accept wherever a sensor is asked for.
-_Sensor = Union[LightDarkSensor, RangeSensor, BearingSensor]
+_Sensor = Union[LightDarkSensor, RangeSensor, BearingSensor, RangeBearingSensor]
+_Dynamics = Union[LinearDynamics, UnicycleDynamics]
 
 # The names of the statuses (the Rust SqpStatus and PlattStatus) and QP forms.
 _SqpStatus = Literal["solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error"]
@@ -54,18 +55,20 @@ class ParticleBelief:
         """Weighted mean."""
     def covariance(self) -> _F64:
         """Weighted covariance about the mean."""
-    def scatter_about(self, point: _F64) -> _F64:
-        """Weighted scatter about `point`: S = sum_i w_i (x^i - p)(x^i - p)^T."""
+    def scatter_about(self, point: _F64, angles: list[int] = ...) -> _F64:
+        """Weighted scatter about `point`: S = sum_i w_i (x^i - p)(x^i - p)^T, the differences of `angles` wrapped."""
     def effective_sample_size(self) -> float:
         """Effective sample size 1 / sum w_i^2, in [1, N]."""
     @staticmethod
     def _restore(particles: _F64, log_weights: _F64, weights: _F64) -> ParticleBelief:
         """Rebuilds a belief exactly from (particles, log_weights, weights) as
         another holds them (pickling; `ParticleBelief::from_parts`)."""
-    def map_estimate(self, grid: bool = False) -> _F64:
-        """The MAP estimate (the mode of the belief); `grid`: the binned KDE over all particles."""
-    def goal_probability(self, goal: _F64, radius: float) -> float:
-        """P(b, r, x_g): the belief mass strictly within distance `radius` of `goal`."""
+    def map_estimate(self, grid: bool = False, angles: list[int] = ...) -> _F64:
+        """The MAP estimate (the mode of the belief); `grid`: the binned KDE over all particles; `angles`: components on the circle."""
+    def goal_probability(
+        self, goal: _F64, radius: float, indices: Optional[list[int]] = None, angles: list[int] = ...
+    ) -> float:
+        """P(b, r, x_g): the belief mass strictly within distance `radius` of `goal` (over `indices`, `angles` wrapped)."""
 
 # ---------------------------------------------------------------- filter and plant
 
@@ -74,7 +77,7 @@ class ParticleFilter:
     """The bootstrap particle filter; updates a ParticleBelief in place."""
     def __new__(
         cls,
-        dynamics: LinearDynamics,
+        dynamics: _Dynamics,
         sensor: _Sensor,
         seed: int = 0,
         ess_threshold: float = 0.5,
@@ -93,10 +96,10 @@ class ParticleFilter:
 @final
 class TrueSystem:
     """The simulated true system."""
-    def __new__(cls, dynamics: LinearDynamics, sensor: _Sensor, state: _F64, seed: int) -> Self:
+    def __new__(cls, dynamics: _Dynamics, sensor: _Sensor, state: _F64, seed: int) -> Self:
         """Starts at `state`; `seed` drives process and observation noise."""
     @staticmethod
-    def sample_from(dynamics: LinearDynamics, sensor: _Sensor, mixture: GaussianMixture, seed: int) -> TrueSystem:
+    def sample_from(dynamics: _Dynamics, sensor: _Sensor, mixture: GaussianMixture, seed: int) -> TrueSystem:
         """Starts at a state drawn from `mixture` with `seed` (which then drives the noise)."""
     @property
     def state(self) -> _F64:
@@ -133,8 +136,37 @@ class LinearDynamics:
     @property
     def process_noise_covariance(self) -> _F64:
         """Covariance of w (noise_dim x noise_dim)."""
+    @property
+    def angles(self) -> list[int]:
+        """The state components that are angles (none)."""
     def step(self, x: _F64, u: _F64) -> _F64:
         """Noiseless step f(x, u)."""
+
+@final
+class UnicycleDynamics:
+    """A unicycle: state (x, y, theta), control (v, omega), x' = x + dt v cos(theta),
+    y' = y + dt v sin(theta), theta' = theta + dt omega, plus N(0, Q) on the state."""
+    def __new__(cls, dt: float, q: _F64) -> Self:
+        """Step `dt` (> 0) and the 3 x 3 process noise covariance `q`."""
+    @property
+    def state_dim(self) -> int:
+        """3."""
+    @property
+    def control_dim(self) -> int:
+        """2."""
+    @property
+    def dt(self) -> float:
+        """The time step."""
+    @property
+    def angles(self) -> list[int]:
+        """The heading's index, [2]."""
+    @property
+    def process_noise_covariance(self) -> _F64:
+        """Q (3 x 3)."""
+    def step(self, x: _F64, u: _F64) -> _F64:
+        """Noiseless step f(x, u)."""
+    def jacobians(self, x: _F64, u: _F64) -> tuple[_F64, _F64]:
+        """(A, B) = (df/dx, df/du) at (x, u)."""
 
 @final
 class LightDarkSensor:
@@ -183,6 +215,28 @@ class BearingSensor:
         """`W(x) = H^T R H` (n_x x n_x)."""
 
 @final
+class RangeBearingSensor:
+    """Range and bearing (relative to the heading) to each landmark, z = [ranges, bearings];
+    designed weights range_weight r_k^2 and bearing_weight r_k^power."""
+    def __new__(
+        cls,
+        landmarks: _F64,
+        sigma0: _F64,
+        sigma1: _F64,
+        dim: int = 3,
+        position: tuple[int, int] = ...,  # (0, 1)
+        heading: int = 2,
+        range_weight: float = 1.0,
+        bearing_weight: float = 1.0,
+        power: int = 4,
+    ) -> Self:
+        """Landmarks (K, 2) with noise std sigma0 + growth sigma1 per landmark."""
+    def information_weight(self, x: _F64) -> _F64:
+        """`W(x) = H^T R H` (n_x x n_x)."""
+    def observe(self, x: _F64) -> _F64:
+        """The noiseless observation h(x) (ranges, then bearings in (-pi, pi])."""
+
+@final
 class ObstaclePenalty:
     """The obstacle penalty over ellipsoids M exp(-(x - c)^T A (x - c)): their sum (`combination="sum"`, the default: smooth) or the paper's max."""
     def __new__(cls, dim: int, combination: str = "sum") -> Self:
@@ -227,7 +281,7 @@ class Problem:
     """The planning problem (models, goal, weights, bounds)."""
     def __new__(
         cls,
-        dynamics: LinearDynamics,
+        dynamics: _Dynamics,
         sensor: _Sensor,
         goal: _F64,
         control_weight: _F64,
@@ -241,6 +295,7 @@ class Problem:
         obstacle_margin: float = 0.1,
         position: tuple[int, int] = ...,
         segment_samples: Optional[int] = None,
+        goal_indices: Optional[list[int]] = None,
     ) -> Self:
         """A problem with control cost `u^T V u` (V symmetric positive definite); give both control_lower and control_upper, or neither. `obstacles` (the true shapes over the state components `position`) give the two-phase solve its global routes (keeping `obstacle_margin`) and its collision check; `segment_samples` fixes the penalty's samples per segment (default: from the narrowest covering ellipse)."""
     @property
@@ -252,6 +307,12 @@ class Problem:
     @property
     def goal(self) -> _F64:
         """The goal state x_g."""
+    @property
+    def goal_indices(self) -> list[int]:
+        """The state components the goal constrains."""
+    @property
+    def angles(self) -> list[int]:
+        """The state components that are angles."""
     @property
     def u_max(self) -> Optional[float]:
         """The bound on every control's Euclidean norm, |u_t|_2 <= u_max (a second-order cone), or None."""

@@ -102,27 +102,37 @@ class ParticleBelief:
         """Weighted covariance about the mean."""
         return self._core.covariance()
 
-    def scatter_about(self, point) -> np.ndarray:
-        """``sum_i w_i (x_i - p)(x_i - p)^T``: how the particles enter the planner's cost."""
-        return self._core.scatter_about(_as_float_array("point", point, 1))
+    def scatter_about(self, point, angles=()) -> np.ndarray:
+        """``sum_i w_i (x_i - p)(x_i - p)^T``: how the particles enter the planner's cost.
+        The differences of the components ``angles`` (a heading) are taken on the circle."""
+        return self._core.scatter_about(_as_float_array("point", point, 1), _indices("angles", angles))
 
     def effective_sample_size(self) -> float:
         """``1 / sum_i w_i^2``."""
         return self._core.effective_sample_size()
 
-    def map_estimate(self, grid: bool = False) -> np.ndarray:
+    def map_estimate(self, grid: bool = False, angles=()) -> np.ndarray:
         """The MAP estimate: the mode of a kernel density estimate (O(N), deterministic).
 
         ``grid=True`` (1- to 3-D beliefs of more than 2048 particles): the mode
         of a binned Gaussian KDE over all particles, whose error keeps falling
         with N and which does not depend on the particles' order; the default
         estimator works on a 2048-particle subsample there. The planner uses
-        the default (``benches/map_accuracy.py`` compares the two)."""
-        return self._core.map_estimate(bool(grid))
+        the default (``benches/map_accuracy.py`` compares the two).
 
-    def goal_probability(self, goal, radius: float) -> float:
-        """``P(b, r, x_goal)``: the belief mass strictly within ``radius`` of ``goal``."""
-        return self._core.goal_probability(_as_float_array("goal", goal, 1), float(radius))
+        ``angles``: the components that are angles (a heading, in (-pi, pi]);
+        their MAP is a mode on the circle, so a belief straddling pi gets a
+        MAP near pi, not an average near 0 (``Scenario.angles`` gives them)."""
+        return self._core.map_estimate(bool(grid), _indices("angles", angles))
+
+    def goal_probability(self, goal, radius: float, indices=None, angles=()) -> float:
+        """``P(b, r, x_goal)``: the belief mass strictly within ``radius`` of ``goal``,
+        measured over the components ``indices`` (all when None; a goal on the
+        position of a unicycle: ``[0, 1]``), the differences of ``angles`` on the circle."""
+        ix = None if indices is None else _indices("indices", indices)
+        return self._core.goal_probability(
+            _as_float_array("goal", goal, 1), float(radius), ix, _indices("angles", angles)
+        )
 
     def __repr__(self) -> str:
         m = self.map_estimate()
@@ -130,6 +140,16 @@ class ParticleBelief:
             f"ParticleBelief(n_particles={self.n_particles}, dim={self.dim}, "
             f"map={np.array2string(m, precision=4)}, ess={self.effective_sample_size():.1f})"
         )
+
+
+def _indices(name: str, value) -> list[int]:
+    """State indices as a list of non-negative ints (a clear error otherwise)."""
+    out = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"{name} must be non-negative state indices, got {list(value)!r}")
+        out.append(int(v))
+    return out
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:

@@ -213,7 +213,7 @@ def _cmd_plan(args) -> int:
             args.plot,
             lambda ax: (
                 _plots().plot_scenario(sc, ax, extra_points=[res.states]),
-                _plots().plot_plan(res, ax, belief=belief),
+                _plots().plot_plan(res, ax, belief=belief, heading=sc.angles[0] if sc.angles else None),
                 ax.legend(loc="best", fontsize=7),
             ),
         )

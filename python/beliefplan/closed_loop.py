@@ -104,6 +104,9 @@ class RunResult:
     plan_statuses: list = field(default_factory=list)
     goal: np.ndarray = field(default_factory=lambda: np.zeros(0))
     goal_radius: float = 0.0
+    #: The components the goal constrains (empty: all) and the angle components.
+    goal_indices: tuple = ()
+    angles: tuple = ()
     wall_time: float = 0.0
     obstacles: list = field(default_factory=list, repr=False)
     #: {step: (particles (N, n_x), weights (N,))} at the steps asked for by ``record_particles``.
@@ -123,15 +126,24 @@ class RunResult:
         """The stopping rule fired (the belief says the robot is at the goal)."""
         return self.status == "goal_reached"
 
+    def _distance(self, a: np.ndarray, b: np.ndarray) -> float:
+        """|a - b| over the goal's components, angles on the circle."""
+        ix = list(self.goal_indices) if self.goal_indices else list(range(len(a)))
+        d = np.asarray(a, dtype=float)[ix] - np.asarray(b, dtype=float)[ix]
+        for k, i in enumerate(ix):
+            if i in self.angles:
+                d[k] = (d[k] + np.pi) % (2 * np.pi) - np.pi
+        return float(np.linalg.norm(d))
+
     @property
     def final_true_error(self) -> float:
-        """|x_true - x_goal| at the stop."""
-        return float(np.linalg.norm(self.true_states[-1] - self.goal))
+        """|x_true - x_goal| at the stop, over the goal's components (a unicycle's position)."""
+        return self._distance(self.true_states[-1], self.goal)
 
     @property
     def final_estimate_error(self) -> float:
-        """|x_map - x_true| at the stop: how wrong the belief's estimate is."""
-        return float(np.linalg.norm(self.map_estimates[-1] - self.true_states[-1]))
+        """|x_map - x_true| at the stop, over the goal's components: how wrong the belief's estimate is."""
+        return self._distance(self.map_estimates[-1], self.true_states[-1])
 
     @property
     def success(self) -> bool:
@@ -187,9 +199,9 @@ class MapEstimate:
     seconds: float
 
     @classmethod
-    def of(cls, belief: ParticleBelief) -> MapEstimate:
+    def of(cls, belief: ParticleBelief, angles=()) -> MapEstimate:
         t0 = time.perf_counter()
-        state = belief.map_estimate()
+        state = belief.map_estimate(angles=angles)
         return cls(state, time.perf_counter() - t0)
 
 
@@ -383,7 +395,12 @@ def _platt_policy(sc: Scenario, k_full: int, replan_ratio: float) -> PlattPolicy
             + (" and obstacles" if sc.obstacles else "")
         )
     a, b = sc.dynamics_spec.a, sc.dynamics_spec.b
-    if a.shape != b.shape or not (np.array_equal(a, np.eye(len(a))) and np.array_equal(b, np.eye(len(b)))):
+    if (
+        a is None
+        or b is None
+        or a.shape != b.shape
+        or not (np.array_equal(a, np.eye(len(a))) and np.array_equal(b, np.eye(len(b))))
+    ):
         raise ValueError(
             "the platt policy needs A = B = I (its replanning rule propagates the support points "
             f"by the controls alone); scenario {sc.name!r} has other dynamics"
@@ -488,7 +505,7 @@ class _History:
     def __init__(self, truth: TrueSystem, belief: ParticleBelief, estimate: MapEstimate, sc: Scenario, radius: float):
         self.true_states = [truth.state]
         self.maps = [estimate.state]
-        self.probs = [belief.goal_probability(sc.goal, radius)]
+        self.probs = [sc.goal_probability(belief, radius)]
         self.ess = [min(1.0, belief.effective_sample_size() / belief.n_particles)]
         self.controls: list[np.ndarray] = []
         self.plans: list[np.ndarray] = []
@@ -518,7 +535,7 @@ def _simulate(
     sc: Scenario, policy: Policy, belief: ParticleBelief, truth: TrueSystem, pf: ParticleFilter, cfg: _LoopConfig
 ) -> tuple[_History, str, str]:
     """Plan, apply, observe, filter, until the stopping rule, a failure or the step limit: (history, status, message)."""
-    estimate = MapEstimate.of(belief)
+    estimate = MapEstimate.of(belief, sc.angles)
     hist = _History(truth, belief, estimate, sc, cfg.radius)
     if 0 in cfg.record:
         hist.snapshot(0, belief)
@@ -539,8 +556,8 @@ def _simulate(
         except ValueError as e:
             hist.add_step(x, u, hist.maps[-1], hist.probs[-1], hist.ess[-1])
             return hist, "filter_failed", f"filter at step {t}: {e}"
-        estimate = MapEstimate.of(belief)
-        hist.add_step(x, u, estimate.state, belief.goal_probability(sc.goal, cfg.radius), report["ess_fraction"])
+        estimate = MapEstimate.of(belief, sc.angles)
+        hist.add_step(x, u, estimate.state, sc.goal_probability(belief, cfg.radius), report["ess_fraction"])
         if t + 1 in cfg.record:
             hist.snapshot(t + 1, belief)
     if hist.probs[-1] >= cfg.threshold:
@@ -646,6 +663,8 @@ def run(
         plan_statuses=hist.plan_statuses,
         goal=sc.goal.copy(),
         goal_radius=cfg.radius,
+        goal_indices=tuple(sc.goal_indices),
+        angles=tuple(sc.angles),
         wall_time=time.perf_counter() - t_start,
         obstacles=list(sc.obstacles),
         particle_snapshots=hist.snapshots,

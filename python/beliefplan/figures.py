@@ -114,8 +114,29 @@ def figure_house(particles: int = 1000, seed: int = 0):
     return fig
 
 
+def figure_unicycle(particles: int = 1000, seed: int = 0):
+    """Beyond the paper: a unicycle (heading drawn as arrows) among range-bearing
+    landmarks, and through the two walls. Returns the figure."""
+    from .planning import plan
+    from .plots import plot_plan, plot_scenario
+    from .scenario import load_scenario
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    for ax, name in zip(axes, ["unicycle-landmarks", "unicycle-two-walls"], strict=True):
+        sc = load_scenario(name)
+        b = sc.initial_belief(particles, seed=seed)
+        r = plan(sc, b)
+        plot_scenario(sc, ax, extra_points=[r.states])
+        plot_plan(r, ax, belief=b, heading=sc.angles[0], label=f"plan, K = {r.horizon} ({r.status})")
+        ax.set_title(f"{name}: a unicycle, the goal its position")
+        ax.legend(loc="lower right", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def paper_figures(out_dir=".", particles: int = 1000, seed: int = 0) -> list[Path]:
-    """Writes the three figures as PNG into ``out_dir``; returns their paths."""
+    """Writes the paper's three figures and the unicycle figure as PNG into ``out_dir``; returns their paths."""
     plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -124,6 +145,7 @@ def paper_figures(out_dir=".", particles: int = 1000, seed: int = 0) -> list[Pat
         ("fig2_light_dark.png", figure_light_dark),
         ("fig3_two_walls.png", figure_two_walls),
         ("fig4_house.png", figure_house),
+        ("fig5_unicycle.png", figure_unicycle),
     ]:
         fig = make(particles=particles, seed=seed)
         p = out / name

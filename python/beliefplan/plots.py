@@ -216,6 +216,28 @@ def plot_scenario(
     return out
 
 
+def _draw_headings(ax, states: np.ndarray, heading: int, color, max_arrows: int = 40):
+    """Arrows along the heading component ``heading`` of ``states`` (at most ``max_arrows``)."""
+    s = np.asarray(states, dtype=float)
+    k = max(1, len(s) // max_arrows)
+    pts = s[::k]
+    span = np.ptp(s[:, :2], axis=0).max() if len(s) > 1 else 1.0
+    length = 0.04 * max(span, 1e-9)
+    th = pts[:, heading]
+    return ax.quiver(
+        pts[:, 0],
+        pts[:, 1],
+        length * np.cos(th),
+        length * np.sin(th),
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        color=color,
+        width=0.004,
+        zorder=9,
+    )
+
+
 def plot_plan(
     result,
     ax=None,
@@ -225,6 +247,7 @@ def plot_plan(
     color="tab:red",
     convex: bool = True,
     max_particles: int = 400,
+    heading: int | None = None,
 ):
     """A plan's MAP trajectory, phase 1's (convex) trajectory when there was
     one, and a sample of the initial particles.
@@ -239,14 +262,18 @@ def plot_plan(
         Of the plan's line.
     convex : bool
         Draw phase 1's trajectory when the result has one.
+    heading : int, optional
+        The state index of a heading (a unicycle's 2, ``Scenario.angles``):
+        arrows show it along the plan.
 
     Returns
     -------
     dict
-        ``plan``, ``convex`` (Line2D or None), ``particles`` (PathCollection or None).
+        ``plan``, ``convex`` (Line2D or None), ``particles`` (PathCollection
+        or None), ``headings`` (Quiver or None).
     """
     ax = _axes(ax)
-    out: dict = {"plan": None, "convex": None, "particles": None}
+    out: dict = {"plan": None, "convex": None, "particles": None, "headings": None}
     s = np.asarray(result.states)
     if belief is not None:
         p = belief.particles
@@ -268,6 +295,8 @@ def plot_plan(
             label="convex plan (phase 1, beta = 0)",
         )
     (out["plan"],) = ax.plot(s[:, 0], s[:, 1], "-", color=color, lw=2, marker="o", ms=3, zorder=8, label=label)
+    if heading is not None:
+        out["headings"] = _draw_headings(ax, s, heading, color)
     return out
 
 
@@ -290,12 +319,14 @@ def plot_run(run, ax=None, *, plans: bool = False, clouds: bool = True, max_part
     Returns
     -------
     dict
-        ``true``, ``map`` (Line2D), ``plans`` (list), ``clouds`` ({step: PathCollection}).
+        ``true``, ``map`` (Line2D), ``plans`` (list), ``clouds`` ({step:
+        PathCollection}), ``headings`` (the true headings' Quiver when the
+        state has an angle, ``run.angles``, else None).
     """
     import matplotlib
 
     ax = _axes(ax)
-    out: dict = {"true": None, "map": None, "plans": [], "clouds": {}}
+    out: dict = {"true": None, "map": None, "plans": [], "clouds": {}, "headings": None}
     snaps = getattr(run, "particle_snapshots", {}) or {}
     if clouds and snaps:
         cmap = matplotlib.colormaps["viridis"]
@@ -313,6 +344,9 @@ def plot_run(run, ax=None, *, plans: bool = False, clouds: bool = True, max_part
     t, m = run.true_states, run.map_estimates
     (out["true"],) = ax.plot(t[:, 0], t[:, 1], "-", color="tab:red", lw=2, zorder=8, label="true path")
     (out["map"],) = ax.plot(m[:, 0], m[:, 1], "--", color="tab:blue", lw=1.5, zorder=8, label="MAP estimate")
+    angles = tuple(getattr(run, "angles", ()) or ())
+    if angles:
+        out["headings"] = _draw_headings(ax, t, angles[0], "tab:red")
     return out
 
 

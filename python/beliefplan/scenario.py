@@ -64,7 +64,7 @@ _SCHEMA: dict[str, dict[str, Any]] = {
     },
     "obstacles.rectangles": {"min": list, "max": list},
     "obstacles.polygons": {"vertices": list},
-    "dynamics": {"kind": str, "A": list, "B": list, "G": list, "process_noise": (int, float, list)},
+    "dynamics": {"kind": str, "A": list, "B": list, "G": list, "process_noise": (int, float, list), "dt": (int, float)},
     "sensor": {
         "kind": str,
         "axis": int,
@@ -78,8 +78,10 @@ _SCHEMA: dict[str, dict[str, Any]] = {
         "power": int,
         "position": list,
         "heading": int,
+        "range_weight": (int, float),
+        "bearing_weight": (int, float),
     },
-    "goal": {"state": list, "radius": (int, float), "threshold": (int, float)},
+    "goal": {"state": list, "radius": (int, float), "threshold": (int, float), "indices": list},
     "planner": {
         "horizon": int,
         "control_weight": (int, float, list),
@@ -95,7 +97,7 @@ _SCHEMA: dict[str, dict[str, Any]] = {
 
 _REQUIRED = {
     "": ["name", "dynamics", "sensor", "goal", "planner", "initial_belief"],
-    "dynamics": ["kind", "A", "B"],
+    "dynamics": ["kind"],
     "sensor": ["kind"],
     "goal": ["state", "radius", "threshold"],
     "planner": ["horizon", "control_weight"],
@@ -289,26 +291,36 @@ def _per_landmark(path: Path, key: str, value: Any, k: int) -> np.ndarray:
 # ---------------------------------------------------------------- typed parts, one per table
 
 #: The core observation models a scenario's ``[sensor]`` builds.
-Sensor = _core.LightDarkSensor | _core.RangeSensor | _core.BearingSensor
+Sensor = _core.LightDarkSensor | _core.RangeSensor | _core.BearingSensor | _core.RangeBearingSensor
 
 
 @dataclass(frozen=True)
 class DynamicsSpec:
-    """``[dynamics]``: x' = A x + B u + G w, w ~ N(0, Q), and the core model built from it."""
+    """``[dynamics]``: its kind and the core model built from it. Linear:
+    x' = A x + B u + G w, w ~ N(0, Q) (``a``, ``b``, ``g``, ``q``). Unicycle:
+    (x, y, theta) with controls (v, omega) and step ``dt``, ``q`` on the state
+    (``a`` and ``b`` are None: its Jacobians depend on the state)."""
 
-    a: np.ndarray
-    b: np.ndarray
+    a: np.ndarray | None
+    b: np.ndarray | None
     g: np.ndarray
     q: np.ndarray
-    model: _core.LinearDynamics
+    model: Any
+    kind: str = "linear"
+    dt: float | None = None
 
     @property
     def state_dim(self) -> int:
-        return int(self.a.shape[0])
+        return int(self.model.state_dim)
 
     @property
     def control_dim(self) -> int:
-        return int(self.b.shape[1])
+        return int(self.model.control_dim)
+
+    @property
+    def angles(self) -> tuple[int, ...]:
+        """The state components that are angles (the unicycle's heading)."""
+        return tuple(self.model.angles)
 
 
 @dataclass(frozen=True)
@@ -339,6 +351,8 @@ class GoalSpec:
     state: np.ndarray
     radius: float
     threshold: float
+    #: The components the goal constrains (``goal.indices``; all by default).
+    indices: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -362,6 +376,8 @@ class PlannerSpec:
     horizon: int
     control_weight: np.ndarray
     u_max: float | None
+    control_lower: np.ndarray | None = None
+    control_upper: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -381,7 +397,7 @@ def _check_schema(path: Path, data: dict) -> None:
     """Every table's keys and value types, before anything is built."""
     _check_table(path, "", data)
     # An unsupported kind first: its table's other keys are another kind's.
-    kinds = {"dynamics": ("linear",), "sensor": tuple(_SENSOR_KEYS), "initial_belief": ("gaussian-mixture",)}
+    kinds = {"dynamics": tuple(_DYNAMICS_KEYS), "sensor": tuple(_SENSOR_KEYS), "initial_belief": ("gaussian-mixture",)}
     for t, allowed in kinds.items():
         kind = data[t].get("kind") if isinstance(data[t], dict) else None
         if isinstance(kind, str) and kind not in allowed:
@@ -402,9 +418,28 @@ def _check_schema(path: Path, data: dict) -> None:
             _check_table(path, f"obstacles.{kind}", o)
 
 
+#: The keys each dynamics kind reads (another kind's key is an error, not ignored).
+_DYNAMICS_KEYS = {
+    "linear": {"kind", "A", "B", "G", "process_noise"},
+    "unicycle": {"kind", "dt", "process_noise"},
+}
+
+
 def _build_dynamics(path: Path, dyn: dict) -> DynamicsSpec:
-    if dyn["kind"] != "linear":
-        raise ScenarioError(f"{path}: dynamics kind {dyn['kind']!r} is not supported; use 'linear'")
+    kind = dyn["kind"]
+    if kind not in _DYNAMICS_KEYS:
+        raise ScenarioError(f"{path}: dynamics kind {kind!r} is not supported; use 'linear' or 'unicycle'")
+    unused = sorted(set(dyn) - _DYNAMICS_KEYS[kind])
+    if unused:
+        raise ScenarioError(
+            f"{path}: key 'dynamics.{unused[0]}' is not used by {kind} dynamics "
+            f"(its keys: {', '.join(sorted(_DYNAMICS_KEYS[kind]))})"
+        )
+    if kind == "unicycle":
+        return _unicycle_dynamics(path, dyn)
+    for key in ("A", "B"):
+        if key not in dyn:
+            raise ScenarioError(f"{path}: [dynamics] is missing required key {key!r}")
     a = _matrix(path, "dynamics.A", dyn["A"])
     n = a.shape[0]
     if a.shape != (n, n):
@@ -419,6 +454,21 @@ def _build_dynamics(path: Path, dyn: dict) -> DynamicsSpec:
     return DynamicsSpec(a, b, g, q, model)
 
 
+def _unicycle_dynamics(path: Path, dyn: dict) -> DynamicsSpec:
+    """A unicycle (x, y, theta) with controls (v, omega) and step ``dt``."""
+    if "dt" not in dyn:
+        raise ScenarioError(f"{path}: unicycle dynamics need key 'dynamics.dt' (the time step, > 0)")
+    dt = float(dyn["dt"])
+    if not (dt > 0 and np.isfinite(dt)):
+        raise ScenarioError(f"{path}: key 'dynamics.dt' must be a finite number > 0, got {dyn['dt']!r}")
+    q = _square(path, "dynamics.process_noise", dyn.get("process_noise", 0.0), 3)
+    try:
+        model = _core.UnicycleDynamics(dt, q)
+    except ValueError as e:
+        raise ScenarioError(f"{path}: [dynamics]: {e}") from None
+    return DynamicsSpec(None, None, np.eye(3), q, model, kind="unicycle", dt=dt)
+
+
 def _light_dark_sensor(sen: dict, n: int) -> SensorSpec:
     ld = LightDarkSpec(
         axis=sen.get("axis", 0),
@@ -431,7 +481,7 @@ def _light_dark_sensor(sen: dict, n: int) -> SensorSpec:
 
 
 def _landmark_sensor(path: Path, kind: str, sen: dict, n: int) -> SensorSpec:
-    """A range or bearing sensor over ``sensor.landmarks``."""
+    """A range, bearing or range-bearing sensor over ``sensor.landmarks``."""
     if "landmarks" not in sen:
         raise ScenarioError(f"{path}: a {kind} sensor needs key 'sensor.landmarks'")
     lm = _matrix(path, "sensor.landmarks", sen["landmarks"], None, 2)
@@ -446,6 +496,12 @@ def _landmark_sensor(path: Path, kind: str, sen: dict, n: int) -> SensorSpec:
     model: Sensor
     if kind == "range":
         model = _core.RangeSensor(lm, s0, s1, n, position, w)
+    elif kind == "range-bearing":
+        rb_heading: int = sen.get("heading", 2)
+        if rb_heading < 0:
+            raise ScenarioError(f"{path}: key 'sensor.heading' must be >= 0")
+        rw, bw = float(sen.get("range_weight", 1.0)), float(sen.get("bearing_weight", 1.0))
+        model = _core.RangeBearingSensor(lm, s0, s1, n, position, rb_heading, rw, bw, int(sen.get("power", 4)))
     else:
         heading: int | None = sen.get("heading")
         if heading is not None and heading < 0:
@@ -459,6 +515,17 @@ _SENSOR_KEYS = {
     "light-dark": {"kind", "axis", "gain", "offset", "dark_extension"},
     "range": {"kind", "landmarks", "sigma0", "sigma1", "weight", "position"},
     "bearing": {"kind", "landmarks", "sigma0", "sigma1", "weight", "position", "power", "heading"},
+    "range-bearing": {
+        "kind",
+        "landmarks",
+        "sigma0",
+        "sigma1",
+        "range_weight",
+        "bearing_weight",
+        "position",
+        "power",
+        "heading",
+    },
 }
 
 
@@ -472,8 +539,10 @@ def _build_sensor(path: Path, sen: dict, n: int) -> SensorSpec:
         )
     if sen.get("axis", 0) < 0:
         raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
-    if kind not in ("light-dark", "range", "bearing"):
-        raise ScenarioError(f"{path}: sensor kind {kind!r} is not supported; use 'light-dark', 'range' or 'bearing'")
+    if kind not in _SENSOR_KEYS:
+        raise ScenarioError(
+            f"{path}: sensor kind {kind!r} is not supported; use 'light-dark', 'range', 'bearing' or 'range-bearing'"
+        )
     try:
         return _light_dark_sensor(sen, n) if kind == "light-dark" else _landmark_sensor(path, kind, sen, n)
     except ValueError as e:
@@ -483,14 +552,30 @@ def _build_sensor(path: Path, sen: dict, n: int) -> SensorSpec:
 
 
 def _build_goal(path: Path, goal_t: dict, n: int) -> GoalSpec:
-    goal = _vector(path, "goal.state", goal_t["state"], n)
+    indices = goal_t.get("indices")
+    if indices is None:
+        ix: tuple[int, ...] = tuple(range(n))
+    else:
+        ok = (
+            isinstance(indices, list)
+            and indices
+            and all(isinstance(i, int) and not isinstance(i, bool) for i in indices)
+        )
+        if not ok or len(set(indices)) != len(indices) or not all(0 <= i < n for i in indices):
+            raise ScenarioError(
+                f"{path}: key 'goal.indices' must be distinct state indices in 0..{n - 1}, at least one, got {indices!r}"
+            )
+        ix = tuple(indices)
+    values = _vector(path, "goal.state", goal_t["state"], len(ix))
+    goal = np.zeros(n)
+    goal[list(ix)] = values
     radius = float(goal_t["radius"])
     if not (radius > 0 and np.isfinite(radius)):
         raise ScenarioError(f"{path}: key 'goal.radius' must be > 0, got {radius}")
     threshold = float(goal_t["threshold"])
     if not (0 < threshold < 1):
         raise ScenarioError(f"{path}: key 'goal.threshold' must be in (0, 1), got {threshold}")
-    return GoalSpec(goal, radius, threshold)
+    return GoalSpec(goal, radius, threshold, ix)
 
 
 def _obstacle_shapes(path: Path, obstacles_t: dict) -> list[ConvexPolygon]:
@@ -553,15 +638,15 @@ def _covering_penalty(
             if n == 2:
                 penalty.add_from_geometry(c, semi, margin, axes, pb, eps)
             else:
-                # Other coordinates (a heading, say) do not matter: a tiny curvature along them.
+                # Other coordinates (a heading, say) do not matter: unbounded along them.
                 full_axes = np.eye(n)
                 full_axes[:2, :2] = axes
-                full_semi = np.concatenate([semi, np.full(n - 2, 1e6)])
+                full_semi = np.concatenate([semi, np.full(n - 2, np.inf)])
                 penalty.add_from_geometry(c, full_semi, margin, full_axes, pb, eps)
     return penalty
 
 
-def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) -> ObstacleSpec:
+def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: GoalSpec) -> ObstacleSpec:
     shapes = _obstacle_shapes(path, obstacles_t)
     max_aspect = obstacles_t.get("max_aspect", 2.0)
     if isinstance(max_aspect, bool) or not isinstance(max_aspect, (int, float)) or not (1 <= max_aspect < float("inf")):
@@ -572,9 +657,9 @@ def _build_obstacles(path: Path, obstacles_t: dict, n: int, goal: np.ndarray) ->
         return ObstacleSpec(shapes, None, max_aspect)
     if n < 2:
         raise ScenarioError(f"{path}: obstacles need a state with a planar position (n_x >= 2)")
-    i = point_inside(goal[:2], shapes)
+    i = point_inside(goal.state[:2], shapes) if {0, 1} <= set(goal.indices) else None
     if i is not None:
-        raise ScenarioError(f"{path}: the goal {goal.tolist()} is inside obstacle {i}")
+        raise ScenarioError(f"{path}: the goal {goal.state[list(goal.indices)].tolist()} is inside obstacle {i}")
     spread = obstacles_t.get("covariance_scale", 0.0)
     if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (0 <= spread < float("inf")):
         raise ScenarioError(f"{path}: key 'obstacles.covariance_scale' must be a number >= 0, got {spread!r}")
@@ -629,10 +714,11 @@ def _build_planner(
             obstacles=[shape._rust for shape in obstacles.shapes] if obstacles.shapes else None,
             obstacle_margin=obstacles.margin,
             segment_samples=obstacles.segment_samples,
+            goal_indices=list(goal.indices) if goal.indices else None,
         )
     except ValueError as e:
         raise ScenarioError(f"{path}: [planner]: {e}") from None
-    return PlannerSpec(problem, horizon, v, u_max_f)
+    return PlannerSpec(problem, horizon, v, u_max_f, lo_a, hi_a)
 
 
 def _check_outside(path: Path, points: np.ndarray, shapes: list[ConvexPolygon], what) -> None:
@@ -674,7 +760,7 @@ def _build_initial_path(path: Path, pl: dict, dynamics: DynamicsSpec, shapes: li
         return None
     n, b = dynamics.state_dim, dynamics.b
     initial_path = _matrix(path, "planner.initial_path", pl["initial_path"], None, n)
-    if not (b.shape == (n, n) and np.allclose(b, np.eye(n))):
+    if b is None or not (b.shape == (n, n) and np.allclose(b, np.eye(n))):
         raise ScenarioError(f"{path}: key 'planner.initial_path' needs holonomic dynamics (B = I)")
     _check_outside(path, initial_path, shapes, lambda i, _: f"waypoint {i} of 'planner.initial_path'")
     return initial_path
@@ -702,6 +788,9 @@ class Scenario:
     obstacle_max_aspect : float
         The side ratio bound of the ellipses covering each obstacle.
     goal : ndarray, shape (n_x,)
+        The goal state (zero on the components ``goal_indices`` leaves free).
+    goal_indices : tuple of int
+        The components the goal constrains (``[goal] indices``; all by default).
     goal_radius, goal_threshold : float
         r and w_th of the stopping rule P(b, r, goal) >= w_th.
     horizon : int
@@ -718,7 +807,7 @@ class Scenario:
     description: str
     path: Path
     problem: _core.Problem
-    dynamics: _core.LinearDynamics
+    dynamics: _core.LinearDynamics | _core.UnicycleDynamics
     sensor: Sensor
     goal: np.ndarray
     goal_radius: float
@@ -737,6 +826,9 @@ class Scenario:
     penalty: _core.ObstaclePenalty | None = field(default=None, repr=False)
     obstacle_max_aspect: float = field(default=2.0, repr=False)
     initial_path: np.ndarray | None = field(default=None, repr=False)
+    goal_indices: tuple[int, ...] = field(default=(), repr=False)
+    control_lower: np.ndarray | None = field(default=None, repr=False)
+    control_upper: np.ndarray | None = field(default=None, repr=False)
 
     def __reduce__(self):
         # Pickled and copied as its merged TOML, rebuilt (and validated) on
@@ -761,6 +853,40 @@ class Scenario:
     @property
     def state_dim(self) -> int:
         return self.problem.state_dim
+
+    @property
+    def angles(self) -> tuple[int, ...]:
+        """The state components that are angles (a unicycle's heading), in (-pi, pi]."""
+        return self.dynamics_spec.angles
+
+    @property
+    def dt(self) -> float | None:
+        """The time step of time-discretised dynamics (the unicycle's), None for linear ones."""
+        return self.dynamics_spec.dt
+
+    @property
+    def process_noise(self) -> np.ndarray:
+        """The process noise covariance Q."""
+        return self.dynamics_spec.q.copy()
+
+    def distance_to_goal(self, states) -> np.ndarray:
+        """|x - goal| over the goal's components (angles on the circle), per row of ``states``."""
+        x = np.atleast_2d(np.asarray(states, dtype=float))
+        ix = list(self.goal_indices)
+        d = x[:, ix] - self.goal[ix]
+        for k, i in enumerate(ix):
+            if i in self.angles:
+                d[:, k] = (d[:, k] + np.pi) % (2 * np.pi) - np.pi
+        return np.linalg.norm(d, axis=1)
+
+    def goal_probability(self, belief, radius: float | None = None) -> float:
+        """P(b, r, goal) over the goal's components (``goal_radius`` when ``radius`` is None)."""
+        r = self.goal_radius if radius is None else radius
+        return belief.goal_probability(self.goal, r, indices=self.goal_indices, angles=self.angles)
+
+    def map_estimate(self, belief) -> np.ndarray:
+        """The belief's MAP with the scenario's angles on the circle."""
+        return belief.map_estimate(angles=self.angles)
 
     @property
     def control_dim(self) -> int:
@@ -821,6 +947,8 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
 def _check_no_overflow(path: Path, dynamics: DynamicsSpec, means: np.ndarray, horizon: int) -> None:
     """The initial belief's means rolled out with zero controls over the
     horizon stay finite (A = 1e308 would give NaN plans, not an error)."""
+    if dynamics.a is None:
+        return  # a unicycle stands still under zero controls
     with np.errstate(over="ignore", invalid="ignore"):
         x_k = np.linalg.matrix_power(dynamics.a, int(horizon)) @ np.asarray(means, dtype=float).T
     if not np.all(np.isfinite(x_k)):
@@ -842,7 +970,7 @@ def _build_scenario(path: Path, data: dict) -> Scenario:
     n = dynamics.state_dim
     sensor = _build_sensor(path, data["sensor"], n)
     goal = _build_goal(path, data["goal"], n)
-    obstacles = _build_obstacles(path, data.get("obstacles", {}), n, goal.state)
+    obstacles = _build_obstacles(path, data.get("obstacles", {}), n, goal)
     planner = _build_planner(path, data["planner"], dynamics, sensor, goal, obstacles)
     belief = _build_initial_belief(path, data["initial_belief"], n, obstacles.shapes)
     _check_no_overflow(path, dynamics, belief.means, planner.horizon)
@@ -871,4 +999,7 @@ def _build_scenario(path: Path, data: dict) -> Scenario:
         penalty=obstacles.penalty,
         obstacle_max_aspect=obstacles.max_aspect,
         initial_path=initial_path,
+        goal_indices=goal.indices,
+        control_lower=planner.control_lower,
+        control_upper=planner.control_upper,
     )

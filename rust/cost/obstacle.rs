@@ -37,11 +37,18 @@ impl PenaltyEllipsoid {
     /// outside which the term is negligible (q >= ln M - [`NEGLIGIBLE_LOG`]):
     /// the box of that level set, c_i -+ sqrt(L (A^{-1})_ii); unbounded when
     /// A is not invertible.
+    /// Coordinates A does not weigh at all (a zero row: an infinite semi-axis,
+    /// a heading beside the position) are unbounded and left out of the inverse.
     fn push_box(&self, out: &mut Vec<f64>) {
         let level = (self.log_scale - NEGLIGIBLE_LOG).max(0.0);
         let n = self.center.len();
-        let inv = self.shape.clone().cholesky().map(|c| c.inverse());
-        let reach = |i: usize| inv.as_ref().map_or(f64::INFINITY, |m| (level * m[(i, i)].max(0.0)).sqrt());
+        let used: Vec<usize> = (0..n).filter(|&i| (0..n).any(|j| self.shape[(i, j)] != 0.0)).collect();
+        let sub = DMatrix::from_fn(used.len(), used.len(), |a, b| self.shape[(used[a], used[b])]);
+        let inv = if used.is_empty() { None } else { sub.cholesky().map(|c| c.inverse()) };
+        let reach = |i: usize| match (used.iter().position(|&u| u == i), inv.as_ref()) {
+            (Some(k), Some(m)) => (level * m[(k, k)].max(0.0)).sqrt(),
+            _ => f64::INFINITY,
+        };
         out.extend((0..n).map(|i| self.center[i] - reach(i)));
         out.extend((0..n).map(|i| self.center[i] + reach(i)));
     }
@@ -253,8 +260,13 @@ impl ObstaclePenalty {
     ) -> Result<()> {
         let n = self.dim;
         check_len("obstacle semi-axes", n, semi_axes.len())?;
-        if let Some((j, &a)) = semi_axes.iter().enumerate().find(|(_, &a)| !(a > 0.0 && a.is_finite())) {
-            return Err(BeliefPlanError::param(format!("obstacle semi-axis {j}"), a, "must be finite and > 0"));
+        // An infinite semi-axis: the penalty does not depend on that direction
+        // (a heading beside the position); at least one must be finite.
+        if let Some((j, &a)) = semi_axes.iter().enumerate().find(|(_, &a)| !(a > 0.0)) {
+            return Err(BeliefPlanError::param(format!("obstacle semi-axis {j}"), a, "must be > 0 (infinite: unbounded along it)"));
+        }
+        if !semi_axes.iter().any(|a| a.is_finite()) {
+            return Err(BeliefPlanError::param("obstacle semi-axes", "all infinite", "at least one must be finite"));
         }
         if !(margin > 0.0 && margin.is_finite()) {
             return Err(BeliefPlanError::param("obstacle margin", margin, "must be finite and > 0"));
@@ -274,14 +286,14 @@ impl ObstaclePenalty {
         if (r.transpose() * &r - DMatrix::identity(n, n)).amax() > 1e-9 {
             return Err(BeliefPlanError::param("obstacle axes", "R^T R != I", "the axes must be orthonormal columns"));
         }
-        let ratio = semi_axes.iter().map(|a| (a + margin) / a).fold(f64::INFINITY, f64::min);
+        let ratio = semi_axes.iter().filter(|a| a.is_finite()).map(|a| (a + margin) / a).fold(f64::INFINITY, f64::min);
         let kappa = (boundary_value / margin_value).ln() / (ratio * ratio - 1.0);
-        let inv_sq = DVector::from_iterator(n, semi_axes.iter().map(|a| kappa / (a * a)));
+        let inv_sq = DVector::from_iterator(n, semi_axes.iter().map(|a| if a.is_finite() { kappa / (a * a) } else { 0.0 }));
         let shape = &r * DMatrix::from_diagonal(&inv_sq) * r.transpose();
         let shape = 0.5 * (&shape + shape.transpose());
         check_finite("obstacle centre", center.as_slice())?;
         check_len("obstacle centre", n, center.len())?;
-        self.min_feature = self.min_feature.min(semi_axes.iter().copied().fold(f64::INFINITY, f64::min));
+        self.min_feature = self.min_feature.min(semi_axes.iter().copied().filter(|a| a.is_finite()).fold(f64::INFINITY, f64::min));
         self.min_boundary = self.min_boundary.min(boundary_value);
         self.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
         Ok(())

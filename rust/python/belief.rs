@@ -124,22 +124,42 @@ impl PyParticleBelief {
         let c = self.with(py, |b| b.covariance());
         dmat_to_py(py, &c)
     }
-    fn scatter_about<'py>(&self, py: Python<'py>, point: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    #[pyo3(signature = (point, angles=Vec::new()))]
+    fn scatter_about<'py>(
+        &self,
+        py: Python<'py>,
+        point: PyReadonlyArray1<'_, f64>,
+        angles: Vec<usize>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let point = vecn(&point);
-        let s = self.with(py, |b| b.scatter_about(&point)).map_err(to_py)?;
+        let s = self.with(py, |b| b.scatter_about_on(&point, &angles)).map_err(to_py)?;
         Ok(dmat_to_py(py, &s))
     }
     fn effective_sample_size(&self, py: Python<'_>) -> f64 {
         self.with(py, |b| b.effective_sample_size())
     }
-    #[pyo3(signature = (grid=false))]
-    fn map_estimate<'py>(&self, py: Python<'py>, grid: bool) -> Bound<'py, PyArray1<f64>> {
-        let m = self.with(py, |b| if grid { b.map_estimate_grid() } else { b.map_estimate() });
-        PyArray1::from_slice(py, m.as_slice())
+    #[pyo3(signature = (grid=false, angles=Vec::new()))]
+    fn map_estimate<'py>(&self, py: Python<'py>, grid: bool, angles: Vec<usize>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let estimator = crate::belief::MapEstimator { grid, ..crate::belief::MapEstimator::default() };
+        let m = self.with(py, |b| estimator.estimate_on(b, &angles)).map_err(to_py)?;
+        Ok(PyArray1::from_slice(py, m.as_slice()))
     }
-    fn goal_probability(&self, py: Python<'_>, goal: PyReadonlyArray1<'_, f64>, radius: f64) -> PyResult<f64> {
+    #[pyo3(signature = (goal, radius, indices=None, angles=Vec::new()))]
+    fn goal_probability(
+        &self,
+        py: Python<'_>,
+        goal: PyReadonlyArray1<'_, f64>,
+        radius: f64,
+        indices: Option<Vec<usize>>,
+        angles: Vec<usize>,
+    ) -> PyResult<f64> {
         let goal = goal.as_array().to_vec();
-        self.with(py, |b| b.goal_probability(&goal, radius)).map_err(to_py)
+        let n = goal.len();
+        if let Some(ix) = &indices {
+            crate::models::angle::check_angles("goal indices", ix, n).map_err(to_py)?;
+        }
+        let mask: Vec<bool> = indices.map_or_else(Vec::new, |ix| (0..n).map(|i| ix.contains(&i)).collect());
+        self.with(py, |b| b.goal_probability_on(&goal, radius, &mask, &angles)).map_err(to_py)
     }
 }
 

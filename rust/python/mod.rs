@@ -25,9 +25,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<belief::PyParticleBelief>()?;
     m.add_class::<belief::PyGaussianMixture>()?;
     m.add_class::<models::PyLinearDynamics>()?;
+    m.add_class::<models::PyUnicycleDynamics>()?;
     m.add_class::<sensors::PyLightDarkSensor>()?;
     m.add_class::<sensors::PyRangeSensor>()?;
     m.add_class::<sensors::PyBearingSensor>()?;
+    m.add_class::<sensors::PyRangeBearingSensor>()?;
     m.add_class::<penalty::PyObstaclePenalty>()?;
     m.add_class::<problem::PyProblem>()?;
     m.add_class::<settings::PySqpSettings>()?;

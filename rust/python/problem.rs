@@ -24,7 +24,7 @@ pub struct PyProblem {
 #[pymethods]
 impl PyProblem {
     #[new]
-    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0, penalty=None, penalty_weight=1.0, obstacles=None, obstacle_margin=0.1, position=(0, 1), segment_samples=None))]
+    #[pyo3(signature = (dynamics, sensor, goal, control_weight, u_max=None, control_lower=None, control_upper=None, information_scale=1.0, penalty=None, penalty_weight=1.0, obstacles=None, obstacle_margin=0.1, position=(0, 1), segment_samples=None, goal_indices=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dynamics: &Bound<'_, PyAny>,
@@ -41,9 +41,13 @@ impl PyProblem {
         obstacle_margin: f64,
         position: (usize, usize),
         segment_samples: Option<usize>,
+        goal_indices: Option<Vec<usize>>,
     ) -> PyResult<Self> {
         let mut p =
             PlanningProblem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&goal), mat(&control_weight)).map_err(to_py)?;
+        if let Some(ix) = goal_indices {
+            p = p.with_goal_indices(&ix).map_err(to_py)?;
+        }
         if let Some(u) = u_max {
             p = p.with_control_bound(u).map_err(to_py)?;
         }
@@ -78,6 +82,16 @@ impl PyProblem {
     #[getter]
     fn goal<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_slice(py, self.inner.goal().as_slice())
+    }
+    /// The state components the goal constrains.
+    #[getter]
+    fn goal_indices(&self) -> Vec<usize> {
+        self.inner.goal_indices()
+    }
+    /// The state components that are angles.
+    #[getter]
+    fn angles(&self) -> Vec<usize> {
+        self.inner.angles().to_vec()
     }
     #[getter]
     fn u_max(&self) -> Option<f64> {

@@ -8,7 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use super::convert::{dmat_to_py, rows, to_py, vecn};
-use crate::models::{BearingSensor, DarkExtension, InformationModel, Landmark, LightDarkSensor, RangeSensor};
+use crate::models::{BearingSensor, DarkExtension, InformationModel, Landmark, LightDarkSensor, RangeBearingSensor, RangeSensor};
 
 /// The light-dark sensor: z = x + v, v ~ N(0, I / (1 + gain max(x_axis - offset, 0))).
 #[pyclass(name = "LightDarkSensor", module = "beliefplan._core", from_py_object)]
@@ -134,6 +134,49 @@ impl PyBearingSensor {
     }
 }
 
+/// Range and bearing (relative to the heading) to each landmark, z = [ranges, bearings];
+/// designed weights range_weight r_k^2 and bearing_weight r_k^power.
+#[pyclass(name = "RangeBearingSensor", module = "beliefplan._core", from_py_object)]
+#[derive(Clone)]
+pub struct PyRangeBearingSensor {
+    inner: Arc<RangeBearingSensor>,
+}
+
+#[pymethods]
+impl PyRangeBearingSensor {
+    #[new]
+    #[pyo3(signature = (landmarks, sigma0, sigma1, dim=3, position=(0, 1), heading=2, range_weight=1.0, bearing_weight=1.0, power=4))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        landmarks: PyReadonlyArray2<'_, f64>,
+        sigma0: PyReadonlyArray1<'_, f64>,
+        sigma1: PyReadonlyArray1<'_, f64>,
+        dim: usize,
+        position: (usize, usize),
+        heading: usize,
+        range_weight: f64,
+        bearing_weight: f64,
+        power: i32,
+    ) -> PyResult<Self> {
+        let l = parse_landmarks(&landmarks, &sigma0, &sigma1)?;
+        let s = RangeBearingSensor::new(dim, [position.0, position.1], heading, l, range_weight, bearing_weight, power).map_err(to_py)?;
+        Ok(Self { inner: Arc::new(s) })
+    }
+    fn information_weight<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        info_weight(py, self.inner.as_ref(), &x)
+    }
+    /// The noiseless observation h(x) (ranges, then bearings in (-pi, pi]).
+    fn observe<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let x = super::convert::finite_vecn("x", &x)?;
+        if x.len() != self.inner.state_dim() {
+            return Err(PyValueError::new_err(format!("x must have length {}, got {}", self.inner.state_dim(), x.len())));
+        }
+        let mut z = DVector::zeros(self.inner.observation_dim());
+        self.inner.observe(&x, &mut z);
+        Ok(PyArray1::from_slice(py, z.as_slice()))
+    }
+}
+
 fn info_weight<'py>(py: Python<'py>, s: &dyn InformationModel, x: &PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let x = vecn(x);
     if x.len() != s.state_dim() {
@@ -153,6 +196,9 @@ pub(crate) fn information_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Inform
         return Ok(s.inner.clone());
     }
     if let Ok(s) = obj.extract::<PyRef<'_, PyBearingSensor>>() {
+        return Ok(s.inner.clone());
+    }
+    if let Ok(s) = obj.extract::<PyRef<'_, PyRangeBearingSensor>>() {
         return Ok(s.inner.clone());
     }
     Err(PyValueError::new_err(format!("unsupported sensor model: {}", obj.get_type().name()?)))

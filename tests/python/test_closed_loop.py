@@ -333,9 +333,9 @@ def test_the_map_is_estimated_once_per_step(sc, policy, monkeypatch):
     calls = []
     original = bp.ParticleBelief.map_estimate
 
-    def counted(self):
+    def counted(self, *args, **kwargs):
         calls.append(1)
-        return original(self)
+        return original(self, *args, **kwargs)
 
     monkeypatch.setattr(bp.ParticleBelief, "map_estimate", counted)
     r = bp.run(sc, policy, seed=0, n_particles=200, max_steps=8)

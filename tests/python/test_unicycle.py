@@ -1,0 +1,108 @@
+"""The unicycle scenarios: a nonlinear robot with a heading, range-bearing
+landmarks and a goal on the position (issue 12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import beliefplan as bp
+from beliefplan.scenario import ScenarioError
+
+
+@pytest.fixture(scope="module")
+def landmarks():
+    return bp.load_scenario("unicycle-landmarks")
+
+
+def test_the_scenarios_declare_the_heading_and_a_position_goal(landmarks):
+    assert landmarks.angles == (2,)
+    assert landmarks.goal_indices == (0, 1)
+    assert landmarks.dt == 0.5
+    assert landmarks.process_noise.shape == (3, 3)
+    assert landmarks.control_lower.tolist() == [-1.0, -1.0]
+    walls = bp.load_scenario("unicycle-two-walls")
+    assert walls.angles == (2,) and walls.goal_indices == (0, 1) and len(walls.obstacles) == 2
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_first_plans_reach_the_position_and_keep_the_bounds(landmarks, seed):
+    b = landmarks.initial_belief(seed=seed)
+    p = bp.plan(landmarks, b)
+    assert p.status == "solved", p.message
+    assert np.abs(p.states[-1, :2] - [6.0, 0.0]).max() <= 1e-6
+    assert np.all(np.abs(p.controls) <= 1.0 + 1e-9)
+    # The heading is free: no terminal multiplier on it.
+    assert p.terminal_multiplier[2] == 0.0
+
+
+def test_the_two_walls_plan_is_clear_of_the_walls():
+    sc = bp.load_scenario("unicycle-two-walls")
+    p = bp.plan(sc, sc.initial_belief(seed=1))
+    assert p.status == "solved", p.message
+    assert p.collision_free
+    assert np.abs(p.states[-1, :2] - [6.0, 0.0]).max() <= 1e-6
+
+
+def test_the_map_of_a_belief_straddling_pi_lands_near_pi():
+    rng = np.random.default_rng(4)
+    th = np.pi - 0.05 + 0.2 * rng.standard_normal(3000)
+    th = (th + np.pi) % (2 * np.pi) - np.pi
+    pts = np.column_stack([rng.normal(1, 0.1, 3000), rng.normal(2, 0.1, 3000), th])
+    b = bp.ParticleBelief(pts)
+    m = b.map_estimate(angles=[2])
+    assert abs(((m[2] - (np.pi - 0.05)) + np.pi) % (2 * np.pi) - np.pi) < 0.1
+    # The same belief on the line would put the mode at one of the cut's sides.
+    s = b.scatter_about(m, angles=[2])
+    assert s[2, 2] < 0.1
+    assert b.goal_probability([1, 2, -np.pi + 0.01], 0.5, angles=[2]) > 0.8
+    assert b.goal_probability([1, 2, 0.0], 0.5, indices=[0, 1], angles=[2]) > 0.99
+    with pytest.raises(ValueError, match="angles"):
+        b.map_estimate(angles=[-1])
+
+
+def test_the_filter_keeps_the_heading_wrapped(landmarks):
+    b = landmarks.initial_belief(500, seed=2)
+    pf = bp.ParticleFilter(landmarks, seed=3)
+    truth = bp.TrueSystem(landmarks, seed=4)
+    for _ in range(40):
+        u = np.array([0.5, 1.0])  # turning: the heading crosses pi
+        truth.step(u)
+        pf.step(b, u, truth.observe())
+        assert np.all(np.abs(b.particles[:, 2]) <= np.pi)
+        assert abs(truth.state[2]) <= np.pi
+
+
+def test_a_closed_loop_run_reports_the_position_error(landmarks):
+    r = bp.run(landmarks, seed=0, max_steps=40)
+    assert r.goal_indices == (0, 1) and r.angles == (2,)
+    assert r.final_true_error == pytest.approx(np.linalg.norm(r.true_states[-1, :2] - [6.0, 0.0]))
+    assert np.all(np.abs(r.true_states[:, 2]) <= np.pi)
+
+
+def _write(tmp_path, text: str):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+BASE = bp.scenario._resolve("unicycle-landmarks").read_text()
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (("dt = 0.5", "dt = 0.0"), "dynamics.dt"),
+        (("dt = 0.5", "A = [[1.0]]"), "dynamics.A"),
+        (("indices = [0, 1]", "indices = [0, 5]"), "goal.indices"),
+        (("indices = [0, 1]", "indices = [0, 0]"), "goal.indices"),
+        (("state = [6.0, 0.0]", "state = [6.0, 0.0, 1.0]"), "goal.state"),
+        (("heading = 2 ", "weight = 2 "), "sensor.weight"),
+        (('kind = "unicycle"', 'kind = "bicycle"'), "bicycle"),
+    ],
+)
+def test_loader_errors_name_the_key(tmp_path, change, match):
+    old, new = change
+    assert old in BASE
+    with pytest.raises(ScenarioError, match=match):
+        bp.load_scenario(_write(tmp_path, BASE.replace(old, new, 1)))
