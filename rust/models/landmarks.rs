@@ -279,20 +279,43 @@ impl InformationModel for BearingSensor {
             w.ger(1.0, &row, &row, 1.0);
         }
     }
-    /// dW/dx_m = sum_k (dl_k/dx_m l_k^T + l_k dl_k/dx_m^T), dl_k/dx_m by central differences of l_k.
+    /// dW/dx_m = sum_k (dl_k/dx_m l_k^T + l_k dl_k/dx_m^T), with dl_k/dx_m in
+    /// closed form: l = s(r) g, s = w^(1/2) r^(p/2), g = (-dy / r^2, dx / r^2, -1 on the
+    /// heading), so dl = ds g + s dg on the two position components (l does not
+    /// depend on the heading).
     fn information_weight_gradient(&self, x: &DVector<f64>, dw: &mut [DMatrix<f64>]) {
         dw.iter_mut().for_each(|m| m.fill(0.0));
-        let mut xp = x.clone();
+        let [pa, pb] = self.position;
+        let half_p = self.power as f64 / 2.0;
+        let mut row = DVector::zeros(self.dim);
+        let mut dl = DVector::zeros(self.dim);
         for l in &self.landmarks {
-            let row = self.scaled_row(x, l);
-            for m in 0..self.dim {
-                let h = 1e-6 * x[m].abs().max(1.0);
-                xp[m] = x[m] + h;
-                let up = self.scaled_row(&xp, l);
-                xp[m] = x[m] - h;
-                let dn = self.scaled_row(&xp, l);
-                xp[m] = x[m];
-                let dl = (up - dn) / (2.0 * h);
+            let d = self.offset(x, l);
+            let r2 = (d[0] * d[0] + d[1] * d[1]).max(1e-24);
+            let r4 = r2 * r2;
+            let s = self.weight.sqrt() * r2.powf(half_p / 2.0);
+            // ds/dd_j = w^(1/2) (p/2) r^(p/2 - 2) d_j.
+            let ds_common = self.weight.sqrt() * half_p * r2.powf(half_p / 2.0 - 1.0);
+            let g = [-d[1] / r2, d[0] / r2];
+            row.fill(0.0);
+            row[pa] = s * g[0];
+            row[pb] = s * g[1];
+            if let Some(h) = self.heading {
+                row[h] = -s;
+            }
+            // dg/dd_0 and dg/dd_1 (the heading entry of g is constant).
+            let dg = [
+                [2.0 * d[0] * d[1] / r4, 1.0 / r2 - 2.0 * d[0] * d[0] / r4],
+                [-1.0 / r2 + 2.0 * d[1] * d[1] / r4, -2.0 * d[0] * d[1] / r4],
+            ];
+            for (j, &m) in [pa, pb].iter().enumerate() {
+                let ds = ds_common * d[j];
+                dl.fill(0.0);
+                dl[pa] = ds * g[0] + s * dg[j][0];
+                dl[pb] = ds * g[1] + s * dg[j][1];
+                if let Some(h) = self.heading {
+                    dl[h] = -ds;
+                }
                 dw[m].ger(1.0, &dl, &row, 1.0);
                 dw[m].ger(1.0, &row, &dl, 1.0);
             }
@@ -429,6 +452,27 @@ mod tests {
         let near = b.log_likelihood(&x, &[z[0] + 0.01]);
         let wrapped = b.log_likelihood(&x, &[z[0] + 0.01 + std::f64::consts::TAU]);
         assert!((near - wrapped).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bearing_weight_gradient_matches_differences() {
+        for (heading, power) in [(None, 4), (None, 2), (Some(2), 4), (Some(2), 2)] {
+            let dim = if heading.is_some() { 3 } else { 2 };
+            let s = BearingSensor::new(dim, [0, 1], heading, vec![lm(1.0, 2.0), lm(-0.5, 0.3)], 0.7, power).unwrap();
+            let x = DVector::from_iterator(dim, [0.4, -0.3, 2.0].into_iter().take(dim));
+            let mut dw = vec![DMatrix::zeros(dim, dim); dim];
+            s.information_weight_gradient(&x, &mut dw);
+            for m in 0..dim {
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                xp[m] += 1e-6;
+                xm[m] -= 1e-6;
+                let (mut wp, mut wm) = (DMatrix::zeros(dim, dim), DMatrix::zeros(dim, dim));
+                s.information_weight(&xp, &mut wp);
+                s.information_weight(&xm, &mut wm);
+                let fd = (wp - wm) / 2e-6;
+                assert!((&fd - &dw[m]).amax() < 1e-6 * fd.amax().max(1.0), "{heading:?} {power} dW/dx_{m}");
+            }
+        }
     }
 
     #[test]

@@ -17,8 +17,9 @@ use crate::problem::PlanningProblem;
 
 /// Steps optimised together: the fit is O(K W^2) instead of O(K^3).
 const WINDOW: usize = 40;
-/// Gauss-Newton iterations per window.
+/// Gauss-Newton iterations of a window's final fit, and of each start's first one.
 const ITERATIONS: usize = 30;
+const FIRST_STAGE_ITERATIONS: usize = 10;
 /// Weight of the controls' energy against the tracking error.
 const CONTROL_REGULARISATION: f64 = 1e-4;
 
@@ -76,16 +77,18 @@ pub(crate) fn tracking_controls(problem: &PlanningProblem, x0: &DVector<f64>, ta
     let mut s = 0;
     while s < k {
         let w = WINDOW.min(k - s);
-        // The best fit over the starts (the first of equal ones).
+        // The best first stage over the starts (the first of equal ones), then
+        // the second stage from it alone.
         let mut best: Option<(f64, Vec<f64>)> = None;
         for start in &starts {
             let mut trial: Vec<f64> = (0..w).flat_map(|_| start.iter().copied()).collect();
-            let f = fit_window(problem, &x, &targets[s..s + w], mask, &mut trial);
+            let f = fit_stage(problem, &x, (&targets[s..s + w], mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS);
             if f.is_finite() && best.as_ref().is_none_or(|(bf, _)| f < *bf) {
                 best = Some((f, trial));
             }
         }
-        let window = best.map_or_else(|| (0..w).flat_map(|_| starts[0].iter().copied()).collect(), |(_, u)| u);
+        let mut window = best.map_or_else(|| (0..w).flat_map(|_| starts[0].iter().copied()).collect(), |(_, u)| u);
+        fit_stage(problem, &x, (&targets[s..s + w], mask, 1.0), &mut window, ITERATIONS);
         u[s * nu..(s + w) * nu].copy_from_slice(&window);
         // Advance the window's start state.
         let dynamics = problem.dynamics();
@@ -117,18 +120,21 @@ fn residuals(
     let mut r = DVector::zeros(w * nx);
     let (mut x, mut next) = (x0.clone(), DVector::zeros(nx));
     let (mut a, mut b) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
-    // sens[j] = dx_t / du_j for the current t (j < t).
-    let mut sens: Vec<DMatrix<f64>> = Vec::new();
+    // sens[j] = dx_t / du_j for the current t (j < t), updated in place.
     let want_jac = jac.is_some();
+    let mut sens: Vec<DMatrix<f64>> = if want_jac { vec![DMatrix::zeros(nx, nu); w] } else { Vec::new() };
+    let mut tmp = DMatrix::zeros(nx, nu);
+    let mut ut = DVector::zeros(nu);
     let mut jac = jac;
     for t in 0..w {
-        let ut = DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
+        ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
         if want_jac {
             dynamics.jacobians(&x, &ut, &mut a, &mut b);
-            for m in sens.iter_mut() {
-                *m = &a * &*m;
+            for m in sens[..t].iter_mut() {
+                tmp.gemm(1.0, &a, m, 0.0);
+                std::mem::swap(m, &mut tmp);
             }
-            sens.push(b.clone());
+            sens[t].copy_from(&b);
         }
         dynamics.step(&x, &ut, &mut next);
         std::mem::swap(&mut x, &mut next);
@@ -140,7 +146,7 @@ fn residuals(
             }
         }
         if let Some(j) = jac.as_deref_mut() {
-            for (c, m) in sens.iter().enumerate() {
+            for (c, m) in sens[..=t].iter().enumerate() {
                 for i in 0..nx {
                     if mask[i] {
                         for q in 0..nu {
@@ -155,18 +161,12 @@ fn residuals(
 }
 
 /// Levenberg-Marquardt on one window's controls `u` (projected onto the
-/// control set): first toward the window's last target alone (a unicycle
-/// facing away must turn before it can follow the line, which a fit to
-/// every point would not let it: stopping is a local minimum there), then
-/// along all of them.
-/// Returns the final fit's cost.
-fn fit_window(problem: &PlanningProblem, x0: &DVector<f64>, targets: &[DVector<f64>], mask: &[bool], u: &mut [f64]) -> f64 {
-    fit_stage(problem, x0, (targets, mask, 0.0), u);
-    fit_stage(problem, x0, (targets, mask, 1.0), u)
-}
-
-/// One Levenberg-Marquardt fit; returns its cost at the end.
-fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: (&[DVector<f64>], &[bool], f64), u: &mut [f64]) -> f64 {
+/// control set), `iterations` at most: with `intermediate` = 0 toward the
+/// window's last target alone (a unicycle facing away must turn before it
+/// can follow the line, which a fit to every point would not let it:
+/// stopping is a local minimum there), with 1 along all of them. Returns
+/// the fit's cost at the end.
+fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: (&[DVector<f64>], &[bool], f64), u: &mut [f64], iterations: usize) -> f64 {
     let targets = fit.0;
     let (nx, n) = (problem.state_dim(), u.len());
     let set = problem.control_set();
@@ -176,7 +176,7 @@ fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: (&[DVector<f64>]
     let mut f = cost(&r, u);
     let mut lambda = 1e-3;
     let mut trial = u.to_vec();
-    for _ in 0..ITERATIONS {
+    for _ in 0..iterations {
         if !f.is_finite() {
             return f;
         }

@@ -107,6 +107,12 @@ pub(crate) struct Workspace {
     /// The condensed QP of exact-curvature steps with active bounds when the
     /// settings' form is sparse; built on first use.
     exact: Option<CondensedQp>,
+    /// Steps for which the interior-point method skips a nonlinear model's
+    /// exact curvature after it failed there (each failure doubles the
+    /// pause, a success ends it): a failed attempt costs up to its whole
+    /// iteration limit, and away from the solution it keeps failing.
+    exact_ipm_cooldown: usize,
+    exact_ipm_backoff: usize,
 }
 
 impl Workspace {
@@ -139,6 +145,8 @@ impl Workspace {
             ipm,
             bounded,
             exact: None,
+            exact_ipm_cooldown: 0,
+            exact_ipm_backoff: 1,
         })
     }
 
@@ -153,6 +161,8 @@ impl Workspace {
         if let Some(e) = self.exact.as_mut() {
             e.forget_solver();
         }
+        self.exact_ipm_cooldown = 0;
+        self.exact_ipm_backoff = 1;
     }
 
     pub fn matches(&self, horizon: usize, form: QpForm, nx: usize, nu: usize) -> bool {
@@ -258,8 +268,13 @@ impl Workspace {
                 if matches!(solved, Ok(QpOutcome::Solved)) {
                     counts.ipm_solves += 1;
                     counts.exact_curvature_steps += 1;
+                    self.exact_ipm_backoff = 1;
                     return Some(StepKind::ExactQp { tau: t });
                 }
+            }
+            if self.traj.has_input_cross {
+                self.exact_ipm_cooldown = self.exact_ipm_backoff;
+                self.exact_ipm_backoff = (2 * self.exact_ipm_backoff).min(64);
             }
         }
         let model = psd_model!(self, problem);
@@ -297,8 +312,11 @@ impl Workspace {
                 Err(e) => return Err(StepFailure::Failed(e.to_string())),
             }
         }
+        // A nonlinear model's exact curvature in the interior-point method, unless paused.
+        let exact_ipm = !self.traj.has_input_cross || self.exact_ipm_cooldown == 0;
+        self.exact_ipm_cooldown = self.exact_ipm_cooldown.saturating_sub(1);
         if settings.riccati_ipm {
-            if let Some(kind) = self.ipm_step(problem, blend_tau.filter(|_| flags.exact_qp_enabled), counts) {
+            if let Some(kind) = self.ipm_step(problem, blend_tau.filter(|_| flags.exact_qp_enabled && exact_ipm), counts) {
                 timings.qp += tq.elapsed().as_secs_f64();
                 return Ok(kind);
             }
