@@ -417,6 +417,28 @@ mod tests {
     }
 
     #[test]
+    fn lemma_1_sampled_hessian_check_extends_to_range_bearing() {
+        // The range-bearing sensor on (x, y, theta): its bearing part is not convex
+        // for either power, so the stacked weight is not either; the Hessian the
+        // planner gets is the PSD projection (checked at the same samples).
+        for power in [2, 4] {
+            let s = crate::models::RangeBearingSensor::new(3, [0, 1], 2, vec![lm(0.0, 0.0)], 1.0, 1.0, power).unwrap();
+            let f = nonconvex_fraction(&s, 3, 5);
+            assert!(f > 0.02, "range-bearing with R = r^{power} is non-convex somewhere ({f})");
+            assert!(!s.is_convex());
+            let mut rng = StdRng::seed_from_u64(6);
+            for _ in 0..100 {
+                let x = DVector::from_iterator(3, (0..3).map(|_| rng.random_range(-3.0..3.0)));
+                let a = DMatrix::from_iterator(3, 3, (0..9).map(|_| rng.random_range(-1.0..1.0)));
+                let sigma = &a * a.transpose();
+                let (mut g, mut h) = (DVector::zeros(3), DMatrix::zeros(3, 3));
+                s.uncertainty_cost(&x, &sigma, &mut g, &mut h);
+                assert!(h.symmetric_eigenvalues().min() > -1e-9 * h.amax().max(1.0));
+            }
+        }
+    }
+
+    #[test]
     fn closed_forms_match_the_trait_defaults() {
         let s = RangeSensor::new(3, [0, 1], vec![lm(1.0, 2.0), lm(-1.0, 0.5)], 0.7).unwrap();
         let x = DVector::from_vec(vec![0.3, -0.4, 0.2]);
