@@ -19,6 +19,7 @@ from .belief import ParticleBelief
 from .closed_loop import FilterConfig, RunResult, run
 from .evaluation import Evaluation, evaluate, run_seed
 from .filter import ParticleFilter, TrueSystem
+from .models import PythonDynamics, PythonSensor
 from .planning import Planner, PlanResult, SqpSettings, evaluate_cost, plan
 from .scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
@@ -31,6 +32,8 @@ __all__ = [
     "ParticleFilter",
     "PlanResult",
     "Planner",
+    "PythonDynamics",
+    "PythonSensor",
     "RunResult",
     "Scenario",
     "ScenarioError",

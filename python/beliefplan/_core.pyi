@@ -1,6 +1,7 @@
 """Type stubs of the Rust extension ``beliefplan._core`` (thin bindings; the
 public API is the ``beliefplan`` package)."""
 
+from collections.abc import Callable, Sequence
 from typing import Any, Literal, Optional, TypedDict, Union, final
 
 import numpy as np
@@ -12,8 +13,8 @@ __version__: str
 _F64 = NDArray[np.float64]
 
 # The observation models the bindings accept wherever a sensor is asked for.
-_Sensor = Union[LightDarkSensor, RangeSensor, BearingSensor, RangeBearingSensor]
-_Dynamics = Union[LinearDynamics, UnicycleDynamics]
+_Sensor = Union[LightDarkSensor, RangeSensor, BearingSensor, RangeBearingSensor, PythonSensor]
+_Dynamics = Union[LinearDynamics, UnicycleDynamics, PythonDynamics]
 
 # The names of the statuses (the Rust SqpStatus and PlattStatus) and QP forms.
 _SqpStatus = Literal["solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error"]
@@ -139,6 +140,15 @@ class LinearDynamics:
     @property
     def angles(self) -> list[int]:
         """The state components that are angles (none)."""
+    @property
+    def a(self) -> _F64:
+        """A (n_x x n_x)."""
+    @property
+    def b(self) -> _F64:
+        """B (n_x x n_u)."""
+    @property
+    def g(self) -> _F64:
+        """G (n_x x noise_dim)."""
     def step(self, x: _F64, u: _F64) -> _F64:
         """Noiseless step f(x, u)."""
 
@@ -167,6 +177,36 @@ class UnicycleDynamics:
         """Noiseless step f(x, u)."""
     def jacobians(self, x: _F64, u: _F64) -> tuple[_F64, _F64]:
         """(A, B) = (df/dx, df/du) at (x, u)."""
+
+@final
+class PythonDynamics:
+    """A motion model written in Python (see `beliefplan.models`): x' = step(x, u) + w, w ~ N(0, process_noise)."""
+    def __new__(
+        cls,
+        state_dim: int,
+        control_dim: int,
+        step: Callable[[_F64, _F64], Any],
+        jacobians: Callable[[_F64, _F64], tuple[Any, Any]],
+        process_noise: Any,
+        angles: Sequence[int] = ...,  # ()
+    ) -> Self:
+        """`step(X, U) -> X'` over rows (M, n_x), (M, n_u); `jacobians(x, u) -> (A, B)`; `process_noise` Q (n_x, n_x); `angles` the heading indices."""
+    @property
+    def state_dim(self) -> int:
+        """n_x."""
+    @property
+    def control_dim(self) -> int:
+        """n_u."""
+    @property
+    def angles(self) -> list[int]:
+        """The state components that are angles."""
+    @property
+    def process_noise_covariance(self) -> _F64:
+        """Q (n_x x n_x)."""
+    def step(self, x: _F64, u: _F64) -> _F64:
+        """The noiseless step f(x, u) of one state, through the callable (its checks included)."""
+    def jacobians(self, x: _F64, u: _F64) -> tuple[_F64, _F64]:
+        """(A, B) at (x, u), through the callable (its checks included)."""
 
 @final
 class LightDarkSensor:
@@ -235,6 +275,42 @@ class RangeBearingSensor:
         """`W(x) = H^T R H` (n_x x n_x)."""
     def observe(self, x: _F64) -> _F64:
         """The noiseless observation h(x) (ranges, then bearings in (-pi, pi])."""
+
+@final
+class PythonSensor:
+    """An observation model written in Python (see `beliefplan.models`): z = observe(x) + v, v ~ N(0, noise_covariance(x))."""
+    def __new__(
+        cls,
+        state_dim: int,
+        observation_dim: int,
+        observe: Callable[[_F64], Any],
+        jacobian: Callable[[_F64], Any],
+        noise_covariance: Callable[[_F64], Any],
+        cost_weight: Optional[Callable[[_F64], Any]] = None,
+        angles: Sequence[int] = ...,  # ()
+    ) -> Self:
+        """`observe(x) -> z`, `jacobian(x) -> H`, `noise_covariance(x) -> R`; `cost_weight(x)` the designed R of W = H^T R H (default: the noise covariance); `angles` the angle components of z."""
+    @property
+    def state_dim(self) -> int:
+        """n_x."""
+    @property
+    def observation_dim(self) -> int:
+        """n_z."""
+    @property
+    def angles(self) -> list[int]:
+        """The components of z that are angles."""
+    def observe(self, x: _F64) -> _F64:
+        """h(x), through the callable (its checks included)."""
+    def jacobian(self, x: _F64) -> _F64:
+        """H(x), through the callable."""
+    def noise_covariance(self, x: _F64) -> _F64:
+        """The observation noise covariance at x, through the callable."""
+    def cost_weight(self, x: _F64) -> _F64:
+        """The designed weight R(x) (the noise covariance by default)."""
+    def information_weight(self, x: _F64) -> _F64:
+        """W(x) = H^T R H."""
+    def log_likelihood(self, x: _F64, z: _F64) -> float:
+        """log p(z | x) up to a constant (angle residuals wrapped)."""
 
 @final
 class ObstaclePenalty:

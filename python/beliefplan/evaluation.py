@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .closed_loop import run
+from .models import ReplacedScenario
 from .scenario import Scenario, load_scenario
 
 __all__ = ["Evaluation", "EvaluationInterrupted", "default_executor", "evaluate", "run_seed", "terminate_workers"]
@@ -283,6 +284,11 @@ def evaluate(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     sc = load_scenario(scenario)
+    if isinstance(sc, ReplacedScenario):
+        raise ValueError(
+            f"evaluate loads scenario {sc.name!r} from its file in every run, but its models were set by "
+            "Scenario.replace: loop over beliefplan.run(scenario, seed=run_seed(seed, i)) instead"
+        )
     ref = str(sc.path)  # workers load the scenario from its file (core objects do not pickle)
     jobs = [(ref, policy, run_seed(seed, i), run_kwargs) for i in range(runs)]
     # Validate the arguments once, here, so a bad argument fails before any work is

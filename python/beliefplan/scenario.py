@@ -916,6 +916,27 @@ class Scenario:
             f"threshold={self.goal_threshold}, u_max={self.u_max})"
         )
 
+    def replace(self, dynamics=None, sensor=None) -> Scenario:
+        """A new scenario with other models: ``dynamics`` and / or ``sensor``
+        (a :class:`beliefplan.PythonDynamics` / :class:`beliefplan.PythonSensor`,
+        or a core model); None keeps the scenario's.
+
+        The problem is rebuilt with the same goal (and goal indices), control
+        weight, bounds, information scale, obstacle penalty and obstacles; the
+        initial belief, horizon and stopping rule are kept, and ``angles``
+        become the new dynamics' angles. The models' state and control
+        dimensions must match the scenario's (``ScenarioError``, a
+        ``ValueError``, naming the mismatch otherwise).
+
+        The result (a :class:`beliefplan.models.ReplacedScenario`) holds
+        Python objects its TOML does not describe: pickling or deep-copying
+        it raises ``TypeError``, and :func:`beliefplan.evaluate` refuses it
+        (loop over :func:`beliefplan.run` instead).
+        """
+        from .models import replace_models  # models builds on this module
+
+        return replace_models(self, dynamics, sensor)
+
 
 def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     """Loads a built-in scenario by name or a TOML file by path.

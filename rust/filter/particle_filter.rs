@@ -80,6 +80,7 @@ pub struct ParticleFilter {
     gather: Vec<f64>,
     saved: Vec<f64>,
     loglik: Vec<f64>,
+    noise: Vec<f64>,
 }
 
 impl ParticleFilter {
@@ -101,6 +102,7 @@ impl ParticleFilter {
             gather: Vec::new(),
             saved: Vec::new(),
             loglik: Vec::new(),
+            noise: Vec::new(),
         })
     }
 
@@ -113,6 +115,9 @@ impl ParticleFilter {
     }
 
     /// Prediction: x_i <- f(x_i, u, w_i), w_i ~ N(0, Q), for every particle.
+    /// The noise is drawn chunk by chunk (one RNG stream per chunk), then the
+    /// particles are stepped per chunk, or in one call when the model asks
+    /// for it ([`Dynamics::steps_in_one_batch`]): the same result either way.
     pub fn predict(&mut self, belief: &mut ParticleBelief, u: &[f64]) -> Result<()> {
         self.check_belief(belief)?;
         check_len("control", self.dynamics.control_dim(), u.len())?;
@@ -120,17 +125,15 @@ impl ParticleFilter {
         let d = belief.dim();
         let nw = self.dynamics.noise_dim();
         let base: u64 = self.rng.random();
-        let dynamics = self.dynamics.as_ref();
+        let n = belief.len();
+        let parallel = n >= self.settings.parallel_threshold;
         let factor = &self.noise_factor;
-        let uvec = DVector::from_column_slice(u);
-        let work = |(chunk_index, chunk): (usize, &mut [f64])| {
+        let draw = |(chunk_index, chunk): (usize, &mut [f64])| {
             // A fast generator per chunk (Xoshiro256++), seeded from the filter's own stream.
             let mut rng = SmallRng::seed_from_u64(base ^ (chunk_index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            let count = chunk.len() / d;
-            // Noise for the whole chunk, particle by particle: w = L xi.
-            let mut noise = vec![0.0; count * nw];
+            // Particle by particle: w = L xi.
             let mut xi = vec![0.0; nw];
-            for wp in noise.chunks_exact_mut(nw) {
+            for wp in chunk.chunks_exact_mut(nw) {
                 for v in xi.iter_mut() {
                     *v = rng.sample(StandardNormal);
                 }
@@ -138,7 +141,19 @@ impl ParticleFilter {
                     *wi = (0..nw).map(|j| factor[(i, j)] * xi[j]).sum();
                 }
             }
-            dynamics.step_particles(chunk, &uvec, &noise);
+        };
+        let mut noise = std::mem::take(&mut self.noise);
+        noise.clear();
+        noise.resize(n * nw, 0.0);
+        if parallel {
+            noise.par_chunks_mut(CHUNK * nw).enumerate().for_each(draw);
+        } else {
+            noise.chunks_mut(CHUNK * nw).enumerate().for_each(draw);
+        }
+        let dynamics = self.dynamics.as_ref();
+        let uvec = DVector::from_column_slice(u);
+        let step = |(chunk, w): (&mut [f64], &[f64])| {
+            dynamics.step_particles(chunk, &uvec, w);
             let angles = dynamics.angles();
             if !angles.is_empty() {
                 for p in chunk.chunks_exact_mut(d) {
@@ -148,16 +163,18 @@ impl ParticleFilter {
                 }
             }
         };
-        let n = belief.len();
         // Keep the particles to restore them if the model diverges (or a later update fails in `step`).
         self.saved.clear();
         self.saved.extend_from_slice(belief.particles());
         let particles = belief.particles_mut();
-        if n >= self.settings.parallel_threshold {
-            particles.par_chunks_mut(CHUNK * d).enumerate().for_each(work);
+        if dynamics.steps_in_one_batch() {
+            step((particles, &noise));
+        } else if parallel {
+            particles.par_chunks_mut(CHUNK * d).zip(noise.par_chunks(CHUNK * nw)).for_each(step);
         } else {
-            particles.chunks_mut(CHUNK * d).enumerate().for_each(work);
+            particles.chunks_mut(CHUNK * d).zip(noise.chunks(CHUNK * nw)).for_each(step);
         }
+        self.noise = noise;
         if let Some(i) = belief.particles().iter().position(|v| !v.is_finite()) {
             belief.particles_mut().copy_from_slice(&self.saved);
             return Err(BeliefPlanError::NonFinite {
@@ -190,7 +207,7 @@ impl ParticleFilter {
                 *l = sensor.log_likelihood(&x, z);
             }
         };
-        if belief.len() >= self.settings.parallel_threshold {
+        if belief.len() >= self.settings.parallel_threshold && !sensor.single_threaded() {
             belief.particles().par_chunks(CHUNK * d).zip(out.par_chunks_mut(CHUNK)).for_each(work);
         } else {
             belief.particles().chunks(CHUNK * d).zip(out.chunks_mut(CHUNK)).for_each(work);
@@ -378,6 +395,56 @@ mod tests {
             b
         };
         assert_ne!(serial.particles(), other.particles());
+    }
+
+    #[test]
+    fn a_model_that_steps_in_one_batch_gets_one_call_and_the_same_particles() {
+        /// Light-dark's motion model, stepped in one batch, counting the calls.
+        #[derive(Debug)]
+        struct OneBatch(LinearDynamics, std::sync::atomic::AtomicUsize);
+        impl Dynamics for OneBatch {
+            fn state_dim(&self) -> usize {
+                2
+            }
+            fn control_dim(&self) -> usize {
+                2
+            }
+            fn noise_dim(&self) -> usize {
+                2
+            }
+            fn step(&self, x: &DVector<f64>, u: &DVector<f64>, out: &mut DVector<f64>) {
+                self.0.step(x, u, out)
+            }
+            fn jacobians(&self, x: &DVector<f64>, u: &DVector<f64>, a: &mut DMatrix<f64>, b: &mut DMatrix<f64>) {
+                self.0.jacobians(x, u, a, b)
+            }
+            fn noise_input(&self, x: &DVector<f64>, u: &DVector<f64>, g: &mut DMatrix<f64>) {
+                self.0.noise_input(x, u, g)
+            }
+            fn process_noise_covariance(&self) -> &DMatrix<f64> {
+                self.0.process_noise_covariance()
+            }
+            fn step_particles(&self, particles: &mut [f64], u: &DVector<f64>, w: &[f64]) {
+                self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                self.0.step_particles(particles, u, w)
+            }
+            fn steps_in_one_batch(&self) -> bool {
+                true
+            }
+        }
+        let n = 3 * CHUNK + 17;
+        let model = Arc::new(OneBatch(LinearDynamics::light_dark(0.01).unwrap(), Default::default()));
+        let mut one = GaussianMixture::light_dark().sample(n, 1).unwrap();
+        let mut chunked = one.clone();
+        let settings = FilterSettings { parallel_threshold: 1, ..Default::default() };
+        let mut f = ParticleFilter::new(model.clone(), Arc::new(Position { r: 0.1 }), settings.clone(), 7).unwrap();
+        f.predict(&mut one, &[0.1, -0.2]).unwrap();
+        f.predict(&mut one, &[0.1, -0.2]).unwrap();
+        assert_eq!(model.1.load(std::sync::atomic::Ordering::Relaxed), 2, "one call per prediction");
+        let mut g = filter(0.01, 0.1, 7, settings);
+        g.predict(&mut chunked, &[0.1, -0.2]).unwrap();
+        g.predict(&mut chunked, &[0.1, -0.2]).unwrap();
+        assert_eq!(one.particles(), chunked.particles());
     }
 
     #[test]

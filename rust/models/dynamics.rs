@@ -60,6 +60,14 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
         }
     }
 
+    /// True when [`Dynamics::step_particles`] should get every particle of a
+    /// prediction in one call (no chunks, no threads): a model whose step
+    /// calls out to another runtime (a Python callable), where each call
+    /// costs far more than its arithmetic. Default: false.
+    fn steps_in_one_batch(&self) -> bool {
+        false
+    }
+
     /// True when A and B do not depend on (x, u).
     fn is_linear(&self) -> bool {
         false

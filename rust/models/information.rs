@@ -73,6 +73,13 @@ pub trait InformationModel: Send + Sync + std::fmt::Debug {
         *z += l * DVector::from_column_slice(xi);
     }
 
+    /// True when the particle filter should evaluate the likelihoods on one
+    /// thread: a model that calls out to another runtime (a Python callable),
+    /// whose threads would only contend for its lock. Default: false.
+    fn single_threaded(&self) -> bool {
+        false
+    }
+
     /// True when `trace(W(x) Sigma)` is convex in x for every PSD Sigma (then
     /// the Hessian returned is exact and PSD).
     fn is_convex(&self) -> bool {

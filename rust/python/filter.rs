@@ -7,6 +7,7 @@ use pyo3::types::PyDict;
 use super::belief::{PyGaussianMixture, PyParticleBelief};
 use std::sync::Mutex;
 
+use super::callbacks::CallbackErrors;
 use super::convert::{lock, to_py, vecn};
 use super::models::dynamics_arc;
 use super::sensors::information_arc;
@@ -28,6 +29,7 @@ fn report_dict<'py>(py: Python<'py>, r: &UpdateReport) -> PyResult<Bound<'py, Py
 #[pyclass(name = "ParticleFilter", module = "beliefplan._core", frozen)]
 pub struct PyParticleFilter {
     inner: Mutex<ParticleFilter>,
+    callbacks: CallbackErrors,
 }
 
 #[pymethods]
@@ -46,17 +48,17 @@ impl PyParticleFilter {
         let settings =
             FilterSettings { ess_threshold, scheme: scheme.parse::<ResamplingScheme>().map_err(to_py)?, roughening, parallel_threshold };
         let inner = ParticleFilter::new(dynamics_arc(dynamics)?, information_arc(sensor)?, settings, seed).map_err(to_py)?;
-        Ok(Self { inner: Mutex::new(inner) })
+        Ok(Self { inner: Mutex::new(inner), callbacks: CallbackErrors::of(&[dynamics, sensor]) })
     }
     /// x_i <- f(x_i, u, w_i) for every particle.
     fn predict(&self, py: Python<'_>, belief: &PyParticleBelief, u: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
         let u = u.as_array().to_vec();
-        py.detach(|| lock(&self.inner).predict(&mut belief.write(), &u)).map_err(to_py)
+        self.callbacks.guard(py, || py.detach(|| lock(&self.inner).predict(&mut belief.write(), &u)).map_err(to_py))
     }
     /// Bayesian update with z, resampling when ESS / N < ess_threshold.
     fn update<'py>(&self, py: Python<'py>, belief: &PyParticleBelief, z: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyDict>> {
         let z = z.as_array().to_vec();
-        let r = py.detach(|| lock(&self.inner).update(&mut belief.write(), &z)).map_err(to_py)?;
+        let r = self.callbacks.guard(py, || py.detach(|| lock(&self.inner).update(&mut belief.write(), &z)).map_err(to_py))?;
         report_dict(py, &r)
     }
     /// predict(u) then update(z); on error the belief is left as it was.
@@ -68,7 +70,7 @@ impl PyParticleFilter {
         z: PyReadonlyArray1<'_, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (u, z) = (u.as_array().to_vec(), z.as_array().to_vec());
-        let r = py.detach(|| lock(&self.inner).step(&mut belief.write(), &u, &z)).map_err(to_py)?;
+        let r = self.callbacks.guard(py, || py.detach(|| lock(&self.inner).step(&mut belief.write(), &u, &z)).map_err(to_py))?;
         report_dict(py, &r)
     }
 }
@@ -77,18 +79,21 @@ impl PyParticleFilter {
 #[pyclass(name = "TrueSystem", module = "beliefplan._core")]
 pub struct PyTrueSystem {
     inner: TrueSystem,
+    callbacks: CallbackErrors,
 }
 
 #[pymethods]
 impl PyTrueSystem {
     #[new]
     fn new(dynamics: &Bound<'_, PyAny>, sensor: &Bound<'_, PyAny>, state: PyReadonlyArray1<'_, f64>, seed: u64) -> PyResult<Self> {
-        Ok(Self { inner: TrueSystem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&state), seed).map_err(to_py)? })
+        let inner = TrueSystem::new(dynamics_arc(dynamics)?, information_arc(sensor)?, vecn(&state), seed).map_err(to_py)?;
+        Ok(Self { inner, callbacks: CallbackErrors::of(&[dynamics, sensor]) })
     }
     /// Starts at a state drawn from `mixture` with `seed` (which then drives the noise).
     #[staticmethod]
     fn sample_from(dynamics: &Bound<'_, PyAny>, sensor: &Bound<'_, PyAny>, mixture: &PyGaussianMixture, seed: u64) -> PyResult<Self> {
-        Ok(Self { inner: TrueSystem::sample_from(dynamics_arc(dynamics)?, information_arc(sensor)?, &mixture.inner, seed).map_err(to_py)? })
+        let inner = TrueSystem::sample_from(dynamics_arc(dynamics)?, information_arc(sensor)?, &mixture.inner, seed).map_err(to_py)?;
+        Ok(Self { inner, callbacks: CallbackErrors::of(&[dynamics, sensor]) })
     }
     #[getter]
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -96,12 +101,15 @@ impl PyTrueSystem {
     }
     /// Applies u with process noise; returns the new state.
     fn step<'py>(&mut self, py: Python<'py>, u: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let x = self.inner.step(&u.as_array().to_vec()).map_err(to_py)?;
+        let u = u.as_array().to_vec();
+        let (inner, callbacks) = (&mut self.inner, &self.callbacks);
+        let x = callbacks.guard(py, || inner.step(&u).cloned().map_err(to_py))?;
         Ok(PyArray1::from_slice(py, x.as_slice()))
     }
     /// An observation with the sensor's noise.
-    fn observe<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let z = self.inner.observe();
-        PyArray1::from_slice(py, z.as_slice())
+    fn observe<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (inner, callbacks) = (&mut self.inner, &self.callbacks);
+        let z = callbacks.guard(py, || Ok(inner.observe()))?;
+        Ok(PyArray1::from_slice(py, z.as_slice()))
     }
 }

@@ -4,6 +4,7 @@
 //! exceptions. The algorithms live in the core crate.
 
 mod belief;
+mod callbacks;
 mod convert;
 mod filter;
 mod geometry;
@@ -26,10 +27,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<belief::PyGaussianMixture>()?;
     m.add_class::<models::PyLinearDynamics>()?;
     m.add_class::<models::PyUnicycleDynamics>()?;
+    m.add_class::<callbacks::PyPythonDynamics>()?;
     m.add_class::<sensors::PyLightDarkSensor>()?;
     m.add_class::<sensors::PyRangeSensor>()?;
     m.add_class::<sensors::PyBearingSensor>()?;
     m.add_class::<sensors::PyRangeBearingSensor>()?;
+    m.add_class::<callbacks::PyPythonSensor>()?;
     m.add_class::<penalty::PyObstaclePenalty>()?;
     m.add_class::<problem::PyProblem>()?;
     m.add_class::<settings::PySqpSettings>()?;

@@ -41,6 +41,21 @@ impl PyLinearDynamics {
     fn angles(&self) -> Vec<usize> {
         Vec::new()
     }
+    /// A (n_x x n_x).
+    #[getter]
+    fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        dmat_to_py(py, self.inner.a())
+    }
+    /// B (n_x x n_u).
+    #[getter]
+    fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        dmat_to_py(py, self.inner.b())
+    }
+    /// G (n_x x noise_dim).
+    #[getter]
+    fn g<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        dmat_to_py(py, self.inner.g())
+    }
     #[getter]
     fn process_noise_covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         dmat_to_py(py, self.inner.process_noise_covariance())
@@ -148,6 +163,9 @@ pub(crate) fn dynamics_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Dynamics>
     }
     if let Ok(d) = obj.extract::<PyRef<'_, PyUnicycleDynamics>>() {
         return Ok(d.inner.clone());
+    }
+    if let Ok(d) = obj.cast::<super::callbacks::PyPythonDynamics>() {
+        return Ok(d.get().inner.clone());
     }
     Err(PyValueError::new_err(format!("unsupported dynamics model: {}", obj.get_type().name()?)))
 }

@@ -7,6 +7,7 @@ use pyo3::prelude::*;
 use super::belief::PyParticleBelief;
 use std::sync::Mutex;
 
+use super::callbacks::CallbackErrors;
 use super::convert::{array2, lock, rows, to_py, vecn};
 use super::problem::PyProblem;
 use super::settings::PySqpSettings;
@@ -44,6 +45,7 @@ fn plan_released<T: Send>(
 #[pyclass(name = "Planner", module = "beliefplan._core", frozen)]
 pub struct PyPlanner {
     inner: Mutex<SqpSolver>,
+    callbacks: CallbackErrors,
 }
 
 #[pymethods]
@@ -52,7 +54,7 @@ impl PyPlanner {
     #[pyo3(signature = (problem, settings=None))]
     fn new(problem: &PyProblem, settings: Option<&PySqpSettings>) -> PyResult<Self> {
         let s = settings.map_or_else(SqpSettings::default, |s| s.inner.clone());
-        Ok(Self { inner: Mutex::new(SqpSolver::new(problem.inner.clone(), s).map_err(to_py)?) })
+        Ok(Self { inner: Mutex::new(SqpSolver::new(problem.inner.clone(), s).map_err(to_py)?), callbacks: problem.callbacks.clone() })
     }
 
     /// Plans from a belief (its MAP and scatter), or from `start` with the
@@ -67,7 +69,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PySqpSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = plan_released(py, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))?;
+        let (sol, prep) = self
+            .callbacks
+            .guard(py, || plan_released(py, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref())))?;
         PySqpSolution::new(py, &sol, prep)
     }
 
@@ -83,7 +87,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PyTwoPhaseSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = plan_released(py, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))?;
+        let (sol, prep) = self
+            .callbacks
+            .guard(py, || plan_released(py, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref())))?;
         PyTwoPhaseSolution::new(py, &sol, prep)
     }
 
@@ -114,8 +120,8 @@ pub(crate) fn evaluate_cost<'py>(
     let u = rows(&controls);
     let start = start.map(|s| vecn(&s));
     let p = &problem.inner;
-    let (c, g) = py
-        .detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
+    let (c, g) = problem.callbacks.guard(py, || {
+        py.detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
             let b: &ParticleBelief = &belief.read();
             let moments = planning_moments(b, p.state_dim(), start, p.angles())?;
             let cost = BeliefCost::new(p, &moments, k, &u)?;
@@ -125,6 +131,7 @@ pub(crate) fn evaluate_cost<'py>(
                 cost.evaluate_with_gradient(&u)
             }
         })
-        .map_err(to_py)?;
+        .map_err(to_py)
+    })?;
     Ok((c, array2(py, g, k, nu)))
 }

@@ -6,6 +6,7 @@ use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+use super::callbacks::CallbackErrors;
 use super::convert::{mat, to_py, vecn};
 use super::geometry::PyConvexPolygon;
 use super::models::dynamics_arc;
@@ -19,6 +20,8 @@ use crate::problem::PlanningProblem;
 #[derive(Clone)]
 pub struct PyProblem {
     pub(crate) inner: PlanningProblem,
+    /// The error slots of its Python models (checked by the planner's entry points).
+    pub(crate) callbacks: CallbackErrors,
 }
 
 #[pymethods]
@@ -69,7 +72,7 @@ impl PyProblem {
         if let Some(m) = segment_samples {
             p = p.with_segment_samples(m).map_err(to_py)?;
         }
-        Ok(Self { inner: p })
+        Ok(Self { inner: p, callbacks: CallbackErrors::of(&[dynamics, sensor]) })
     }
     #[getter]
     fn state_dim(&self) -> usize {
@@ -99,11 +102,11 @@ impl PyProblem {
     }
     /// A copy with the information (belief) term scaled (0: the baseline that ignores it).
     fn with_information_scale(&self, scale: f64) -> PyResult<Self> {
-        Ok(Self { inner: self.inner.clone().with_information_scale(scale).map_err(to_py)? })
+        Ok(Self { inner: self.inner.clone().with_information_scale(scale).map_err(to_py)?, callbacks: self.callbacks.clone() })
     }
     /// A copy with the penalty weight beta (0: the convex problem, 1: with obstacles).
     fn with_penalty_weight(&self, beta: f64) -> PyResult<Self> {
-        Ok(Self { inner: self.inner.clone().with_penalty_weight(beta).map_err(to_py)? })
+        Ok(Self { inner: self.inner.clone().with_penalty_weight(beta).map_err(to_py)?, callbacks: self.callbacks.clone() })
     }
     #[getter]
     fn penalty_weight(&self) -> f64 {
@@ -117,6 +120,6 @@ impl PyProblem {
     fn with_goal(&self, goal: PyReadonlyArray1<'_, f64>) -> PyResult<Self> {
         let mut p = self.inner.clone();
         p.set_goal(vecn(&goal)).map_err(to_py)?;
-        Ok(Self { inner: p })
+        Ok(Self { inner: p, callbacks: self.callbacks.clone() })
     }
 }

@@ -7,6 +7,7 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArr
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+use super::callbacks::CallbackErrors;
 use super::convert::{dmat_to_py, rows, to_py, vecn};
 use crate::models::{BearingSensor, DarkExtension, InformationModel, Landmark, LightDarkSensor, RangeBearingSensor, RangeSensor};
 
@@ -201,6 +202,9 @@ pub(crate) fn information_arc(obj: &Bound<'_, PyAny>) -> PyResult<Arc<dyn Inform
     if let Ok(s) = obj.extract::<PyRef<'_, PyRangeBearingSensor>>() {
         return Ok(s.inner.clone());
     }
+    if let Ok(s) = obj.cast::<super::callbacks::PyPythonSensor>() {
+        return Ok(s.get().inner.clone());
+    }
     Err(PyValueError::new_err(format!("unsupported sensor model: {}", obj.get_type().name()?)))
 }
 
@@ -215,6 +219,7 @@ pub(crate) fn information_field<'py>(
     let model = information_arc(sensor)?;
     let dim = points.shape()[1];
     let p = rows(&points);
-    let values = py.detach(|| crate::models::information_field(model.as_ref(), &p, dim)).map_err(to_py)?;
+    let values = CallbackErrors::of(&[sensor])
+        .guard(py, || py.detach(|| crate::models::information_field(model.as_ref(), &p, dim)).map_err(to_py))?;
     Ok(PyArray1::from_vec(py, values))
 }

@@ -16,6 +16,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "python"
         ("obstacles.py", ["2"], "collision-free: True"),
         ("compare_platt.py", ["200"], "Platt: solved"),
         ("custom_scenario.py", [], "light-dark-wide"),
+        ("unicycle_in_python.py", ["1"], "the plans agree"),
     ],
 )
 def test_example_runs(script, args, expect, tmp_path):
