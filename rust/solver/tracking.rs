@@ -77,18 +77,17 @@ pub(crate) fn tracking_controls(problem: &PlanningProblem, x0: &DVector<f64>, ta
     let mut s = 0;
     while s < k {
         let w = WINDOW.min(k - s);
-        // The best first stage over the starts (the first of equal ones), then
-        // the second stage from it alone.
+        // Both stages from each start; the best final fit (the first of equal ones).
         let mut best: Option<(f64, Vec<f64>)> = None;
         for start in &starts {
             let mut trial: Vec<f64> = (0..w).flat_map(|_| start.iter().copied()).collect();
-            let f = fit_stage(problem, &x, (&targets[s..s + w], mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS);
+            fit_stage(problem, &x, (&targets[s..s + w], mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS);
+            let f = fit_stage(problem, &x, (&targets[s..s + w], mask, 1.0), &mut trial, ITERATIONS);
             if f.is_finite() && best.as_ref().is_none_or(|(bf, _)| f < *bf) {
                 best = Some((f, trial));
             }
         }
-        let mut window = best.map_or_else(|| (0..w).flat_map(|_| starts[0].iter().copied()).collect(), |(_, u)| u);
-        fit_stage(problem, &x, (&targets[s..s + w], mask, 1.0), &mut window, ITERATIONS);
+        let window = best.map_or_else(|| (0..w).flat_map(|_| starts[0].iter().copied()).collect(), |(_, u)| u);
         u[s * nu..(s + w) * nu].copy_from_slice(&window);
         // Advance the window's start state.
         let dynamics = problem.dynamics();

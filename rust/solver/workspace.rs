@@ -55,6 +55,11 @@ macro_rules! blend_model {
     };
 }
 
+/// The longest pause of a nonlinear model's exact curvature in the
+/// interior-point method after failures there (steps): near the solution
+/// the exact steps succeed and converge fast, so the pause stays short.
+const MAX_EXACT_IPM_PAUSE: usize = 4;
+
 /// Iterations of the Riccati interior-point method before Clarabel takes the QP.
 const IPM_MAX_ITERATIONS: u32 = 60;
 
@@ -274,7 +279,7 @@ impl Workspace {
             }
             if self.traj.has_input_cross {
                 self.exact_ipm_cooldown = self.exact_ipm_backoff;
-                self.exact_ipm_backoff = (2 * self.exact_ipm_backoff).min(64);
+                self.exact_ipm_backoff = (2 * self.exact_ipm_backoff).min(MAX_EXACT_IPM_PAUSE);
             }
         }
         let model = psd_model!(self, problem);
