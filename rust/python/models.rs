@@ -67,18 +67,7 @@ impl PyLinearDynamics {
         x: PyReadonlyArray1<'_, f64>,
         u: PyReadonlyArray1<'_, f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (x, u) = (finite_vecn("x", &x)?, finite_vecn("u", &u)?);
-        if x.len() != self.inner.state_dim() || u.len() != self.inner.control_dim() {
-            return Err(PyValueError::new_err(format!(
-                "step needs x of length {} and u of length {}, got {} and {}",
-                self.inner.state_dim(),
-                self.inner.control_dim(),
-                x.len(),
-                u.len()
-            )));
-        }
-        let mut out = DVector::zeros(x.len());
-        self.inner.step(&x, &u, &mut out);
+        let out = checked_step(self.inner.as_ref(), &x, &u)?;
         Ok(PyArray1::from_slice(py, out.as_slice()))
     }
 }
