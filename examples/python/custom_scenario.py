@@ -13,6 +13,8 @@ text = """
 extends = "light-dark"
 name = "light-dark-wide"
 description = "Light-dark with a wider initial belief and a tighter goal."
+# Arrays of tables are appended to the base's: these two modes replace light-dark's.
+extends_replace = ["initial_belief.components"]
 
 [goal]
 state = [0.0, 0.0]

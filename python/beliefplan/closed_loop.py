@@ -16,13 +16,15 @@ import time
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from . import _core
 from .belief import ParticleBelief
 from .filter import ParticleFilter, TrueSystem
+from .filter_config import FilterConfig
+from .geometry import point_inside
 from .planning import MAX_HORIZON, Planner
 from .scenario import LightDarkSpec, Scenario, load_scenario
 
@@ -33,14 +35,17 @@ __all__ = [
     "DeviationHorizon",
     "Execution",
     "FilterConfig",
+    "HorizonPolicyName",
     "HorizonRule",
     "MapEstimate",
     "Plan",
     "PlanFailed",
     "PlattPolicy",
     "Policy",
+    "PolicyName",
     "RecedingHorizon",
     "RunResult",
+    "RunStatus",
     "ShrinkingHorizon",
     "platt_information",
     "run",
@@ -48,17 +53,10 @@ __all__ = [
 
 HORIZON_POLICIES = ("shrinking", "receding", "deviation")
 POLICIES = ("belief", "baseline", "platt")
-
-
-@dataclass(frozen=True)
-class FilterConfig:
-    """Particle-filter settings: resample when ESS / N < ``ess_threshold``
-    (in (0, 1]) with ``scheme`` (systematic, stratified, residual,
-    multinomial); ``roughening`` > 0 jitters resampled particles."""
-
-    ess_threshold: float = 0.5
-    scheme: str = "systematic"
-    roughening: float = 0.0
+#: The closed loop's policies, its horizon policies and how a run ends.
+PolicyName = Literal["belief", "baseline", "platt"]
+HorizonPolicyName = Literal["shrinking", "receding", "deviation"]
+RunStatus = Literal["goal_reached", "step_limit", "plan_failed", "filter_failed"]
 
 
 @dataclass(repr=False)
@@ -88,10 +86,10 @@ class RunResult:
     """
 
     scenario: str
-    policy: str
-    horizon_policy: str
+    policy: PolicyName
+    horizon_policy: HorizonPolicyName
     seed: int
-    status: str
+    status: RunStatus
     message: str
     true_states: np.ndarray
     map_estimates: np.ndarray
@@ -499,6 +497,27 @@ def _validate(
     return _LoopConfig(int(k_full), int(max_steps), radius, threshold, int(seed), frozenset(record))
 
 
+def _particle_filter(sc: Scenario, config: FilterConfig | None, seed: int) -> ParticleFilter:
+    """The loop's filter, with ``config`` (the scenario's ``[filter]`` when None)."""
+    fc = sc.filter if config is None else config
+    if not isinstance(fc, FilterConfig):
+        raise TypeError(f"filter must be a beliefplan.FilterConfig, got {type(fc).__name__}")
+    return ParticleFilter(sc, seed, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening)
+
+
+def _true_start(sc: Scenario, state) -> np.ndarray | None:
+    """:func:`run`'s ``true_start`` checked: n_x finite values outside the obstacles (None: drawn)."""
+    if state is None:
+        return None
+    x = np.asarray(state, dtype=float)
+    if x.shape != (sc.state_dim,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"true_start must hold {sc.state_dim} finite values, got {np.asarray(state).tolist()!r}")
+    hit = point_inside(x[:2], sc.obstacles) if sc.obstacles else None
+    if hit is not None:
+        raise ValueError(f"true_start {x.tolist()} is inside obstacle {hit}")
+    return x
+
+
 class _History:
     """What the loop records, step by step."""
 
@@ -533,7 +552,7 @@ class _History:
 
 def _simulate(
     sc: Scenario, policy: Policy, belief: ParticleBelief, truth: TrueSystem, pf: ParticleFilter, cfg: _LoopConfig
-) -> tuple[_History, str, str]:
+) -> tuple[_History, RunStatus, str]:
     """Plan, apply, observe, filter, until the stopping rule, a failure or the step limit: (history, status, message)."""
     estimate = MapEstimate.of(belief, sc.angles)
     hist = _History(truth, belief, estimate, sc, cfg.radius)
@@ -572,12 +591,12 @@ def _simulate(
 
 def run(
     scenario: Scenario | str,
-    policy: str = "belief",
+    policy: PolicyName = "belief",
     *,
     n_particles: int | None = None,
     seed: int = 0,
     horizon: int | None = None,
-    horizon_policy: str = "shrinking",
+    horizon_policy: HorizonPolicyName = "shrinking",
     max_steps: int = 200,
     deviation_tolerance: float = 0.1,
     settings=None,
@@ -586,6 +605,7 @@ def run(
     goal_threshold: float | None = None,
     platt_replan_ratio: float = 0.5,
     record_particles: Iterable[int] = (),
+    true_start=None,
 ) -> RunResult:
     """One closed-loop episode.
 
@@ -610,11 +630,14 @@ def run(
         ``deviation_tolerance`` or the plan is used up).
     max_steps : the step limit (status ``step_limit`` when reached).
     settings : SqpSettings or dict for the planner.
-    filter : FilterConfig.
+    filter : FilterConfig (the scenario's ``[filter]`` by default).
     goal_radius, goal_threshold : override the scenario's r and w_th.
     record_particles : steps at which to keep a copy of the belief's particles
         and weights (``RunResult.particle_snapshots``; step 0 is the initial
         belief, step t the belief after t filter updates).
+    true_start : the simulated robot's initial state (n_x values, outside the
+        obstacles); by default it is drawn, with ``seed``, from the initial
+        belief's mixture, as the particles are.
     """
     t_start = time.perf_counter()
     sc = load_scenario(scenario)
@@ -631,13 +654,10 @@ def run(
         seed=seed,
         record_particles=record_particles,
     )
-    fc = FilterConfig() if filter is None else filter
     belief = sc.initial_belief(n_particles, seed=cfg.seed)
     # The true system's and the filter's streams: offsets of the seed, modulo 2^64.
-    truth = TrueSystem(sc, (cfg.seed + 1_000_003) % 2**64)
-    pf = ParticleFilter(
-        sc, (cfg.seed + 2_000_006) % 2**64, ess_threshold=fc.ess_threshold, scheme=fc.scheme, roughening=fc.roughening
-    )
+    truth = TrueSystem(sc, (cfg.seed + 1_000_003) % 2**64, state=_true_start(sc, true_start))
+    pf = _particle_filter(sc, filter, (cfg.seed + 2_000_006) % 2**64)
     agent: Policy
     if policy == "platt":
         agent = _platt_policy(sc, cfg.k_full, platt_replan_ratio)

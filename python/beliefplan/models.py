@@ -84,11 +84,16 @@ _SENSOR_KINDS = {
 }
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
 class ReplacedScenario(Scenario):
     """A scenario whose models :meth:`Scenario.replace` changed. It holds
     Python objects its TOML does not describe, so it does not pickle or
     deep-copy (``TypeError``), and :func:`beliefplan.evaluate` (whose workers
-    load the scenario's file) refuses it."""
+    rebuild the scenario from its TOML) refuses it. ``replaced_models`` holds
+    the (dynamics, sensor) set by ``replace`` (None: the TOML's); a further
+    ``replace`` keeps them."""
+
+    replaced_models: tuple[Any, Any] = dataclasses.field(default=(None, None), repr=False)
 
     def __reduce__(self):
         raise TypeError(
@@ -137,7 +142,7 @@ def replace_models(sc: Scenario, dynamics: Any = None, sensor: Any = None) -> Re
     if sc.obstacles:
         margin = _penalty_levels(sc.path, obstacles_t)[0]
         obstacles = ObstacleSpec(
-            sc.obstacles, sc.penalty, sc.obstacle_max_aspect, margin, obstacles_t.get("segment_samples")
+            list(sc.obstacles), sc.penalty, sc.obstacle_max_aspect, margin, obstacles_t.get("segment_samples")
         )
     else:
         obstacles = ObstacleSpec([], None, sc.obstacle_max_aspect)
@@ -149,5 +154,6 @@ def replace_models(sc: Scenario, dynamics: Any = None, sensor: Any = None) -> Re
         sensor=sen_spec.model,
         dynamics_spec=dyn_spec,
         sensor_spec=sen_spec,
+        replaced_models=(dynamics, sensor),
     )
     return ReplacedScenario(**fields)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -11,14 +11,20 @@ from . import _core
 from .belief import ParticleBelief, _as_float_array
 from .scenario import MAX_HORIZON, Scenario, load_scenario
 
-__all__ = ["MAX_HORIZON", "PlanResult", "Planner", "SqpSettings", "evaluate_cost", "plan"]
+__all__ = ["MAX_HORIZON", "PlanResult", "PlanStatus", "Planner", "SqpSettings", "evaluate_cost", "plan"]
 
 SqpSettings = _core.SqpSettings
 
 
+#: The statuses a plan ends with (the Rust ``SqpStatus``).
+PlanStatus = Literal["solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error"]
+
+
 @dataclass(repr=False)
 class PlanResult:
-    """The outcome of one plan (an ``OptimizeResult``-like record).
+    """The outcome of one plan (an ``OptimizeResult``-like record: ``x``,
+    ``fun``, ``nit``, ``status``, ``message`` and ``success`` are there under
+    SciPy's names too).
 
     Attributes
     ----------
@@ -56,7 +62,7 @@ class PlanResult:
     controls: np.ndarray
     states: np.ndarray
     cost: float
-    status: str
+    status: PlanStatus
     success: bool
     message: str
     iterations: int
@@ -144,6 +150,21 @@ class PlanResult:
     @property
     def horizon(self) -> int:
         return self.controls.shape[0]
+
+    @property
+    def x(self) -> np.ndarray:
+        """SciPy's name for the solution: ``controls``, shape (K, n_u)."""
+        return self.controls
+
+    @property
+    def fun(self) -> float:
+        """SciPy's name for the objective at the solution: ``cost``."""
+        return self.cost
+
+    @property
+    def nit(self) -> int:
+        """SciPy's name for the iteration count: ``iterations``."""
+        return self.iterations
 
     def __repr__(self) -> str:
         lines = [

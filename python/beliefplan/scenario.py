@@ -19,6 +19,7 @@ import tomllib
 
 from . import _core
 from .belief import ParticleBelief
+from .filter_config import FilterConfig
 from .geometry import ConvexPolygon, covering_count, covering_ellipses, point_inside, rectangle
 
 __all__ = [
@@ -51,7 +52,9 @@ _SCHEMA: dict[str, dict[str, Any]] = {
         "planner": dict,
         "initial_belief": dict,
         "obstacles": dict,
+        "filter": dict,
     },
+    "filter": {"ess_threshold": (int, float), "scheme": str, "roughening": (int, float)},
     "obstacles": {
         "margin": (int, float),
         "boundary_value": (int, float),
@@ -134,12 +137,21 @@ def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
     return Path(str(root))
 
 
-def _merge(base: dict, over: dict) -> dict:
-    """``over`` on top of ``base``: tables merge key by key, except a table
-    that names another ``kind`` (a range sensor over light-dark's), which
-    replaces the base's (the other kind's keys would not apply)."""
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, dict) for x in v)
+
+
+def _merge(base: dict, over: dict, replace: frozenset[str] = frozenset(), prefix: str = "") -> dict:
+    """``over`` on top of ``base`` (an extending file on its base): tables merge
+    key by key and ``over``'s values win; arrays of tables
+    (``[[obstacles.rectangles]]``, ``[[initial_belief.components]]``) are
+    appended to the base's, unless their dotted name is in ``replace`` (the
+    file's ``extends_replace``), which replaces them. A table that names
+    another ``kind`` (a range sensor over light-dark's) replaces the base's
+    (the other kind's keys would not apply)."""
     out = copy.deepcopy(base)
     for k, v in over.items():
+        name = f"{prefix}{k}"
         base_t = out.get(k)
         same_kind = not (
             isinstance(v, dict)
@@ -147,11 +159,26 @@ def _merge(base: dict, over: dict) -> dict:
             and "kind" in v
             and v["kind"] != base_t.get("kind", v["kind"])
         )
-        if isinstance(v, dict) and isinstance(base_t, dict) and same_kind:
-            out[k] = _merge(base_t, v)
+        if isinstance(v, dict) and isinstance(base_t, dict) and same_kind and name not in replace:
+            out[k] = _merge(base_t, v, replace, f"{name}.")
+        elif _is_table_array(v) and _is_table_array(base_t) and name not in replace:
+            out[k] = base_t + copy.deepcopy(v)
         else:
             out[k] = copy.deepcopy(v)
+    for k in [k for k in out if k not in over and f"{prefix}{k}" in replace]:
+        del out[k]  # replaced by nothing: this file drops the base's
     return out
+
+
+def _extends_replace(path: Path, data: dict) -> frozenset[str]:
+    """The file's ``extends_replace``: dotted names of the base's tables or
+    arrays of tables this file replaces instead of merging or appending."""
+    names = data.pop("extends_replace", [])
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ScenarioError(f"{path}: key 'extends_replace' must be a list of dotted key names")
+    if names and "extends" not in data:
+        raise ScenarioError(f"{path}: key 'extends_replace' needs 'extends' (it names keys of the base scenario)")
+    return frozenset(names)
 
 
 #: The largest scenario file read (bytes): a scenario is a few kilobytes; a
@@ -200,13 +227,28 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     except RecursionError:
         raise ScenarioError(f"{path}: not valid TOML here: nested too deeply") from None
+    replace = _extends_replace(path, data)
     base = data.pop("extends", None)
     if base is not None:
         if not isinstance(base, str):
             raise ScenarioError(f"{path}: key 'extends' must be a string, got {type(base).__name__}")
         parent = _read(_resolve(base, path.parent), (*seen, path.resolve()))
-        data = _merge(parent, data)
+        unknown = sorted(n for n in replace if not _has_key(parent, n))
+        if unknown:
+            raise ScenarioError(
+                f"{path}: 'extends_replace' names {', '.join(map(repr, unknown))}, which the base scenario {base!r} "
+                "does not have"
+            )
+        data = _merge(parent, data, replace)
     return data
+
+
+def _has_key(data: dict, dotted: str) -> bool:
+    for part in dotted.split("."):
+        if not isinstance(data, dict) or part not in data:
+            return False
+        data = data[part]
+    return True
 
 
 def _check_table(path: Path, table: str, data: dict) -> None:
@@ -409,6 +451,7 @@ def _check_schema(path: Path, data: dict) -> None:
         if not isinstance(c, dict):
             raise ScenarioError(f"{path}: [[initial_belief.components]] entries must be tables")
         _check_table(path, "initial_belief.components", c)
+    _check_table(path, "filter", data.get("filter", {}))
     obstacles_t = data.get("obstacles", {})
     _check_table(path, "obstacles", obstacles_t)
     for kind in ("rectangles", "polygons"):
@@ -766,7 +809,7 @@ def _build_initial_path(path: Path, pl: dict, dynamics: DynamicsSpec, shapes: li
     return initial_path
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class Scenario:
     """A planning scenario: the core problem plus what the loop and the
     initial belief need. Build it with :func:`load_scenario`.
@@ -775,7 +818,8 @@ class Scenario:
     ----------
     name, description : str
     path : Path
-        The TOML file it was loaded from.
+        The TOML file it was loaded from (a scenario made by :meth:`replace`
+        keeps its origin's: ``extends`` and error messages are relative to it).
     problem : _core.Problem
         Dynamics, sensor, goal, weights, bounds and the obstacle penalty, as the planner sees them.
     dynamics, sensor, penalty
@@ -799,8 +843,13 @@ class Scenario:
         The true geometry (collision tests); the penalty covers it by ellipses.
     initial_path : ndarray or None
         Waypoints the first plan starts from (``path_controls``).
+    filter : FilterConfig
+        The particle filter's settings (``[filter]``), the closed loop's default.
     data : dict
-        The merged TOML (after ``extends``).
+        The merged TOML (after ``extends``): a copy; the scenario is this data.
+
+    A scenario is immutable (its arrays are read-only): :meth:`replace`
+    returns a changed, validated copy.
     """
 
     name: str
@@ -821,19 +870,41 @@ class Scenario:
     default_particles: int
     dynamics_spec: DynamicsSpec = field(repr=False)
     sensor_spec: SensorSpec = field(repr=False)
-    data: dict = field(repr=False)
-    obstacles: list[ConvexPolygon] = field(default_factory=list, repr=False)
+    _data: dict = field(repr=False)
+    obstacles: tuple[ConvexPolygon, ...] = field(default=(), repr=False)
     penalty: _core.ObstaclePenalty | None = field(default=None, repr=False)
     obstacle_max_aspect: float = field(default=2.0, repr=False)
     initial_path: np.ndarray | None = field(default=None, repr=False)
     goal_indices: tuple[int, ...] = field(default=(), repr=False)
     control_lower: np.ndarray | None = field(default=None, repr=False)
     control_upper: np.ndarray | None = field(default=None, repr=False)
+    filter: FilterConfig = field(default_factory=FilterConfig, repr=False)
+
+    def __post_init__(self):
+        # Read-only copies: a value changed in place would not reach the core
+        # problem built from it (the scenario would lie); replace() rebuilds.
+        for f in (
+            "goal",
+            "control_weight",
+            "mixture_weights",
+            "mixture_means",
+            "mixture_covariances",
+            "initial_path",
+            "control_lower",
+            "control_upper",
+        ):
+            object.__setattr__(self, f, _read_only(getattr(self, f)))
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+
+    @property
+    def data(self) -> dict:
+        """The merged TOML (after ``extends``), a copy."""
+        return copy.deepcopy(self._data)
 
     def __reduce__(self):
         # Pickled and copied as its merged TOML, rebuilt (and validated) on
         # loading: the core objects it holds do not pickle.
-        return (_scenario_from_data, (str(self.path), self.data))
+        return (_scenario_from_data, (str(self.path), self._data))
 
     def path_controls(self, start, horizon: int) -> np.ndarray | None:
         """Controls that follow ``initial_path`` (waypoints between the start and
@@ -916,26 +987,118 @@ class Scenario:
             f"threshold={self.goal_threshold}, u_max={self.u_max})"
         )
 
-    def replace(self, dynamics=None, sensor=None) -> Scenario:
-        """A new scenario with other models: ``dynamics`` and / or ``sensor``
-        (a :class:`beliefplan.PythonDynamics` / :class:`beliefplan.PythonSensor`,
-        or a core model); None keeps the scenario's.
+    def replace(self, dynamics=None, sensor=None, *, toml: dict | None = None, **changes) -> Scenario:
+        """A new, validated scenario with some values changed; this one is unchanged.
 
-        The problem is rebuilt with the same goal (and goal indices), control
-        weight, bounds, information scale, obstacle penalty and obstacles; the
-        initial belief, horizon and stopping rule are kept, and ``angles``
-        become the new dynamics' angles. The models' state and control
-        dimensions must match the scenario's (``ScenarioError``, a
-        ``ValueError``, naming the mismatch otherwise).
+        Parameters
+        ----------
+        dynamics, sensor : optional
+            Other models: a :class:`beliefplan.PythonDynamics` /
+            :class:`beliefplan.PythonSensor`, or a core model; None keeps the
+            scenario's (models set by an earlier ``replace`` are kept too).
+            Their state and control dimensions must match the scenario's.
+        toml : dict, optional
+            Keys of the scenario file to change, as an extending file would
+            (``{"planner": {"information_scale": 0.0}}``; arrays of tables are
+            appended unless named in an ``"extends_replace"`` list, see
+            docs/scenarios.md).
+        **changes
+            Attributes to change, each a key of the scenario file: ``name``,
+            ``description``, ``goal`` (the components ``goal_indices`` names,
+            or a full state), ``goal_radius``, ``goal_threshold``,
+            ``goal_indices``, ``horizon``, ``control_weight``, ``u_max``,
+            ``control_lower``, ``control_upper``, ``information_scale``,
+            ``initial_path``, ``default_particles``, ``filter`` (a
+            :class:`FilterConfig`). None removes an optional key (``u_max=None``:
+            no bound).
 
-        The result (a :class:`beliefplan.models.ReplacedScenario`) holds
-        Python objects its TOML does not describe: pickling or deep-copying
-        it raises ``TypeError``, and :func:`beliefplan.evaluate` refuses it
-        (loop over :func:`beliefplan.run` instead).
+        Returns
+        -------
+        Scenario
+            Rebuilt from the changed TOML and checked as a file would be
+            (``ScenarioError``, a ``ValueError``, naming the problem). With
+            models set from Python it is a
+            :class:`beliefplan.models.ReplacedScenario`, which holds objects
+            its TOML does not describe: it does not pickle or deep-copy
+            (``TypeError``), and :func:`beliefplan.evaluate` refuses it (loop
+            over :func:`beliefplan.run` instead).
         """
+        base = self if toml is None and not changes else self._rebuilt(toml, changes)
+        carried = getattr(self, "replaced_models", (None, None))
+        dyn = carried[0] if dynamics is None else dynamics
+        sen = carried[1] if sensor is None else sensor
+        if dyn is None and sen is None:
+            return base
         from .models import replace_models  # models builds on this module
 
-        return replace_models(self, dynamics, sensor)
+        return replace_models(base, dyn, sen)
+
+    def _rebuilt(self, toml: dict | None, changes: dict) -> Scenario:
+        """:meth:`replace`'s TOML changes applied and the scenario rebuilt from them."""
+        data = self._data
+        if toml is not None:
+            if not isinstance(toml, dict):
+                raise TypeError(f"replace: toml must be a dict of scenario keys, got {type(toml).__name__}")
+            over = {"extends": "", **copy.deepcopy(toml)}
+            replace = _extends_replace(self.path, over)
+            del over["extends"]
+            data = _merge(data, over, replace)
+        data = copy.deepcopy(data)
+        for key, value in changes.items():
+            if key not in _REPLACE_KEYS:
+                raise TypeError(
+                    f"replace() got an unknown attribute {key!r}; it changes {', '.join(_REPLACE_KEYS)} "
+                    "(and dynamics=, sensor=, toml=)"
+                )
+            *tables, leaf = _REPLACE_KEYS[key]
+            table = data
+            for t in tables:
+                table = table.setdefault(t, {})
+            if value is None:
+                table.pop(leaf, None)
+            else:
+                table[leaf] = _toml_value(self, key, value, changes)
+        try:
+            return _build_scenario(self.path, data)
+        except ScenarioError as e:
+            shown = ", ".join(f"{k}={v!r}" for k, v in changes.items())
+            raise ScenarioError(f"{self.name}.replace({shown}): {e}") from None
+
+
+#: The attributes :meth:`Scenario.replace` changes and their keys in the scenario file.
+_REPLACE_KEYS: dict[str, tuple[str, ...]] = {
+    "name": ("name",),
+    "description": ("description",),
+    "goal": ("goal", "state"),
+    "goal_radius": ("goal", "radius"),
+    "goal_threshold": ("goal", "threshold"),
+    "goal_indices": ("goal", "indices"),
+    "horizon": ("planner", "horizon"),
+    "control_weight": ("planner", "control_weight"),
+    "u_max": ("planner", "u_max"),
+    "control_lower": ("planner", "control_lower"),
+    "control_upper": ("planner", "control_upper"),
+    "information_scale": ("planner", "information_scale"),
+    "initial_path": ("planner", "initial_path"),
+    "default_particles": ("initial_belief", "particles"),
+    "filter": ("filter",),
+}
+
+
+def _toml_value(sc: Scenario, key: str, value: Any, changes: dict) -> Any:
+    """A Python value of :meth:`Scenario.replace` as the scenario file would hold it."""
+    if isinstance(value, FilterConfig):
+        return {"ess_threshold": value.ess_threshold, "scheme": value.scheme, "roughening": value.roughening}
+    if isinstance(value, np.ndarray | np.generic):
+        value = value.tolist()
+    elif isinstance(value, tuple):
+        value = list(value)
+    if key == "goal" and isinstance(value, list) and len(value) == sc.state_dim:
+        # A full state: the goal's components (goal_indices, new or kept).
+        indices = changes.get("goal_indices", sc.goal_indices) or range(sc.state_dim)
+        if all(isinstance(i, int | np.integer) for i in indices) and len(indices) < sc.state_dim:
+            value = [value[int(i)] for i in indices]
+    return value
 
 
 def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
@@ -1015,12 +1178,29 @@ def _build_scenario(path: Path, data: dict) -> Scenario:
         default_particles=belief.particles,
         dynamics_spec=dynamics,
         sensor_spec=sensor,
-        data=data,
-        obstacles=obstacles.shapes,
+        _data=data,
+        obstacles=tuple(obstacles.shapes),
         penalty=obstacles.penalty,
         obstacle_max_aspect=obstacles.max_aspect,
         initial_path=initial_path,
         goal_indices=goal.indices,
         control_lower=planner.control_lower,
         control_upper=planner.control_upper,
+        filter=_build_filter(path, data.get("filter", {})),
     )
+
+
+def _build_filter(path: Path, filter_t: dict) -> FilterConfig:
+    try:
+        return FilterConfig(**filter_t)
+    except ValueError as e:
+        key = next((k for k in filter_t if k in str(e)), "")
+        raise ScenarioError(f"{path}: key 'filter.{key}': {e}") from None
+
+
+def _read_only(a: np.ndarray | None) -> np.ndarray | None:
+    if a is None:
+        return None
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a

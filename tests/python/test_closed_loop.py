@@ -209,8 +209,8 @@ def test_n_particles(sc):
         (dict(seed=1.5), "seed"),
         (dict(deviation_tolerance=0.0), "deviation_tolerance"),
         (dict(n_particles=0), "n_particles"),
-        (dict(filter=bp.FilterConfig(scheme="bogus")), "scheme"),
-        (dict(filter=bp.FilterConfig(ess_threshold=0.0)), "ess_threshold"),
+        (dict(true_start=[1.0]), "true_start"),
+        (dict(true_start=[float("nan"), 0.0]), "true_start"),
     ],
 )
 def test_bad_input_is_value_error(kwargs, match):
@@ -218,6 +218,50 @@ def test_bad_input_is_value_error(kwargs, match):
     policy = kwargs.pop("policy", "belief")
     with pytest.raises(ValueError, match=match):
         bp.run("light-dark", policy, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(scheme="bogus"), "scheme"),
+        (dict(ess_threshold=0.0), "ess_threshold"),
+        (dict(ess_threshold=1.5), "ess_threshold"),
+        (dict(roughening=-0.1), "roughening"),
+        (dict(roughening=float("nan")), "roughening"),
+        (dict(ess_threshold=True), "ess_threshold"),
+    ],
+)
+def test_bad_filter_config_is_value_error_when_made(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        bp.FilterConfig(**kwargs)
+
+
+def test_true_start_is_the_simulated_robots_first_state():
+    r = bp.run("light-dark", seed=1, true_start=[2.5, -0.5], max_steps=3)
+    np.testing.assert_array_equal(r.true_states[0], [2.5, -0.5])
+    # the belief is the same as without it (the seed draws the particles)
+    drawn = bp.run("light-dark", seed=1, max_steps=1)
+    assert not np.array_equal(drawn.true_states[0], [2.5, -0.5])
+    np.testing.assert_array_equal(drawn.map_estimates[0], r.map_estimates[0])
+
+
+def test_true_start_inside_an_obstacle_is_an_error():
+    sc = bp.load_scenario("two-walls")
+    inside = sc.obstacles[0].vertices.mean(axis=0)
+    with pytest.raises(ValueError, match="inside obstacle 0"):
+        bp.run(sc, true_start=inside, max_steps=1)
+
+
+def test_the_scenarios_filter_table_is_the_runs_default(tmp_path):
+    f = tmp_path / "f.toml"
+    f.write_text('extends = "light-dark"\n[filter]\ness_threshold = 1.0\nscheme = "stratified"\n')
+    sc = bp.load_scenario(f)
+    assert sc.filter == bp.FilterConfig(ess_threshold=1.0, scheme="stratified")
+    a = bp.run(sc, seed=2, max_steps=6)
+    b = bp.run("light-dark", seed=2, max_steps=6, filter=bp.FilterConfig(ess_threshold=1.0, scheme="stratified"))
+    c = bp.run("light-dark", seed=2, max_steps=6)
+    np.testing.assert_array_equal(a.map_estimates, b.map_estimates)
+    assert not np.array_equal(a.map_estimates, c.map_estimates)
 
 
 def test_unknown_scenario():
