@@ -12,7 +12,7 @@ $(VENV)/bin/python:
 	python3 -m venv $(VENV)
 
 $(VENV)/.deps: | $(VENV)/bin/python
-	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7" "scipy>=1.10" "matplotlib>=3.6" "mypy==2.4.1" "ruff==0.17.7"
+	$(PY) -m pip install -q "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7" "scipy>=1.10" "distributed>=2023.1" "hypothesis>=6.100" "matplotlib>=3.6" "mypy==2.4.1" "ruff==0.17.7"
 	touch $@
 
 $(VENV)/.installed: $(VENV)/.deps $(SOURCES)

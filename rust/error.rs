@@ -58,6 +58,11 @@ pub enum BeliefPlanError {
     #[error("{0}")]
     NoRoute(String),
 
+    /// A buffer could not be allocated (the system refused the memory): the
+    /// operation is abandoned, nothing is changed, the process goes on.
+    #[error("out of memory: could not allocate {bytes} bytes ({:.2} GB) for {what}", *bytes as f64 / 1e9)]
+    OutOfMemory { what: String, bytes: usize },
+
     /// A route's start or goal is not in the free space.
     #[error("the {what} ({x}, {y}) is not free: obstacle {obstacle}: {reason}")]
     NotFree { what: String, x: f64, y: f64, obstacle: usize, reason: String },
@@ -82,6 +87,31 @@ pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
         Some(index) => Err(BeliefPlanError::NonFinite { what: what.to_string(), index }),
         None => Ok(()),
     }
+}
+
+/// An empty vector with room for `n` elements, or [`BeliefPlanError::OutOfMemory`]
+/// naming `what` when the allocation fails (instead of aborting the process).
+pub(crate) fn try_with_capacity<T>(what: &str, n: usize) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| BeliefPlanError::OutOfMemory {
+        what: what.to_string(),
+        bytes: n.saturating_mul(std::mem::size_of::<T>()),
+    })?;
+    Ok(v)
+}
+
+/// `n` copies of `value`, allocated fallibly (see [`try_with_capacity`]).
+pub(crate) fn try_filled<T: Clone>(what: &str, n: usize, value: T) -> Result<Vec<T>> {
+    let mut v = try_with_capacity(what, n)?;
+    v.resize(n, value);
+    Ok(v)
+}
+
+/// A copy of `values`, allocated fallibly (see [`try_with_capacity`]).
+pub(crate) fn try_copy<T: Clone>(what: &str, values: &[T]) -> Result<Vec<T>> {
+    let mut v = try_with_capacity(what, values.len())?;
+    v.extend_from_slice(values);
+    Ok(v)
 }
 
 /// Checks a length.

@@ -21,6 +21,9 @@ fn polygons_are_validated_and_normalised() {
     // A pentagram: every turn is left, but it winds twice.
     let star: Vec<Point> = (0..5).map(|i| i as f64 * 4.0 * std::f64::consts::PI / 5.0).map(|a| [a.cos(), a.sin()]).collect();
     assert!(err(&star).contains("not convex"), "{}", err(&star));
+    // A bow-tie: its signed area is zero, the message says why.
+    let bow = err(&[[3.0, 3.0], [4.0, 3.0], [3.0, 4.0], [4.0, 4.0]]);
+    assert!(bow.contains("edges 1 and 3 cross"), "{bow}");
     let twice = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
     assert!(err(&twice).contains("winds"), "{}", err(&twice));
     let cw = ConvexPolygon::new(&[[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]).unwrap();

@@ -31,6 +31,8 @@ fn the_observer_sees_every_iteration() {
     assert!(seen.iter().enumerate().all(|(i, s)| s.iteration == i + 1));
     let last = seen.last().unwrap();
     assert_eq!(last.kkt, plan.kkt_residual);
+    // The cost it sees is the one the solution reports (the terminal stage included).
+    assert!((last.cost - plan.cost).abs() <= 1e-12 * plan.cost.abs(), "observed {} reported {}", last.cost, plan.cost);
     // Light-dark's bounds are inactive at K = 20: every step is bound-free.
     assert!(seen.iter().all(|s| s.kind == StepKind::BoundFree), "{seen:?}");
     assert_eq!(plan.bound_free_solves, plan.iterations);

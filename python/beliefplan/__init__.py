@@ -16,11 +16,12 @@ True
 from . import _core
 from . import scenarios as scenarios  # beliefplan.scenarios.random_map
 from .belief import ParticleBelief
-from .closed_loop import FilterConfig, RunResult, run
+from .closed_loop import FilterConfig, HorizonPolicyName, PolicyName, RunResult, RunStatus, run
 from .evaluation import Evaluation, evaluate, run_seed
+from .executors import ray_executor
 from .filter import ParticleFilter, TrueSystem
 from .models import PythonDynamics, PythonSensor
-from .planning import Planner, PlanResult, SqpSettings, evaluate_cost, plan
+from .planning import Planner, PlanResult, PlanStatus, SqpSettings, evaluate_cost, plan
 from .scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
 __version__ = _core.__version__
@@ -28,13 +29,17 @@ __version__ = _core.__version__
 __all__ = [
     "Evaluation",
     "FilterConfig",
+    "HorizonPolicyName",
     "ParticleBelief",
     "ParticleFilter",
     "PlanResult",
+    "PlanStatus",
     "Planner",
+    "PolicyName",
     "PythonDynamics",
     "PythonSensor",
     "RunResult",
+    "RunStatus",
     "Scenario",
     "ScenarioError",
     "SqpSettings",
@@ -45,6 +50,7 @@ __all__ = [
     "evaluate_cost",
     "load_scenario",
     "plan",
+    "ray_executor",
     "run",
     "run_seed",
 ]

@@ -687,9 +687,14 @@ class PlattPlanner:
         """Plans from `belief` (the hypothesis its MAP, or `hypothesis`)."""
 
 def evaluate_cost(
-    problem: Problem, belief: ParticleBelief, controls: _F64, start: Optional[_F64] = None, reference: bool = False
+    problem: Problem,
+    belief: ParticleBelief,
+    controls: _F64,
+    start: Optional[_F64] = None,
+    reference: bool = False,
+    nominal: Optional[_F64] = None,
 ) -> tuple[float, _F64]:
-    """Cost and gradient of `controls` (K x n_u) from the belief's MAP (or `start`); `reference=True` evaluates the literal per-particle sum."""
+    """Cost and gradient of `controls` (K x n_u) from the belief's MAP (or `start`); `reference=True` evaluates the literal per-particle sum; the spread follows the rollout of `nominal` (`controls` by default), held fixed."""
 
 def information_field(sensor: _Sensor, points: _F64) -> _F64:
     """-log10 trace W(x) (floored at 1e-300 inside the log) at each row of `points` (M, n_x)."""

@@ -3,27 +3,95 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import shlex
 import sys
+from collections.abc import Iterator
+from typing import cast
 
 import numpy as np
 
-from .closed_loop import HORIZON_POLICIES, POLICIES, run
-from .evaluation import EvaluationInterrupted, evaluate, terminate_workers
-from .planning import Planner
+from .closed_loop import HORIZON_POLICIES, POLICIES, PolicyName, run
+from .evaluation import EvaluationInterrupted, _version, evaluate, terminate_workers, to_jsonable, toml_text
+from .filter_config import RESAMPLING_SCHEMES, FilterConfig
+from .planning import MAX_HORIZON, Planner
 from .scenario import ScenarioError, builtin_scenarios, load_scenario
 
+#: What each policy is, for ``run --policy`` and the headers.
+POLICY_HELP = {
+    "belief": "the paper's cost (default)",
+    "baseline": "the belief term off: a minimum-energy path to the believed goal",
+    "platt": "Platt's Problem 1 with its Algorithm 1 (light-dark scenarios; replans by its information "
+    "rule, --horizon-policy does not apply)",
+}
 
-def _to_json(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, dict):
-        return {k: _to_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_to_json(v) for v in obj]
-    return obj
+
+def _json_to_stdout(path: str) -> bool:
+    """``--json -``, or a path that is this process's standard output
+    (``/dev/stdout``, or the file stdout is redirected to)."""
+    if path == "-":
+        return True
+    try:
+        return os.path.samestat(os.stat(path), os.fstat(sys.stdout.fileno()))
+    except (OSError, ValueError, AttributeError):  # no such file yet, or stdout without a descriptor
+        return os.path.realpath(path) in ("/dev/stdout", "/proc/self/fd/1")
+
+
+@contextlib.contextmanager
+def human_output(args) -> Iterator[None]:
+    """While a command runs: when its JSON goes to stdout (``--json -``), the
+    human-readable text goes to stderr, so stdout holds the JSON alone."""
+    path = getattr(args, "json", None)
+    args.json_stream = None
+    if path is None or not _json_to_stdout(path):
+        yield
+        return
+    args.json_stream = sys.stdout
+    sys.stdout.flush()
+    with contextlib.redirect_stdout(sys.stderr):
+        yield
+
+
+def write_json(args, obj, indent: int | None = None) -> None:
+    """``obj`` as strict JSON (NaN and infinities as null) to ``--json``'s
+    file, or to stdout for ``--json -`` (see :func:`human_output`)."""
+    text = json.dumps(to_jsonable(obj, strict=True), indent=indent, allow_nan=False) + "\n"
+    stream = getattr(args, "json_stream", None)
+    if stream is not None:
+        stream.write(text)
+        stream.flush()
+        return
+    with open(args.json, "w") as f:
+        f.write(text)
+    print(f"wrote {args.json}")
+
+
+def _scenario_about(sc) -> dict:
+    """What reruns a command: the version, the scenario's file and its merged TOML."""
+    try:
+        text = toml_text(sc.data)
+    except TypeError:
+        text = ""
+    return {"beliefplan_version": _version(), "scenario_path": str(sc.path), "scenario_toml": text}
+
+
+def _command(args) -> str:
+    return shlex.join(["beliefplan", *getattr(args, "argv", [])])
+
+
+def _policy_header(policy: str, horizon_policy: str | None) -> str:
+    """The replanning rule a run used: the horizon policy, or Platt's rule (which ignores it)."""
+    if policy == "platt":
+        import inspect
+
+        ratio = inspect.signature(run).parameters["platt_replan_ratio"].default
+        return (
+            f"policy platt (Platt's Algorithm 1: replans when the plan's information per step falls below "
+            f"{ratio:g} of its value when planned; no horizon policy)"
+        )
+    return f"policy {policy}, horizon policy {horizon_policy}"
 
 
 def _cmd_run(args) -> int:
@@ -37,9 +105,15 @@ def _cmd_run(args) -> int:
         horizon=args.horizon,
         horizon_policy=args.horizon_policy,
         max_steps=args.max_steps,
-        record_particles=range(0, args.max_steps + 1, every) if args.plot else (),
+        # a GIF shows the belief at every step; a still plot a few clouds
+        record_particles=range(args.max_steps + 1)
+        if args.gif
+        else range(0, args.max_steps + 1, every)
+        if args.plot
+        else (),
+        filter=_filter_config(sc, args),
     )
-    print(f"scenario {sc.name}: policy {r.policy}, horizon policy {r.horizon_policy}, seed {r.seed}")
+    print(f"scenario {sc.name}: {_policy_header(r.policy, r.horizon_policy)}, seed {r.seed}")
     print(f"  status               {r.status}" + (f" ({r.message})" if r.message else ""))
     print(f"  steps                {r.steps}  (plans {len(r.plans)})")
     print(f"  P(b, r, goal)        {r.goal_probability[-1]:.3f}  (threshold {sc.goal_threshold})")
@@ -54,18 +128,13 @@ def _cmd_run(args) -> int:
         )
     print(f"  wall time            {r.wall_time * 1e3:.1f} ms")
     if args.json:
-        out = {k: _to_json(v) for k, v in vars(r).items()}
-        out.update(success=r.success, final_true_error=r.final_true_error, final_estimate_error=r.final_estimate_error)
-        with open(args.json, "w") as f:
-            json.dump(out, f)
-        print(f"wrote {args.json}")
+        write_json(args, _run_json(args, sc, r))
     if args.plot:
         _save_plot(
             args.plot,
             lambda ax: (
                 _plots().plot_scenario(sc, ax, extra_points=[r.true_states, r.map_estimates]),
                 _plots().plot_run(r, ax, plans=True),
-                ax.legend(loc="best", fontsize=7),
             ),
         )
     if args.gif:
@@ -77,6 +146,32 @@ def _cmd_run(args) -> int:
             raise ValueError("--gif needs matplotlib and Pillow: pip install 'beliefplan[plot]'") from None
         print(f"wrote {_plots().animate_run(r, sc, args.gif)}")
     return 0 if r.success else 1
+
+
+def _run_json(args, sc, r) -> dict:
+    out = dict(vars(r))
+    out["obstacles"] = [o.vertices for o in r.obstacles]  # each obstacle's polygon
+    if r.policy == "platt":
+        out["horizon_policy"] = None  # Platt's rule replans; no horizon policy applies
+    out.update(
+        steps=r.steps,
+        success=r.success,
+        reached=r.reached,
+        collisions=r.collisions,
+        unconverged_plans=r.unconverged_plans,
+        final_true_error=r.final_true_error,
+        final_estimate_error=r.final_estimate_error,
+        control_effort=r.control_effort,
+        command=_command(args),
+        options={
+            "n_particles": sc.default_particles if args.particles is None else args.particles,
+            "horizon": sc.horizon if args.horizon is None else args.horizon,
+            "horizon_policy": args.horizon_policy,
+            "max_steps": args.max_steps,
+        },
+        **_scenario_about(sc),
+    )
+    return out
 
 
 def _cmd_evaluate(args) -> int:
@@ -98,15 +193,16 @@ def _cmd_evaluate(args) -> int:
         for pol in policies:
             ev = evaluate(
                 sc,
-                pol,
+                cast("PolicyName", pol),  # checked against POLICIES above
                 runs=args.runs,
                 seed=args.seed,
                 executor=ex,
-                progress=None,
+                progress=not args.quiet,
                 n_particles=args.particles,
                 horizon=args.horizon,
                 horizon_policy=args.horizon_policy,
                 max_steps=args.max_steps,
+                filter=_filter_config(sc, args),
             )
             summaries.append(ev.summary())
             evaluations.append(ev)
@@ -125,20 +221,14 @@ def _cmd_evaluate(args) -> int:
     finally:
         if interrupted is None:
             ex.shutdown()
-    if interrupted is not None:
-        sys.stderr.write("\n")
     if summaries:
         _print_evaluation_table(sc, args, summaries)
     if args.json:
-        with open(args.json, "w") as f:
-            # One entry per policy: its summary, its finished runs' records and its failed runs.
-            out = [
-                {**s, "records": ev.records, "failed": ev.failed} for s, ev in zip(summaries, evaluations, strict=True)
-            ]
-            json.dump(_to_json(out), f, indent=2)
-        print(f"wrote {args.json}")
+        # One entry per policy: its summary, what reruns it (version, scenario
+        # TOML, options), its finished runs' records and its failed runs.
+        write_json(args, [{**ev.to_dict(), "command": _command(args)} for ev in evaluations], indent=1)
     if args.plot and evaluations:
-        _save_plot(args.plot, lambda ax: _plots().plot_evaluation(evaluations, ax))
+        _save_plot(args.plot, lambda ax: _plots().plot_evaluation(evaluations, ax, goal_radius=sc.goal_radius))
     failed = [(ev.policy, f["seed"]) for ev in evaluations for f in ev.failed]
     if failed:
         seeds = ", ".join(f"{pol} seed {seed}" for pol, seed in failed[:10]) + (" ..." if len(failed) > 10 else "")
@@ -156,7 +246,13 @@ def _cmd_evaluate(args) -> int:
 
 
 def _print_evaluation_table(sc, args, summaries) -> None:
-    print(f"scenario {sc.name}: {args.runs} runs per policy, seed {args.seed}, horizon policy {args.horizon_policy}")
+    policies = [s["policy"] for s in summaries]
+    rule = f"horizon policy {args.horizon_policy}"
+    if policies == ["platt"]:
+        rule = "platt's replanning rule"
+    elif "platt" in policies:
+        rule += " (platt: its own replanning rule)"
+    print(f"scenario {sc.name}: {args.runs} runs per policy, seed {args.seed}, {rule}")
     cols = [
         ("policy", "policy", "{}"),
         ("success", "success_rate", "{:.1%}"),
@@ -193,9 +289,15 @@ def _cmd_plan(args) -> int:
     belief = sc.initial_belief(args.particles, seed=args.seed)
     settings = {"verbose": args.verbose}
     planner = Planner(sc, settings)
+    k = sc.horizon if args.horizon is None else args.horizon
+    if isinstance(k, int) and 1 <= k <= MAX_HORIZON:
+        # Before the solve, flushed: --verbose's lines (stderr) come after it, piped too.
+        print(f"scenario {sc.name}: {belief.n_particles} particles, horizon {k}", flush=True)
     res = planner.plan(belief, args.horizon)
-    print(f"scenario {sc.name}: {belief.n_particles} particles, horizon {res.horizon}")
     print(res)
+    line = _iterations_line(res)
+    if line:
+        print(line)
     if args.show_trajectory:
         print("   t        x_map                u")
         for t in range(res.horizon + 1):
@@ -203,21 +305,43 @@ def _cmd_plan(args) -> int:
             u = np.array2string(res.controls[t], precision=4, floatmode="fixed") if t < res.horizon else ""
             print(f"{t:4d}  {x:22s} {u}")
     if args.json:
-        out = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(res).items()}
-        out.update(scenario=sc.name, particles=belief.n_particles, seed=args.seed)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
-        print(f"wrote {args.json}")
+        out = dict(vars(res))
+        out.update(scenario=sc.name, particles=belief.n_particles, seed=args.seed, horizon=res.horizon)
+        out.update(command=_command(args), **_scenario_about(sc))
+        write_json(args, out, indent=2)
     if args.plot:
         _save_plot(
             args.plot,
             lambda ax: (
                 _plots().plot_scenario(sc, ax, extra_points=[res.states]),
-                _plots().plot_plan(res, ax, belief=belief, heading=sc.angles[0] if sc.angles else None),
-                ax.legend(loc="best", fontsize=7),
+                _plots().plot_plan(res, ax, belief=belief, heading=sc.angles[0] if sc.angles else None, scenario=sc),
             ),
         )
     return 0 if res.success else 1
+
+
+def _start_name(c: dict) -> str:
+    return f"route {c['route']}" if c.get("route") is not None else str(c["start"])
+
+
+def _iterations_line(res) -> str:
+    """Where a two-phase plan's iterations went: ``iterations`` counts every
+    solve (phase 1 and phase 2 from each start), the status message the plan
+    kept's last solve; this line relates the two."""
+    if not res.candidates:
+        return ""
+    kept = res.candidates[res.chosen]
+    if res.iterations == kept["iterations"]:
+        return ""
+    parts = [f"{_start_name(c)} {c['iterations']}" for c in res.candidates]
+    phase1 = res.iterations - sum(c["iterations"] for c in res.candidates)
+    stages = " + ".join(str(i) for i in res.stage_iterations)
+    return (
+        f"  iterations by solve: {res.iterations} in all = "
+        + (f"phase 1 (convex) {phase1}, " if phase1 > 0 else "")
+        + f"phase 2 from {', '.join(parts)}; the plan kept ({_start_name(kept)}): {kept['iterations']}"
+        + (f" ({stages} over its penalty stages)" if len(res.stage_iterations) > 1 else "")
+    )
 
 
 def _plots():
@@ -261,62 +385,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="beliefplan", description="Feedback motion planning under non-Gaussian uncertainty."
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=_cmd_scenarios)
-    s = sub.add_parser("plan", help="plan once from a scenario's initial belief and print the plan")
-    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    s.add_argument("--particles", type=int, default=None, help="number of particles (default: the scenario's)")
-    s.add_argument("--horizon", type=int, default=None, help="planning horizon K (default: the scenario's)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the initial particles (default 0)")
-    s.add_argument("--json", metavar="FILE", help="also write the result as JSON")
-    s.add_argument("--show-trajectory", action="store_true", help="print the MAP trajectory and controls")
-    s.add_argument("--verbose", action="store_true", help="print one line per SQP iteration")
-    s.add_argument("--plot", metavar="FILE", help="draw the plan over the scenario's map (PNG/PDF/SVG)")
-    s.set_defaults(func=_cmd_plan)
-
-    def loop_args(s):
-        s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-        s.add_argument("--particles", type=int, default=None, help="number of particles (default: the scenario's)")
-        s.add_argument("--horizon", type=int, default=None, help="planning horizon K (default: the scenario's)")
-        s.add_argument(
-            "--horizon-policy",
-            choices=HORIZON_POLICIES,
-            default="shrinking",
-            help="shrinking (K, K-1, ...; default), receding (K every step) or deviation (replan when "
-            "the MAP leaves the plan)",
-        )
-        s.add_argument("--max-steps", type=int, default=200, help="step limit (default 200)")
-        s.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-        s.add_argument("--json", metavar="FILE", help="also write the result as JSON")
-
-    s = sub.add_parser(
-        "run", help="one closed-loop episode: plan, act, observe, filter, replan until the belief is at the goal"
-    )
-    loop_args(s)
-    s.add_argument("--plot", metavar="FILE", help="draw the true and MAP paths and the plans over the map")
-    s.add_argument("--gif", metavar="FILE", help="an animation of the run (GIF, matplotlib's Pillow writer)")
-    s.add_argument(
-        "--policy",
-        choices=POLICIES,
-        default="belief",
-        help="belief (the paper's cost; default) or baseline (belief term off)",
-    )
-    s.set_defaults(func=_cmd_run)
-
-    s = sub.add_parser("evaluate", help="Monte Carlo evaluation: many seeded runs, with and without the belief cost")
-    loop_args(s)
-    s.add_argument("--runs", type=int, default=100, help="runs per policy (default 100)")
-    s.add_argument(
-        "--policy",
-        default=None,
-        help="comma-separated policies among belief, baseline, platt (Platt's Problem 1 with its "
-        "Algorithm 1; light-dark scenarios); default: belief,baseline",
-    )
-    s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
-    s.add_argument("--plot", metavar="FILE", help="histograms of the final true error, one per policy")
-    s.set_defaults(func=_cmd_evaluate)
-
+    _add_plan(sub)
+    _add_run(sub)
+    _add_evaluate(sub)
     s = sub.add_parser("figures", help="the paper's three figures as PNG (light-dark, two walls, house)")
     s.add_argument("--out", default=".", help="directory to write them into (default: the current one)")
     s.add_argument("--particles", type=int, default=1000, help="particles of the initial beliefs (default 1000)")
@@ -333,6 +408,92 @@ def build_parser() -> argparse.ArgumentParser:
     _table.add_arguments(s)
     s.set_defaults(func=_table.run_from_args)
     return p
+
+
+_JSON_HELP = "also write the result as JSON; '-' (or /dev/stdout): the JSON alone on stdout, the text on stderr"
+
+
+def _add_plan(sub) -> None:
+    s = sub.add_parser("plan", help="plan once from a scenario's initial belief and print the plan")
+    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    s.add_argument("--particles", type=int, default=None, help="number of particles (default: the scenario's)")
+    s.add_argument("--horizon", type=int, default=None, help="planning horizon K (default: the scenario's)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the initial particles (default 0)")
+    s.add_argument("--json", metavar="FILE", help=_JSON_HELP)
+    s.add_argument("--show-trajectory", action="store_true", help="print the MAP trajectory and controls")
+    s.add_argument("--verbose", action="store_true", help="print one line per SQP iteration (on stderr)")
+    s.add_argument("--plot", metavar="FILE", help="draw the plan over the scenario's map (PNG/PDF/SVG)")
+    s.set_defaults(func=_cmd_plan)
+
+
+def _loop_args(s) -> None:
+    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    s.add_argument("--particles", type=int, default=None, help="number of particles (default: the scenario's)")
+    s.add_argument("--horizon", type=int, default=None, help="planning horizon K (default: the scenario's)")
+    s.add_argument(
+        "--horizon-policy",
+        choices=HORIZON_POLICIES,
+        default="shrinking",
+        help="shrinking (K, K-1, ...; default), receding (K every step) or deviation (replan when "
+        "the MAP leaves the plan); the platt policy has its own rule",
+    )
+    s.add_argument("--max-steps", type=int, default=200, help="step limit (default 200)")
+    s.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    s.add_argument("--json", metavar="FILE", help=_JSON_HELP)
+    f = s.add_argument_group("particle filter (default: the scenario's [filter] table)")
+    f.add_argument("--ess-threshold", type=float, default=None, help="resample when ESS / N falls below it, in (0, 1]")
+    f.add_argument("--resampling", choices=RESAMPLING_SCHEMES, default=None, help="the resampling scheme")
+    f.add_argument("--roughening", type=float, default=None, help="jitter of resampled particles, >= 0")
+
+
+def _filter_config(sc, args) -> FilterConfig:
+    """The scenario's filter settings with the command line's on top (checked: ValueError naming the flag)."""
+    base = sc.filter
+    try:
+        return FilterConfig(
+            ess_threshold=base.ess_threshold if args.ess_threshold is None else args.ess_threshold,
+            scheme=base.scheme if args.resampling is None else args.resampling,
+            roughening=base.roughening if args.roughening is None else args.roughening,
+        )
+    except ValueError as e:
+        flag = {"ess_threshold": "--ess-threshold", "scheme": "--resampling"}.get(str(e).split()[1], "--roughening")
+        raise ValueError(f"{flag}: {e}") from None
+
+
+def _add_run(sub) -> None:
+    s = sub.add_parser(
+        "run", help="one closed-loop episode: plan, act, observe, filter, replan until the belief is at the goal"
+    )
+    _loop_args(s)
+    s.add_argument("--plot", metavar="FILE", help="draw the true and MAP paths and the plans over the map")
+    s.add_argument("--gif", metavar="FILE", help="an animation of the run (GIF, matplotlib's Pillow writer)")
+    s.add_argument(
+        "--policy",
+        choices=POLICIES,
+        default="belief",
+        help="; ".join(f"{name}: {POLICY_HELP[name]}" for name in POLICIES),
+    )
+    s.set_defaults(func=_cmd_run)
+
+
+def _add_evaluate(sub) -> None:
+    s = sub.add_parser("evaluate", help="Monte Carlo evaluation: many seeded runs, with and without the belief cost")
+    _loop_args(s)
+    s.add_argument("--runs", type=int, default=100, help="runs per policy (default 100)")
+    s.add_argument(
+        "--policy",
+        default=None,
+        help="comma-separated policies among belief, baseline, platt (Platt's Problem 1 with its "
+        "Algorithm 1; light-dark scenarios); default: belief,baseline",
+    )
+    s.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
+    s.add_argument("--plot", metavar="FILE", help="histograms of the final true error, one per policy")
+    s.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress (by default a bar with the ETA on a terminal, else a line every 10 s and every tenth)",
+    )
+    s.set_defaults(func=_cmd_evaluate)
 
 
 def _check_output(path: str, option: str) -> None:
@@ -355,7 +516,7 @@ def _check_args(args) -> None:
     """Arguments every command checks before its work: output paths, counts."""
     for attr in ("json", "plot", "gif"):
         path = getattr(args, attr, None)
-        if path is not None:
+        if path is not None and not (attr == "json" and _json_to_stdout(path)):
             _check_output(path, f"--{attr}")
     workers = getattr(args, "workers", None)
     if workers is not None and workers < 1:
@@ -368,11 +529,22 @@ def _check_args(args) -> None:
             raise ValueError(f"--out {out!r} is not a directory")
 
 
+def _line_buffered() -> None:
+    """Stdout written line by line (also into a pipe or a file), so that its
+    lines and stderr's (progress, --verbose's, errors) keep their order when
+    both go to one place (``2>&1``)."""
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        sys.stdout.reconfigure(line_buffering=True)  # type: ignore[union-attr]
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    _line_buffered()
     try:
         _check_args(args)
-        return args.func(args)
+        with human_output(args):
+            return args.func(args)
     except BrokenPipeError:
         # Output piped into a reader that stopped (`beliefplan run ... | head`): end quietly.
         import os

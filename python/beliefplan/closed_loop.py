@@ -87,7 +87,7 @@ class RunResult:
 
     scenario: str
     policy: PolicyName
-    horizon_policy: HorizonPolicyName
+    horizon_policy: HorizonPolicyName | None
     seed: int
     status: RunStatus
     message: str
@@ -668,7 +668,7 @@ def run(
     return RunResult(
         scenario=sc.name,
         policy=policy,
-        horizon_policy=horizon_policy,
+        horizon_policy=None if policy == "platt" else horizon_policy,  # Platt's rule replans on its own
         seed=cfg.seed,
         status=status,
         message=message,

@@ -31,6 +31,21 @@ def _cross(o, a, b) -> float:
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
+def _crossing_edges(v: np.ndarray) -> tuple[int, int] | None:
+    """Two non-adjacent edges (i, j) of the closed polygon ``v`` that cross
+    properly (each edge's ends strictly on both sides of the other), or None."""
+    n = len(v)
+    for i in range(n):
+        a, b = v[i], v[(i + 1) % n]
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue  # adjacent through vertex 0
+            c, d = v[j], v[(j + 1) % n]
+            if _cross(a, b, c) * _cross(a, b, d) < 0 and _cross(c, d, a) * _cross(c, d, b) < 0:
+                return i, j
+    return None
+
+
 @dataclass(frozen=True)
 class ConvexPolygon:
     """A convex polygon, vertices counter-clockwise (reordered if given clockwise)."""
@@ -44,6 +59,12 @@ class ConvexPolygon:
             raise ValueError(f"a polygon needs at least 3 vertices of shape (n, 2), got {v.shape}")
         if not np.all(np.isfinite(v)):
             raise ValueError("polygon vertices must be finite")
+        crossing = _crossing_edges(v)
+        if crossing is not None:
+            raise ValueError(
+                f"polygon is not convex: its edges {crossing[0]} and {crossing[1]} cross (a bow-tie?): list the "
+                "vertices in order around the boundary"
+            )
         area2 = sum(_cross(v[0], v[i], v[i + 1]) for i in range(1, len(v) - 1))
         if abs(area2) < 1e-12:
             raise ValueError("polygon has zero area")

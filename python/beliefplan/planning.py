@@ -172,7 +172,13 @@ class PlanResult:
             f"    success: {self.success}",
             f"       cost: {self.cost:.10g}",
             f"    horizon: {self.horizon}",
-            f" iterations: {self.iterations} ({self.bound_free_solves} QPs bound-free by Riccati, "
+            f" iterations: {self.iterations}"
+            + (
+                f" over every solve (the plan kept: {self.stage_iterations[-1]}; the message counts those)"
+                if self.phase == "obstacle" and self.stage_iterations and self.stage_iterations[-1] != self.iterations
+                else ""
+            )
+            + f" ({self.bound_free_solves} QPs bound-free by Riccati, "
             f"{self.ipm_solves} by the Riccati IPM, {self.clarabel_solves} by Clarabel ({self.qp_form}); "
             f"{self.qp_iterations} IPM iterations)",
             f"        kkt: {self.kkt_residual:.3e}",
@@ -317,7 +323,7 @@ def plan(
 
 
 def evaluate_cost(
-    scenario: Scenario | str, belief: ParticleBelief, controls, start=None, *, reference: bool = False
+    scenario: Scenario | str, belief: ParticleBelief, controls, start=None, *, reference: bool = False, nominal=None
 ) -> tuple[float, np.ndarray]:
     """The belief cost of ``controls`` and its gradient.
 
@@ -332,6 +338,17 @@ def evaluate_cost(
         Evaluate the literal per-particle sum (O(N K)) instead of the
         scatter-matrix fast path (O(K), after one O(N) pass); the two agree
         to round-off (tested).
+    nominal : array_like, shape (K, n_u), optional
+        The controls whose rollout the particles' deviations are propagated
+        along (``controls`` by default), held fixed as the SQP holds its
+        start's during a solve (the paper's linearisation), and along which
+        the expected penalty's spread is predicted (``covariance_scale`` >
+        0). For linear dynamics without that berth it does not matter. For
+        nonlinear ones the gradient is that
+        of the cost with the nominal held: ``evaluate_cost(sc, b, u,
+        nominal=u0)`` is a smooth function of ``u`` whose gradient it returns
+        (the finite differences of ``evaluate_cost(sc, b, u)`` also move the
+        nominal, and differ).
 
     Returns
     -------
@@ -342,4 +359,5 @@ def evaluate_cost(
     belief = _check_belief(belief)
     u = _as_float_array("controls", controls, 2)
     s = None if start is None else _as_float_array("start", start, 1)
-    return _core.evaluate_cost(sc.problem, belief._core, u, s, bool(reference))
+    nom = None if nominal is None else _as_float_array("nominal", nominal, 2)
+    return _core.evaluate_cost(sc.problem, belief._core, u, s, bool(reference), nom)

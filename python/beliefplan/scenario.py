@@ -9,6 +9,7 @@ and override any key (tables merge, other values replace).
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -126,6 +127,14 @@ def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
         if not p.is_absolute() and relative_to is not None and (relative_to / p).exists():
             p = relative_to / p
         if not p.exists():
+            if p.is_symlink():
+                try:
+                    p.resolve(strict=True)
+                except RuntimeError:
+                    raise ScenarioError(f"scenario file {str(p)!r} is a symbolic link loop") from None
+                except OSError:
+                    pass
+                raise ScenarioError(f"scenario file {str(p)!r} is a broken symbolic link (its target does not exist)")
             raise ScenarioError(f"scenario file {str(p)!r} does not exist")
         return p
     root = resources.files("beliefplan") / "scenarios" / f"{name_or_path}.toml"
@@ -232,7 +241,11 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     if base is not None:
         if not isinstance(base, str):
             raise ScenarioError(f"{path}: key 'extends' must be a string, got {type(base).__name__}")
-        parent = _read(_resolve(base, path.parent), (*seen, path.resolve()))
+        try:
+            parent_path = _resolve(base, path.parent)
+        except ScenarioError as e:
+            raise ScenarioError(f"{path}: key 'extends': {e}") from None
+        parent = _read(parent_path, (*seen, path.resolve()))
         unknown = sorted(n for n in replace if not _has_key(parent, n))
         if unknown:
             raise ScenarioError(
@@ -311,11 +324,25 @@ def _vector(path: Path, key: str, value: Any, n: int) -> np.ndarray:
     return a
 
 
+def _numbers(path: Path, key: str, value: Any) -> np.ndarray:
+    """``value`` as a float array: numbers, in rows of equal length (no bool,
+    no string, nothing ragged), else an error naming the key."""
+    if _has_bool(value):
+        raise ScenarioError(f"{path}: key {key!r} must hold numbers, not true / false")
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(
+            f"{path}: key {key!r} must hold numbers (a number, a list, or a matrix whose rows have equal "
+            f"lengths), got {value!r}"[:400]
+        ) from None
+
+
 def _square(path: Path, key: str, value: Any, n: int) -> np.ndarray:
     """A scalar (times the identity), a list (diagonal) or a matrix."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value) * np.eye(n)
-    a = np.array(value, dtype=float)
+    a = _numbers(path, key, value)
     if a.ndim == 1:
         if a.shape != (n,):
             raise ScenarioError(f"{path}: key {key!r} as a diagonal must have {n} entries, got {a.shape[0]}")
@@ -324,7 +351,7 @@ def _square(path: Path, key: str, value: Any, n: int) -> np.ndarray:
 
 
 def _per_landmark(path: Path, key: str, value: Any, k: int) -> np.ndarray:
-    a = np.full(k, float(value)) if isinstance(value, (int, float)) else np.array(value, dtype=float)
+    a = np.full(k, float(value)) if isinstance(value, (int, float)) else _numbers(path, key, value)
     if a.shape != (k,) or not np.all(np.isfinite(a)):
         raise ScenarioError(f"{path}: key {key!r} must be a number or {k} numbers (one per landmark)")
     return a
@@ -580,8 +607,9 @@ def _build_sensor(path: Path, sen: dict, n: int) -> SensorSpec:
             f"{path}: key 'sensor.{unused[0]}' is not used by a {kind} sensor "
             f"(its keys: {', '.join(sorted(_SENSOR_KEYS[kind]))})"
         )
-    if sen.get("axis", 0) < 0:
-        raise ScenarioError(f"{path}: key 'sensor.axis' must be >= 0, got {sen['axis']}")
+    for key in ("axis", "heading"):
+        if key in sen and not 0 <= sen[key] < n:
+            raise ScenarioError(f"{path}: key 'sensor.{key}' must be a state index in 0..{n - 1}, got {sen[key]}")
     if kind not in _SENSOR_KEYS:
         raise ScenarioError(
             f"{path}: sensor kind {kind!r} is not supported; use 'light-dark', 'range', 'bearing' or 'range-bearing'"
@@ -635,7 +663,7 @@ def _obstacle_shapes(path: Path, obstacles_t: dict) -> list[ConvexPolygon]:
         if "vertices" not in o:
             raise ScenarioError(f"{path}: [[obstacles.polygons]] {i} is missing key 'vertices'")
         try:
-            shapes.append(ConvexPolygon(np.array(o["vertices"], dtype=float)))
+            shapes.append(ConvexPolygon(_numbers(path, f"obstacles.polygons[{i}].vertices", o["vertices"])))
         except (ValueError, TypeError) as e:
             raise ScenarioError(f"{path}: obstacles.polygons[{i}]: {e}") from None
     return shapes
@@ -646,6 +674,9 @@ def _penalty_levels(path: Path, obstacles_t: dict) -> tuple[float, float, float]
     margin = float(obstacles_t.get("margin", 0.1))
     pb = float(obstacles_t.get("boundary_value", 100.0))
     eps = float(obstacles_t.get("margin_value", 1e-6))
+    for key, v in (("margin", margin), ("boundary_value", pb), ("margin_value", eps)):
+        if not math.isfinite(v):
+            raise ScenarioError(f"{path}: key 'obstacles.{key}' must be finite, got {v}")
     if not margin > 0:
         raise ScenarioError(f"{path}: key 'obstacles.margin' must be > 0, got {margin}")
     if not (0 < eps < pb):

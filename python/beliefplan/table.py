@@ -337,7 +337,12 @@ def table1(
     platt_time_limit: float | None = 120.0,
     progress=None,
 ) -> list[dict]:
-    """Measures every cell of ``grid``; returns one row per (K, N)."""
+    """Measures every cell of ``grid``; returns one row per (K, N).
+
+    ``progress``, when given, is called with the cell (``"K = 20, N = 100"``)
+    before each is measured. A peer whose package is missing raises
+    ``ImportError`` before any measurement (:func:`check_peers`)."""
+    check_peers(peers)
     rows = []
     for k, n in grid:
         if progress:
@@ -347,11 +352,7 @@ def table1(
             row["platt"] = measure_platt(k, n, 3, platt_time_limit)
         _, _, p = _belief_problem(k, n)
         for peer in peers:
-            try:
-                r = solve_slsqp(p) if peer == "slsqp" else solve_ipopt(p, repeats=3)
-            except ImportError as e:
-                r = {"time": None, "message": f"not installed: {e.name}"}
-            row[peer] = r
+            row[peer] = solve_slsqp(p) if peer == "slsqp" else solve_ipopt(p, repeats=3)
         if memory:
             for m in ["ours"] + (["platt"] if platt else []) + list(peers):
                 if row.get(m, {}).get("time") is not None:
@@ -363,6 +364,29 @@ def table1(
         row["paper_platt_time"] = PAPER_PLATT.get((k, n), "n/a")
         rows.append(row)
     return rows
+
+
+#: The package each peer needs, and how to install it.
+PEER_PACKAGES = {"slsqp": ("scipy", "pip install scipy"), "ipopt": ("casadi", "pip install casadi")}
+
+
+def check_peers(peers) -> None:
+    """Raises ``ImportError`` naming every peer whose package is not installed
+    (with the command that installs it), before any measurement."""
+    import importlib
+
+    missing = []
+    for peer in peers:
+        module, how = PEER_PACKAGES[peer]
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            missing.append((peer, module, how))
+    if missing:
+        raise ImportError(
+            "; ".join(f"--peers {peer} needs {module}, which is not installed: {how}" for peer, module, how in missing)
+            + " (or pip install 'beliefplan[bench]')"
+        )
 
 
 def _ms(t):
@@ -442,8 +466,65 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def _plain_number(v, _pos=None) -> str:
+    """A tick label in plain digits (20, 1000, 0.005), never "2x10^1"."""
+    if not np.isfinite(v) or v <= 0:
+        return ""
+    if v >= 1:
+        return f"{v:.0f}"
+    return np.format_float_positional(float(v), trim="-")
+
+
+def _plain_log_ticks(ax, xs, ys) -> None:
+    """Log axes labelled in plain numbers: x ticks at the measured values,
+    y ticks at 1, 2, 5 per decade over a short range, else at the decades."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
+
+    ax.xaxis.set_major_locator(FixedLocator(sorted(set(xs))))
+    ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0) if ys and max(ys) / min(ys) < 300 else (1.0,)))
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(FuncFormatter(_plain_number))
+        axis.set_minor_formatter(NullFormatter())
+
+
+def _time_limited(d: dict) -> bool:
+    """A Platt solve stopped by its time (or iteration) limit: its time is a lower bound."""
+    return d.get("solver_status") in ("MaxTime", "MaxIterations")
+
+
+def _mark_lower_bounds(ax, pts, color) -> object:
+    """Upward triangles, an upward arrow and "≥ t s" at the points whose time
+    is a lower bound (a solve stopped by its limit); room is made above them."""
+    xs, ys = zip(*pts, strict=True)
+    drawn = ax.loglog(
+        xs, ys, "^", ms=11, mfc="none", mec=color, mew=1.8, label="Platt stopped by its time limit (a lower bound)"
+    )[0]
+    for x, y in pts:
+        ax.annotate(
+            "",
+            xy=(x, y * 3.0),
+            xytext=(x, y),
+            annotation_clip=False,
+            arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.5},
+        )
+        ax.annotate(
+            f"≥ {y:.0f} s (time limit)" if y >= 100 else f"≥ {y:.3g} s (time limit)",
+            xy=(x, y),
+            xytext=(-10, 0),
+            textcoords="offset points",
+            ha="right",
+            va="center",
+            fontsize=7,
+            color=color,
+        )
+    ax.set_ylim(top=max(ax.get_ylim()[1], max(ys) * 6.0))
+    return drawn
+
+
 def plot_table(rows: list[dict], path=None, axes=None):
     """Log-log time against N (K = 20) and against K (N = 1000), every method.
+    Tick labels are plain numbers; a Platt solve stopped by its time limit is
+    drawn as an upward triangle marked "≥ t s" (its time is a lower bound).
     Returns (figure, axes); saves to ``path`` when given."""
     import matplotlib
 
@@ -451,7 +532,7 @@ def plot_table(rows: list[dict], path=None, axes=None):
         matplotlib.use("Agg") if path is not None else None
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     else:
         fig = axes[0].figure
     methods = [
@@ -465,18 +546,37 @@ def plot_table(rows: list[dict], path=None, axes=None):
     for ax, (fixed, var, label) in zip(axes, panels, strict=False):
         sel = [r for r in rows if r[fixed] == (20 if fixed == "K" else 1000)]
         sel.sort(key=lambda r: r[var])
+        xs, ys = [], []
         for key, name in methods:
             pts = [(r[var], r[key]["time"]) for r in sel if r.get(key) and r[key].get("time")]
-            if pts:
-                ax.loglog(*zip(*pts, strict=True), "o-", label=name)
+            if not pts:
+                continue
+            (line,) = ax.loglog(*zip(*pts, strict=True), "o-", label=name)
+            bounds = [
+                (r[var], r[key]["time"]) for r in sel if r.get(key) and r[key].get("time") and _time_limited(r[key])
+            ]
+            if bounds:
+                _mark_lower_bounds(ax, bounds, line.get_color())
+            xs += [x for x, _ in pts]
+            ys += [y for _, y in pts]
         pts = [(r[var], r["paper"]["time"]) for r in sel if r.get("paper")]
         if pts:
             ax.loglog(*zip(*pts, strict=True), "k--", label="paper's method (MATLAB, its Table I)")
+            xs += [x for x, _ in pts]
+            ys += [y for _, y in pts]
+        if xs:
+            _plain_log_ticks(ax, xs, ys)
         ax.set_xlabel(label)
         ax.set_ylabel("plan time (s)")
+        ax.set_title(f"plan time against {var} ({fixed} = {20 if fixed == 'K' else 1000})", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    # One legend for both panels, under them (off the data).
+    handles: dict = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.1, 1.0, 1.0))
     if path is not None:
         fig.savefig(path, dpi=120)
     return fig, axes
@@ -485,9 +585,13 @@ def plot_table(rows: list[dict], path=None, axes=None):
 def main(argv=None) -> int:
     import argparse
 
+    from .cli import human_output
+
     ap = argparse.ArgumentParser(prog="beliefplan table", description="The paper's Table I: ours vs Platt, with peers.")
     add_arguments(ap)
-    return run_from_args(ap.parse_args(argv))
+    a = ap.parse_args(argv)
+    with human_output(a):
+        return run_from_args(a)
 
 
 def add_arguments(ap) -> None:
@@ -500,9 +604,16 @@ def add_arguments(ap) -> None:
     ap.add_argument("--platt-time-limit", type=float, default=120.0, help="seconds per Platt solve (default 120)")
     ap.add_argument("--peers", default="", help="comma list of slsqp, ipopt (optional extras: scipy, casadi)")
     ap.add_argument("--memory", action="store_true", help="peak memory per solve, each in a fresh process")
-    ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    ap.add_argument(
+        "--json", metavar="FILE", help="write the rows as JSON ('-': the JSON alone on stdout, the table on stderr)"
+    )
     ap.add_argument("--markdown", metavar="FILE", help="write the table as Markdown")
     ap.add_argument("--plot", metavar="FILE", help="log-log figure of time against N and K (PNG)")
+    ap.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress (by default a bar with the ETA on a terminal, else a line per cell)",
+    )
 
 
 def run_from_args(a) -> int:
@@ -514,6 +625,11 @@ def run_from_args(a) -> int:
     if a.repeats < 1:
         print("error: --repeats must be >= 1", file=sys.stderr)
         return 2
+    try:
+        check_peers(peers)
+    except ImportError as e:
+        print(f"beliefplan table: error: {e}", file=sys.stderr)
+        return 2
     grid = QUICK_GRID if a.quick else GRID
     if a.grid:
         try:
@@ -524,26 +640,48 @@ def run_from_args(a) -> int:
         except ValueError:
             print(f"error: --grid must be K:N pairs >= 1 separated by commas, got {a.grid!r}", file=sys.stderr)
             return 2
-    rows = table1(
-        grid,
-        repeats=a.repeats,
-        platt=not a.no_platt,
-        peers=peers,
-        memory=a.memory,
-        platt_time_limit=a.platt_time_limit,
-        progress=lambda s: print(s, file=sys.stderr, flush=True),
-    )
+    rows = _measure_with_progress(a, grid, peers)
     text = markdown(rows)
     print(text)
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(rows, f, indent=1, default=float)
+        from .cli import write_json
+
+        write_json(a, rows, indent=1)
     if a.markdown:
         with open(a.markdown, "w") as f:
             f.write(text + "\n")
     if a.plot:
         plot_table(rows, a.plot)
     return 0
+
+
+def _measure_with_progress(a, grid: list, peers: list) -> list[dict]:
+    """``table1`` over ``grid`` with progress on stderr (off with ``--quiet``):
+    a bar with the ETA on a terminal, otherwise a line per cell."""
+    from .progress import Progress
+
+    bar = Progress(len(grid), "table", not getattr(a, "quiet", False), unit="cells", interval=0.0)
+    started = [0]
+
+    def cell(s: str) -> None:
+        bar.update(started[0], note=f"now {s}")
+        started[0] += 1
+
+    try:
+        rows = table1(
+            grid,
+            repeats=a.repeats,
+            platt=not a.no_platt,
+            peers=peers,
+            memory=a.memory,
+            platt_time_limit=a.platt_time_limit,
+            progress=cell,
+        )
+    except BaseException:
+        bar.close()
+        raise
+    bar.update(len(grid))
+    return rows
 
 
 if __name__ == "__main__":

@@ -24,6 +24,25 @@ pub struct ConvexPolygon {
     hi: Point,
 }
 
+/// Two non-adjacent edges (i, j) of the closed polygon `v` that cross
+/// properly (each edge's ends strictly on both sides of the other).
+fn crossing_edges(v: &[Point]) -> Option<(usize, usize)> {
+    let n = v.len();
+    for i in 0..n {
+        let (a, b) = (v[i], v[(i + 1) % n]);
+        for j in (i + 2)..n {
+            if i == 0 && j == n - 1 {
+                continue; // adjacent through vertex 0
+            }
+            let (c, d) = (v[j], v[(j + 1) % n]);
+            if orient(a, b, c) * orient(a, b, d) < 0.0 && orient(c, d, a) * orient(c, d, b) < 0.0 {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
+
 impl ConvexPolygon {
     /// Validates and normalises: at least 3 distinct vertices, finite, non-zero
     /// area, convex (every vertex on or left of every edge, up to a relative
@@ -37,6 +56,11 @@ impl ConvexPolygon {
         let mut v = dedup_cyclic(vertices);
         if v.len() < 3 {
             return Err(bad("a polygon needs at least 3 distinct vertices"));
+        }
+        if let Some((i, j)) = crossing_edges(&v) {
+            return Err(bad(&format!(
+                "polygon is not convex: its edges {i} and {j} cross (a bow-tie?): list the vertices in order around the boundary"
+            )));
         }
         let area2 = signed_area2(&v);
         let (lo, hi) = bounds(&v);

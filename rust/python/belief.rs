@@ -9,6 +9,7 @@ use std::sync::RwLock;
 
 use super::convert::{array2, dmat_to_py, read, rows, to_py, vecn, write};
 use crate::belief::{GaussianMixture, ParticleBelief};
+use crate::error::try_copy;
 
 /// A weighted particle set (Rust core). Use `beliefplan.ParticleBelief`.
 ///
@@ -61,12 +62,16 @@ impl PyParticleBelief {
         let d = particles.shape()[1];
         // The copy and the checks run with the GIL released (0.1 s at N = 2e6).
         let p = match particles.as_slice() {
-            Ok(s) => py.detach(|| s.to_vec()),
+            Ok(s) => py.detach(|| try_copy("a copy of the particles", s)).map_err(to_py)?,
             Err(_) => rows(&particles),
+        };
+        let copy = |a: PyReadonlyArray1<'_, f64>, what: &str| match a.as_slice() {
+            Ok(s) => try_copy(what, s).map_err(to_py),
+            Err(_) => Ok(a.as_array().to_vec()),
         };
         let (w, lw) = match (weights, log_weights) {
             (Some(_), Some(_)) => return Err(PyValueError::new_err("give weights or log_weights, not both")),
-            (w, l) => (w.map(|w| w.as_array().to_vec()), l.map(|l| l.as_array().to_vec())),
+            (w, l) => (w.map(|w| copy(w, "a copy of the weights")).transpose()?, l.map(|l| copy(l, "a copy of the log-weights")).transpose()?),
         };
         let inner = py
             .detach(|| match lw {

@@ -4,7 +4,7 @@
 use nalgebra::{DMatrix, DVector};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyKeyError, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::BeliefPlanError;
@@ -14,6 +14,7 @@ use crate::error::BeliefPlanError;
 pub(crate) fn to_py(e: BeliefPlanError) -> PyErr {
     match e {
         BeliefPlanError::QpSetup(_) => PyRuntimeError::new_err(e.to_string()),
+        BeliefPlanError::OutOfMemory { .. } => PyMemoryError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
     }
 }

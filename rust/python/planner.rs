@@ -101,9 +101,12 @@ impl PyPlanner {
 }
 
 /// Cost and gradient of `controls` (K x n_u) from the belief's MAP (or
-/// `start`); `reference=True` evaluates the literal per-particle sum.
+/// `start`); `reference=True` evaluates the literal per-particle sum. The
+/// spread is propagated along the rollout of `nominal` (K x n_u; `controls`
+/// by default), held fixed: for nonlinear dynamics the gradient is the one
+/// the SQP uses, with the linearisation held at the nominal.
 #[pyfunction]
-#[pyo3(signature = (problem, belief, controls, start=None, reference=false))]
+#[pyo3(signature = (problem, belief, controls, start=None, reference=false, nominal=None))]
 pub(crate) fn evaluate_cost<'py>(
     py: Python<'py>,
     problem: &PyProblem,
@@ -111,20 +114,31 @@ pub(crate) fn evaluate_cost<'py>(
     controls: PyReadonlyArray2<'_, f64>,
     start: Option<PyReadonlyArray1<'_, f64>>,
     reference: bool,
+    nominal: Option<PyReadonlyArray2<'_, f64>>,
 ) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
     let k = controls.shape()[0];
     let nu = problem.inner.control_dim();
     if controls.shape()[1] != nu {
         return Err(PyValueError::new_err(format!("controls must have shape (K, {nu}), got {:?}", controls.shape())));
     }
+    if let Some(n) = &nominal {
+        if n.shape() != controls.shape() {
+            return Err(PyValueError::new_err(format!(
+                "nominal must have the controls' shape {:?}, got {:?}",
+                controls.shape(),
+                n.shape()
+            )));
+        }
+    }
     let u = rows(&controls);
+    let nominal = nominal.map(|n| rows(&n));
     let start = start.map(|s| vecn(&s));
     let p = &problem.inner;
     let (c, g) = problem.callbacks.guard(py, || {
         py.detach(|| -> crate::error::Result<(f64, Vec<f64>)> {
             let b: &ParticleBelief = &belief.read();
             let moments = planning_moments(b, p.state_dim(), start, p.angles())?;
-            let cost = BeliefCost::new(p, &moments, k, &u)?;
+            let cost = BeliefCost::new(p, &moments, k, nominal.as_deref().unwrap_or(&u))?;
             if reference {
                 cost.evaluate_reference(b, &u)
             } else {

@@ -131,12 +131,19 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let step = self.accept(alpha);
             self.correct_feasibility();
             let feas = self.measure();
+            // The objective as the solution reports it: with the terminal stage
+            // the iteration leaves out (computed on a copy, only for an observer).
+            let reported = if self.observer.is_none() || self.cost.includes_terminal_stage() {
+                self.j
+            } else {
+                self.j + self.cost.terminal_stage_cost(&mut self.ws.traj.clone())
+            };
             if let Some(obs) = self.observer.as_deref_mut() {
                 let qp_iterations = if kind.uses_clarabel() { self.ws.step.iterations } else { 0 };
                 let (kkt, complementarity) = (self.kkt, self.comp);
                 obs.observe(&IterationInfo {
                     iteration: iter,
-                    cost: self.j,
+                    cost: reported,
                     kkt,
                     feasibility: feas,
                     complementarity,

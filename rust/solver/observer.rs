@@ -7,7 +7,8 @@ use super::step::StepKind;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IterationInfo {
     pub iteration: usize,
-    /// Objective (without the terminal stage) at the new iterate.
+    /// Objective at the new iterate, the terminal stage included (as the
+    /// solution's `cost` reports it).
     pub cost: f64,
     /// Stationarity, feasibility |x_K - goal|_inf and complementarity at the new iterate.
     pub kkt: f64,

@@ -214,3 +214,86 @@ def test_unknown_run_kwarg_fails_before_any_work():
     with pytest.raises(TypeError):
         bp.evaluate("light-dark", runs=4, executor=ex, progress=False, no_such_option=1)
     assert ex.submitted == 0
+
+
+# -------------------------------------------------- records a user needs (issue 15, items 4 and 10)
+
+
+def test_records_hold_the_paths_and_plan_statuses(threaded):
+    for r in threaded.records:
+        for key in ("true_path", "map_path"):
+            a = r[key]
+            assert isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (r["steps"] + 1, 2)
+        assert r["true_path"].nbytes <= 8 * 2 * 201  # (steps + 1, n) float64: small per run
+        assert list(r["plan_statuses"]) == ["solved"] * r["plans"]
+        assert len(r["plan_steps"]) == r["plans"] and r["plan_steps"][0] == 0
+    rec = threaded.records[2]
+    again = bp.run("light-dark", seed=rec["seed"])
+    assert np.array_equal(rec["true_path"], again.true_states)
+    assert np.array_equal(rec["map_path"], again.map_estimates)
+    assert rec["plan_statuses"] == again.plan_statuses
+
+
+def test_collisions_recounted_from_the_records():
+    from beliefplan.geometry import path_collisions
+
+    sc = bp.load_scenario("two-walls")
+    ev = bp.evaluate(sc, runs=2, seed=0, executor=SyncExecutor(), progress=False, n_particles=100, max_steps=6)
+    for r in ev.records:
+        assert r["true_path"].shape == (7, 2)
+        recount = len({t for t, _ in path_collisions(r["true_path"], sc.obstacles)})
+        assert recount == r["collisions"]
+
+
+def test_options_rerun_the_evaluation(threaded):
+    ev = threaded
+    assert ev.options["n_particles"] == 1000 and ev.options["horizon"] == 20
+    assert ev.options["horizon_policy"] == "shrinking" and ev.options["max_steps"] == 200
+    assert ev.version == bp.__version__ and ev.scenario_path.endswith("light-dark.toml")
+    # The TOML text is the scenario: rebuilt from it, the runs are the same.
+    import tomllib
+
+    assert tomllib.loads(ev.scenario_toml) == bp.load_scenario("light-dark").data
+    small = bp.evaluate("light-dark", runs=2, seed=0, executor=SyncExecutor(), progress=False, max_steps=4)
+    again = bp.evaluate(
+        "light-dark", small.policy, small.runs, small.seed, executor=SyncExecutor(), progress=False, **small.options
+    )
+    assert _det(again) == _det(small)
+
+
+def test_to_json_is_strict_json_with_the_records(threaded):
+    import json
+
+    d = json.loads(threaded.to_json(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert len(d["records"]) == 6 and d["success_rate"] == threaded.success_rate
+    assert np.array_equal(np.array(d["records"][0]["true_path"]), threaded.records[0]["true_path"])
+    assert d["options"]["filter"] == {"ess_threshold": 0.5, "scheme": "systematic", "roughening": 0.0}
+    empty = bp.Evaluation(scenario="light-dark", policy="belief", runs=3, seed=0)
+    e = json.loads(empty.to_json(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert e["success_rate"] is None and e["records"] == []
+
+
+@pytest.mark.parametrize("name", bp.builtin_scenarios())
+def test_toml_text_round_trips(name):
+    import tomllib
+
+    from beliefplan.evaluation import toml_text
+
+    data = bp.load_scenario(name).data
+    assert tomllib.loads(toml_text(data)) == data
+
+
+def test_toml_text_quotes_keys_and_escapes_strings():
+    import tomllib
+
+    from beliefplan.evaluation import toml_text
+
+    data = {
+        "name": 'a "quoted"\nname\\',
+        "x": [1.5, -2.0, 1e-300],
+        "big": float("inf"),
+        "t": {"odd key": True, "u": {"v": [[1, 2], [3, 4]]}},
+        "arr": [{"a": 1, "sub": {"b": 2}}, {"a": 3}],
+        "empty": [],
+    }
+    assert tomllib.loads(toml_text(data)) == data

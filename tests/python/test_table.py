@@ -86,3 +86,17 @@ def test_table_command_writes_json_markdown_and_plot(tmp_path, capsys):
     assert "| 20 | 100 |" in m.read_text() and png.stat().st_size > 1000
     assert main(["table", "--grid", "10-100"]) == 2
     assert main(["table", "--peers", "fmincon"]) == 2
+
+
+def test_a_missing_peer_package_fails_before_any_measurement(monkeypatch):
+    """Issue 15, item 7: no table of "not installed" cells, one ImportError naming the package."""
+    import sys
+
+    import beliefplan.table as table
+
+    monkeypatch.setitem(sys.modules, "casadi", None)  # `import casadi` raises ImportError
+    measured = []
+    monkeypatch.setattr(table, "measure_ours", lambda *a, **k: measured.append(a))
+    with pytest.raises(ImportError, match=r"--peers ipopt needs casadi, which is not installed: pip install casadi"):
+        table1([(10, 100)], repeats=1, peers=("ipopt",))
+    assert measured == []
