@@ -93,10 +93,8 @@ pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
 /// naming `what` when the allocation fails (instead of aborting the process).
 pub(crate) fn try_with_capacity<T>(what: &str, n: usize) -> Result<Vec<T>> {
     let mut v = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| BeliefPlanError::OutOfMemory {
-        what: what.to_string(),
-        bytes: n.saturating_mul(std::mem::size_of::<T>()),
-    })?;
+    v.try_reserve_exact(n)
+        .map_err(|_| BeliefPlanError::OutOfMemory { what: what.to_string(), bytes: n.saturating_mul(std::mem::size_of::<T>()) })?;
     Ok(v)
 }
 
@@ -108,6 +106,7 @@ pub(crate) fn try_filled<T: Clone>(what: &str, n: usize, value: T) -> Result<Vec
 }
 
 /// A copy of `values`, allocated fallibly (see [`try_with_capacity`]).
+#[cfg_attr(not(feature = "python"), allow(dead_code))]
 pub(crate) fn try_copy<T: Clone>(what: &str, values: &[T]) -> Result<Vec<T>> {
     let mut v = try_with_capacity(what, values.len())?;
     v.extend_from_slice(values);

@@ -679,8 +679,9 @@ class PlattPlanner:
         axis: int = 0,
         gain: float = 2.0,
         offset: float = 0.0,
+        max_memory_mb: float = 8192.0,
     ) -> Self:
-        """A planner for x' = A x + B u with the light-dark precision 1 + gain max(x[axis] - offset, 0) (affine on the domain x[axis] >= offset); `max_variables` refuses larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
+        """A planner for x' = A x + B u with the light-dark precision 1 + gain max(x[axis] - offset, 0) (affine on the domain x[axis] >= offset); `max_variables` and `max_memory_mb` (the QP's estimated peak memory, about 1.7 kB per variable) refuse larger QPs with a ValueError, `time_limit` bounds Clarabel's solve (seconds)."""
     def counts(self, n: int, k: int) -> tuple[int, int, int, int]:
         """(variables, equality rows, inequality rows, cone rows) of the QP for N points over K steps."""
     def plan(self, belief: ParticleBelief, horizon: int, hypothesis: Optional[_F64] = None) -> PlattSolution:

@@ -117,6 +117,8 @@ def builtin_scenarios() -> list[str]:
 
 
 def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    if str(name_or_path).strip() == "":
+        raise ScenarioError("the scenario name is empty: give a built-in name (beliefplan scenarios) or a TOML file")
     # A bare name (no directory, no .toml) is a built-in scenario, whatever the working directory holds.
     if isinstance(name_or_path, str) and "/" not in name_or_path and not name_or_path.endswith(".toml"):
         root = resources.files("beliefplan") / "scenarios" / f"{name_or_path}.toml"
@@ -607,6 +609,8 @@ def _build_sensor(path: Path, sen: dict, n: int) -> SensorSpec:
             f"{path}: key 'sensor.{unused[0]}' is not used by a {kind} sensor "
             f"(its keys: {', '.join(sorted(_SENSOR_KEYS[kind]))})"
         )
+    if "power" in sen and sen["power"] not in (2, 4):
+        raise ScenarioError(f"{path}: key 'sensor.power' must be 2 or 4, got {sen['power']}")
     for key in ("axis", "heading"):
         if key in sen and not 0 <= sen[key] < n:
             raise ScenarioError(f"{path}: key 'sensor.{key}' must be a state index in 0..{n - 1}, got {sen[key]}")
@@ -1007,8 +1011,8 @@ class Scenario:
         n = self.default_particles if n_particles is None else n_particles
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n_particles must be a positive integer, got {n!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+            raise ValueError(f"seed must be an integer in 0..2**64 - 1, got {seed!r}")
         return ParticleBelief._wrap(self.initial_mixture.sample(int(n), int(seed)))
 
     def __repr__(self) -> str:

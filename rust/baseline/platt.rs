@@ -145,6 +145,7 @@ impl PlattModel {
 /// | `tolerance` | 1e-8 | Clarabel's feasibility and gap tolerances |
 /// | `max_iterations` | 200 | Clarabel's iteration limit |
 /// | `max_variables` | 20 000 000 | larger QPs are refused (an error naming the size), not attempted |
+/// | `max_memory_mb` | 8192 | QPs whose estimated peak memory ([`PLATT_BYTES_PER_VARIABLE`] per variable) exceeds it are refused |
 /// | `time_limit` | None | Clarabel's wall-clock limit in seconds (then `MaxIterations`, best iterate kept) |
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlattSettings {
@@ -152,12 +153,19 @@ pub struct PlattSettings {
     pub tolerance: f64,
     pub max_iterations: u32,
     pub max_variables: usize,
+    pub max_memory_mb: f64,
     pub time_limit: Option<f64>,
 }
 
+/// Peak memory of one Platt solve per QP variable (Clarabel's KKT system and
+/// its factor), measured with `beliefplan.table.peak_memory_mb("platt", K, N)`
+/// on light-dark: 1.40-1.57 kB over K = 250-4000, N = 10-400 (2026-12-17);
+/// rounded up.
+pub const PLATT_BYTES_PER_VARIABLE: f64 = 1700.0;
+
 impl Default for PlattSettings {
     fn default() -> Self {
-        Self { alpha: 0.4, tolerance: 1e-8, max_iterations: 200, max_variables: 20_000_000, time_limit: None }
+        Self { alpha: 0.4, tolerance: 1e-8, max_iterations: 200, max_variables: 20_000_000, max_memory_mb: 8192.0, time_limit: None }
     }
 }
 
@@ -174,6 +182,9 @@ impl PlattSettings {
         }
         if self.max_variables == 0 {
             return Err(BeliefPlanError::param("max_variables", 0, "must be >= 1"));
+        }
+        if !(self.max_memory_mb > 0.0) || self.max_memory_mb.is_nan() {
+            return Err(BeliefPlanError::param("max_memory_mb", self.max_memory_mb, "must be > 0"));
         }
         if let Some(t) = self.time_limit {
             if t.is_nan() || t <= 0.0 {
@@ -504,6 +515,17 @@ impl PlattPlanner {
                 format!("Platt's QP would have {nvar} variables, above max_variables = {}", self.settings.max_variables),
             ));
         }
+        let estimate_mb = nvar as f64 * PLATT_BYTES_PER_VARIABLE / 1e6;
+        if estimate_mb > self.settings.max_memory_mb {
+            return Err(BeliefPlanError::param(
+                "particles x horizon",
+                format!("N = {n}, K = {k}"),
+                format!(
+                    "Platt's QP ({nvar} variables) would need about {estimate_mb:.0} MB, above max_memory_mb = {}",
+                    self.settings.max_memory_mb
+                ),
+            ));
+        }
         Ok(layout)
     }
 
@@ -826,6 +848,13 @@ mod tests {
         let e = planner.plan(&b, 20).unwrap_err().to_string();
         assert!(e.contains("max_variables"), "{e}");
         assert!(planner.plan(&b, 0).is_err());
+        // The memory guard: 100 points over 20 steps are 2080 variables, about 3.5 MB.
+        let small_memory = PlattSettings { max_memory_mb: 3.0, ..Default::default() };
+        let e = PlattPlanner::new(PlattModel::light_dark(), small_memory).unwrap().plan(&b, 20).unwrap_err().to_string();
+        assert!(e.contains("max_memory_mb") && e.contains("MB"), "{e}");
+        let roomy = PlattSettings { max_memory_mb: 4.0, ..Default::default() };
+        assert!(PlattPlanner::new(PlattModel::light_dark(), roomy).unwrap().plan(&b, 20).is_ok());
+        assert!(PlattPlanner::new(PlattModel::light_dark(), PlattSettings { max_memory_mb: 0.0, ..Default::default() }).is_err());
         assert!(PlattPlanner::new(PlattModel::light_dark(), PlattSettings { alpha: 0.0, ..Default::default() }).is_err());
         let mut m = PlattModel::light_dark();
         m.domain = vec![(5, 0.0)];

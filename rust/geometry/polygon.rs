@@ -65,6 +65,9 @@ impl ConvexPolygon {
         let area2 = signed_area2(&v);
         let (lo, hi) = bounds(&v);
         let size2 = (hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2);
+        if !(size2.is_finite() && area2.is_finite()) {
+            return Err(bad("the polygon's coordinates are too large (its extent squared overflows)"));
+        }
         if area2.abs() <= 1e-12 * size2.max(f64::MIN_POSITIVE) || area2.abs() < 1e-12 {
             return Err(bad("polygon has zero area"));
         }

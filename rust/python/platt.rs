@@ -124,7 +124,7 @@ pub struct PyPlattPlanner {
 #[pymethods]
 impl PyPlattPlanner {
     #[new]
-    #[pyo3(signature = (goal=None, u_max=Some(3.16), alpha=0.4, tolerance=1e-8, max_iterations=200, max_variables=20_000_000, time_limit=None, a=None, b=None, axis=0, gain=2.0, offset=0.0))]
+    #[pyo3(signature = (goal=None, u_max=Some(3.16), alpha=0.4, tolerance=1e-8, max_iterations=200, max_variables=20_000_000, time_limit=None, a=None, b=None, axis=0, gain=2.0, offset=0.0, max_memory_mb=8192.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         goal: Option<PyReadonlyArray1<'_, f64>>,
@@ -139,10 +139,11 @@ impl PyPlattPlanner {
         axis: usize,
         gain: f64,
         offset: f64,
+        max_memory_mb: f64,
     ) -> PyResult<Self> {
         let (a, b, goal) = (a.map(|a| mat(&a)), b.map(|b| mat(&b)), goal.map(|g| vecn(&g)));
         let model = PlattModel::light_dark_with(a, b, goal, axis, gain, offset, u_max).map_err(to_py)?;
-        let settings = PlattSettings { alpha, tolerance, max_iterations, max_variables, time_limit };
+        let settings = PlattSettings { alpha, tolerance, max_iterations, max_variables, max_memory_mb, time_limit };
         Ok(Self { inner: PlattPlanner::new(model, settings).map_err(to_py)? })
     }
 

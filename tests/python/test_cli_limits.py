@@ -42,3 +42,14 @@ def test_an_empty_or_repeated_policy_is_an_error_not_the_default(capsys):
     _fails_fast(["evaluate", "light-dark", "--runs", "2", "--policy", ""], capsys, "unknown ''")
     _fails_fast(["evaluate", "light-dark", "--runs", "2", "--policy", "belief,"], capsys, "unknown ''")
     _fails_fast(["evaluate", "light-dark", "--runs", "2", "--policy", "belief,belief"], capsys, "twice")
+
+
+def test_an_empty_name_a_huge_seed_and_a_huge_power_are_named(tmp_path, capsys):
+    _fails_fast(["plan", ""], capsys, "scenario name is empty")
+    _fails_fast(["plan", "light-dark", "--seed", str(2**64)], capsys, "seed must be an integer in 0..2**64 - 1")
+    f = tmp_path / "pow.toml"
+    f.write_text(
+        'extends = "two-walls"\nname = "x"\n[sensor]\nkind = "bearing"\nlandmarks = [[2.0, 1.5]]\n'
+        "power = 99999999999999999999\n"
+    )
+    _fails_fast(["plan", str(f)], capsys, "key 'sensor.power' must be 2 or 4")
