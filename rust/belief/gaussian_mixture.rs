@@ -6,7 +6,7 @@ use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
 
 use super::particle_belief::ParticleBelief;
-use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::error::{check_finite, check_len, try_with_capacity, BeliefPlanError, Result};
 
 /// The most particles [`GaussianMixture::sample`] draws (memory: 8 n_x bytes each).
 pub const MAX_PARTICLES: usize = 100_000_000;
@@ -115,7 +115,7 @@ impl GaussianMixture {
         }
         let mut rng = StdRng::seed_from_u64(seed);
         let d = self.dim();
-        let mut pts = Vec::with_capacity(n * d);
+        let mut pts = try_with_capacity(&format!("{n} particles of dimension {d}"), n.saturating_mul(d))?;
         for _ in 0..n {
             pts.extend(self.sample_one(&mut rng).iter());
         }

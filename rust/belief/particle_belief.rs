@@ -9,7 +9,7 @@ use super::map_estimate::{dispatch_dim, MapEstimator};
 /// Chunk of the deterministic parallel weight update, and the size from which it runs in parallel.
 const CHUNK: usize = 4096;
 const PARALLEL_MIN: usize = 50_000;
-use crate::error::{check_finite, check_len, BeliefPlanError, Result};
+use crate::error::{check_finite, check_len, try_filled, try_with_capacity, BeliefPlanError, Result};
 
 /// N weighted particles in n_x dimensions.
 ///
@@ -31,7 +31,7 @@ impl ParticleBelief {
     pub fn new(particles: Vec<f64>, dim: usize, weights: Option<Vec<f64>>) -> Result<Self> {
         let n = Self::check_particles(&particles, dim)?;
         let log_weights = match weights {
-            None => vec![-(n as f64).ln(); n],
+            None => try_filled("the log-weights", n, -(n as f64).ln())?,
             Some(w) => {
                 check_len("weights", n, w.len())?;
                 check_finite("weights", &w)?;
@@ -44,7 +44,9 @@ impl ParticleBelief {
                     return Err(BeliefPlanError::ZeroTotalWeight);
                 }
                 let total: f64 = w.iter().map(|&v| v / max).sum();
-                w.iter().map(|&v| (v / max / total).ln()).collect()
+                let mut lw = try_with_capacity("the log-weights", n)?;
+                lw.extend(w.iter().map(|&v| (v / max / total).ln()));
+                lw
             }
         };
         let mut b = Self { dim, particles, log_weights, weights: Vec::new() };
@@ -112,6 +114,10 @@ impl ParticleBelief {
         let sum: f64 = self.log_weights.iter().map(|&l| (l - max).exp()).sum();
         let lse = max + sum.ln();
         self.weights.clear();
+        let n = self.log_weights.len();
+        self.weights
+            .try_reserve_exact(n)
+            .map_err(|_| BeliefPlanError::OutOfMemory { what: "the weights".into(), bytes: n.saturating_mul(8) })?;
         for l in self.log_weights.iter_mut() {
             *l -= lse;
             self.weights.push(l.exp());
