@@ -71,7 +71,9 @@ impl PyParticleBelief {
         };
         let (w, lw) = match (weights, log_weights) {
             (Some(_), Some(_)) => return Err(PyValueError::new_err("give weights or log_weights, not both")),
-            (w, l) => (w.map(|w| copy(w, "a copy of the weights")).transpose()?, l.map(|l| copy(l, "a copy of the log-weights")).transpose()?),
+            (w, l) => {
+                (w.map(|w| copy(w, "a copy of the weights")).transpose()?, l.map(|l| copy(l, "a copy of the log-weights")).transpose()?)
+            }
         };
         let inner = py
             .detach(|| match lw {

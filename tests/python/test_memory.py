@@ -39,3 +39,16 @@ def test_a_belief_too_large_is_a_memory_error_not_an_abort():
         assert line.startswith("MemoryError: out of memory: could not allocate"), line
         assert "bytes" in line and " for " in line
     assert lines[2] == "solved"
+
+
+def test_platt_refuses_a_qp_that_would_not_fit_in_memory():
+    import beliefplan as bp
+    from beliefplan import _core
+
+    b = bp.load_scenario("light-dark").initial_belief(50, seed=0)
+    # K = 100000 with 50 points: 5.4e6 variables, under max_variables, about 9 GB by the estimate.
+    with pytest.raises(ValueError, match=r"max_memory_mb = 8192.*|about \d+ MB"):
+        _core.PlattPlanner().plan(b._core, 100_000)
+    with pytest.raises(ValueError, match="max_memory_mb"):
+        _core.PlattPlanner(max_memory_mb=1.0).plan(b._core, 20)
+    assert _core.PlattPlanner(max_memory_mb=100.0).plan(b._core, 20).status in ("solved", "almost_solved")
