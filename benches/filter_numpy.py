@@ -1,7 +1,11 @@
-"""One particle-filter step (predict + update + resample + MAP) on light-dark,
-beliefplan's Rust core against the same step written in NumPy, in one run.
+"""One particle-filter step (predict + update + resample, then also + MAP) on
+light-dark, beliefplan's Rust core against the same step written in NumPy, in
+one run.
 
-    python3 benches/filter_numpy.py [N ...]
+    python3 benches/filter_numpy.py [--threads K] [N ...]
+
+``--threads 1`` runs the Rust core on one thread (RAYON_NUM_THREADS, set
+before the import); NumPy is single-threaded here either way.
 
 Both do: x += u + sqrt(q) * noise; log-likelihood of z under
 N(x, I / (1 + 2 max(x1, 0))); normalise; systematic resampling (forced);
@@ -10,15 +14,22 @@ the MAP as the mode of an Epanechnikov KDE (robust Silverman bandwidth) from
 mean-shift. Prints medians of repeated runs and the ratio.
 """
 
+import os
 import sys
 import time
+
+if __name__ == "__main__" and "--threads" in sys.argv:
+    _k = sys.argv.index("--threads")
+    os.environ["RAYON_NUM_THREADS"] = sys.argv[_k + 1]
+    del sys.argv[_k : _k + 2]
 
 import numpy as np
 
 import beliefplan as bp
 
 
-def numpy_step(x, logw, u, z, q, rng):
+def numpy_filter_step(x, logw, u, z, q, rng):
+    """Predict, Gaussian log-likelihood update, systematic resampling (forced)."""
     n, d = x.shape
     x = x + u + np.sqrt(q) * rng.standard_normal((n, d))
     s = 1.0 / (1.0 + 2.0 * np.maximum(x[:, 0], 0.0))
@@ -32,6 +43,13 @@ def numpy_step(x, logw, u, z, q, rng):
     idx = np.minimum(np.searchsorted(np.cumsum(w), pos), n - 1)
     x = x[idx]
     logw = np.full(n, -np.log(n))
+    return x, logw
+
+
+def numpy_step(x, logw, u, z, q, rng):
+    """The filter step, then the MAP."""
+    x, logw = numpy_filter_step(x, logw, u, z, q, rng)
+    n, d = x.shape
     # MAP: subsample, bandwidth, candidates, mean-shift
     m = min(n, 2048)
     sub = x[np.minimum(np.searchsorted(np.cumsum(np.full(n, 1.0 / n)), (np.arange(m) + 0.5) / m), n - 1)]
@@ -64,8 +82,10 @@ def median_time(f, reps):
 def main(ns):
     sc = bp.load_scenario("light-dark")
     u, z, q = np.array([0.1, 0.0]), np.array([1.9, 0.3]), 1e-4
-    print("| N | beliefplan (ms) | NumPy (ms) | NumPy / beliefplan |")
-    print("|---|---|---|---|")
+    print(
+        "| N | step: beliefplan (ms) | step: NumPy (ms) | NumPy / beliefplan | step + MAP: beliefplan (ms) | NumPy (ms) | NumPy / beliefplan |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for n in ns:
         base = sc.initial_belief(n, seed=1)
         pf = bp.ParticleFilter(sc, seed=7, ess_threshold=1.0)
@@ -76,20 +96,32 @@ def main(ns):
             pf.step(b, u, z)
             b.map_estimate()
 
+        def ours_step(base=base, pf=pf):
+            b = bp.ParticleBelief(base.particles)
+            pf.step(b, u, z)
+
         rng = np.random.default_rng(7)
         x0, lw0 = base.particles, np.full(n, -np.log(n))
 
         def theirs(x0=x0, lw0=lw0, rng=rng):
             numpy_step(x0, lw0, u, z, q, rng)
 
+        def theirs_step(x0=x0, lw0=lw0, rng=rng):
+            numpy_filter_step(x0, lw0, u, z, q, rng)
+
         # Building the belief from the array is part of "ours"; time it alone to subtract.
         def copy_only(base=base):
             bp.ParticleBelief(base.particles)
 
         copy = median_time(copy_only, reps)
+        s_ours = median_time(ours_step, reps) - copy
+        s_np = median_time(theirs_step, reps)
         t_ours = median_time(ours, reps) - copy
         t_np = median_time(theirs, reps)
-        print(f"| {n} | {t_ours * 1e3:.3f} | {t_np * 1e3:.3f} | {t_np / t_ours:.1f}x |")
+        print(
+            f"| {n} | {s_ours * 1e3:.3f} | {s_np * 1e3:.3f} | {s_np / s_ours:.1f}x "
+            f"| {t_ours * 1e3:.3f} | {t_np * 1e3:.3f} | {t_np / t_ours:.1f}x |"
+        )
 
 
 if __name__ == "__main__":

@@ -112,3 +112,65 @@ fn goal_indices_are_checked() {
     assert!(problem().with_goal_indices(&[0, 0]).is_err());
     assert!(problem().with_goal_indices(&[3]).is_err());
 }
+
+/// The cost whose spread follows the iterate is J(u) itself: its gradient
+/// (through the dynamics' curvature) is the finite differences of its value.
+#[test]
+fn a_spread_that_follows_the_iterate_has_the_exact_gradient() {
+    let p = problem();
+    let b = straddling_belief(2);
+    let moments = BeliefMoments::from_belief_on(&b, &MapEstimator::default(), &[2]).unwrap();
+    let k = 8;
+    let u: Vec<f64> = (0..k * 2).map(|i| 0.3 * ((i as f64) * 0.7).sin() + 0.2).collect();
+    for terminal in [true, false] {
+        let mut cost = BeliefCost::new(&p, &moments, k, &u).unwrap().following_the_iterate(true);
+        if !terminal {
+            cost = cost.without_terminal_stage();
+        }
+        assert!(cost.follows_the_iterate());
+        let (_, g) = cost.evaluate_with_gradient(&u).unwrap();
+        for j in 0..u.len() {
+            let h = 1e-6;
+            let (mut up, mut um) = (u.clone(), u.clone());
+            up[j] += h;
+            um[j] -= h;
+            let fd = (cost.evaluate(&up).unwrap() - cost.evaluate(&um).unwrap()) / (2.0 * h);
+            assert!((g[j] - fd).abs() <= 1e-6 * (1.0 + fd.abs()), "terminal {terminal}, u[{j}]: gradient {} vs differences {fd}", g[j]);
+        }
+        // The paper's cost (spread held at the nominal) differs from it away from the nominal.
+        let held = BeliefCost::new(&p, &moments, k, &u).unwrap();
+        let away: Vec<f64> = u.iter().map(|v| v + 0.3).collect();
+        assert!((held.evaluate(&away).unwrap() - cost.evaluate(&away).unwrap()).abs() > 1e-6);
+        assert!(
+            (held.evaluate(&u).unwrap() - BeliefCost::new(&p, &moments, k, &u).unwrap().following_the_iterate(true).evaluate(&u).unwrap())
+                .abs()
+                < 1e-12
+        );
+    }
+}
+
+/// With the spread following the iterate the solver optimises J(u) itself:
+/// every QP path ends feasible, at a plan whose exact cost is no higher than
+/// that of the paper's plan (spread held at the start). Its model leaves out
+/// the spread's own curvature, so it converges linearly (100 iterations
+/// reach stationarity ~1e-4, not the 1e-8 tolerance: issue 12's note), and
+/// the setting is off by default.
+#[test]
+fn following_the_iterate_lowers_the_exact_cost() {
+    let k = 30;
+    let b = straddling_belief(1);
+    let moments = BeliefMoments::from_belief_on(&b, &MapEstimator::default(), &[2]).unwrap();
+    let p = problem();
+    let exact = |u: &[f64]| BeliefCost::new(&p, &moments, k, u).unwrap().following_the_iterate(true).evaluate(u).unwrap();
+    for (form, ipm) in [(QpForm::Sparse, true), (QpForm::Sparse, false), (QpForm::Condensed, false)] {
+        let held = SqpSolver::new(problem(), settings(form, ipm)).unwrap().plan(&b, k, None).unwrap();
+        let s = SqpSettings::builder().qp_form(form).riccati_ipm(ipm).spread_follows_iterate(true).build().unwrap();
+        let plan = SqpSolver::new(problem(), s).unwrap().plan(&b, k, None).unwrap();
+        assert!(matches!(plan.status, SqpStatus::Solved | SqpStatus::MaxIterations), "{form:?} ipm {ipm}: {}", plan.message);
+        let xk = plan.state(k);
+        assert!((xk[0] - 6.0).abs() <= 1e-6 && (xk[1] - 1.0).abs() <= 1e-6, "{form:?}: terminal {xk:?}");
+        let (a, h) = (exact(&plan.controls), exact(&held.controls));
+        assert!(a <= h + 1e-9 * h.abs(), "{form:?} ipm {ipm}: exact cost {a} following, {h} held");
+        eprintln!("{form:?} ipm {ipm}: exact J {a:.6} following ({} its, kkt {:.1e}) vs {h:.6} held", plan.iterations, plan.kkt_residual);
+    }
+}

@@ -431,6 +431,7 @@ class SqpSettings:
     continuation_stage_iterations: int
     global_routes: int
     all_routes: bool
+    spread_follows_iterate: bool
     reuse_qp_solver: bool
     qp_tolerance: float
     qp_max_iterations: int
@@ -456,6 +457,7 @@ class SqpSettings:
         continuation_stage_iterations: int = ...,
         global_routes: int = ...,
         all_routes: bool = ...,
+        spread_follows_iterate: bool = ...,
         reuse_qp_solver: bool = ...,
         qp_tolerance: float = ...,
         qp_max_iterations: int = ...,

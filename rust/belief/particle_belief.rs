@@ -210,6 +210,28 @@ impl ParticleBelief {
         Ok(())
     }
 
+    /// The particle filter's double buffer: swaps the particle storage with
+    /// `buffer`, which must hold as many values (N n_x, finite).
+    pub(crate) fn swap_particles(&mut self, buffer: &mut Vec<f64>) {
+        assert_eq!(buffer.len(), self.particles.len(), "particle buffer length");
+        std::mem::swap(&mut self.particles, buffer);
+    }
+
+    /// Installs normalised log-weights and their linear weights (exp of
+    /// them, summing to 1) by swapping with the caller's buffers (N each).
+    pub(crate) fn swap_weights(&mut self, log_weights: &mut Vec<f64>, weights: &mut Vec<f64>) {
+        assert!(log_weights.len() == self.len() && weights.len() == self.len(), "weight buffer length");
+        std::mem::swap(&mut self.log_weights, log_weights);
+        std::mem::swap(&mut self.weights, weights);
+    }
+
+    /// Equal weights 1 / N.
+    pub(crate) fn set_equal_weights(&mut self) {
+        let n = self.len() as f64;
+        self.log_weights.fill(-n.ln());
+        self.weights.fill(1.0 / n);
+    }
+
     /// Number of particles N.
     pub fn len(&self) -> usize {
         self.log_weights.len()

@@ -153,6 +153,13 @@ pub struct Trajectory {
     /// [`BeliefCost::add_dynamics_curvature`] (nonlinear models only).
     pub input_cross: Vec<DMatrix<f64>>,
     pub has_input_cross: bool,
+    /// With [`BeliefCost::following_the_iterate`]: the spread Sigma_t =
+    /// Phi_t S Phi_t^T along this trajectory's own Jacobians, t = 1..K
+    /// (index t-1), and the belief term's gradient in u_t through A_t's
+    /// dependence on u_t (index t), which the QPs take as a linear term.
+    pub sigmas: Vec<DMatrix<f64>>,
+    pub input_grad: Vec<DVector<f64>>,
+    pub has_input_grad: bool,
     /// The unweighted sum of the penalties over the stages of the last
     /// [`BeliefCost::stage_costs`] (0 when its cost weighs them by beta = 0).
     pub penalty: f64,
@@ -185,6 +192,9 @@ impl Trajectory {
             has_cross: false,
             input_cross: vec![DMatrix::zeros(nx, nu); horizon],
             has_input_cross: false,
+            sigmas: vec![DMatrix::zeros(nx, nx); horizon],
+            input_grad: vec![DVector::zeros(nu); horizon],
+            has_input_grad: false,
             penalty: 0.0,
             adjoint: vec![DVector::zeros(nx); horizon],
             jacobians_fixed: false,
@@ -231,6 +241,11 @@ pub struct BeliefCost<'p> {
     /// Per-stage penalties when some penalty depends on the spread
     /// ([`StatePenalty::under_covariance`]); `None`: the problem's, at every stage.
     stage_penalties: Option<Vec<Vec<Arc<dyn StatePenalty>>>>,
+    /// S, the belief's scatter about its MAP (Sigma_0).
+    scatter: DMatrix<f64>,
+    /// Propagate the spread along each evaluated trajectory's own Jacobians
+    /// (nonlinear dynamics; [`Self::following_the_iterate`]) instead of the nominal's.
+    follow: bool,
 }
 
 impl<'p> BeliefCost<'p> {
@@ -315,7 +330,25 @@ impl<'p> BeliefCost<'p> {
             penalty_weight: beta,
             segment_samples,
             stage_penalties,
+            scatter: moments.scatter.clone(),
+            follow: false,
         })
+    }
+
+    /// The cost whose spread Sigma_t = Phi_t S Phi_t^T follows the evaluated
+    /// trajectory (Phi_t the product of its own Jacobians), so that the
+    /// cost is J(u) itself and its gradient includes the Jacobians'
+    /// dependence on the trajectory (through the dynamics' curvature), for
+    /// nonlinear dynamics; with `false` (the paper's, the default) Phi_t is
+    /// the nominal's, held during a solve. Linear dynamics: no difference.
+    pub fn following_the_iterate(mut self, on: bool) -> Self {
+        self.follow = on && !self.problem.dynamics().is_linear();
+        self
+    }
+
+    /// Whether the spread follows the evaluated trajectory.
+    pub fn follows_the_iterate(&self) -> bool {
+        self.follow
     }
 
     fn spread_penalties(problem: &PlanningProblem, sigmas: &[DMatrix<f64>], beta: f64) -> Option<Vec<Vec<Arc<dyn StatePenalty>>>> {
@@ -398,7 +431,8 @@ impl<'p> BeliefCost<'p> {
         let mut total = 0.0;
         let mut penalty = 0.0;
         if rho > 0.0 {
-            let v = p.information().uncertainty_cost(x, &self.sigmas[t - 1], &mut traj.scratch_g, &mut traj.scratch_h);
+            let sigma = if self.follow { &traj.sigmas[t - 1] } else { &self.sigmas[t - 1] };
+            let v = p.information().uncertainty_cost(x, sigma, &mut traj.scratch_g, &mut traj.scratch_h);
             total += rho * v;
             g.axpy(rho, &traj.scratch_g, 1.0);
             *h += rho * &traj.scratch_h;
@@ -569,7 +603,12 @@ impl<'p> BeliefCost<'p> {
         let k = self.horizon;
         traj.curvature_differs = false;
         traj.has_input_cross = false;
+        traj.has_input_grad = false;
         traj.penalty = 0.0;
+        if self.follow {
+            self.linearise(traj);
+            self.propagate_spread(traj);
+        }
         if traj.has_cross {
             traj.stage_cross.iter_mut().chain(traj.stage_cross_exact.iter_mut()).for_each(|c| c.fill(0.0));
             traj.has_cross = false;
@@ -599,8 +638,85 @@ impl<'p> BeliefCost<'p> {
         total += self.control_cost(traj);
         if derivatives {
             self.linearise(traj);
+            if self.follow {
+                self.spread_gradient(traj);
+            }
         }
         total
+    }
+
+    /// Sigma_t = A_{t-1} Sigma_{t-1} A_{t-1}^T from Sigma_0 = S along the
+    /// trajectory's Jacobians (call after [`Self::linearise`]).
+    fn propagate_spread(&self, traj: &mut Trajectory) {
+        for t in 0..self.horizon {
+            let (done, rest) = traj.sigmas.split_at_mut(t);
+            let prev = if t == 0 { &self.scatter } else { &done[t - 1] };
+            // (A Sigma) A^T, entry by entry (n_x is small; gemm_tr would be A^T B).
+            traj.scratch_p.gemm(1.0, &traj.a[t], prev, 0.0);
+            let (p, a, out) = (&traj.scratch_p, &traj.a[t], &mut rest[0]);
+            let n = a.nrows();
+            for i in 0..n {
+                for j in 0..n {
+                    out[(i, j)] = (0..n).map(|c| p[(i, c)] * a[(j, c)]).sum();
+                }
+            }
+        }
+    }
+
+    /// The belief term's gradient through the Jacobians: with the adjoint
+    /// Lambda_t = rho W(x_t) [stage t in the objective] + A_t^T Lambda_{t+1} A_t
+    /// of the spread, dJ/dA_t = G_t = 2 Lambda_{t+1} A_t Sigma_t, and A_t's
+    /// derivatives (the dynamics' curvature) turn it into terms of x_t (added
+    /// to the stage gradient, t >= 1) and of u_t (`input_grad`).
+    fn spread_gradient(&self, traj: &mut Trajectory) {
+        let p = self.problem;
+        let rho = p.information_scale();
+        let k = self.horizon;
+        if rho == 0.0 {
+            return;
+        }
+        let (nx, nu) = (traj.states[0].len(), traj.nu);
+        let dyn_ = p.dynamics();
+        let info = p.information();
+        let last = if self.terminal_stage { k } else { k - 1 };
+        let mut lam = DMatrix::zeros(nx, nx);
+        if last == k {
+            info.information_weight(&traj.states[k], &mut lam);
+            lam *= rho;
+        }
+        let (mut w, mut g, mut tmp) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx));
+        let (mut hxx, mut hxu) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
+        let mut mu = DVector::zeros(nx);
+        for t in (0..k).rev() {
+            // G_t = 2 Lambda_{t+1} A_t Sigma_t.
+            let sigma = if t == 0 { &self.scatter } else { &traj.sigmas[t - 1] };
+            tmp.gemm(1.0, &traj.a[t], sigma, 0.0);
+            g.gemm(2.0, &lam, &tmp, 0.0);
+            let gu = &mut traj.input_grad[t];
+            gu.fill(0.0);
+            for j in 0..nx {
+                mu.copy_from(&g.column(j));
+                dyn_.curvature(&traj.states[t], &traj.controls[t], &mu, &mut hxx, &mut hxu);
+                for c in 0..nu {
+                    gu[c] += hxu[(j, c)];
+                }
+                if t >= 1 {
+                    for c in 0..nx {
+                        traj.stage_grad[t - 1][c] += hxx[(j, c)];
+                    }
+                }
+            }
+            if t >= 1 {
+                // Lambda_t = rho W(x_t) + A_t^T Lambda_{t+1} A_t.
+                tmp.gemm(1.0, &lam, &traj.a[t], 0.0);
+                lam.gemm_tr(1.0, &traj.a[t], &tmp, 0.0);
+                if t <= last {
+                    info.information_weight(&traj.states[t], &mut w);
+                    lam.iter_mut().zip(w.iter()).for_each(|(l, wv)| *l += rho * wv);
+                }
+            }
+        }
+        traj.has_input_grad = true;
     }
 
     fn control_cost(&self, traj: &Trajectory) -> f64 {
@@ -678,6 +794,9 @@ impl<'p> BeliefCost<'p> {
         for s in 0..k {
             let mut gs = traj.b[s].tr_mul(&traj.adjoint[s]);
             gs.gemv(1.0, &v2, &traj.controls[s], 1.0);
+            if traj.has_input_grad {
+                gs += &traj.input_grad[s];
+            }
             grad[s * nu..(s + 1) * nu].copy_from_slice(gs.as_slice());
         }
     }

@@ -4,7 +4,16 @@
 //!
 //! Reproducible: the filter owns a seeded RNG; the prediction draws its noise
 //! in fixed chunks of particles, each from an RNG seeded by (filter draw,
-//! chunk index), so the result is the same with one thread or many.
+//! chunk index), and every sum over the particles is taken per chunk and
+//! combined in chunk order, so the result is the same with one thread or many.
+//!
+//! Speed: [`ParticleFilter::step`] runs prediction and weighting in one pass
+//! over each chunk (copy, noise, step, log-likelihood, new log-weight and
+//! its exponential while the chunk is in cache), then one more pass that
+//! resamples (systematic: gathered straight from the unnormalised weights)
+//! or normalises. The particles and weights are double-buffered (the filter
+//! keeps the second buffers), so nothing N-sized is allocated or copied
+//! besides the gather; a failed step swaps the old buffers back.
 
 use std::sync::Arc;
 
@@ -13,6 +22,7 @@ use rand::{rngs::SmallRng, rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
+use super::kernels::{exp_nonpositive, Normal};
 use super::resampling::{resample_indices_into, ResamplingScheme};
 use crate::belief::ParticleBelief;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
@@ -74,13 +84,191 @@ pub struct ParticleFilter {
     sensor: Arc<dyn InformationModel>,
     settings: FilterSettings,
     rng: StdRng,
-    noise_factor: DMatrix<f64>,
+    /// L with L L^T = Q, row-major (noise_dim x noise_dim), and whether it is diagonal.
+    factor: Vec<f64>,
+    diagonal: bool,
     // Buffers kept between steps (no per-step allocation of N-sized arrays).
     indices: Vec<usize>,
     gather: Vec<f64>,
-    saved: Vec<f64>,
-    loglik: Vec<f64>,
+    /// The particles' second buffer: after a prediction, the particles before it.
+    back: Vec<f64>,
+    /// The weights' second buffers: the new log-weights, and exp(l - chunk max).
+    log_w: Vec<f64>,
+    exp_w: Vec<f64>,
     noise: Vec<f64>,
+}
+
+/// What one chunk of the weighting pass found.
+#[derive(Debug, Clone, Copy)]
+struct ChunkStats {
+    /// The first particle (overall index) whose prediction is not finite.
+    bad_particle: Option<usize>,
+    /// The first particle whose log-likelihood is NaN or +inf.
+    bad_likelihood: Option<usize>,
+    /// The largest new log-weight of the chunk, and the sums of exp(l - max) and of its square.
+    max: f64,
+    sum: f64,
+    sq: f64,
+}
+
+/// Resizes `v` to `len` values only when its length differs (its contents are overwritten by the caller).
+fn ensure_len(v: &mut Vec<f64>, len: usize) {
+    if v.len() != len {
+        v.clear();
+        v.resize(len, 0.0);
+    }
+}
+
+/// One chunk's prediction: noise drawn from the chunk's own stream, then the model's step.
+struct Predictor<'a> {
+    dynamics: &'a dyn Dynamics,
+    u: DVector<f64>,
+    factor: &'a [f64],
+    diagonal: bool,
+    dim: usize,
+    noise_dim: usize,
+    base: u64,
+}
+
+impl Predictor<'_> {
+    /// The noise of chunk `index` (`count` particles) into `noise`: w = L xi per particle.
+    fn draw(&self, index: usize, count: usize, noise: &mut Vec<f64>) {
+        let nw = self.noise_dim;
+        // A fast generator per chunk (Xoshiro256++), seeded from the filter's own stream.
+        let mut rng = SmallRng::seed_from_u64(self.base ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let z = Normal::new();
+        noise.clear();
+        noise.resize(count * nw, 0.0);
+        if self.diagonal {
+            let diag: Vec<f64> = (0..nw).map(|j| self.factor[j * nw + j]).collect();
+            for wp in noise.chunks_exact_mut(nw) {
+                for (w, &l) in wp.iter_mut().zip(&diag) {
+                    *w = l * z.sample(&mut rng);
+                }
+            }
+        } else {
+            let mut xi = vec![0.0; nw];
+            for wp in noise.chunks_exact_mut(nw) {
+                for v in xi.iter_mut() {
+                    *v = z.sample(&mut rng);
+                }
+                for (i, w) in wp.iter_mut().enumerate() {
+                    *w = self.factor[i * nw..(i + 1) * nw].iter().zip(&xi).map(|(l, x)| l * x).sum();
+                }
+            }
+        }
+    }
+
+    /// Wraps the model's angles; the first non-finite particle (overall index, chunk `index`).
+    fn finish(&self, index: usize, chunk: &mut [f64]) -> Option<usize> {
+        let d = self.dim;
+        let angles = self.dynamics.angles();
+        if !angles.is_empty() {
+            for p in chunk.chunks_exact_mut(d) {
+                for &i in angles {
+                    p[i] = wrap_angle(p[i]);
+                }
+            }
+        }
+        chunk.iter().position(|v| !v.is_finite()).map(|k| index * CHUNK + k / d)
+    }
+
+    /// Chunk `index`: `dst` = f(`src`, u, w).
+    fn chunk(&self, index: usize, src: &[f64], dst: &mut [f64], noise: &mut Vec<f64>) -> Option<usize> {
+        dst.copy_from_slice(src);
+        self.draw(index, dst.len() / self.dim, noise);
+        self.dynamics.step_particles(dst, &self.u, noise);
+        self.finish(index, dst)
+    }
+}
+
+/// One chunk's weighting: new log-weights `out = lw + log p(z | x)`, and
+/// `e = exp(out - chunk max)`.
+fn weigh_chunk(
+    sensor: &dyn InformationModel,
+    z: &[f64],
+    index: usize,
+    particles: &[f64],
+    lw: &[f64],
+    out: &mut [f64],
+    e: &mut [f64],
+) -> ChunkStats {
+    let d = particles.len() / lw.len();
+    let mut x = DVector::zeros(d);
+    let mut max = f64::NEG_INFINITY;
+    let mut bad_likelihood = None;
+    for (k, ((p, &l), o)) in particles.chunks_exact(d).zip(lw).zip(out.iter_mut()).enumerate() {
+        x.copy_from_slice(p);
+        let ll = sensor.log_likelihood(&x, z);
+        if (ll.is_nan() || ll == f64::INFINITY) && bad_likelihood.is_none() {
+            bad_likelihood = Some(index * CHUNK + k);
+        }
+        let v = l + ll;
+        *o = v;
+        max = if v > max { v } else { max };
+    }
+    let (mut sum, mut sq) = (0.0, 0.0);
+    if max > f64::NEG_INFINITY && bad_likelihood.is_none() {
+        for (ei, &o) in e.iter_mut().zip(out.iter()) {
+            *ei = exp_nonpositive(o - max);
+        }
+        // Four lanes (a fixed order: the same sum on any thread).
+        let (mut s, mut q) = ([0.0; 4], [0.0; 4]);
+        let mut lanes = e.chunks_exact(4);
+        for c in lanes.by_ref() {
+            for j in 0..4 {
+                s[j] += c[j];
+                q[j] += c[j] * c[j];
+            }
+        }
+        for &v in lanes.remainder() {
+            s[0] += v;
+            q[0] += v * v;
+        }
+        sum = (s[0] + s[1]) + (s[2] + s[3]);
+        sq = (q[0] + q[1]) + (q[2] + q[3]);
+    } else {
+        e.fill(0.0);
+    }
+    ChunkStats { bad_particle: None, bad_likelihood, max, sum, sq }
+}
+
+/// Systematic resampling straight from unnormalised weights `e[i] * g[i / CHUNK]`
+/// (total `total`, offset `u0`): gathers the chosen particles of `src` into `dst`.
+fn systematic_gather<const D: usize>(dim: usize, src: &[f64], e: &[f64], g: &[f64], total: f64, u0: f64, dst: &mut [f64]) {
+    let d = if D == 0 { dim } else { D };
+    let n = e.len();
+    let step = total / n as f64;
+    let mut i = 0;
+    let mut cum = e[0] * g[0];
+    for (k, out) in dst.chunks_exact_mut(d).enumerate() {
+        let t = (k as f64 + u0) * step;
+        while t >= cum && i < n - 1 {
+            i += 1;
+            cum += e[i] * g[i / CHUNK];
+        }
+        out.copy_from_slice(&src[i * d..(i + 1) * d]);
+    }
+}
+
+/// `dst` = the particles of `src` at `indices`.
+fn gather_d<const D: usize>(dim: usize, src: &[f64], indices: &[usize], dst: &mut [f64]) {
+    let d = if D == 0 { dim } else { D };
+    for (out, &i) in dst.chunks_exact_mut(d).zip(indices) {
+        out.copy_from_slice(&src[i * d..(i + 1) * d]);
+    }
+}
+
+macro_rules! dispatch_small {
+    ($dim:expr, $f:ident ( $($arg:expr),* )) => {
+        match $dim {
+            1 => $f::<1>($($arg),*),
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            _ => $f::<0>($($arg),*),
+        }
+    };
 }
 
 impl ParticleFilter {
@@ -90,18 +278,27 @@ impl ParticleFilter {
             return Err(BeliefPlanError::shape("sensor state dimension", dynamics.state_dim(), sensor.state_dim()));
         }
         let q = dynamics.process_noise_covariance();
-        let eig = q.clone().symmetric_eigen();
-        let noise_factor = &eig.eigenvectors * DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+        let nw = q.nrows();
+        let diagonal = (0..nw).all(|i| (0..nw).all(|j| i == j || q[(i, j)] == 0.0));
+        let noise_factor = if diagonal {
+            DMatrix::from_diagonal(&q.diagonal().map(|v| v.max(0.0).sqrt()))
+        } else {
+            let eig = q.clone().symmetric_eigen();
+            &eig.eigenvectors * DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()))
+        };
+        let factor = (0..nw).flat_map(|i| (0..nw).map(move |j| (i, j))).map(|(i, j)| noise_factor[(i, j)]).collect();
         Ok(Self {
             dynamics,
             sensor,
             settings,
             rng: StdRng::seed_from_u64(seed),
-            noise_factor,
+            factor,
+            diagonal,
             indices: Vec::new(),
             gather: Vec::new(),
-            saved: Vec::new(),
-            loglik: Vec::new(),
+            back: Vec::new(),
+            log_w: Vec::new(),
+            exp_w: Vec::new(),
             noise: Vec::new(),
         })
     }
@@ -114,74 +311,80 @@ impl ParticleFilter {
         check_len("belief dimension", self.dynamics.state_dim(), belief.dim())
     }
 
-    /// Prediction: x_i <- f(x_i, u, w_i), w_i ~ N(0, Q), for every particle.
-    /// The noise is drawn chunk by chunk (one RNG stream per chunk), then the
-    /// particles are stepped per chunk, or in one call when the model asks
-    /// for it ([`Dynamics::steps_in_one_batch`]): the same result either way.
-    pub fn predict(&mut self, belief: &mut ParticleBelief, u: &[f64]) -> Result<()> {
+    fn check_control(&self, belief: &ParticleBelief, u: &[f64]) -> Result<()> {
         self.check_belief(belief)?;
         check_len("control", self.dynamics.control_dim(), u.len())?;
-        check_finite("control", u)?;
-        let d = belief.dim();
-        let nw = self.dynamics.noise_dim();
+        check_finite("control", u)
+    }
+
+    fn check_observation(&self, z: &[f64]) -> Result<()> {
+        check_len("observation", self.sensor.observation_dim(), z.len())?;
+        check_finite("observation", z)
+    }
+
+    /// The prediction's chunk worker, drawing its streams from the filter's RNG.
+    fn predictor(&mut self, u: &[f64]) -> (Predictor<'_>, &mut Vec<f64>, &mut Vec<f64>) {
         let base: u64 = self.rng.random();
-        let n = belief.len();
+        let p = Predictor {
+            dynamics: self.dynamics.as_ref(),
+            u: DVector::from_column_slice(u),
+            factor: &self.factor,
+            diagonal: self.diagonal,
+            dim: self.dynamics.state_dim(),
+            noise_dim: self.dynamics.noise_dim(),
+            base,
+        };
+        (p, &mut self.back, &mut self.noise)
+    }
+
+    /// Prediction: x_i <- f(x_i, u, w_i), w_i ~ N(0, Q), for every particle.
+    /// The noise is drawn chunk by chunk (one RNG stream per chunk), the
+    /// particles stepped per chunk, or in one call when the model asks for it
+    /// ([`Dynamics::steps_in_one_batch`]): the same result either way.
+    pub fn predict(&mut self, belief: &mut ParticleBelief, u: &[f64]) -> Result<()> {
+        self.check_control(belief, u)?;
+        let (d, n) = (belief.dim(), belief.len());
         let parallel = n >= self.settings.parallel_threshold;
-        let factor = &self.noise_factor;
-        let draw = |(chunk_index, chunk): (usize, &mut [f64])| {
-            // A fast generator per chunk (Xoshiro256++), seeded from the filter's own stream.
-            let mut rng = SmallRng::seed_from_u64(base ^ (chunk_index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            // Particle by particle: w = L xi.
-            let mut xi = vec![0.0; nw];
-            for wp in chunk.chunks_exact_mut(nw) {
-                for v in xi.iter_mut() {
-                    *v = rng.sample(StandardNormal);
-                }
-                for (i, wi) in wp.iter_mut().enumerate() {
-                    *wi = (0..nw).map(|j| factor[(i, j)] * xi[j]).sum();
-                }
+        let one_batch = self.dynamics.steps_in_one_batch();
+        let (pred, back, noise) = self.predictor(u);
+        ensure_len(back, n * d);
+        let src = belief.particles();
+        let bad = if one_batch {
+            // Every chunk's noise, then one call.
+            let nw = pred.noise_dim;
+            let mut all = std::mem::take(noise);
+            all.clear();
+            let mut part = Vec::new();
+            for (index, c) in src.chunks(CHUNK * d).enumerate() {
+                pred.draw(index, c.len() / d, &mut part);
+                all.extend_from_slice(&part);
             }
-        };
-        let mut noise = std::mem::take(&mut self.noise);
-        noise.clear();
-        noise.resize(n * nw, 0.0);
-        if parallel {
-            noise.par_chunks_mut(CHUNK * nw).enumerate().for_each(draw);
+            debug_assert_eq!(all.len(), n * nw);
+            back.copy_from_slice(src);
+            pred.dynamics.step_particles(back, &pred.u, &all);
+            *noise = all;
+            pred.finish(0, back)
         } else {
-            noise.chunks_mut(CHUNK * nw).enumerate().for_each(draw);
-        }
-        let dynamics = self.dynamics.as_ref();
-        let uvec = DVector::from_column_slice(u);
-        let step = |(chunk, w): (&mut [f64], &[f64])| {
-            dynamics.step_particles(chunk, &uvec, w);
-            let angles = dynamics.angles();
-            if !angles.is_empty() {
-                for p in chunk.chunks_exact_mut(d) {
-                    for &i in angles {
-                        p[i] = wrap_angle(p[i]);
-                    }
-                }
-            }
+            let work = |(index, (dst, src)): (usize, (&mut [f64], &[f64]))| {
+                let mut noise = Vec::new();
+                pred.chunk(index, src, dst, &mut noise)
+            };
+            let found: Vec<Option<usize>> = if parallel {
+                back.par_chunks_mut(CHUNK * d).zip(src.par_chunks(CHUNK * d)).enumerate().map(work).collect()
+            } else {
+                back.chunks_mut(CHUNK * d).zip(src.chunks(CHUNK * d)).enumerate().map(work).collect()
+            };
+            found.into_iter().flatten().next()
         };
-        // Keep the particles to restore them if the model diverges (or a later update fails in `step`).
-        self.saved.clear();
-        self.saved.extend_from_slice(belief.particles());
-        let particles = belief.particles_mut();
-        if dynamics.steps_in_one_batch() {
-            step((particles, &noise));
-        } else if parallel {
-            particles.par_chunks_mut(CHUNK * d).zip(noise.par_chunks(CHUNK * nw)).for_each(step);
-        } else {
-            particles.chunks_mut(CHUNK * d).zip(noise.chunks(CHUNK * nw)).for_each(step);
-        }
-        self.noise = noise;
-        if let Some(i) = belief.particles().iter().position(|v| !v.is_finite()) {
-            belief.particles_mut().copy_from_slice(&self.saved);
+        if let Some(index) = bad {
+            // The belief still holds the old particles.
             return Err(BeliefPlanError::NonFinite {
                 what: "predicted particles (the motion model diverged; the belief was left unchanged)".into(),
-                index: i,
+                index,
             });
         }
+        // The back buffer now holds the particles before the prediction.
+        belief.swap_particles(&mut self.back);
         Ok(())
     }
 
@@ -194,8 +397,7 @@ impl ParticleFilter {
 
     fn log_likelihoods_into(&self, belief: &ParticleBelief, z: &[f64], out: &mut Vec<f64>) -> Result<()> {
         self.check_belief(belief)?;
-        check_len("observation", self.sensor.observation_dim(), z.len())?;
-        check_finite("observation", z)?;
+        self.check_observation(z)?;
         let d = belief.dim();
         let sensor = self.sensor.as_ref();
         out.clear();
@@ -219,29 +421,92 @@ impl ParticleFilter {
     /// `ess_threshold`. Depletion (every particle gives z zero likelihood, or a
     /// NaN likelihood) is `ParticleDepletion` and leaves the belief unchanged.
     pub fn update(&mut self, belief: &mut ParticleBelief, z: &[f64]) -> Result<UpdateReport> {
-        let mut ll = std::mem::take(&mut self.loglik);
-        let result = self.update_with(belief, z, &mut ll);
-        self.loglik = ll;
-        result
+        self.check_belief(belief)?;
+        self.check_observation(z)?;
+        let n = belief.len();
+        ensure_len(&mut self.log_w, n);
+        ensure_len(&mut self.exp_w, n);
+        let d = belief.dim();
+        let sensor = self.sensor.as_ref();
+        let parallel = n >= self.settings.parallel_threshold && !sensor.single_threaded();
+        type Item<'s> = (usize, ((&'s [f64], &'s [f64]), (&'s mut [f64], &'s mut [f64])));
+        let work = |(index, ((xs, lw), (out, e))): Item<'_>| weigh_chunk(sensor, z, index, xs, lw, out, e);
+        let (xs, lw) = (belief.particles(), belief.log_weights());
+        let stats: Vec<ChunkStats> = if parallel {
+            xs.par_chunks(CHUNK * d)
+                .zip(lw.par_chunks(CHUNK))
+                .zip(self.log_w.par_chunks_mut(CHUNK).zip(self.exp_w.par_chunks_mut(CHUNK)))
+                .enumerate()
+                .map(work)
+                .collect()
+        } else {
+            xs.chunks(CHUNK * d)
+                .zip(lw.chunks(CHUNK))
+                .zip(self.log_w.chunks_mut(CHUNK).zip(self.exp_w.chunks_mut(CHUNK)))
+                .enumerate()
+                .map(work)
+                .collect()
+        };
+        self.finish_update(belief, &stats)
     }
 
-    fn update_with(&mut self, belief: &mut ParticleBelief, z: &[f64], ll: &mut Vec<f64>) -> Result<UpdateReport> {
-        self.log_likelihoods_into(belief, z, ll)?;
-        if let Some(i) = ll.iter().position(|v| v.is_nan() || *v == f64::INFINITY) {
+    /// The weights from the chunks' new log-weights (`self.log_w`) and
+    /// exponentials (`self.exp_w`): the report, then resampling or the
+    /// normalised weights installed. On error the belief's weights are untouched.
+    fn finish_update(&mut self, belief: &mut ParticleBelief, stats: &[ChunkStats]) -> Result<UpdateReport> {
+        if let Some(i) = stats.iter().find_map(|s| s.bad_likelihood) {
             return Err(BeliefPlanError::ParticleDepletion(format!("the likelihood of particle {i} is not a number")));
         }
-        // log evidence = logsumexp(log w + ll)
-        let max = belief.log_weights().iter().zip(ll.iter()).map(|(a, b)| a + b).fold(f64::NEG_INFINITY, f64::max);
+        let max = stats.iter().map(|s| s.max).fold(f64::NEG_INFINITY, f64::max);
         if max == f64::NEG_INFINITY {
             return Err(BeliefPlanError::ParticleDepletion("every particle gives the observation zero likelihood".into()));
         }
-        let log_evidence = max + belief.log_weights().iter().zip(ll.iter()).map(|(a, b)| (a + b - max).exp()).sum::<f64>().ln();
-        belief.add_log_weights(ll).map_err(|e| BeliefPlanError::ParticleDepletion(format!("the weight update failed: {e}")))?;
+        // Per chunk, exp(chunk max - max): the unnormalised weights are e_i g_c.
+        let g: Vec<f64> = stats.iter().map(|s| if s.max > f64::NEG_INFINITY { (s.max - max).exp() } else { 0.0 }).collect();
+        let total: f64 = stats.iter().zip(&g).map(|(s, g)| s.sum * g).sum();
+        let squares: f64 = stats.iter().zip(&g).map(|(s, g)| s.sq * g * g).sum();
         let n = belief.len();
-        let ess_fraction = belief.effective_sample_size() / n as f64;
+        let log_evidence = max + total.ln();
+        let ess_fraction = (total * total / squares / n as f64).min(1.0);
         let resampled = ess_fraction < self.settings.ess_threshold;
+        let parallel = n >= self.settings.parallel_threshold;
+        let d = belief.dim();
         if resampled {
-            self.resample(belief)?;
+            ensure_len(&mut self.back, n * d);
+            if self.settings.scheme == ResamplingScheme::Systematic {
+                let u0: f64 = self.rng.random();
+                dispatch_small!(d, systematic_gather(d, belief.particles(), &self.exp_w, &g, total, u0, &mut self.back));
+            } else {
+                // The normalised weights, then the scheme's indices.
+                let inv = 1.0 / total;
+                let scale = |(c, e): (usize, &mut [f64])| e.iter_mut().for_each(|v| *v *= g[c] * inv);
+                if parallel {
+                    self.exp_w.par_chunks_mut(CHUNK).enumerate().for_each(scale);
+                } else {
+                    self.exp_w.chunks_mut(CHUNK).enumerate().for_each(scale);
+                }
+                resample_indices_into(&self.exp_w, n, self.settings.scheme, &mut self.rng, &mut self.indices);
+                dispatch_small!(d, gather_d(d, belief.particles(), &self.indices, &mut self.back));
+            }
+            belief.swap_particles(&mut self.back);
+            belief.set_equal_weights();
+            self.roughen(belief);
+        } else {
+            let shift = max + total.ln();
+            let inv = 1.0 / total;
+            let normalise = |(c, (l, e)): (usize, (&mut [f64], &mut [f64]))| {
+                let f = g[c] * inv;
+                for (l, e) in l.iter_mut().zip(e.iter_mut()) {
+                    *l -= shift;
+                    *e *= f;
+                }
+            };
+            if parallel {
+                self.log_w.par_chunks_mut(CHUNK).zip(self.exp_w.par_chunks_mut(CHUNK)).enumerate().for_each(normalise);
+            } else {
+                self.log_w.chunks_mut(CHUNK).zip(self.exp_w.chunks_mut(CHUNK)).enumerate().for_each(normalise);
+            }
+            belief.swap_weights(&mut self.log_w, &mut self.exp_w);
         }
         Ok(UpdateReport { ess_fraction, resampled, log_evidence })
     }
@@ -251,8 +516,14 @@ impl ParticleFilter {
         let n = belief.len();
         resample_indices_into(belief.weights(), n, self.settings.scheme, &mut self.rng, &mut self.indices);
         belief.resample_with_buffer(&self.indices, &mut self.gather)?;
+        self.roughen(belief);
+        Ok(())
+    }
+
+    /// Jitter after resampling (`roughening`; nothing when it is 0).
+    fn roughen(&mut self, belief: &mut ParticleBelief) {
         if self.settings.roughening > 0.0 {
-            let d = belief.dim();
+            let (d, n) = (belief.dim(), belief.len());
             let mut lo = vec![f64::INFINITY; d];
             let mut hi = vec![f64::NEG_INFINITY; d];
             for p in belief.particles().chunks_exact(d) {
@@ -270,20 +541,76 @@ impl ParticleFilter {
                 }
             }
         }
-        Ok(())
     }
 
-    /// predict(u), then update(z).
+    /// predict(u), then update(z), in one pass over each chunk of particles
+    /// (the same result as the two calls); on error the belief is left as it was.
     pub fn step(&mut self, belief: &mut ParticleBelief, u: &[f64], z: &[f64]) -> Result<UpdateReport> {
-        // Check the observation before moving anything; `predict` keeps the
-        // particles, to restore them if the update still fails (depletion).
-        check_len("observation", self.sensor.observation_dim(), z.len())?;
-        check_finite("observation", z)?;
-        self.predict(belief, u)?;
-        match self.update(belief, z) {
+        // Check the observation before moving anything.
+        self.check_observation(z)?;
+        self.check_control(belief, u)?;
+        if self.dynamics.steps_in_one_batch() {
+            // The prediction in one call; `predict` keeps the old particles in
+            // the back buffer, to swap back if the update fails (depletion).
+            self.predict(belief, u)?;
+            return match self.update(belief, z) {
+                Ok(r) => Ok(r),
+                Err(e) => {
+                    belief.swap_particles(&mut self.back);
+                    Err(e)
+                }
+            };
+        }
+        let (d, n) = (belief.dim(), belief.len());
+        let sensor = Arc::clone(&self.sensor);
+        let sensor = sensor.as_ref();
+        let parallel = n >= self.settings.parallel_threshold && !sensor.single_threaded();
+        let mut log_w = std::mem::take(&mut self.log_w);
+        let mut exp_w = std::mem::take(&mut self.exp_w);
+        ensure_len(&mut log_w, n);
+        ensure_len(&mut exp_w, n);
+        let (pred, back, _) = self.predictor(u);
+        ensure_len(back, n * d);
+        type Item<'s> = (usize, (((&'s mut [f64], &'s [f64]), &'s [f64]), (&'s mut [f64], &'s mut [f64])));
+        let work = |(index, (((dst, src), lw), (out, e))): Item<'_>| {
+            let mut noise = Vec::new();
+            let bad = pred.chunk(index, src, dst, &mut noise);
+            let mut s = weigh_chunk(sensor, z, index, dst, lw, out, e);
+            s.bad_particle = bad;
+            s
+        };
+        let (src, lw) = (belief.particles(), belief.log_weights());
+        let stats: Vec<ChunkStats> = if parallel {
+            back.par_chunks_mut(CHUNK * d)
+                .zip(src.par_chunks(CHUNK * d))
+                .zip(lw.par_chunks(CHUNK))
+                .zip(log_w.par_chunks_mut(CHUNK).zip(exp_w.par_chunks_mut(CHUNK)))
+                .enumerate()
+                .map(work)
+                .collect()
+        } else {
+            back.chunks_mut(CHUNK * d)
+                .zip(src.chunks(CHUNK * d))
+                .zip(lw.chunks(CHUNK))
+                .zip(log_w.chunks_mut(CHUNK).zip(exp_w.chunks_mut(CHUNK)))
+                .enumerate()
+                .map(work)
+                .collect()
+        };
+        self.log_w = log_w;
+        self.exp_w = exp_w;
+        if let Some(index) = stats.iter().find_map(|s| s.bad_particle) {
+            return Err(BeliefPlanError::NonFinite {
+                what: "predicted particles (the motion model diverged; the belief was left unchanged)".into(),
+                index,
+            });
+        }
+        // The predicted particles in, the old ones kept in the back buffer.
+        belief.swap_particles(&mut self.back);
+        match self.finish_update(belief, &stats) {
             Ok(r) => Ok(r),
             Err(e) => {
-                belief.particles_mut().copy_from_slice(&self.saved);
+                belief.swap_particles(&mut self.back);
                 Err(e)
             }
         }
@@ -395,6 +722,60 @@ mod tests {
             b
         };
         assert_ne!(serial.particles(), other.particles());
+    }
+
+    #[test]
+    fn step_is_predict_then_update_and_independent_of_threads_and_buffers() {
+        // N not a multiple of the chunk; the fused step against the two calls,
+        // on one thread and on many, with and without resampling, every scheme.
+        let n = 2 * CHUNK + 1001;
+        for scheme in
+            [ResamplingScheme::Systematic, ResamplingScheme::Stratified, ResamplingScheme::Residual, ResamplingScheme::Multinomial]
+        {
+            for ess_threshold in [1.0, 1e-9] {
+                let run = |parallel_threshold: usize, fused: bool| {
+                    let mut b = GaussianMixture::light_dark().sample(n, 3).unwrap();
+                    let settings = FilterSettings { parallel_threshold, ess_threshold, scheme, ..Default::default() };
+                    let mut f = filter(0.01, 0.1, 11, settings);
+                    for t in 0..3 {
+                        let (u, z) = ([0.1, -0.05], [1.9 + 0.1 * t as f64, 0.2]);
+                        if fused {
+                            f.step(&mut b, &u, &z).unwrap();
+                        } else {
+                            f.predict(&mut b, &u).unwrap();
+                            f.update(&mut b, &z).unwrap();
+                        }
+                    }
+                    b
+                };
+                let reference = run(usize::MAX, false);
+                for (threshold, fused) in [(usize::MAX, true), (1, true), (1, false)] {
+                    let b = run(threshold, fused);
+                    assert_eq!(b.particles(), reference.particles(), "{scheme:?} {ess_threshold} {threshold} {fused}");
+                    assert_eq!(b.log_weights(), reference.log_weights());
+                    assert_eq!(b.weights(), reference.weights());
+                }
+                // The weights are normalised and agree with the log-weights.
+                assert!((reference.weights().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                for (l, w) in reference.log_weights().iter().zip(reference.weights()) {
+                    assert!((l.exp() - w).abs() <= 1e-12 * w.max(1e-300), "{l} {w}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_predicted_noise_has_the_process_covariance() {
+        // A correlated Q (not diagonal): the predicted cloud's covariance is P0 + Q.
+        let q = DMatrix::from_row_slice(2, 2, &[0.04, 0.015, 0.015, 0.02]);
+        let i = DMatrix::identity(2, 2);
+        let dynamics = LinearDynamics::new(i.clone(), i.clone(), i.clone(), q.clone()).unwrap();
+        let mut b = ParticleBelief::new(vec![0.5; 2 * 200_000], 2, None).unwrap();
+        let mut f = ParticleFilter::new(Arc::new(dynamics), Arc::new(Position { r: 1.0 }), FilterSettings::default(), 21).unwrap();
+        f.predict(&mut b, &[0.25, -0.5]).unwrap();
+        let (m, c) = (b.mean(), b.covariance());
+        assert!((m[0] - 0.75).abs() < 2e-3 && (m[1] - 0.0).abs() < 2e-3, "mean {m}");
+        assert!((c - q).amax() < 1.5e-3, "covariance {}", b.covariance());
     }
 
     #[test]

@@ -287,6 +287,10 @@ sqp_settings! {
     /// and clear: the convex start first when the convex plan's path is clear, else the routes
     /// (shortest first) and the convex start last.
     all_routes: bool = false;
+    /// Nonlinear dynamics: propagate the particles' spread along each iterate's own Jacobians
+    /// (the cost is J(u) itself, its gradient through the dynamics' curvature) instead of along
+    /// the start's, held during the solve (false: the paper's linearisation).
+    spread_follows_iterate: bool = false;
     /// Keep one Clarabel solver per plan, update its data.
     reuse_qp_solver: bool = true;
     /// The QP solvers' feasibility and gap tolerances (below the SQP's own: a QP solved only
@@ -383,9 +387,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 22);
+        assert_eq!(SqpSettings::FIELDS.len(), 23);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[21], "verbose");
+        assert_eq!(SqpSettings::FIELDS[22], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

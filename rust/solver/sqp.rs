@@ -145,7 +145,8 @@ impl SqpSolver {
         self.problem.control_set().project_sequence(&mut u0);
         let mut ws = self.take_workspace(horizon)?;
         ws.begin_solve();
-        let cost = BeliefCost::with_penalty_weight(&self.problem, moments, horizon, &u0, beta)?;
+        let cost = BeliefCost::with_penalty_weight(&self.problem, moments, horizon, &u0, beta)?
+            .following_the_iterate(self.settings.spread_follows_iterate);
         // x_K is the goal: its stage cost is a constant, left out of the
         // iteration, unless the goal leaves some of x_K free.
         let cost = if self.problem.goal_is_full() { cost.without_terminal_stage() } else { cost };

@@ -454,6 +454,10 @@ where
             if let Some(e) = extra {
                 add_in(&mut self.qu, e.ru[t].as_slice());
             }
+            if traj.has_input_grad {
+                // The belief term's gradient in u_t through A_t (a spread that follows the iterate).
+                add_in(&mut self.qu, traj.input_grad[t].as_slice());
+            }
             let with_n = self.has_n && t > 0;
             self.x_t.as_mut_slice().copy_from_slice(traj.states[t].as_slice());
             if with_n {

@@ -265,6 +265,9 @@ impl RolloutScratch {
             if let (Some(p), true) = (model.input_cross, t >= 2) {
                 self.du.gemv_tr(1.0, &p[t - 1], &self.dy[t - 1], 1.0);
             }
+            if traj.has_input_grad {
+                self.du += &traj.input_grad[t - 1];
+            }
             for a in 0..nu {
                 let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * v[(t - 1) * nu + c]).sum();
                 grad[(t - 1) * nu + a] = self.du[a] + cv;
@@ -556,7 +559,8 @@ impl RiccatiIpm {
         for t in 0..self.horizon {
             for a in 0..nu {
                 let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * self.v[t * nu + c]).sum();
-                self.extra.ru[t][a] = b[t * nu + a] + cv;
+                let g = if model.traj.has_input_grad { model.traj.input_grad[t][a] } else { 0.0 };
+                self.extra.ru[t][a] = b[t * nu + a] + cv + g;
             }
         }
         let lambda =

@@ -75,6 +75,11 @@ impl SparseQp {
         }
         // q: 0 for controls, g_t - (H xbar)_t for y_t (H block-tridiagonal).
         qp.q[..nv].iter_mut().for_each(|v| *v = 0.0);
+        if m.traj.has_input_grad {
+            for (t, g) in m.traj.input_grad.iter().enumerate() {
+                qp.q[t * nu..(t + 1) * nu].copy_from_slice(g.as_slice());
+            }
+        }
         let states = &m.traj.states;
         for t in 1..=k {
             let mut hx = &m.hess[t - 1] * &states[t];
