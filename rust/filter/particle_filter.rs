@@ -111,12 +111,16 @@ struct ChunkStats {
     sq: f64,
 }
 
-/// Resizes `v` to `len` values only when its length differs (its contents are overwritten by the caller).
-fn ensure_len(v: &mut Vec<f64>, len: usize) {
+/// Resizes `v` to `len` values only when its length differs (its contents are
+/// overwritten by the caller); a failed allocation is `OutOfMemory`, not an abort.
+fn ensure_len(v: &mut Vec<f64>, len: usize) -> Result<()> {
     if v.len() != len {
         v.clear();
+        v.try_reserve_exact(len)
+            .map_err(|_| BeliefPlanError::OutOfMemory { what: "the particle filter's buffers".into(), bytes: len.saturating_mul(8) })?;
         v.resize(len, 0.0);
     }
+    Ok(())
 }
 
 /// One chunk's prediction: noise drawn from the chunk's own stream, then the model's step.
@@ -347,7 +351,7 @@ impl ParticleFilter {
         let parallel = n >= self.settings.parallel_threshold;
         let one_batch = self.dynamics.steps_in_one_batch();
         let (pred, back, noise) = self.predictor(u);
-        ensure_len(back, n * d);
+        ensure_len(back, n * d)?;
         let src = belief.particles();
         let bad = if one_batch {
             // Every chunk's noise, then one call.
@@ -424,8 +428,8 @@ impl ParticleFilter {
         self.check_belief(belief)?;
         self.check_observation(z)?;
         let n = belief.len();
-        ensure_len(&mut self.log_w, n);
-        ensure_len(&mut self.exp_w, n);
+        ensure_len(&mut self.log_w, n)?;
+        ensure_len(&mut self.exp_w, n)?;
         let d = belief.dim();
         let sensor = self.sensor.as_ref();
         let parallel = n >= self.settings.parallel_threshold && !sensor.single_threaded();
@@ -472,7 +476,7 @@ impl ParticleFilter {
         let parallel = n >= self.settings.parallel_threshold;
         let d = belief.dim();
         if resampled {
-            ensure_len(&mut self.back, n * d);
+            ensure_len(&mut self.back, n * d)?;
             if self.settings.scheme == ResamplingScheme::Systematic {
                 let u0: f64 = self.rng.random();
                 dispatch_small!(d, systematic_gather(d, belief.particles(), &self.exp_w, &g, total, u0, &mut self.back));
@@ -567,10 +571,10 @@ impl ParticleFilter {
         let parallel = n >= self.settings.parallel_threshold && !sensor.single_threaded();
         let mut log_w = std::mem::take(&mut self.log_w);
         let mut exp_w = std::mem::take(&mut self.exp_w);
-        ensure_len(&mut log_w, n);
-        ensure_len(&mut exp_w, n);
+        ensure_len(&mut log_w, n)?;
+        ensure_len(&mut exp_w, n)?;
         let (pred, back, _) = self.predictor(u);
-        ensure_len(back, n * d);
+        ensure_len(back, n * d)?;
         type Item<'s> = (usize, (((&'s mut [f64], &'s [f64]), &'s [f64]), (&'s mut [f64], &'s mut [f64])));
         let work = |(index, (((dst, src), lw), (out, e))): Item<'_>| {
             let mut noise = Vec::new();
