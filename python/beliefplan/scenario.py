@@ -176,8 +176,12 @@ def _merge(base: dict, over: dict, replace: frozenset[str] = frozenset(), prefix
             out[k] = base_t + copy.deepcopy(v)
         else:
             out[k] = copy.deepcopy(v)
-    for k in [k for k in out if k not in over and f"{prefix}{k}" in replace]:
-        del out[k]  # replaced by nothing: this file drops the base's
+    for k in [k for k in out if k not in over]:
+        name = f"{prefix}{k}"
+        if name in replace:
+            del out[k]  # replaced by nothing: this file drops the base's
+        elif isinstance(out[k], dict) and any(r.startswith(f"{name}.") for r in replace):
+            out[k] = _merge(out[k], {}, replace, f"{name}.")  # a replaced key inside a table this file leaves out
     return out
 
 

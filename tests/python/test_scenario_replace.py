@@ -147,6 +147,15 @@ def test_extends_replace_replaces_them(tmp_path):
     assert sc.data["obstacles"]["margin"] == load_scenario("two-walls").data["obstacles"]["margin"]
 
 
+def test_extends_replace_drops_an_array_the_file_leaves_out(tmp_path):
+    sc = load_scenario(
+        _write(tmp_path, 'extends = "two-walls"\nname = "open"\nextends_replace = ["obstacles.rectangles"]\n')
+    )
+    assert sc.obstacles == ()
+    # the rest of the base's [obstacles] stays
+    assert sc.data["obstacles"]["margin"] == load_scenario("two-walls").data["obstacles"]["margin"]
+
+
 def test_extends_replace_can_drop_a_table(tmp_path):
     sc = load_scenario(_write(tmp_path, 'extends = "two-walls"\nname = "open"\nextends_replace = ["obstacles"]\n'))
     assert sc.obstacles == () and sc.penalty is None
