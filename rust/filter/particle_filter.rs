@@ -24,6 +24,7 @@ use rayon::prelude::*;
 
 use super::kernels::{exp_nonpositive, Normal};
 use super::resampling::{resample_indices_into, ResamplingScheme};
+use crate::belief::map_estimate::dispatch_dim;
 use crate::belief::ParticleBelief;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::angle::wrap_angle;
@@ -263,18 +264,6 @@ fn gather_d<const D: usize>(dim: usize, src: &[f64], indices: &[usize], dst: &mu
     }
 }
 
-macro_rules! dispatch_small {
-    ($dim:expr, $f:ident ( $($arg:expr),* )) => {
-        match $dim {
-            1 => $f::<1>($($arg),*),
-            2 => $f::<2>($($arg),*),
-            3 => $f::<3>($($arg),*),
-            4 => $f::<4>($($arg),*),
-            _ => $f::<0>($($arg),*),
-        }
-    };
-}
-
 impl ParticleFilter {
     pub fn new(dynamics: Arc<dyn Dynamics>, sensor: Arc<dyn InformationModel>, settings: FilterSettings, seed: u64) -> Result<Self> {
         settings.validate()?;
@@ -479,7 +468,7 @@ impl ParticleFilter {
             ensure_len(&mut self.back, n * d)?;
             if self.settings.scheme == ResamplingScheme::Systematic {
                 let u0: f64 = self.rng.random();
-                dispatch_small!(d, systematic_gather(d, belief.particles(), &self.exp_w, &g, total, u0, &mut self.back));
+                dispatch_dim!(d, systematic_gather(d, belief.particles(), &self.exp_w, &g, total, u0, &mut self.back));
             } else {
                 // The normalised weights, then the scheme's indices.
                 let inv = 1.0 / total;
@@ -490,7 +479,7 @@ impl ParticleFilter {
                     self.exp_w.chunks_mut(CHUNK).enumerate().for_each(scale);
                 }
                 resample_indices_into(&self.exp_w, n, self.settings.scheme, &mut self.rng, &mut self.indices);
-                dispatch_small!(d, gather_d(d, belief.particles(), &self.indices, &mut self.back));
+                dispatch_dim!(d, gather_d(d, belief.particles(), &self.indices, &mut self.back));
             }
             belief.swap_particles(&mut self.back);
             belief.set_equal_weights();
