@@ -22,7 +22,7 @@ use nalgebra::{DMatrix, DVector};
 use super::box_grid::BoxGrid;
 use super::penalty::StatePenalty;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
-use crate::models::dynamics::check_pd;
+use crate::models::dynamics::{check_pd, check_psd};
 
 /// One ellipsoid's penalty M exp(-(x - c)^T A (x - c)), stored as ln M.
 #[derive(Debug, Clone)]
@@ -172,6 +172,9 @@ impl ObstaclePenalty {
             return Err(BeliefPlanError::shape("covariance", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
         }
         check_finite("covariance", c.as_slice())?;
+        // One PSD test of the spread; each A' = (A^{-1} + 2 C)^{-1} is then PSD
+        // (singular where A is: a coordinate A does not weigh stays unweighed).
+        check_psd("covariance", c)?;
         let mut out = Self {
             dim: n,
             ellipsoids: Vec::with_capacity(self.ellipsoids.len()),
@@ -182,17 +185,21 @@ impl ObstaclePenalty {
             min_feature: self.min_feature,
             min_boundary: self.min_boundary,
         };
-        let eye = DMatrix::<f64>::identity(n, n);
+        let mut m = DMatrix::<f64>::zeros(n, n);
         for e in &self.ellipsoids {
-            let m = &eye + 2.0 * &e.shape * c;
+            // m = I + 2 A C.
+            m.gemm(2.0, &e.shape, c, 0.0);
+            for i in 0..n {
+                m[(i, i)] += 1.0;
+            }
             let lu = m.clone().lu();
             let det = lu.determinant();
             let shape = lu
                 .solve(&e.shape)
                 .ok_or_else(|| BeliefPlanError::param("covariance", "I + 2 A C singular", "must be positive semi-definite"))?;
             let shape = 0.5 * (&shape + shape.transpose());
-            if !(det > 0.0) || check_pd("expected obstacle shape", &shape).is_err() {
-                return Err(BeliefPlanError::param("covariance", "indefinite", "must be positive semi-definite"));
+            if !(det > 0.0 && det.is_finite()) || shape.iter().any(|v| !v.is_finite()) {
+                return Err(BeliefPlanError::param("covariance", "I + 2 A C not positive", "must be positive semi-definite"));
             }
             out.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale - 0.5 * det.ln() });
         }
@@ -726,6 +733,30 @@ mod tests {
         assert!(p.clone().with_covariance_scale(-1.0).is_err());
         assert!(p.under_covariance(&c).is_none(), "scale 0: the paper's MAP penalty");
         assert!(p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c).is_some());
+    }
+
+    #[test]
+    fn expectation_with_an_unweighed_heading_is_the_planar_one() {
+        // A unicycle's (x, y, heading): the obstacle does not weigh the heading
+        // (an infinite semi-axis), and the berth must not be dropped for it.
+        let mut planar = ObstaclePenalty::new(2).unwrap();
+        planar.add_from_geometry(v(&[0.0, 0.0]), &[0.5, 0.3], None, 0.2, 100.0, 1e-6).unwrap();
+        let mut p = ObstaclePenalty::new(3).unwrap();
+        p.add_from_geometry(v(&[0.0, 0.0, 0.0]), &[0.5, 0.3, f64::INFINITY], None, 0.2, 100.0, 1e-6).unwrap();
+        let c3 = DMatrix::from_row_slice(3, 3, &[0.04, 0.01, 0.002, 0.01, 0.02, 0.001, 0.002, 0.001, 0.5]);
+        let c2 = c3.view((0, 0), (2, 2)).into_owned();
+        let (e3, e2) = (p.expected_under(&c3).unwrap(), planar.expected_under(&c2).unwrap());
+        for m in [[0.6, 0.0], [0.5, 0.6], [0.0, 0.0]] {
+            let (a, b) = (e3.value(&v(&[m[0], m[1], 2.5])), e2.value(&v(&m)));
+            assert!((a - b).abs() <= 1e-9 * b, "at {m:?}: {a} against the planar {b}");
+        }
+        let under = p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c3);
+        assert!(under.is_some(), "the berth is kept on a 3-D state");
+        let x = v(&[0.75, -0.4, 1.0]);
+        let (mut g, mut h) = (DVector::zeros(3), DMatrix::zeros(3, 3));
+        assert!(under.unwrap().penalty(&x, &mut g, &mut h) > 1e3 * p.value(&x).max(1e-300));
+        let not_psd = DMatrix::from_row_slice(3, 3, &[0.04, 0.0, 0.0, 0.0, -0.02, 0.0, 0.0, 0.0, 0.5]);
+        assert!(p.expected_under(&not_psd).is_err());
     }
 
     #[test]

@@ -147,7 +147,8 @@ pub struct PyTwoPhaseSolution {
     belief_time: f64,
     /// Every start's phase 2: dicts with start ("given", "convex" or
     /// "route"), route (its index, or None), length (the route's, or None),
-    /// status, cost, iterations, collision_free.
+    /// status, cost, iterations, collision_free, penalty (beta sum_t pen_t)
+    /// and within_berth (penalty <= the boundary value P_b).
     #[pyo3(get)]
     candidates: Py<PyAny>,
     /// The index in `candidates` of the plan kept.
@@ -176,6 +177,8 @@ fn candidate_dicts(py: Python<'_>, s: &TwoPhaseSolution) -> PyResult<Py<PyAny>> 
         d.set_item("cost", c.cost)?;
         d.set_item("iterations", c.iterations)?;
         d.set_item("collision_free", c.collision_free)?;
+        d.set_item("penalty", c.penalty)?;
+        d.set_item("within_berth", c.within_berth)?;
         list.append(d)?;
     }
     Ok(list.into_any().unbind())

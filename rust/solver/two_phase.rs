@@ -18,10 +18,13 @@
 //! [`crate::geometry::global_routes`]), each resampled to K steps and followed
 //! by the controls u_t = B^+ (p_{t+1} - p_t) (linear dynamics whose position
 //! rows of A are the identity's). Each start runs its own phase 2; the plan
-//! kept is the cheapest one that is solved and whose MAP path is clear of
-//! the true obstacles, segment by segment, else the cheapest clear one, else
+//! kept is the cheapest one that is solved, whose MAP path is clear of the
+//! true obstacles, segment by segment, and whose weighted penalty is within
+//! the berth (at most the boundary value P_b: [`StartCandidate::within_berth`]);
+//! else the cheapest solved and clear one, else the cheapest clear one, else
 //! the cheapest solved one, else the cheapest. By default (`all_routes`
-//! false) the starts run in turn until one ends solved and clear: the convex
+//! false) the starts run in turn until one ends solved, clear and within the
+//! berth: the convex
 //! start first when the convex plan's path is clear of the obstacles, then
 //! the routes, shortest first; when the convex path crosses an obstacle, the
 //! routes first and the convex start last.
@@ -69,18 +72,29 @@ pub struct StartCandidate {
     pub iterations: usize,
     /// Its MAP path against the obstacle map (`None` without one).
     pub collision_free: Option<bool>,
+    /// Its weighted penalty beta sum_t pen_t (with the berth, the penalty's
+    /// expectation under the predicted spread), segment samples included.
+    pub penalty: f64,
+    /// Whether the berth holds: `penalty` is at most the penalties' boundary
+    /// value P_b, less than a single MAP state on a covering ellipsoid's
+    /// boundary would cost. A plan above it passes where the berth calls the
+    /// way unsafe (a gap narrower than the belief's spread), even when its
+    /// MAP path is clear of the obstacles.
+    pub within_berth: bool,
 }
 
 impl StartCandidate {
-    /// Lower is better: solved and clear, clear, solved, neither; then the cost.
+    /// Lower is better: solved and clear within the berth, solved and clear,
+    /// clear, solved, neither; then the cost.
     fn rank(&self) -> (u8, f64) {
         let solved = self.status == SqpStatus::Solved;
         let clear = self.collision_free != Some(false);
         let class = match (solved, clear) {
-            (true, true) => 0,
-            (false, true) => 1,
-            (true, false) => 2,
-            (false, false) => 3,
+            (true, true) if self.within_berth => 0,
+            (true, true) => 1,
+            (false, true) => 2,
+            (true, false) => 3,
+            (false, false) => 4,
         };
         (class, if self.cost.is_finite() { self.cost } else { f64::INFINITY })
     }
@@ -118,11 +132,13 @@ pub struct TwoPhaseSolution {
     pub route_time: f64,
 }
 
-/// One start's phase 2: its last solve, betas and per-stage iterations.
+/// One start's phase 2: its last solve, betas and per-stage iterations, and
+/// the plan's weighted penalty.
 struct Phase2 {
     solution: SqpSolution,
     betas: Vec<f64>,
     stage_iterations: Vec<usize>,
+    penalty: f64,
 }
 
 /// SQP counts summed over solves.
@@ -181,7 +197,7 @@ impl SqpSolver {
             let solution = self.solve(moments, horizon, initial_controls)?;
             counts.add(&solution);
             let iterations = solution.iterations;
-            let run = Phase2 { solution, betas: vec![target], stage_iterations: vec![iterations] };
+            let run = Phase2 { solution, betas: vec![target], stage_iterations: vec![iterations], penalty: 0.0 };
             let start = if initial_controls.is_some() { StartKind::Given } else { StartKind::Convex };
             return Ok(self.finish(None, vec![(start, run)], counts, 0.0, t0));
         }
@@ -208,7 +224,7 @@ impl SqpSolver {
         let mut done = false;
         if convex_first {
             let run = self.phase2(moments, horizon, u.clone(), target, &mut counts)?;
-            done = !all && self.is_good(&run.solution);
+            done = !all && self.is_good(&run);
             runs.push((StartKind::Convex, run));
         }
         if !done {
@@ -217,7 +233,7 @@ impl SqpSolver {
             route_time = tr.elapsed().as_secs_f64();
             for (kind, start) in routes {
                 let run = self.phase2(moments, horizon, start, target, &mut counts)?;
-                let good = self.is_good(&run.solution);
+                let good = self.is_good(&run);
                 runs.push((kind, run));
                 if good && !all {
                     done = true;
@@ -232,10 +248,18 @@ impl SqpSolver {
         Ok(self.finish(convex, runs, counts, route_time, t0))
     }
 
-    /// Solved, and clear of the obstacle map when there is one.
-    fn is_good(&self, s: &SqpSolution) -> bool {
+    /// Solved, clear of the obstacle map when there is one, and within the
+    /// berth ([`StartCandidate::within_berth`]).
+    fn is_good(&self, run: &Phase2) -> bool {
+        let s = &run.solution;
         s.status == SqpStatus::Solved
             && self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&s.states, self.problem().state_dim()))
+            && run.penalty <= self.boundary_value()
+    }
+
+    /// The smallest boundary value P_b of the problem's penalties.
+    fn boundary_value(&self) -> f64 {
+        self.problem().penalties().iter().map(|p| p.segment_threshold()).fold(f64::INFINITY, f64::min)
     }
 
     /// Phase 2 from `start`: the continuation's betas, each solve warm-started
@@ -253,7 +277,12 @@ impl SqpSolver {
             stage_iterations.push(sol.iterations);
             counts.add(&sol);
             if b >= target {
-                return Ok(Phase2 { solution: sol, betas, stage_iterations });
+                let penalty = if sol.controls.iter().all(|v| v.is_finite()) {
+                    target * cost_parts(self, moments, horizon, &sol.controls)?.1
+                } else {
+                    f64::INFINITY
+                };
+                return Ok(Phase2 { solution: sol, betas, stage_iterations, penalty });
             }
             if sol.controls.iter().all(|v| v.is_finite()) {
                 // The stage's best iterate, solved or not: the next stage starts there.
@@ -314,6 +343,7 @@ impl SqpSolver {
     ) -> TwoPhaseSolution {
         let map = self.problem().obstacle_map();
         let nx = self.problem().state_dim();
+        let boundary = self.boundary_value();
         let candidates: Vec<StartCandidate> = runs
             .iter()
             .map(|(start, run)| StartCandidate {
@@ -322,6 +352,8 @@ impl SqpSolver {
                 cost: run.solution.cost,
                 iterations: run.stage_iterations.iter().sum(),
                 collision_free: map.map(|m| m.path_is_clear(&run.solution.states, nx)),
+                penalty: run.penalty,
+                within_berth: run.penalty <= boundary,
             })
             .collect();
         let chosen = (0..candidates.len())

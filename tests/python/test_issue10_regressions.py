@@ -55,3 +55,30 @@ def test_the_riccati_ipm_and_clarabel_agree_on_a_generated_map():
     assert c.ipm_solves == 0 and c.clarabel_solves > 0
     assert abs(a.cost - c.cost) <= 1e-7 * abs(c.cost)
     assert np.abs(a.controls - c.controls).max() < 1e-4
+
+
+@pytest.mark.parametrize("belief_seed", [0, 1])
+def test_a_gap_narrower_than_the_spread_is_not_kept_when_a_route_within_the_berth_exists(belief_seed):
+    # Map 4: the shortest route passes a 0.53-wide gap between two
+    # rectangles where the belief's spread makes the berth's expected
+    # penalty 1e5-1e6 (a clear MAP path, yet 4 of 20 closed-loop runs
+    # touched the wall there). The plan kept is a route within the berth.
+    sc = random_map(4)
+    b = sc.initial_belief(1000, seed=belief_seed)
+    r = bp.plan(sc, b)
+    assert r.success, r.message
+    first, chosen = r.candidates[0], r.candidates[r.chosen]
+    assert not first["within_berth"] and first["penalty"] > 100
+    assert chosen["within_berth"] and chosen["penalty"] <= 1.0
+    assert chosen["status"] == "solved" and chosen["collision_free"]
+
+
+def test_the_kept_plan_is_within_the_berth_whenever_some_start_is():
+    for seed in (4, 16, 20, 21):
+        sc = random_map(seed)
+        r = bp.plan(sc, sc.initial_belief(1000, seed=0))
+        good = [c for c in r.candidates if c["status"] == "solved" and c["collision_free"] and c["within_berth"]]
+        assert good, f"map {seed}: no start within the berth"
+        assert r.candidates[r.chosen] in good
+        # Only the last start run can be the first good one (the starts run in turn).
+        assert r.candidates[-1] is good[0] or r.candidates[-1] == good[0]

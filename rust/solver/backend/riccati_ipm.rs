@@ -46,9 +46,36 @@ enum Cone {
     Side { var: usize, bound: f64, sign: f64, row: usize },
 }
 
+/// Runs `$body` with `$n` bound to cone `$i`'s dimension, as a literal for
+/// the common sizes (1: one side of a box; 3 and 4: a ball on two or three
+/// controls) so that the per-cone loops are unrolled, at run time otherwise.
+macro_rules! with_cone_dim {
+    ($dim:expr, |$n:ident| $body:block) => {
+        match $dim {
+            1 => {
+                let $n: usize = 1;
+                $body
+            }
+            3 => {
+                let $n: usize = 3;
+                $body
+            }
+            4 => {
+                let $n: usize = 4;
+                $body
+            }
+            d => {
+                let $n: usize = d;
+                $body
+            }
+        }
+    };
+}
+
 /// Jordan algebra of one cone on slices: the SOC's (x0, x1) or a scalar.
 mod jordan {
     /// x o y.
+    #[inline(always)]
     pub fn product(soc: bool, x: &[f64], y: &[f64], out: &mut [f64]) {
         if !soc {
             out[0] = x[0] * y[0];
@@ -60,11 +87,13 @@ mod jordan {
         }
     }
     /// x0^2 - |x1|^2 as (x0 - |x1|)(x0 + |x1|) (no cancellation near the boundary).
+    #[inline(always)]
     pub fn residual(x: &[f64]) -> f64 {
         let n1 = x[1..].iter().map(|v| v * v).sum::<f64>().sqrt();
         (x[0] - n1) * (x[0] + n1)
     }
     /// u with lambda o u = d.
+    #[inline(always)]
     pub fn divide(soc: bool, lambda: &[f64], d: &[f64], out: &mut [f64]) {
         if !soc {
             out[0] = d[0] / lambda[0];
@@ -79,6 +108,7 @@ mod jordan {
         }
     }
     /// The largest a in [0, cap] with x + a d in the cone (interior kept by the caller's fraction).
+    #[inline(always)]
     pub fn max_step(soc: bool, x: &[f64], d: &[f64], cap: f64) -> f64 {
         if !soc {
             return if d[0] < 0.0 { (-x[0] / d[0]).min(cap) } else { cap };
@@ -115,13 +145,14 @@ mod jordan {
 
 /// Nesterov-Todd scaling of one cone at (s, z): W (symmetric) and W^{-1},
 /// with W z = W^{-1} s = lambda.
-fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut DMatrix<f64>, lambda: &mut [f64], wv: &mut [f64]) -> bool {
+#[inline(always)]
+fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut [f64], winv: &mut [f64], lambda: &mut [f64], wv: &mut [f64]) -> bool {
     if !soc {
         if !(s[0] > 0.0 && z[0] > 0.0) {
             return false;
         }
-        w[(0, 0)] = (s[0] / z[0]).sqrt();
-        winv[(0, 0)] = 1.0 / w[(0, 0)];
+        w[0] = (s[0] / z[0]).sqrt();
+        winv[0] = 1.0 / w[0];
         lambda[0] = (s[0] * z[0]).sqrt();
         return true;
     }
@@ -159,8 +190,8 @@ fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut 
                 f64::from(u8::from(i == j)) + wv[i] * wv[j] / (1.0 + wv[0])
             };
             let sign = if (i == 0) != (j == 0) { -1.0 } else { 1.0 };
-            w[(i, j)] = eta * v;
-            winv[(i, j)] = sign * v / eta;
+            w[i * n + j] = eta * v;
+            winv[i * n + j] = sign * v / eta;
         }
     }
     // lambda = W z = W^{-1} s, in Clarabel's stable form.
@@ -174,6 +205,46 @@ fn nt_scaling(soc: bool, s: &[f64], z: &[f64], w: &mut DMatrix<f64>, winv: &mut 
     let scale = (sn * zn).sqrt();
     lambda.iter_mut().for_each(|x| *x *= scale);
     true
+}
+
+/// y = M x or y += M x (`add`), or with M^T (`transpose`), for the column-major
+/// r x c data of M: the loops at literal sizes for the common small
+/// dimensions (nalgebra's `gemv` on dynamic matrices costs more per call
+/// than a 2 x 2 product itself).
+#[inline(always)]
+fn mv_kernel(r: usize, c: usize, m: &[f64], x: &[f64], y: &mut [f64], add: bool, transpose: bool) {
+    if transpose {
+        for j in 0..c {
+            let col = &m[j * r..j * r + r];
+            let dot: f64 = col.iter().zip(&x[..r]).map(|(a, b)| a * b).sum();
+            y[j] = if add { y[j] + dot } else { dot };
+        }
+    } else {
+        if !add {
+            y[..r].fill(0.0);
+        }
+        for j in 0..c {
+            let (col, xj) = (&m[j * r..j * r + r], x[j]);
+            for (yi, a) in y[..r].iter_mut().zip(col) {
+                *yi += a * xj;
+            }
+        }
+    }
+}
+
+/// [`mv_kernel`] on a matrix, at a literal size when it is a common one.
+fn small_mv(m: &DMatrix<f64>, x: &[f64], y: &mut [f64], add: bool, transpose: bool) {
+    let (r, c) = m.shape();
+    let d = m.as_slice();
+    match (r, c) {
+        (2, 2) => mv_kernel(2, 2, d, x, y, add, transpose),
+        (3, 2) => mv_kernel(3, 2, d, x, y, add, transpose),
+        (3, 3) => mv_kernel(3, 3, d, x, y, add, transpose),
+        (2, 1) => mv_kernel(2, 1, d, x, y, add, transpose),
+        (4, 2) => mv_kernel(4, 2, d, x, y, add, transpose),
+        (4, 4) => mv_kernel(4, 4, d, x, y, add, transpose),
+        _ => mv_kernel(r, c, d, x, y, add, transpose),
+    }
 }
 
 /// Buffers of the linearised rollouts and adjoint passes.
@@ -207,9 +278,9 @@ impl RolloutScratch {
                 self.du[a] = v[t * nu + a] - model.u[t * nu + a];
             }
             let (head, tail) = self.dy.split_at_mut(t + 1);
-            let next = &mut tail[0];
-            next.gemv(1.0, &traj.a[t], &head[t], 0.0);
-            next.gemv(1.0, &traj.b[t], &self.du, 1.0);
+            let next = tail[0].as_mut_slice();
+            small_mv(&traj.a[t], head[t].as_slice(), next, false, false);
+            small_mv(&traj.b[t], self.du.as_slice(), next, true, false);
         }
     }
 
@@ -223,13 +294,13 @@ impl RolloutScratch {
         for t in 1..=k {
             let g = &mut out[t - 1];
             g.copy_from(&traj.stage_grad[t - 1]);
-            g.gemv(1.0, &model.hess[t - 1], &self.dy[t], 1.0);
+            small_mv(&model.hess[t - 1], self.dy[t].as_slice(), g.as_mut_slice(), true, false);
             if let Some(cross) = model.cross {
                 if t >= 2 {
-                    g.gemv_tr(1.0, &cross[t - 1], &self.dy[t - 1], 1.0);
+                    small_mv(&cross[t - 1], self.dy[t - 1].as_slice(), g.as_mut_slice(), true, true);
                 }
                 if t < k {
-                    g.gemv(1.0, &cross[t], &self.dy[t + 1], 1.0);
+                    small_mv(&cross[t], self.dy[t + 1].as_slice(), g.as_mut_slice(), true, false);
                 }
             }
             // The dynamics' state-control curvature: d/dy_t of dy_t^T P_t dv_t.
@@ -257,10 +328,10 @@ impl RolloutScratch {
             // lam_t = g_t + A_t^T lam_{t+1}.
             self.lam2.copy_from(&g[t - 1]);
             if t < k {
-                self.lam2.gemv_tr(1.0, &traj.a[t], &self.lam, 1.0);
+                small_mv(&traj.a[t], self.lam.as_slice(), self.lam2.as_mut_slice(), true, true);
             }
             std::mem::swap(&mut self.lam, &mut self.lam2);
-            self.du.gemv_tr(1.0, &traj.b[t - 1], &self.lam, 0.0);
+            small_mv(&traj.b[t - 1], self.lam.as_slice(), self.du.as_mut_slice(), false, true);
             // d/dv_{t-1} of dy_{t-1}^T P_{t-1} dv_{t-1} (P_0 unused: dy_0 = 0).
             if let (Some(p), true) = (model.input_cross, t >= 2) {
                 self.du.gemv_tr(1.0, &p[t - 1], &self.dy[t - 1], 1.0);
@@ -279,13 +350,13 @@ impl RolloutScratch {
 
 /// W^{-2} of one SOC from its W^{-1} = (1/eta) [[w0, -w1^T], [-w1, ...]]:
 /// (1/eta^2) (2 v v^T - J), v = (w0, -w1), with 2 w0^2 - 1 computed without cancellation.
-fn soc_winv_squared(winv: &DMatrix<f64>, out: &mut DMatrix<f64>) {
-    let n = winv.nrows();
+#[inline(always)]
+fn soc_winv_squared(winv: &[f64], n: usize, out: &mut [f64]) {
     // eta^{-1} w0 = winv[(0,0)], eta^{-1} (-w1) = winv[(0, j)].
     let inv_eta_sq = {
         // |W^{-1} row 0|: w0^2 - |w1|^2 = 1, so eta^{-2} = winv00^2 - |winv0j|^2.
-        let w00 = winv[(0, 0)];
-        let t: f64 = (1..n).map(|j| winv[(0, j)] * winv[(0, j)]).sum::<f64>().sqrt();
+        let w00 = winv[0];
+        let t: f64 = winv[1..n].iter().map(|x| x * x).sum::<f64>().sqrt();
         (w00 - t) * (w00 + t)
     };
     for i in 0..n {
@@ -299,8 +370,17 @@ fn soc_winv_squared(winv: &DMatrix<f64>, out: &mut DMatrix<f64>) {
             } else {
                 0.0
             };
-            out[(i, j)] = 2.0 * winv[(0, i)] * winv[(0, j)] - jij * inv_eta_sq;
+            out[i * n + j] = 2.0 * winv[i] * winv[j] - jij * inv_eta_sq;
         }
+    }
+}
+
+/// out = M x for the row-major n x n `m` (n = x.len()).
+#[inline(always)]
+fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
+    let n = x.len();
+    for (row, o) in m.chunks_exact(n).zip(out.iter_mut()) {
+        *o = row.iter().zip(x).map(|(a, b)| a * b).sum();
     }
 }
 
@@ -347,12 +427,16 @@ pub(crate) struct RiccatiIpm {
     /// Start of each cone in the stacked s, z (the [`BoundRows`] order).
     offsets: Vec<usize>,
     dims: Vec<usize>,
+    /// Whether each cone is a second-order cone (else a scalar side).
+    soc: Vec<bool>,
+    /// Start of each cone's n x n block (row-major) in `w`, `winv`, `w2`.
+    block_offsets: Vec<usize>,
     rows: usize,
     extra: StageExtra,
-    w: Vec<DMatrix<f64>>,
-    winv: Vec<DMatrix<f64>>,
-    /// W^{-2} per cone at the iteration's scaling.
-    w2: Vec<DMatrix<f64>>,
+    /// W per cone, its inverse and W^{-2} at the iteration's scaling, flat.
+    w: Vec<f64>,
+    winv: Vec<f64>,
+    w2: Vec<f64>,
     /// goal - x_K(v) at the iteration's v (the Newton systems' terminal target).
     target: DVector<f64>,
     /// A copy of x_K for the refinement's residual.
@@ -415,13 +499,25 @@ impl RiccatiIpm {
             }
         }
         let nv = horizon * nu;
+        let soc: Vec<bool> = cones.iter().map(|c| matches!(c, Cone::Ball { .. })).collect();
+        let block_offsets: Vec<usize> = dims
+            .iter()
+            .scan(0, |acc, &d| {
+                let o = *acc;
+                *acc += d * d;
+                Some(o)
+            })
+            .collect();
+        let blocks: usize = dims.iter().map(|d| d * d).sum();
         Self {
             lq: RiccatiQp::new(nx, nu, horizon),
             nu,
             horizon,
-            w: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
-            winv: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
-            w2: dims.iter().map(|&d| DMatrix::zeros(d, d)).collect(),
+            w: vec![0.0; blocks],
+            winv: vec![0.0; blocks],
+            w2: vec![0.0; blocks],
+            soc,
+            block_offsets,
             target: DVector::zeros(nx),
             target_scratch: DVector::zeros(nx),
             rhs_b: vec![0.0; nv],
@@ -459,6 +555,7 @@ impl RiccatiIpm {
     }
 
     /// G x for cone i (G = [0; -I] on v_t for a ball, sign e_var for a side).
+    #[inline(always)]
     fn g_times(&self, i: usize, x: &[f64], out: &mut [f64]) {
         let nu = self.nu;
         match self.cones[i] {
@@ -473,6 +570,7 @@ impl RiccatiIpm {
     }
 
     /// out += G^T y for cone i.
+    #[inline(always)]
     fn add_g_transpose(&self, i: usize, y: &[f64], out: &mut [f64]) {
         let nu = self.nu;
         match self.cones[i] {
@@ -489,11 +587,14 @@ impl RiccatiIpm {
     fn primal_residual(&mut self) {
         let mut gv = std::mem::take(&mut self.work.c1);
         for i in 0..self.cones.len() {
-            let r = self.range(i);
-            self.g_times(i, &self.v, &mut gv);
-            for (k, j) in r.enumerate() {
-                self.rz[j] = gv[k] + self.s[j] - self.h[j];
-            }
+            with_cone_dim!(self.dims[i], |n| {
+                let o = self.offsets[i];
+                self.g_times(i, &self.v, &mut gv[..n]);
+                let (s, h) = (&self.s[o..o + n], &self.h[o..o + n]);
+                for (((r, g), s), h) in self.rz[o..o + n].iter_mut().zip(&gv[..n]).zip(s).zip(h) {
+                    *r = g + s - h;
+                }
+            })
         }
         self.work.c1 = gv;
     }
@@ -508,21 +609,24 @@ impl RiccatiIpm {
             self.extra.ruu[t].fill(0.0);
         }
         for i in 0..self.cones.len() {
-            let (winv, w2) = (&self.winv[i], &mut self.w2[i]);
-            match self.cones[i] {
-                Cone::Ball { stage, .. } => {
-                    soc_winv_squared(winv, w2);
-                    for a in 0..nu {
-                        for c in 0..nu {
-                            self.extra.ruu[stage][(a, c)] += w2[(1 + a, 1 + c)];
+            with_cone_dim!(self.dims[i], |n| {
+                let bo = self.block_offsets[i];
+                let (winv, w2) = (&self.winv[bo..bo + n * n], &mut self.w2[bo..bo + n * n]);
+                match self.cones[i] {
+                    Cone::Ball { stage, .. } => {
+                        soc_winv_squared(winv, n, w2);
+                        for a in 0..nu {
+                            for c in 0..nu {
+                                self.extra.ruu[stage][(a, c)] += w2[(1 + a) * n + 1 + c];
+                            }
                         }
                     }
+                    Cone::Side { var, .. } => {
+                        w2[0] = winv[0] * winv[0];
+                        self.extra.ruu[var / nu][(var % nu, var % nu)] += w2[0];
+                    }
                 }
-                Cone::Side { var, .. } => {
-                    w2[(0, 0)] = winv[(0, 0)] * winv[(0, 0)];
-                    self.extra.ruu[var / nu][(var % nu, var % nu)] += w2[(0, 0)];
-                }
-            }
+            })
         }
         self.lq.factor(model.problem, model.traj, Some(&self.extra))
     }
@@ -540,19 +644,20 @@ impl RiccatiIpm {
         let mut b = std::mem::take(&mut self.rhs_b);
         b.fill(0.0);
         for i in 0..self.cones.len() {
-            let r = self.range(i);
-            let (soc, n) = (matches!(self.cones[i], Cone::Ball { .. }), self.dims[i]);
-            jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
-            // b = G^T (z + W^{-2} (r_z + W u)) = G^T (z + W^{-1} u + W^{-2} r_z): z and
-            // W^{-1} u cancel to O(|z|), not to O(|W^{-2}|), near the solution.
-            let (winv, w2) = (&self.winv[i], &self.w2[i]);
-            for a in 0..n {
-                wu[a] = (0..n).map(|c| winv[(a, c)] * u[c]).sum();
-            }
-            for a in 0..n {
-                w2t[a] = self.z[r.start + a] + wu[a] + (0..n).map(|c| w2[(a, c)] * self.rz[r.start + c]).sum::<f64>();
-            }
-            self.add_g_transpose(i, &w2t[..n], &mut b);
+            with_cone_dim!(self.dims[i], |n| {
+                let (o, bo) = (self.offsets[i], self.block_offsets[i]);
+                let (r, blk) = (o..o + n, bo..bo + n * n);
+                let soc = self.soc[i];
+                jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
+                // b = G^T (z + W^{-2} (r_z + W u)) = G^T (z + W^{-1} u + W^{-2} r_z): z and
+                // W^{-1} u cancel to O(|z|), not to O(|W^{-2}|), near the solution.
+                mat_vec(&self.winv[blk.clone()], &u[..n], &mut wu[..n]);
+                mat_vec(&self.w2[blk], &self.rz[r.clone()], &mut w2t[..n]);
+                for ((o, zj), wj) in w2t[..n].iter_mut().zip(&self.z[r]).zip(&wu[..n]) {
+                    *o += zj + wj;
+                }
+                self.add_g_transpose(i, &w2t[..n], &mut b);
+            })
         }
         // The step's LQ: stage gradients at v, control terms b + 2 V v, target goal - x_K(v).
         let v2 = model.problem.control_weight();
@@ -578,32 +683,27 @@ impl RiccatiIpm {
         let (mut gdv, mut ds) = (wu, w2t);
         let mut inner = std::mem::take(&mut self.work.c4);
         for i in 0..self.cones.len() {
-            let r = self.range(i);
-            let n = self.dims[i];
-            self.g_times(i, &self.dv, &mut gdv);
-            let winv = &self.winv[i];
-            let soc = matches!(self.cones[i], Cone::Ball { .. });
-            // ds = -r_z - G dv (the primal residual's own equation), then dz from
-            // the linearised complementarity W dz + W^{-1} ds = lambda \ d_s: both
-            // without the round-off of W^{-2} (condition ~ 1 / mu^2) near the solution.
-            for a in 0..n {
-                ds[a] = -self.rz[r.start + a] - gdv[a];
-            }
-            jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
-            for a in 0..n {
-                inner[a] = u[a] - (0..n).map(|c| winv[(a, c)] * ds[c]).sum::<f64>();
-            }
-            for a in 0..n {
-                let j = r.start + a;
-                let dz: f64 = (0..n).map(|c| winv[(a, c)] * inner[c]).sum();
-                if affine {
-                    self.ds_aff[j] = ds[a];
-                    self.dz_aff[j] = dz;
-                } else {
-                    self.ds[j] = ds[a];
-                    self.dz[j] = dz;
+            with_cone_dim!(self.dims[i], |n| {
+                let (o, bo) = (self.offsets[i], self.block_offsets[i]);
+                let (r, blk) = (o..o + n, bo..bo + n * n);
+                self.g_times(i, &self.dv, &mut gdv[..n]);
+                let winv = &self.winv[blk];
+                let soc = self.soc[i];
+                // ds = -r_z - G dv (the primal residual's own equation), then dz from
+                // the linearised complementarity W dz + W^{-1} ds = lambda \ d_s: both
+                // without the round-off of W^{-2} (condition ~ 1 / mu^2) near the solution.
+                for a in 0..n {
+                    ds[a] = -self.rz[r.start + a] - gdv[a];
                 }
-            }
+                jordan::divide(soc, &self.lambda_sc[r.clone()], &self.d_s[r.clone()], &mut u[..n]);
+                mat_vec(winv, &ds[..n], &mut inner[..n]);
+                for (x, ua) in inner[..n].iter_mut().zip(&u[..n]) {
+                    *x = ua - *x;
+                }
+                let (ds_out, dz_out) = if affine { (&mut self.ds_aff, &mut self.dz_aff) } else { (&mut self.ds, &mut self.dz) };
+                ds_out[r.clone()].copy_from_slice(&ds[..n]);
+                mat_vec(winv, &inner[..n], &mut dz_out[r]);
+            })
         }
         (self.work.c1, self.work.c2, self.work.c3, self.work.c4) = (u, gdv, ds, inner);
         Some(lambda)
@@ -613,10 +713,12 @@ impl RiccatiIpm {
     fn step_length(&self, ds: &[f64], dz: &[f64], fraction: f64) -> f64 {
         let mut alpha = 1.0f64 / fraction;
         for i in 0..self.cones.len() {
-            let r = self.range(i);
-            let soc = matches!(self.cones[i], Cone::Ball { .. });
-            alpha = jordan::max_step(soc, &self.s[r.clone()], &ds[r.clone()], alpha);
-            alpha = jordan::max_step(soc, &self.z[r.clone()], &dz[r.clone()], alpha);
+            with_cone_dim!(self.dims[i], |n| {
+                let r = self.offsets[i]..self.offsets[i] + n;
+                let soc = self.soc[i];
+                alpha = jordan::max_step(soc, &self.s[r.clone()], &ds[r.clone()], alpha);
+                alpha = jordan::max_step(soc, &self.z[r.clone()], &dz[r], alpha);
+            })
         }
         (fraction * alpha).min(1.0)
     }
@@ -737,10 +839,14 @@ impl RiccatiIpm {
     /// The NT scaling of every cone at (s, z); false when one left its cone.
     fn scale_cones(&mut self) -> bool {
         for i in 0..self.cones.len() {
-            let r = self.range(i);
-            let soc = matches!(self.cones[i], Cone::Ball { .. });
-            let (s, z) = (&self.s[r.clone()], &self.z[r.clone()]);
-            if !nt_scaling(soc, s, z, &mut self.w[i], &mut self.winv[i], &mut self.lambda_sc[r], &mut self.work.c1) {
+            let ok = with_cone_dim!(self.dims[i], |n| {
+                let (o, bo) = (self.offsets[i], self.block_offsets[i]);
+                let (r, blk) = (o..o + n, bo..bo + n * n);
+                let soc = self.soc[i];
+                let (s, z) = (&self.s[r.clone()], &self.z[r.clone()]);
+                nt_scaling(soc, s, z, &mut self.w[blk.clone()], &mut self.winv[blk], &mut self.lambda_sc[r], &mut self.work.c1[..n])
+            });
+            if !ok {
                 return false;
             }
         }
@@ -755,22 +861,22 @@ impl RiccatiIpm {
         let mut a = std::mem::take(&mut self.work.c3);
         let mut bz = std::mem::take(&mut self.work.c4);
         for i in 0..self.cones.len() {
-            let (r, n) = (self.range(i), self.dims[i]);
-            let soc = matches!(self.cones[i], Cone::Ball { .. });
-            jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
-            tmp2[..n].iter_mut().for_each(|v| *v = 0.0);
-            if centring.is_some() {
-                let (w, winv) = (&self.w[i], &self.winv[i]);
-                for p in 0..n {
-                    a[p] = (0..n).map(|c| winv[(p, c)] * self.ds_aff[r.start + c]).sum();
-                    bz[p] = (0..n).map(|c| w[(p, c)] * self.dz_aff[r.start + c]).sum();
+            with_cone_dim!(self.dims[i], |n| {
+                let (o, bo) = (self.offsets[i], self.block_offsets[i]);
+                let (r, blk) = (o..o + n, bo..bo + n * n);
+                let soc = self.soc[i];
+                jordan::product(soc, &self.lambda_sc[r.clone()], &self.lambda_sc[r.clone()], &mut tmp[..n]);
+                tmp2[..n].iter_mut().for_each(|v| *v = 0.0);
+                if centring.is_some() {
+                    mat_vec(&self.winv[blk.clone()], &self.ds_aff[r.clone()], &mut a[..n]);
+                    mat_vec(&self.w[blk], &self.dz_aff[r.clone()], &mut bz[..n]);
+                    jordan::product(soc, &a[..n], &bz[..n], &mut tmp2[..n]);
                 }
-                jordan::product(soc, &a[..n], &bz[..n], &mut tmp2[..n]);
-            }
-            for (k, j) in r.enumerate() {
-                let shift = if k == 0 { centring.unwrap_or(0.0) } else { 0.0 };
-                self.d_s[j] = -tmp[k] - tmp2[k] + shift;
-            }
+                for (k, j) in r.enumerate() {
+                    let shift = if k == 0 { centring.unwrap_or(0.0) } else { 0.0 };
+                    self.d_s[j] = -tmp[k] - tmp2[k] + shift;
+                }
+            })
         }
         (self.work.c1, self.work.c2, self.work.c3, self.work.c4) = (tmp, tmp2, a, bz);
     }
