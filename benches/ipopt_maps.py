@@ -4,7 +4,7 @@
         [--spread rollout|start] [--form lifted|shooting]
 
 (``.venv/bin/python -m pip install casadi`` first.) For each map
-``beliefplan.scenarios.random_map(seed)`` (seeds 0..maps-1, default ``covariance_scale`` 1.0) and
+``beliefplan.scenarios.random_map(seed)`` (seeds 0..maps-1, default ``covariance_scale`` 9) and
 each initial-belief seed (0..beliefs-1, N = 1000 particles, K = 40), one first plan three ways:
 
 1. ours: ``bp.plan(sc, b)`` with the default settings, timed around the call (MAP and scatter,
@@ -16,8 +16,8 @@ each initial-belief seed (0..beliefs-1, N = 1000 particles, K = 40), one first p
 
 IPOPT minimises the cost ``bp.evaluate_cost`` computes, rewritten in CasADi: the belief term
 sum_t trace(W(x_t) Phi_t S Phi_t^T) of the range sensor, the control cost u^T V u, the berth (each
-covering ellipsoid's expected penalty under N(x_t, s Sigma_t), Sigma_t the extended Kalman filter's
-predicted spread, at every MAP state x_1..x_K) and the segment samples (the MAP penalty at the m - 1
+covering ellipsoid grown by s Sigma_t, sqrt(s) standard deviations of the extended Kalman filter's
+predicted spread Sigma_t, at every MAP state x_1..x_K) and the segment samples (the MAP penalty at the m - 1
 interior points of every segment, counted above P_b as (pen - P_b)^3 / (pen + P_b)^2 / m), subject
 to x_K = goal and |u_t|_2 <= u_max (written u_t^T u_t <= u_max^2). With ``--spread rollout`` (the
 default) Sigma_t follows the controls, so the objective is ``bp.evaluate_cost(sc, b, u)`` at every
@@ -62,7 +62,7 @@ def _ellipsoids(sc) -> dict:
     margin = float(ob.get("margin", 0.1))
     pb = float(ob.get("boundary_value", 100.0))
     eps = float(ob.get("margin_value", 1e-6))
-    centers, shapes, log_scales, semis = [], [], [], []
+    centers, shapes, log_scales, semis, kappas = [], [], [], [], []
     for shape in sc.obstacles:
         for center, semi, axes in covering_ellipses(shape, sc.obstacle_max_aspect):
             ratio = min((a + margin) / a for a in semi)
@@ -72,10 +72,12 @@ def _ellipsoids(sc) -> dict:
             shapes.append(0.5 * (a + a.T))
             log_scales.append(np.log(pb) + kappa)
             semis.append(semi.min())
+            kappas.append(kappa)
     e = {
         "c": np.array(centers),
         "A": np.array(shapes),
         "logm": np.array(log_scales),
+        "kappa": np.array(kappas),
         "pb": pb,
         "scale": float(sc.penalty.covariance_scale),
         "min_semi": float(min(semis)),
@@ -177,7 +179,6 @@ class CasadiModel:
         gqg = dyn.g @ dyn.q @ dyn.g.T
         tau, w_seg = e["pb"], 1.0 / self.m
         a_inv = np.linalg.inv(e["A"])
-        log_det_a = np.log(np.linalg.det(e["A"]))
         lifted, frozen = form == "lifted", spread == "start"
 
         u = ca.SX.sym("u", 2 * k)
@@ -236,16 +237,23 @@ class CasadiModel:
                 eqs += [sig[j] - new[j] for j in range(3)]
             else:
                 sig = ekf(sig, px, py)
-            # Berth: M det(I + 2 A C)^-1/2 exp(-(x - c)^T (A^-1 + 2 C)^-1 (x - c)), C = s Sigma_t.
+            # Berth: each covering E = kappa A^-1 grown to E' = (1 + 1/p) E + (1 + p) C,
+            # C = s Sigma_t, 1/p^2 = tr(E^-1 C) / 2, the penalty M exp(-kappa d^T E'^-1 d).
             c00, c01, c11 = (e["scale"] * z for z in sig)
             for i in range(len(e["c"])):
-                b00 = a_inv[i, 0, 0] + 2 * c00
-                b01 = 0.5 * (a_inv[i, 0, 1] + a_inv[i, 1, 0]) + 2 * c01
-                b11 = a_inv[i, 1, 1] + 2 * c11
-                j00, j01, j11, det_b = _inv2(b00, b01, b11)
                 dx, dy = px - e["c"][i, 0], py - e["c"][i, 1]
-                q = j00 * dx * dx + 2.0 * j01 * dx * dy + j11 * dy * dy
-                f += ca.exp(e["logm"][i] - 0.5 * (log_det_a[i] + ca.log(det_b)) - q)
+                if e["scale"] == 0.0:
+                    f += ca.exp(e["logm"][i] - q_num(i, px, py))
+                    continue
+                ai, kap = e["A"][i], e["kappa"][i]
+                rt = ca.sqrt((ai[0, 0] * c00 + (ai[0, 1] + ai[1, 0]) * c01 + ai[1, 1] * c11) / kap / 2.0)
+                alpha, beta = 1.0 + rt, 1.0 + 1.0 / rt
+                b00 = alpha * kap * a_inv[i, 0, 0] + beta * c00
+                b01 = alpha * kap * 0.5 * (a_inv[i, 0, 1] + a_inv[i, 1, 0]) + beta * c01
+                b11 = alpha * kap * a_inv[i, 1, 1] + beta * c11
+                j00, j01, j11, _ = _inv2(b00, b01, b11)
+                q = kap * (j00 * dx * dx + 2.0 * j01 * dx * dy + j11 * dy * dy)
+                f += ca.exp(e["logm"][i] - q)
         for t in range(1, k + 1):  # segment samples: the MAP penalty between x_{t-1} and x_t
             (ax, ay), (bx, by) = xs[t - 1], xs[t]
             for j in range(1, self.m):

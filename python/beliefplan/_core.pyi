@@ -339,13 +339,15 @@ class ObstaclePenalty:
         """The number of ellipsoids."""
     @property
     def covariance_scale(self) -> float:
-        """s in E[f(x)], x ~ N(x_map, s Sigma_t): 0 is the paper's MAP penalty."""
+        """The berth: each covering grown by s Sigma_t (sqrt(s) standard deviations); 0 is the paper's MAP penalty."""
     @covariance_scale.setter
     def covariance_scale(self, s: float) -> None: ...
     def values(self, points: _F64) -> _F64:
         """f at each row of `points` (M, n_x)."""
     def expected_under(self, covariance: _F64) -> ObstaclePenalty:
         """The penalty's expectation under x ~ N(m, covariance), as a penalty of m."""
+    def grown_by(self, covariance: _F64) -> ObstaclePenalty:
+        """The penalty of the obstacles grown by the spread `covariance` (the planner's berth)."""
     def __len__(self) -> int:
         """The number of ellipsoids."""
     def __repr__(self) -> str: ...

@@ -30,6 +30,10 @@ pub struct PenaltyEllipsoid {
     pub center: DVector<f64>,
     pub shape: DMatrix<f64>,
     pub log_scale: f64,
+    /// The exponent on the covered boundary, (x - c)^T A (x - c) = kappa
+    /// there: A = kappa E^{-1} for the covering ellipsoid {d^T E^{-1} d <= 1}
+    /// (1 for an ellipsoid given by its shape, whose boundary is at M / e).
+    pub kappa: f64,
 }
 
 impl PenaltyEllipsoid {
@@ -142,13 +146,18 @@ impl ObstaclePenalty {
         (0..n).all(|j| lo[j] <= b[n + j] && hi[j] >= b[j])
     }
 
-    /// Penalise the expectation of the penalty under the belief's spread
-    /// rather than its value at the MAP: at a stage with predicted spread
-    /// Sigma_t the planner uses E[f(x)], x ~ N(x_map, s Sigma_t), in closed
-    /// form per ellipsoid (below). `s = 0` (the default) is the paper's MAP
-    /// penalty; `s = 1` the belief's Gaussian approximation about the MAP.
-    /// The plan then keeps a clearance that grows with the uncertainty, so
-    /// the true state (not only the estimate) stays out of the obstacles.
+    /// A berth that grows with the belief's spread: at a stage with predicted
+    /// spread Sigma_t about the MAP the planner uses the penalty of the
+    /// obstacles grown by s Sigma_t ([`Self::grown_by`]): every covering
+    /// ellipsoid grown by sqrt(s) standard deviations of the spread in every
+    /// direction, whatever its size and sharpness. `s = 0` (the default) is
+    /// the paper's MAP penalty; `s = 4` keeps the MAP's two-sigma ellipsoid
+    /// off the coverings. The plan then keeps a clearance that grows with the
+    /// uncertainty, so the true state (not only the estimate) stays out of the
+    /// obstacles. (The penalty's expectation under N(x_map, s Sigma_t),
+    /// [`Self::expected_under`], grows each ellipsoid by sqrt(2 kappa s) standard deviations
+    /// instead: 2 to 13 on one map's coverings, large obstacles' far more than
+    /// thin walls', and its value in a narrow gap 1e5 to 1e13.)
     pub fn with_covariance_scale(mut self, s: f64) -> Result<Self> {
         if !(s >= 0.0 && s.is_finite()) {
             return Err(BeliefPlanError::param("obstacle covariance scale", s, "must be finite and >= 0"));
@@ -201,7 +210,66 @@ impl ObstaclePenalty {
             if !(det > 0.0 && det.is_finite()) || shape.iter().any(|v| !v.is_finite()) {
                 return Err(BeliefPlanError::param("covariance", "I + 2 A C not positive", "must be positive semi-definite"));
             }
-            out.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale - 0.5 * det.ln() });
+            let log_scale = e.log_scale - 0.5 * det.ln();
+            out.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale, kappa: e.kappa - 0.5 * det.ln() });
+        }
+        Ok(out)
+    }
+
+    /// The penalty of the obstacles grown by a spread `c` (a covariance):
+    /// each covering ellipsoid {d^T E^{-1} d <= 1} becomes the ellipsoid
+    /// E' = (1 + 1/p) E + (1 + p) C that contains its Minkowski sum with the
+    /// ellipsoid {d^T C^{-1} d <= 1}, with 1/p^2 = tr(E^{-1} C) / n_E (n_E
+    /// the axes E bounds; exact for a circle and an isotropic C), and keeps its
+    /// kappa and peak: the penalty is P_b on the grown boundary, and the
+    /// margin beyond it stays the covering's. With C = k^2 Sigma a MAP state
+    /// on the grown boundary has its k-sigma ellipsoid touching the obstacle's
+    /// covering. An axis E leaves unbounded (a heading) stays unweighed.
+    pub fn grown_by(&self, c: &DMatrix<f64>) -> Result<Self> {
+        let n = self.dim;
+        if c.nrows() != n || c.ncols() != n {
+            return Err(BeliefPlanError::shape("spread", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
+        }
+        check_finite("spread", c.as_slice())?;
+        check_psd("spread", c)?;
+        let mut out = Self {
+            dim: n,
+            ellipsoids: Vec::with_capacity(self.ellipsoids.len()),
+            boxes: Vec::with_capacity(self.boxes.len()),
+            grid: std::sync::OnceLock::new(),
+            combination: self.combination,
+            covariance_scale: 0.0,
+            min_feature: self.min_feature,
+            min_boundary: self.min_boundary,
+        };
+        let mut ac = DMatrix::<f64>::zeros(n, n);
+        for e in &self.ellipsoids {
+            // E^{-1} = A / kappa; n_E = the rows A weighs.
+            ac.gemm(1.0, &e.shape, c, 0.0);
+            let bounded = (0..n).filter(|&i| (0..n).any(|j| e.shape[(i, j)] != 0.0)).count().max(1);
+            let ratio = (ac.trace() / e.kappa / bounded as f64).max(0.0);
+            if !(ratio > 0.0) {
+                out.push(e.clone());
+                continue;
+            }
+            // p = (size of E / size of C)^(1/2) per axis: exact for circles.
+            let p = 1.0 / ratio.sqrt();
+            let (alpha, beta) = (1.0 + 1.0 / p, 1.0 + p);
+            // A' = kappa E'^{-1} = (1 / alpha) (I + beta / (alpha kappa) A C)^{-1} A.
+            let mut m = ac.clone() * (beta / (alpha * e.kappa));
+            for i in 0..n {
+                m[(i, i)] += 1.0;
+            }
+            let shape = m
+                .lu()
+                .solve(&e.shape)
+                .ok_or_else(|| BeliefPlanError::param("spread", "I + A C singular", "must be positive semi-definite"))?
+                / alpha;
+            let shape = 0.5 * (&shape + shape.transpose());
+            if shape.iter().any(|v| !v.is_finite()) {
+                return Err(BeliefPlanError::param("spread", "the grown shape is not finite", "must be positive semi-definite"));
+            }
+            out.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale, kappa: e.kappa });
         }
         Ok(out)
     }
@@ -239,7 +307,7 @@ impl ObstaclePenalty {
         let lambda_max = shape.symmetric_eigenvalues().max();
         self.min_feature = self.min_feature.min(1.0 / lambda_max.sqrt());
         self.min_boundary = self.min_boundary.min(scale / std::f64::consts::E);
-        self.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln() });
+        self.push(PenaltyEllipsoid { center, shape, log_scale: scale.ln(), kappa: 1.0 });
         Ok(())
     }
 
@@ -302,7 +370,7 @@ impl ObstaclePenalty {
         check_len("obstacle centre", n, center.len())?;
         self.min_feature = self.min_feature.min(semi_axes.iter().copied().filter(|a| a.is_finite()).fold(f64::INFINITY, f64::min));
         self.min_boundary = self.min_boundary.min(boundary_value);
-        self.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa });
+        self.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa, kappa });
         Ok(())
     }
 
@@ -519,7 +587,7 @@ impl StatePenalty for ObstaclePenalty {
             return None;
         }
         // A spread that is not PSD (round-off) falls back to the MAP penalty.
-        self.expected_under(&(self.covariance_scale * sigma)).ok().map(|p| std::sync::Arc::new(p) as std::sync::Arc<dyn StatePenalty>)
+        self.grown_by(&(self.covariance_scale * sigma)).ok().map(|p| std::sync::Arc::new(p) as std::sync::Arc<dyn StatePenalty>)
     }
 }
 
@@ -754,9 +822,58 @@ mod tests {
         assert!(under.is_some(), "the berth is kept on a 3-D state");
         let x = v(&[0.75, -0.4, 1.0]);
         let (mut g, mut h) = (DVector::zeros(3), DMatrix::zeros(3, 3));
-        assert!(under.unwrap().penalty(&x, &mut g, &mut h) > 1e3 * p.value(&x).max(1e-300));
+        assert!(under.unwrap().penalty(&x, &mut g, &mut h) > 10.0 * p.value(&x).max(1e-300));
+        let grown = (p.grown_by(&c3).unwrap(), planar.grown_by(&c2).unwrap());
+        for m in [[0.6, 0.0], [0.5, 0.6], [0.0, 0.0]] {
+            let (a, b) = (grown.0.value(&v(&[m[0], m[1], -3.0])), grown.1.value(&v(&m)));
+            assert!((a - b).abs() <= 1e-9 * b, "grown at {m:?}: {a} against the planar {b}");
+        }
+        assert!(p.grown_by(&not_psd_3()).is_err());
         let not_psd = DMatrix::from_row_slice(3, 3, &[0.04, 0.0, 0.0, 0.0, -0.02, 0.0, 0.0, 0.0, 0.5]);
         assert!(p.expected_under(&not_psd).is_err());
+    }
+
+    fn not_psd_3() -> DMatrix<f64> {
+        DMatrix::from_row_slice(3, 3, &[0.04, 0.0, 0.0, 0.0, -0.02, 0.0, 0.0, 0.0, 0.5])
+    }
+
+    #[test]
+    fn growing_by_the_spread_moves_the_boundary_out_by_its_standard_deviations() {
+        let (a, margin, pb) = (0.5, 0.2, 100.0);
+        let mut p = ObstaclePenalty::new(2).unwrap();
+        p.add_from_geometry(v(&[1.0, -2.0]), &[a, a], None, margin, pb, 1e-6).unwrap();
+        let peak = p.value(&v(&[1.0, -2.0]));
+        for sd in [0.05, 0.3, 1.0] {
+            // An isotropic spread: the circle grows by exactly 2 sd (C = (2 sd)^2 I).
+            let g = p.grown_by(&(4.0 * sd * sd * DMatrix::<f64>::identity(2, 2))).unwrap();
+            for angle in [0.0, 1.0, 2.5] {
+                let r = a + 2.0 * sd;
+                let x = v(&[1.0 + r * f64::cos(angle), -2.0 + r * f64::sin(angle)]);
+                assert!((g.value(&x) - pb).abs() <= 1e-9 * pb, "sd {sd}: {} on the grown boundary", g.value(&x));
+            }
+            assert!((g.value(&v(&[1.0, -2.0])) - peak).abs() <= 1e-9 * peak, "the peak is kept");
+        }
+        // An elongated spread grows the covering more along its long axis,
+        // and the grown ellipse contains the Minkowski sum (the support along
+        // each direction is at least the sum of the two supports).
+        let c = DMatrix::from_row_slice(2, 2, &[0.09, 0.0, 0.0, 0.01]);
+        let g = p.grown_by(&c).unwrap();
+        for (dx, dy, support) in [(1.0, 0.0, a + 0.3), (0.0, 1.0, a + 0.1)] {
+            let x = v(&[1.0 + dx * support, -2.0 + dy * support]);
+            assert!(g.value(&x) >= pb * (1.0 - 1e-9), "along ({dx}, {dy}): {} < P_b at the summed support", g.value(&x));
+        }
+        // No spread: the penalty itself.
+        let z = p.grown_by(&DMatrix::zeros(2, 2)).unwrap();
+        let x = v(&[1.6, -1.7]);
+        assert!((z.value(&x) - p.value(&x)).abs() <= 1e-12 * p.value(&x));
+        assert!(p.grown_by(&DMatrix::zeros(3, 3)).is_err());
+        // The berth the cost uses is the grown penalty.
+        let q = p.clone().with_covariance_scale(4.0).unwrap();
+        let c = 0.01 * DMatrix::<f64>::identity(2, 2);
+        let under = q.under_covariance(&c).unwrap();
+        let (mut gr, mut h) = (DVector::zeros(2), DMatrix::zeros(2, 2));
+        let on = v(&[1.0 + a + 0.2, -2.0]);
+        assert!((under.penalty(&on, &mut gr, &mut h) - pb).abs() <= 1e-9 * pb);
     }
 
     #[test]

@@ -73,7 +73,7 @@ impl PyObstaclePenalty {
     fn n_ellipsoids(&self) -> usize {
         self.inner.ellipsoids().len()
     }
-    /// s in E[f(x)], x ~ N(x_map, s Sigma_t): 0 is the paper's MAP penalty.
+    /// The berth: each covering grown by s Sigma_t (sqrt(s) standard deviations); 0 is the paper's MAP penalty.
     #[getter]
     fn covariance_scale(&self) -> f64 {
         self.inner.covariance_scale()
@@ -86,6 +86,12 @@ impl PyObstaclePenalty {
     /// The penalty's expectation under x ~ N(m, covariance), as a penalty of m.
     fn expected_under(&self, covariance: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
         Ok(Self { inner: self.inner.expected_under(&mat(&covariance)).map_err(to_py)? })
+    }
+    /// The penalty of the obstacles grown by the spread `covariance` (the
+    /// berth the planner uses: each covering ellipsoid grown to contain its
+    /// Minkowski sum with the spread's ellipsoid, P_b on the grown boundary).
+    fn grown_by(&self, covariance: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        Ok(Self { inner: self.inner.grown_by(&mat(&covariance)).map_err(to_py)? })
     }
     fn __len__(&self) -> usize {
         self.inner.ellipsoids().len()

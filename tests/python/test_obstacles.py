@@ -184,7 +184,7 @@ def test_covariance_scale_keeps_a_wider_berth(tmp_path):
     f.write_text('extends = "two-walls"\n[obstacles]\ncovariance_scale = 0\n')
     narrow = bp.load_scenario(f)
     wide = base
-    assert wide.penalty.covariance_scale == 0.5 and narrow.penalty.covariance_scale == 0.0
+    assert wide.penalty.covariance_scale == 9.0 and narrow.penalty.covariance_scale == 0.0
     b = base.initial_belief(1000, seed=0)
     r0 = bp.plan(narrow, b)
     r1 = bp.plan(wide, b)
