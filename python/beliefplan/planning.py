@@ -342,7 +342,7 @@ def evaluate_cost(
         The controls whose rollout the particles' deviations are propagated
         along (``controls`` by default), held fixed as the SQP holds its
         start's during a solve (the paper's linearisation), and along which
-        the expected penalty's spread is predicted (``covariance_scale`` >
+        the berth's spread is predicted (``covariance_scale`` >
         0). For linear dynamics without that berth it does not matter. For
         nonlinear ones the gradient is that
         of the cost with the nominal held: ``evaluate_cost(sc, b, u,

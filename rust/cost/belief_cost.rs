@@ -73,7 +73,7 @@ impl BeliefMoments {
 /// Sigma^- = A Sigma A^T + G Q G^T, then the measurement update at the
 /// predicted state with the sensor's Jacobian H and noise N(x),
 /// Sigma = Sigma^- - Sigma^- H^T (H Sigma^- H^T + N)^{-1} H Sigma^-.
-/// This is the berth of the expected penalty (`covariance_scale`): it
+/// This is the spread the berth grows the obstacles by (`covariance_scale`): it
 /// shrinks where the plan localises, as the filter's spread will. (The
 /// belief cost's own Sigma_t = Phi_t S Phi_t^T is the paper's and stays.)
 /// A singular innovation covariance skips that update.
@@ -490,8 +490,8 @@ impl<'p> BeliefCost<'p> {
             let s = j as f64 / m as f64;
             point.copy_from(&traj.states[t - 1]);
             point.axpy(s, &traj.states[t], 1.0 - s);
-            // The problem's own penalties (at the MAP), not their expectation
-            // under the spread: this term is about the MAP path cutting an obstacle.
+            // The problem's own penalties (at the MAP), not the berth's grown
+            // ones: this term is about the MAP path cutting an obstacle.
             for (pen, &near) in pens.iter().zip(near) {
                 if !near {
                     continue;

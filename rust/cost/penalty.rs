@@ -19,8 +19,8 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     /// The penalty to use at a stage whose predicted spread about the MAP is
     /// `sigma` (Sigma_t = Phi_t S Phi_t^T), as a penalty of the MAP state;
     /// `None` (the default): this penalty itself, at the MAP, as the paper does.
-    /// [`crate::cost::ObstaclePenalty`] returns its expectation under
-    /// N(x_map, s Sigma_t) when given a covariance scale s > 0.
+    /// [`crate::cost::ObstaclePenalty`] returns the penalty of its obstacles
+    /// grown by s Sigma_t when given a covariance scale s > 0 (the berth).
     fn under_covariance(&self, _sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
         None
     }
