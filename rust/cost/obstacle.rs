@@ -170,21 +170,17 @@ impl ObstaclePenalty {
         self.covariance_scale
     }
 
-    /// The penalty's expectation under x ~ N(m, C) as a penalty of m:
-    /// E[M e^{-(x-c)^T A (x-c)}] = M det(I + 2 A C)^{-1/2} e^{-(m-c)^T A' (m-c)},
-    /// A' = (I + 2 A C)^{-1} A = (A^{-1} + 2 C)^{-1}: each ellipsoid widens by
-    /// the spread and its peak drops. Exact for the sum; for the max, the max
-    /// of the expectations.
-    pub fn expected_under(&self, c: &DMatrix<f64>) -> Result<Self> {
+    /// A penalty with this one's settings and no ellipsoids yet (the berth's
+    /// own scale 0), for the ellipsoids transformed by the spread `c`, once
+    /// `c` is checked: n_x x n_x, finite, positive semi-definite (`what` names it).
+    fn empty_for_spread(&self, what: &str, c: &DMatrix<f64>) -> Result<Self> {
         let n = self.dim;
         if c.nrows() != n || c.ncols() != n {
-            return Err(BeliefPlanError::shape("covariance", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
+            return Err(BeliefPlanError::shape(what, format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
         }
-        check_finite("covariance", c.as_slice())?;
-        // One PSD test of the spread; each A' = (A^{-1} + 2 C)^{-1} is then PSD
-        // (singular where A is: a coordinate A does not weigh stays unweighed).
-        check_psd("covariance", c)?;
-        let mut out = Self {
+        check_finite(what, c.as_slice())?;
+        check_psd(what, c)?;
+        Ok(Self {
             dim: n,
             ellipsoids: Vec::with_capacity(self.ellipsoids.len()),
             boxes: Vec::with_capacity(self.boxes.len()),
@@ -193,7 +189,19 @@ impl ObstaclePenalty {
             covariance_scale: 0.0,
             min_feature: self.min_feature,
             min_boundary: self.min_boundary,
-        };
+        })
+    }
+
+    /// The penalty's expectation under x ~ N(m, C) as a penalty of m:
+    /// E[M e^{-(x-c)^T A (x-c)}] = M det(I + 2 A C)^{-1/2} e^{-(m-c)^T A' (m-c)},
+    /// A' = (I + 2 A C)^{-1} A = (A^{-1} + 2 C)^{-1}: each ellipsoid widens by
+    /// the spread and its peak drops. Exact for the sum; for the max, the max
+    /// of the expectations.
+    pub fn expected_under(&self, c: &DMatrix<f64>) -> Result<Self> {
+        // One PSD test of the spread; each A' = (A^{-1} + 2 C)^{-1} is then PSD
+        // (singular where A is: a coordinate A does not weigh stays unweighed).
+        let mut out = self.empty_for_spread("covariance", c)?;
+        let n = self.dim;
         let mut m = DMatrix::<f64>::zeros(n, n);
         for e in &self.ellipsoids {
             // m = I + 2 A C.
@@ -226,22 +234,8 @@ impl ObstaclePenalty {
     /// on the grown boundary has its k-sigma ellipsoid touching the obstacle's
     /// covering. An axis E leaves unbounded (a heading) stays unweighed.
     pub fn grown_by(&self, c: &DMatrix<f64>) -> Result<Self> {
+        let mut out = self.empty_for_spread("spread", c)?;
         let n = self.dim;
-        if c.nrows() != n || c.ncols() != n {
-            return Err(BeliefPlanError::shape("spread", format!("{n}x{n}"), format!("{}x{}", c.nrows(), c.ncols())));
-        }
-        check_finite("spread", c.as_slice())?;
-        check_psd("spread", c)?;
-        let mut out = Self {
-            dim: n,
-            ellipsoids: Vec::with_capacity(self.ellipsoids.len()),
-            boxes: Vec::with_capacity(self.boxes.len()),
-            grid: std::sync::OnceLock::new(),
-            combination: self.combination,
-            covariance_scale: 0.0,
-            min_feature: self.min_feature,
-            min_boundary: self.min_boundary,
-        };
         let mut ac = DMatrix::<f64>::zeros(n, n);
         for e in &self.ellipsoids {
             // E^{-1} = A / kappa; n_E = the rows A weighs.
