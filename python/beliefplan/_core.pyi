@@ -571,7 +571,7 @@ class TwoPhaseSolution:
         """Seconds of the belief's MAP and scatter before the solves."""
     @property
     def candidates(self) -> list[dict[str, Any]]:
-        """Every start's phase 2: start ("given", "convex" or "route"), route, length, status, cost, iterations, collision_free."""
+        """Every start's phase 2: start ("given", "convex" or "route"), route, length, clearance (the route's distance kept from the obstacles: the margin plus the berth's), status, cost, iterations, collision_free, penalty, within_berth."""
     @property
     def chosen(self) -> int:
         """The index in `candidates` of the plan kept."""

@@ -576,6 +576,14 @@ impl StatePenalty for ObstaclePenalty {
         }
     }
 
+    fn berth_scale(&self) -> f64 {
+        if self.ellipsoids.is_empty() {
+            0.0
+        } else {
+            self.covariance_scale
+        }
+    }
+
     fn under_covariance(&self, sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
         if self.covariance_scale == 0.0 || self.ellipsoids.is_empty() {
             return None;

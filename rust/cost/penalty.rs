@@ -25,6 +25,13 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
         None
     }
 
+    /// The berth's covariance scale s: [`Self::under_covariance`] grows the
+    /// penalty by s Sigma_t, so a state keeps about sqrt(s) standard
+    /// deviations of the predicted spread from it. 0 (the default): no berth.
+    fn berth_scale(&self) -> f64 {
+        0.0
+    }
+
     /// The size of the smallest feature this penalty resolves (for an
     /// obstacle penalty, its narrowest covering ellipsoid's smallest
     /// semi-axis): the cost samples each segment between consecutive MAP

@@ -167,12 +167,13 @@ fn candidate_dicts(py: Python<'_>, s: &TwoPhaseSolution) -> PyResult<Py<PyAny>> 
     for c in &s.candidates {
         let d = PyDict::new(py);
         d.set_item("start", c.start.name())?;
-        let (route, length) = match c.start {
-            StartKind::Route { index, length } => (Some(index), Some(length)),
-            _ => (None, None),
+        let (route, length, clearance) = match c.start {
+            StartKind::Route { index, length, clearance } => (Some(index), Some(length), Some(clearance)),
+            _ => (None, None, None),
         };
         d.set_item("route", route)?;
         d.set_item("length", length)?;
+        d.set_item("clearance", clearance)?;
         d.set_item("status", c.status.name())?;
         d.set_item("cost", c.cost)?;
         d.set_item("iterations", c.iterations)?;

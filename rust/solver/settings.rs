@@ -279,7 +279,8 @@ sqp_settings! {
     continuation_stage_iterations: usize = 15;
     /// Two-phase solve on a problem with an obstacle map: besides the convex plan, start
     /// phase 2 from this many distinct collision-free global routes (visibility graph over the
-    /// obstacles inflated by the map's margin) and keep the cheapest plan that is solved and
+    /// obstacles inflated by the map's margin plus the berth's clearance, or the margin alone
+    /// where that leaves no route) and keep the cheapest plan that is solved and
     /// clear of the true obstacles; 0 starts from the convex plan only (the paper).
     global_routes: usize = 3;
     /// With `global_routes`: run every start and keep the cheapest good plan (true), or

@@ -15,7 +15,9 @@
 //! with an obstacle map ([`crate::problem::PlanningProblem::with_obstacle_map`])
 //! phase 2 also starts from up to `global_routes` distinct collision-free
 //! routes around the inflated obstacles (a visibility graph,
-//! [`crate::geometry::global_routes`]), each resampled to K steps and followed
+//! [`crate::geometry::global_routes`]; inflated by the map's margin plus the
+//! berth's clearance, [`berth_clearance`], or by the margin alone where that
+//! leaves no route), each resampled to K steps and followed
 //! by the controls u_t = B^+ (p_{t+1} - p_t) (linear dynamics whose position
 //! rows of A are the identity's). Each start runs its own phase 2; the plan
 //! kept is the cheapest one that is solved, whose MAP path is clear of the
@@ -48,8 +50,10 @@ pub enum StartKind {
     Given,
     /// Phase 1's convex plan (the paper).
     Convex,
-    /// The `index`-th global route (shortest first), of this length.
-    Route { index: usize, length: f64 },
+    /// The `index`-th global route (shortest first), of this length, kept
+    /// this far from the true obstacles (the map's margin plus the berth's
+    /// clearance, or the margin alone where the berth's leaves no route).
+    Route { index: usize, length: f64, clearance: f64 },
 }
 
 impl StartKind {
@@ -229,7 +233,7 @@ impl SqpSolver {
         }
         if !done {
             let tr = Instant::now();
-            let routes = self.route_starts(moments, horizon);
+            let routes = self.route_starts(moments, horizon, &u);
             route_time = tr.elapsed().as_secs_f64();
             for (kind, start) in routes {
                 let run = self.phase2(moments, horizon, start, target, &mut counts)?;
@@ -294,7 +298,7 @@ impl SqpSolver {
     /// Controls following each global route from the MAP to the goal, when
     /// the problem has an obstacle map, routes are asked for and the dynamics
     /// move the position as x' = x + B u; none otherwise or when no route exists.
-    fn route_starts(&self, moments: &BeliefMoments, horizon: usize) -> Vec<(StartKind, Vec<f64>)> {
+    fn route_starts(&self, moments: &BeliefMoments, horizon: usize, convex: &[f64]) -> Vec<(StartKind, Vec<f64>)> {
         let problem = self.problem();
         let (Some(map), k) = (problem.obstacle_map(), self.settings().global_routes) else {
             return Vec::new();
@@ -310,9 +314,30 @@ impl SqpSolver {
         let mut settings = map.route_settings().clone();
         settings.routes = k;
         let goal = map.point(problem.goal().as_slice());
-        let Ok(found) = global_routes(map.point(moments.map.as_slice()), goal, map.polygons(), &settings) else {
+        // The routes keep the berth's clearance where the map leaves room for
+        // it (a route inside the berth starts the continuation at a tiny beta,
+        // and one through a gap narrower than the berth is rarely within it);
+        // else the map's margin alone.
+        let from = map.point(moments.map.as_slice());
+        let base = settings.margin;
+        let berth = berth_clearance(problem, moments, horizon, convex, (pi, pj));
+        let mut found = None;
+        for extra in [berth, 0.0] {
+            settings.margin = base + extra;
+            if let Ok(f) = global_routes(from, goal, map.polygons(), &settings) {
+                if !f.routes.is_empty() {
+                    found = Some(f);
+                    break;
+                }
+            }
+            if extra == 0.0 {
+                break;
+            }
+        }
+        let Some(found) = found else {
             return Vec::new();
         };
+        let clearance = settings.margin;
         let nu = problem.control_dim();
         let mut out = Vec::new();
         for (index, route) in found.routes.iter().enumerate() {
@@ -326,7 +351,7 @@ impl SqpSolver {
                 None => route_tracking(problem, moments, &points, (pi, pj)),
             };
             if controls.iter().all(|v| v.is_finite()) {
-                out.push((StartKind::Route { index, length: route.length }, controls));
+                out.push((StartKind::Route { index, length: route.length, clearance }, controls));
             }
         }
         out
@@ -402,6 +427,41 @@ impl SqpSolver {
         let b = (ratio * floor / penalty).max(last * growth);
         Ok(if b < target / growth.sqrt() { b } else { target })
     }
+}
+
+/// The clearance the berth asks of a route beyond the map's margin:
+/// sqrt(s) times the median, over x_1..x_K, of the position spread's largest
+/// standard deviation, the filter's spread predicted along `controls` (the
+/// convex plan: [`crate::cost::predicted_spread`], the spread the berth grows
+/// the obstacles by). The median, not the largest: the spread is widest at
+/// the start and shrinks as the plan localises, and a route kept that far
+/// from every obstacle would close gaps the robot reaches localised. 0
+/// without a berth (s = 0).
+fn berth_clearance(
+    problem: &crate::problem::PlanningProblem,
+    moments: &BeliefMoments,
+    horizon: usize,
+    controls: &[f64],
+    (pi, pj): (usize, usize),
+) -> f64 {
+    let s = problem.penalties().iter().map(|p| p.berth_scale()).fold(0.0, f64::max);
+    if !(s > 0.0) || controls.len() != horizon * problem.control_dim() || controls.iter().any(|v| !v.is_finite()) {
+        return 0.0;
+    }
+    let mut sd: Vec<f64> = crate::cost::predicted_spread(problem, moments, horizon, controls)
+        .iter()
+        .map(|c| {
+            // The largest eigenvalue of the position block.
+            let (a, b, d) = (c[(pi, pi)], c[(pi, pj)], c[(pj, pj)]);
+            (0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()).max(0.0).sqrt()
+        })
+        .filter(|v| v.is_finite())
+        .collect();
+    if sd.is_empty() {
+        return 0.0;
+    }
+    sd.sort_by(f64::total_cmp);
+    s.sqrt() * sd[sd.len() / 2]
 }
 
 /// The position rows of B when the dynamics are linear and move the

@@ -58,18 +58,40 @@ def test_the_riccati_ipm_and_clarabel_agree_on_a_generated_map():
 
 
 @pytest.mark.parametrize("belief_seed", [0, 1])
-def test_a_gap_narrower_than_the_spread_is_not_kept_when_a_route_within_the_berth_exists(belief_seed):
-    # Map 4: the shortest route passes a 0.53-wide gap between two
-    # rectangles where the belief's spread makes the berth's expected
-    # penalty 1e5-1e6 (a clear MAP path, yet 4 of 20 closed-loop runs
-    # touched the wall there). The plan kept is a route within the berth.
+def test_the_routes_keep_the_berths_clearance_past_a_gap_narrower_than_the_spread(belief_seed):
+    # Map 4: the shortest route around the obstacles inflated by the margin
+    # passes a 0.53-wide gap between two rectangles where the berth's penalty
+    # is 1e5-1e6 (a clear MAP path, yet 4 of 20 closed-loop runs touched the
+    # wall there). The routes now keep the margin plus the berth's clearance
+    # (3 sd of the predicted spread, 0.18 here), which that gap cannot give:
+    # every route starts outside it and the plan kept is within the berth.
     sc = random_map(4)
     b = sc.initial_belief(1000, seed=belief_seed)
     r = bp.plan(sc, b)
     assert r.success, r.message
-    first, chosen = r.candidates[0], r.candidates[r.chosen]
-    assert not first["within_berth"] and first["penalty"] > 100
+    margin = 0.2  # random_map's default margin
+    routes = [c for c in r.candidates if c["start"] == "route"]
+    assert routes and all(c["clearance"] > margin + 0.1 for c in routes)
+    chosen = r.candidates[r.chosen]
     assert chosen["within_berth"] and chosen["penalty"] <= 1.0
+    assert chosen["status"] == "solved" and chosen["collision_free"]
+    # Without a berth the routes keep the margin alone.
+    flat = random_map(4, covariance_scale=0.0)
+    r0 = bp.plan(flat, flat.initial_belief(1000, seed=belief_seed))
+    assert all(c["clearance"] == pytest.approx(margin) for c in r0.candidates if c["start"] == "route")
+
+
+@pytest.mark.parametrize("belief_seed", [0, 1])
+def test_a_solved_clear_plan_outside_the_berth_is_not_kept_when_a_later_start_is_within_it(belief_seed):
+    # Map 23: the first route's plan is solved and its MAP path clear, but its
+    # berth penalty is 2e3-2e4 (above P_b = 100); the second route's is within.
+    sc = random_map(23)
+    r = bp.plan(sc, sc.initial_belief(1000, seed=belief_seed))
+    assert r.success, r.message
+    first, chosen = r.candidates[0], r.candidates[r.chosen]
+    assert first["status"] == "solved" and first["collision_free"]
+    assert not first["within_berth"] and first["penalty"] > 100
+    assert r.chosen > 0 and chosen["within_berth"] and chosen["penalty"] <= 100
     assert chosen["status"] == "solved" and chosen["collision_free"]
 
 
