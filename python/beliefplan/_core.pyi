@@ -433,6 +433,7 @@ class SqpSettings:
     continuation_stage_iterations: int
     global_routes: int
     all_routes: bool
+    parallel_starts: bool
     spread_follows_iterate: bool
     reuse_qp_solver: bool
     qp_tolerance: float
@@ -459,6 +460,7 @@ class SqpSettings:
         continuation_stage_iterations: int = ...,
         global_routes: int = ...,
         all_routes: bool = ...,
+        parallel_starts: bool = ...,
         spread_follows_iterate: bool = ...,
         reuse_qp_solver: bool = ...,
         qp_tolerance: float = ...,

@@ -55,6 +55,21 @@ pub(crate) struct SqpIteration<'a, 'p> {
     counts: StepCounts,
     timings: SqpTimings,
     iterations: usize,
+    cancel: Option<Cancel>,
+}
+
+/// A solve's cancellation: it stops once `first_good` (shared by parallel
+/// starts) falls below its own `index` (an earlier start was kept).
+#[derive(Debug, Clone)]
+pub(crate) struct Cancel {
+    pub first_good: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    pub index: usize,
+}
+
+impl Cancel {
+    pub fn is_set(&self) -> bool {
+        self.first_good.load(std::sync::atomic::Ordering::Relaxed) < self.index
+    }
 }
 
 fn inf_norm(v: &[f64]) -> f64 {
@@ -103,7 +118,14 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             counts: StepCounts::default(),
             timings,
             iterations: 0,
+            cancel: None,
         }
+    }
+
+    /// Stops at the next iteration once `cancel` is set.
+    pub fn with_cancel(mut self, cancel: Option<Cancel>) -> Self {
+        self.cancel = cancel;
+        self
     }
 
     /// Runs to a status and returns the solution at the best iterate.
@@ -118,6 +140,9 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
 
     fn iterate(&mut self) -> Stop {
         for iter in 1..=self.settings.max_iterations {
+            if self.cancel.as_ref().is_some_and(Cancel::is_set) {
+                return Stop::new(SqpStatus::Cancelled, format!("cancelled after {} iterations", iter - 1));
+            }
             if let Some(limit) = self.settings.time_limit {
                 if self.t0.elapsed().as_secs_f64() > limit {
                     return Stop::new(SqpStatus::TimeLimit, format!("time limit of {limit} s reached after {} iterations", iter - 1));

@@ -288,6 +288,12 @@ sqp_settings! {
     /// and clear: the convex start first when the convex plan's path is clear, else the routes
     /// (shortest first) and the convex start last.
     all_routes: bool = false;
+    /// With `global_routes`: after the first start (alone: most plans need no other), run the
+    /// rest in parallel, as many at once as rayon's pool has threads (`RAYON_NUM_THREADS`),
+    /// still taking them in order: the plan kept, every reported candidate and count are those
+    /// of the sequential run (a start after the first good one is stopped and dropped), only
+    /// the wall time differs. false: one at a time.
+    parallel_starts: bool = true;
     /// Nonlinear dynamics: propagate the particles' spread along each iterate's own Jacobians
     /// (the cost is J(u) itself, its gradient through the dynamics' curvature) instead of along
     /// the start's, held during the solve (false: the paper's linearisation).
@@ -388,9 +394,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 23);
+        assert_eq!(SqpSettings::FIELDS.len(), 24);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[22], "verbose");
+        assert_eq!(SqpSettings::FIELDS[23], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

@@ -18,6 +18,10 @@ pub enum SqpStatus {
     LineSearchFailed,
     /// The QP solver failed numerically, or the cost became non-finite.
     NumericalError,
+    /// Stopped by its caller (a parallel start made redundant by an earlier
+    /// one: [`crate::solver::SqpSettings::parallel_starts`]; such a solve is
+    /// dropped, never reported).
+    Cancelled,
 }
 
 impl SqpStatus {
@@ -29,6 +33,7 @@ impl SqpStatus {
             SqpStatus::Infeasible => "infeasible",
             SqpStatus::LineSearchFailed => "line_search_failed",
             SqpStatus::NumericalError => "numerical_error",
+            SqpStatus::Cancelled => "cancelled",
         }
     }
     pub fn is_success(&self) -> bool {

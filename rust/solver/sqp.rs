@@ -7,7 +7,7 @@
 
 use std::time::Instant;
 
-use super::iteration::SqpIteration;
+use super::iteration::{Cancel, SqpIteration};
 use super::observer::{SqpObserver, StderrObserver};
 use super::settings::{QpForm, SqpSettings};
 use super::solution::SqpSolution;
@@ -29,6 +29,10 @@ pub struct SqpSolver {
     map_estimator: MapEstimator,
     ws: Option<Workspace>,
     observer: Option<Box<dyn SqpObserver>>,
+    /// The solves' cancellation while this solver runs one of parallel starts.
+    pub(crate) cancel: Option<Cancel>,
+    /// Solvers for the parallel starts (built on first use, kept for reuse).
+    pub(crate) helpers: Vec<SqpSolver>,
 }
 
 impl std::fmt::Debug for SqpSolver {
@@ -53,7 +57,7 @@ impl SqpSolver {
     /// A solver for `problem` (settings validated here).
     pub fn new(problem: PlanningProblem, settings: SqpSettings) -> Result<Self> {
         settings.validate()?;
-        Ok(Self { problem, settings, map_estimator: MapEstimator::default(), ws: None, observer: None })
+        Ok(Self { problem, settings, map_estimator: MapEstimator::default(), ws: None, observer: None, cancel: None, helpers: Vec::new() })
     }
 
     pub fn problem(&self) -> &PlanningProblem {
@@ -62,6 +66,7 @@ impl SqpSolver {
     /// Mutable problem access drops the cached workspace (its QP pattern may change).
     pub fn problem_mut(&mut self) -> &mut PlanningProblem {
         self.ws = None;
+        self.helpers.clear();
         &mut self.problem
     }
     pub fn settings(&self) -> &SqpSettings {
@@ -71,6 +76,7 @@ impl SqpSolver {
         settings.validate()?;
         self.settings = settings;
         self.ws = None;
+        self.helpers.clear();
         Ok(())
     }
     pub fn map_estimator(&self) -> &MapEstimator {
@@ -168,7 +174,7 @@ impl SqpSolver {
         } else {
             &self.settings
         };
-        let result = SqpIteration::new(&cost, settings, &mut ws, observer, t0).run();
+        let result = SqpIteration::new(&cost, settings, &mut ws, observer, t0).with_cancel(self.cancel.clone()).run();
         self.ws = Some(ws);
         Ok(result)
     }

@@ -30,11 +30,22 @@
 //! start first when the convex plan's path is clear of the obstacles, then
 //! the routes, shortest first; when the convex path crosses an obstacle, the
 //! routes first and the convex start last.
+//!
+//! With `parallel_starts` (the default) the starts after the first run as
+//! many at once as rayon's pool has threads, each on its own solver (this one
+//! and its helpers, kept between plans), still in that order (the first runs
+//! alone: most plans need no other, and on this 2-vCPU machine a second
+//! start beside it slowed it down more than it saved): once a start is good,
+//! the starts after it in its window are cancelled and dropped. The plan, the
+//! candidates and the counts are the sequential run's whatever the thread
+//! count (a solve's result depends on its input only, not on its workspace's
+//! history); only the wall time differs.
 
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector};
 
+use super::iteration::Cancel;
 use super::solution::{SqpSolution, SqpStatus};
 use super::sqp::check_initial_controls;
 use super::sqp::SqpSolver;
@@ -157,6 +168,15 @@ struct Counts {
 }
 
 impl Counts {
+    fn merge(&mut self, o: &Counts) {
+        self.iterations += o.iterations;
+        self.qp_iterations += o.qp_iterations;
+        self.clarabel_solves += o.clarabel_solves;
+        self.bound_free_solves += o.bound_free_solves;
+        self.ipm_solves += o.ipm_solves;
+        self.exact_curvature_steps += o.exact_curvature_steps;
+    }
+
     fn add(&mut self, s: &SqpSolution) {
         self.iterations += s.iterations;
         self.qp_iterations += s.qp_iterations;
@@ -225,29 +245,51 @@ impl SqpSolver {
         let nx = self.problem().state_dim();
         let convex_first = all || self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&c.states, nx));
         convex = Some(c);
-        let mut done = false;
+        let threads = if self.settings().parallel_starts { rayon::current_num_threads().max(1) } else { 1 };
+        // The starts in the order they are taken; the routes are found only
+        // when a start needs them (one at a time, after a convex start that
+        // was not good).
+        let mut starts: Vec<(StartKind, Vec<f64>)> = Vec::new();
+        let mut routes_found = false;
         if convex_first {
-            let run = self.phase2(moments, horizon, u.clone(), target, &mut counts)?;
-            done = !all && self.is_good(&run);
-            runs.push((StartKind::Convex, run));
+            starts.push((StartKind::Convex, u.clone()));
         }
-        if !done {
+        if !convex_first {
             let tr = Instant::now();
-            let routes = self.route_starts(moments, horizon, &u);
+            starts.extend(self.route_starts(moments, horizon, &u));
             route_time = tr.elapsed().as_secs_f64();
-            for (kind, start) in routes {
-                let run = self.phase2(moments, horizon, start, target, &mut counts)?;
-                let good = self.is_good(&run);
-                runs.push((kind, run));
-                if good && !all {
-                    done = true;
+            routes_found = true;
+        }
+        if !convex_first {
+            starts.push((StartKind::Convex, u.clone()));
+        }
+        let mut next = 0;
+        loop {
+            if next == starts.len() && !routes_found {
+                let tr = Instant::now();
+                starts.extend(self.route_starts(moments, horizon, &u));
+                route_time = tr.elapsed().as_secs_f64();
+                routes_found = true;
+            }
+            if next == starts.len() {
+                break;
+            }
+            // The first start alone (most plans need no other: running the
+            // next beside it slows it down more than it saves), then as many
+            // at once as there are threads.
+            let end = if next == 0 { 1 } else { (next + threads).min(starts.len()) };
+            let (window, good) = self.run_window(moments, horizon, &starts[next..end], target, all)?;
+            for (j, (run, c)) in window.into_iter().enumerate() {
+                counts.merge(&c);
+                runs.push((starts[next + j].0, run));
+                if good == Some(j) {
                     break;
                 }
             }
-        }
-        if !convex_first && !done {
-            let run = self.phase2(moments, horizon, u, target, &mut counts)?;
-            runs.push((StartKind::Convex, run));
+            if good.is_some() {
+                break;
+            }
+            next = end;
         }
         Ok(self.finish(convex, runs, counts, route_time, t0))
     }
@@ -259,6 +301,67 @@ impl SqpSolver {
         s.status == SqpStatus::Solved
             && self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&s.states, self.problem().state_dim()))
             && run.penalty <= self.boundary_value()
+    }
+
+    /// Phase 2 from each of `starts`, in parallel when there are several
+    /// (each on its own solver: this one and its helpers). Returns the runs
+    /// up to the first good one ([`Self::is_good`]; every run with `all`) with
+    /// their counts, and that one's index. A run after the first good one is
+    /// cancelled and dropped, so the result is the sequential one.
+    #[allow(clippy::type_complexity)]
+    fn run_window(
+        &mut self,
+        moments: &BeliefMoments,
+        horizon: usize,
+        starts: &[(StartKind, Vec<f64>)],
+        target: f64,
+        all: bool,
+    ) -> Result<(Vec<(Phase2, Counts)>, Option<usize>)> {
+        use rayon::prelude::*;
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        if starts.len() == 1 {
+            let mut c = Counts::default();
+            let run = self.phase2(moments, horizon, starts[0].1.clone(), target, &mut c)?;
+            let good = (!all && self.is_good(&run)).then_some(0);
+            return Ok((vec![(run, c)], good));
+        }
+        let mut helpers = std::mem::take(&mut self.helpers);
+        while helpers.len() + 1 < starts.len() {
+            let mut settings = self.settings().clone();
+            settings.verbose = false;
+            helpers.push(SqpSolver::new(self.problem().clone(), settings)?);
+        }
+        let first_good = std::sync::Arc::new(AtomicUsize::new(usize::MAX));
+        let results: Vec<Result<(Phase2, Counts)>> = {
+            let mut solvers: Vec<&mut SqpSolver> = Vec::with_capacity(starts.len());
+            solvers.push(&mut *self);
+            solvers.extend(helpers.iter_mut());
+            solvers
+                .into_par_iter()
+                .zip(starts.par_iter())
+                .enumerate()
+                .map(|(j, (solver, (_, start)))| {
+                    solver.cancel = (!all).then(|| Cancel { first_good: first_good.clone(), index: j });
+                    let mut c = Counts::default();
+                    let run = solver.phase2(moments, horizon, start.clone(), target, &mut c);
+                    solver.cancel = None;
+                    if let Ok(r) = &run {
+                        if !all && r.solution.status != SqpStatus::Cancelled && solver.is_good(r) {
+                            first_good.fetch_min(j, Ordering::Relaxed);
+                        }
+                    }
+                    run.map(|r| (r, c))
+                })
+                .collect()
+        };
+        self.helpers = helpers;
+        let good = first_good.load(Ordering::Relaxed);
+        let keep = if good == usize::MAX { starts.len() } else { good + 1 };
+        let mut out = Vec::with_capacity(keep);
+        for r in results.into_iter().take(keep) {
+            out.push(r?);
+        }
+        Ok((out, (good != usize::MAX).then_some(good)))
     }
 
     /// The smallest boundary value P_b of the problem's penalties.
@@ -287,6 +390,9 @@ impl SqpSolver {
                     f64::INFINITY
                 };
                 return Ok(Phase2 { solution: sol, betas, stage_iterations, penalty });
+            }
+            if sol.status == SqpStatus::Cancelled {
+                return Ok(Phase2 { solution: sol, betas, stage_iterations, penalty: f64::INFINITY });
             }
             if sol.controls.iter().all(|v| v.is_finite()) {
                 // The stage's best iterate, solved or not: the next stage starts there.

@@ -118,6 +118,13 @@ pub(crate) struct Workspace {
     /// iteration limit, and away from the solution it keeps failing.
     exact_ipm_cooldown: usize,
     exact_ipm_backoff: usize,
+    /// Steps for which the interior-point method skips the full exact
+    /// curvature (tau = 1) in front of a smaller blend, after it failed there
+    /// (each failure doubles the pause up to [`MAX_EXACT_IPM_PAUSE`], a
+    /// success ends it): near a nearly singular solution that attempt keeps
+    /// failing on accuracy and doubles every step's QP work.
+    full_tau_cooldown: usize,
+    full_tau_backoff: usize,
 }
 
 impl Workspace {
@@ -152,6 +159,8 @@ impl Workspace {
             exact: None,
             exact_ipm_cooldown: 0,
             exact_ipm_backoff: 1,
+            full_tau_cooldown: 0,
+            full_tau_backoff: 1,
         })
     }
 
@@ -168,6 +177,8 @@ impl Workspace {
         }
         self.exact_ipm_cooldown = 0;
         self.exact_ipm_backoff = 1;
+        self.full_tau_cooldown = 0;
+        self.full_tau_backoff = 1;
     }
 
     pub fn matches(&self, horizon: usize, form: QpForm, nx: usize, nu: usize) -> bool {
@@ -262,8 +273,15 @@ impl Workspace {
     /// model is tried first then, and its Newton step kept when it solves.
     fn ipm_step(&mut self, problem: &PlanningProblem, tau: Option<f64>, counts: &mut StepCounts) -> Option<StepKind> {
         if let Some(tau) = tau {
-            let taus: &[f64] = if tau < 1.0 { &[1.0, tau] } else { &[tau] };
+            let full_first = tau < 1.0 && self.full_tau_cooldown == 0;
+            self.full_tau_cooldown = self.full_tau_cooldown.saturating_sub(1);
+            let taus: &[f64] = if full_first { &[1.0, tau] } else { &[tau] };
             for (i, &t) in taus.iter().enumerate() {
+                if i == 1 {
+                    // The full exact curvature failed in front of the blend.
+                    self.full_tau_cooldown = self.full_tau_backoff;
+                    self.full_tau_backoff = (2 * self.full_tau_backoff).min(MAX_EXACT_IPM_PAUSE);
+                }
                 if i > 0 || t != tau {
                     self.fill_blend(t);
                 }
@@ -274,6 +292,9 @@ impl Workspace {
                     counts.ipm_solves += 1;
                     counts.exact_curvature_steps += 1;
                     self.exact_ipm_backoff = 1;
+                    if t == 1.0 {
+                        self.full_tau_backoff = 1;
+                    }
                     return Some(StepKind::ExactQp { tau: t });
                 }
             }
