@@ -37,7 +37,8 @@ def main(argv=None) -> int:
     print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC")
     print(f"command: {' '.join([os.path.basename(sys.executable), *sys.argv])}")
     print(f"load average at the start: {' / '.join(f'{v:.2f}' for v in os.getloadavg())}, {os.cpu_count()} CPUs")
-    settings = bp.SqpSettings(parallel_starts=not a.sequential)
+    # Only with --sequential, so that the script also runs on commits before parallel starts.
+    settings = bp.SqpSettings(parallel_starts=False) if a.sequential else bp.SqpSettings()
     records = []
     for m in range(a.maps):
         sc = random_map(m)
@@ -80,7 +81,13 @@ def main(argv=None) -> int:
         f"SQP iterations p50 {np.median(its):.0f}, p90 {np.percentile(its, 90):.0f}, max {its.max()}, total {its.sum()}"
     )
     print(f"QP (interior-point) iterations in all: {sum(r['qp_iterations'] for r in records)}")
-    print("plans by the number of starts they ran: " + ", ".join(f"{k}: {v}" for k, v in sorted(starts.items())))
+    print(
+        "plans by the number of starts they ran (their time in all): "
+        + ", ".join(
+            f"{k}: {v} ({sum(r['ms'] for r in records if len(r['candidates']) == k):.0f} ms)"
+            for k, v in sorted(starts.items())
+        )
+    )
     if single:
         print(
             f"plans of one start: SQP iterations p50 {np.median([r['iterations'] for r in single]):.0f}, "
