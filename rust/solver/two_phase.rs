@@ -16,7 +16,7 @@
 //! phase 2 also starts from up to `global_routes` distinct collision-free
 //! routes around the inflated obstacles (a visibility graph,
 //! [`crate::geometry::global_routes`]; inflated by the map's margin plus the
-//! berth's clearance, [`berth_clearance`], or by the margin alone where that
+//! berth's clearance, `berth_clearance`, or by the margin alone where that
 //! leaves no route), each resampled to K steps and followed
 //! by the controls u_t = B^+ (p_{t+1} - p_t) (linear dynamics whose position
 //! rows of A are the identity's). Each start runs its own phase 2; the plan
