@@ -246,23 +246,15 @@ impl SqpSolver {
         let convex_first = all || self.problem().obstacle_map().is_none_or(|m| m.path_is_clear(&c.states, nx));
         convex = Some(c);
         let threads = if self.settings().parallel_starts { rayon::current_num_threads().max(1) } else { 1 };
-        // The starts in the order they are taken; the routes are found only
-        // when a start needs them (one at a time, after a convex start that
-        // was not good).
+        // The starts in the order they are taken: the convex start first when
+        // its path is clear, the routes (found when the next start is needed:
+        // never when the convex start is good), and the convex start last
+        // when its path crosses an obstacle.
         let mut starts: Vec<(StartKind, Vec<f64>)> = Vec::new();
-        let mut routes_found = false;
         if convex_first {
             starts.push((StartKind::Convex, u.clone()));
         }
-        if !convex_first {
-            let tr = Instant::now();
-            starts.extend(self.route_starts(moments, horizon, &u));
-            route_time = tr.elapsed().as_secs_f64();
-            routes_found = true;
-        }
-        if !convex_first {
-            starts.push((StartKind::Convex, u.clone()));
-        }
+        let mut routes_found = false;
         let mut next = 0;
         loop {
             if next == starts.len() && !routes_found {
@@ -270,6 +262,9 @@ impl SqpSolver {
                 starts.extend(self.route_starts(moments, horizon, &u));
                 route_time = tr.elapsed().as_secs_f64();
                 routes_found = true;
+                if !convex_first {
+                    starts.push((StartKind::Convex, u.clone()));
+                }
             }
             if next == starts.len() {
                 break;
