@@ -107,7 +107,7 @@ def main(argv=None) -> None:
             r_ref = np.sqrt(np.mean(np.square(ref)))
             for grid in (False, True):
                 r = np.sqrt(np.mean(np.square(ours[grid])))
-                name = "grid=True" if grid else "default"
+                name = "grid (default)" if grid else "sampled (grid=False)"
                 print(
                     f"| {kind} | {n:.0e} | {name} | {r:.4f} | {r_ref:.4f} | {r / r_ref:.2f} | "
                     f"{1e3 * np.median(times[grid]):.3f} | {perm[grid]:.1e} |"

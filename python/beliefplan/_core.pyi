@@ -64,8 +64,8 @@ class ParticleBelief:
     def _restore(particles: _F64, log_weights: _F64, weights: _F64) -> ParticleBelief:
         """Rebuilds a belief exactly from (particles, log_weights, weights) as
         another holds them (pickling; `ParticleBelief::from_parts`)."""
-    def map_estimate(self, grid: bool = False, angles: list[int] = ...) -> _F64:
-        """The MAP estimate (the mode of the belief); `grid`: the binned KDE over all particles; `angles`: components on the circle."""
+    def map_estimate(self, grid: bool = True, angles: list[int] = ...) -> _F64:
+        """The MAP estimate (the mode of the belief); `grid` (default): the binned KDE over all particles (1- to 3-D), False: the sampled estimator; `angles`: components on the circle."""
     def goal_probability(
         self, goal: _F64, radius: float, indices: Optional[list[int]] = None, angles: list[int] = ...
     ) -> float:

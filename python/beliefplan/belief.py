@@ -111,14 +111,16 @@ class ParticleBelief:
         """``1 / sum_i w_i^2``."""
         return self._core.effective_sample_size()
 
-    def map_estimate(self, grid: bool = False, angles=()) -> np.ndarray:
-        """The MAP estimate: the mode of a kernel density estimate (O(N), deterministic).
+    def map_estimate(self, grid: bool = True, angles=()) -> np.ndarray:
+        """The MAP estimate: the mode of a kernel density estimate (O(N), deterministic,
+        independent of the particles' order).
 
-        ``grid=True`` (1- to 3-D beliefs of more than 2048 particles): the mode
-        of a binned Gaussian KDE over all particles, whose error keeps falling
-        with N and which does not depend on the particles' order; the default
-        estimator works on a 2048-particle subsample there. The planner uses
-        the default (``benches/map_accuracy.py`` compares the two).
+        ``grid=True`` (the default, and what the planner uses; 1- to 3-D
+        beliefs): the mode of a binned Gaussian KDE over all particles, whose
+        error keeps falling with N, at the cost of one streaming pass.
+        ``grid=False``: the sampled estimator (an Epanechnikov KDE on a
+        2048-particle subsample, refined by mean-shift), which 4-D and larger
+        beliefs always use (``benches/map_accuracy.py`` compares the two).
 
         ``angles``: the components that are angles (a heading, in (-pi, pi]);
         their MAP is a mode on the circle, so a belief straddling pi gets a

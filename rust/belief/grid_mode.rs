@@ -1,27 +1,37 @@
 //! The mode of a weighted particle set from a binned Gaussian kernel density
-//! estimate: O(N) in the particles (a few streaming passes) plus O(G) in the
-//! grid, whatever N, and independent of the particles' order.
+//! estimate: one streaming pass over the particles (after the
+//! [`BeliefSummary`] pass the plan makes anyway) plus O(G) in the grid,
+//! whatever N, and independent of the particles' order and of the thread
+//! count.
 //!
-//! 1. Pass one: per axis the weighted mean and variance, the minimum and the
-//!    maximum.
-//! 2. A fine histogram per axis (refined onto its central part when far
-//!    outliers stretch it), whose cumulative weights give the quartiles (the
-//!    robust scale min(std, IQR / 1.349)) and the 0.05 % and 99.95 %
-//!    quantiles (the grid's extent, so that a few far outliers do not
-//!    stretch it). Bandwidth per axis by Silverman's rule for a Gaussian
-//!    kernel on the effective sample size.
-//! 3. Linear binning of every particle onto a grid of nodes one bandwidth
-//!    apart (at most [`max_nodes_per_axis`] per axis).
-//! 4. Separable smoothing with the Gaussian kernel (truncated at 3.5
-//!    bandwidths): the binned KDE at every node.
+//! 1. The grid from the summary: per axis the range [min, max] (cut to
+//!    [`RANGE_SD`] standard deviations about the mean) widened by
+//!    [`MARGIN`] bandwidths, nodes one rule-of-thumb bandwidth
+//!    (Silverman's, on the standard deviation and the effective sample size)
+//!    apart, at most [`max_nodes_per_axis`] per axis.
+//! 2. Linear binning of every particle onto the nodes, in fixed point (each
+//!    share of a weight rounded to 2^-51 of the total): integer sums, so the
+//!    bins are the same bits in any order and on any number of threads, and
+//!    the pass splits over the threads without a reduction in floating point.
+//! 3. The robust scale per axis, min(std, IQR / 1.349), from the quartiles of
+//!    the grid's marginals, and the bandwidth from it. Where that bandwidth
+//!    is finer than the grid (heavy tails, far outliers: the IQR is much
+//!    smaller than the standard deviation), the grid is laid again over the
+//!    marginals' 0.05 % to 99.95 % range and binned again, while that range
+//!    keeps shrinking by more than half.
+//! 4. Separable smoothing with the Gaussian kernel (truncated at
+//!    [`TRUNCATION`] bandwidths): the binned KDE at every node.
 //! 5. The densest node, refined by a parabola through it and its neighbours
 //!    along each axis. When the grid had to be capped (a spread wide against
 //!    the bandwidth), a second, local grid at full resolution around that
 //!    node, binned in one more pass.
 //!
 //! Every sum is over all particles, so the estimate keeps improving with N
-//! (the bandwidth shrinks as N^(-1/(d+4))); a permutation of the particles
-//! changes only the summation order (round-off).
+//! (the bandwidth shrinks as N^(-1/(d+4))).
+
+use rayon::prelude::*;
+
+use super::summary::{BeliefSummary, CHUNK, PARALLEL_MIN};
 
 /// Dimensions the grid serves; others keep the sampled estimator.
 pub const MAX_GRID_DIM: usize = 3;
@@ -36,135 +46,29 @@ pub fn max_nodes_per_axis(dim: usize) -> usize {
     }
 }
 
-/// The most bins of the per-axis histograms (a quarter of the particles, at least 64).
-const HISTOGRAM_BINS: usize = 1024;
-
-fn histogram_bins(n: usize) -> usize {
-    (n / 4).clamp(64, HISTOGRAM_BINS)
-}
 /// Grid spacing in bandwidths.
 const SPACING: f64 = 1.0;
+/// The coarsest spacing, in bandwidths, a grid may keep: the first grid is
+/// spaced by the bandwidth of the standard deviation, which the robust scale
+/// may undercut a little without another pass.
+const COARSEST: f64 = 1.5;
 /// Kernel truncation in bandwidths.
 const TRUNCATION: f64 = 3.5;
-/// Margin of the grid beyond the quantile range, in bandwidths.
+/// Margin of the grid beyond the particles' range, in bandwidths.
 const MARGIN: f64 = 4.0;
-
-/// Per-axis moments and range of pass one.
-struct AxisStats {
-    mean: f64,
-    var: f64,
-    min: f64,
-    max: f64,
-}
-
-fn axis_stats(points: &[f64], weights: &[f64], dim: usize) -> Vec<AxisStats> {
-    match dim {
-        1 => axis_stats_d::<1>(points, weights),
-        2 => axis_stats_d::<2>(points, weights),
-        _ => axis_stats_d::<3>(points, weights),
-    }
-}
-
-fn axis_stats_d<const D: usize>(points: &[f64], weights: &[f64]) -> Vec<AxisStats> {
-    // Shifted by the first particle, so the variance does not cancel.
-    let mut shift = [0.0; D];
-    shift.copy_from_slice(&points[..D]);
-    let (mut s1, mut s2, mut total) = ([0.0; D], [0.0; D], 0.0);
-    let (mut lo, mut hi) = (shift, shift);
-    for (x, &w) in points.chunks_exact(D).zip(weights) {
-        total += w;
-        for j in 0..D {
-            let v = x[j] - shift[j];
-            s1[j] += w * v;
-            s2[j] += w * v * v;
-            lo[j] = if x[j] < lo[j] { x[j] } else { lo[j] };
-            hi[j] = if x[j] > hi[j] { x[j] } else { hi[j] };
-        }
-    }
-    (0..D)
-        .map(|j| {
-            let m = s1[j] / total;
-            AxisStats { mean: shift[j] + m, var: (s2[j] / total - m * m).max(0.0), min: lo[j], max: hi[j] }
-        })
-        .collect()
-}
-
-/// The weighted quantiles 0.05 %, 25 %, 75 % and 99.95 % of every axis, from
-/// histograms of [`histogram_bins`] bins over [min, max] (one pass for all
-/// axes); an axis whose central 99.9 % fills less than half of its
-/// histogram (far outliers put the mass in a few bins) is histogrammed again
-/// over those bins, while that range keeps shrinking by more than half.
-/// Values outside a histogram's range count in its end bins.
-fn axis_quantiles(points: &[f64], weights: &[f64], stats: &[AxisStats]) -> Vec<[f64; 4]> {
-    let dim = stats.len();
-    let bins = histogram_bins(weights.len());
-    let mut hists = vec![vec![0.0; bins]; dim];
-    let ranges: Vec<(f64, f64)> = stats.iter().map(|s| (s.min, s.max)).collect();
-    match dim {
-        1 => histograms_d::<1>(points, weights, &ranges, &mut hists),
-        2 => histograms_d::<2>(points, weights, &ranges, &mut hists),
-        _ => histograms_d::<3>(points, weights, &ranges, &mut hists),
-    }
-    let mut out = Vec::with_capacity(dim);
-    for (j, hist) in hists.iter_mut().enumerate() {
-        let (mut a, mut b) = ranges[j];
-        for _ in 0..6 {
-            let width = (b - a) / bins as f64;
-            let (lo, hi) = (quantile(hist, a, width, 0.0005), quantile(hist, a, width, 0.9995));
-            let (na, nb) = (a + ((lo - a) / width).floor() * width, a + (((hi - a) / width).floor() + 1.0) * width);
-            if !(nb - na < 0.5 * (b - a)) || !(nb > na) {
-                break;
-            }
-            (a, b) = (na, nb.min(b));
-            hist.iter_mut().for_each(|h| *h = 0.0);
-            let inv = bins as f64 / (b - a);
-            for (x, &w) in points.iter().skip(j).step_by(dim).zip(weights) {
-                hist[(((x - a) * inv).max(0.0) as usize).min(bins - 1)] += w;
-            }
-        }
-        let width = (b - a) / bins as f64;
-        out.push([0.0005, 0.25, 0.75, 0.9995].map(|p| quantile(hist, a, width, p)));
-    }
-    out
-}
-
-/// One pass: the histogram of every axis over its range (degenerate ranges left empty).
-fn histograms_d<const D: usize>(points: &[f64], weights: &[f64], ranges: &[(f64, f64)], hists: &mut [Vec<f64>]) {
-    let bins = hists[0].len();
-    let (mut a, mut inv) = ([0.0; D], [0.0; D]);
-    for j in 0..D {
-        a[j] = ranges[j].0;
-        inv[j] = if ranges[j].1 > ranges[j].0 { bins as f64 / (ranges[j].1 - ranges[j].0) } else { 0.0 };
-    }
-    for (x, &w) in points.chunks_exact(D).zip(weights) {
-        for j in 0..D {
-            let b = (((x[j] - a[j]) * inv[j]).max(0.0) as usize).min(bins - 1);
-            hists[j][b] += w;
-        }
-    }
-}
-
-/// The weighted quantile `p` of a histogram starting at `start` with bins of
-/// `width` (the weights sum to 1: the belief's are normalised).
-fn quantile(hist: &[f64], start: f64, width: f64, p: f64) -> f64 {
-    let target = p;
-    let mut cum = 0.0;
-    for (bin, &h) in hist.iter().enumerate() {
-        if cum + h >= target && h > 0.0 {
-            return start + (bin as f64 + ((target - cum) / h).clamp(0.0, 1.0)) * width;
-        }
-        cum += h;
-    }
-    start + hist.len() as f64 * width
-}
+/// The first grid's half-width about the mean, in standard deviations.
+const RANGE_SD: f64 = 8.0;
+/// Fixed-point scale of the bins: a weight share w becomes round(w 2^51 / W).
+const FIXED_POINT: f64 = 2_251_799_813_685_248.0;
+/// Rounds of narrowing the grid onto the marginals' central range.
+const NARROWING_ROUNDS: usize = 6;
 
 /// The grid: origin, spacing and node count per axis.
+#[derive(Debug, Clone)]
 struct Grid {
     origin: Vec<f64>,
     step: Vec<f64>,
     nodes: Vec<usize>,
-    /// Kernel standard deviation in nodes, per axis.
-    sigma: Vec<f64>,
 }
 
 impl Grid {
@@ -176,83 +80,239 @@ impl Grid {
     fn stride(&self, j: usize) -> usize {
         self.nodes[j + 1..].iter().product()
     }
+
+    fn dim(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Nodes `spacing` apart (at most `cap`, at least 3) over [lo, hi].
+    fn push_axis(&mut self, lo: f64, hi: f64, spacing: f64, cap: usize) {
+        let extent = (hi - lo).max(0.0);
+        let nodes = ((extent / spacing).ceil() as usize + 1).clamp(3, cap);
+        let step = if extent > 0.0 { extent / (nodes - 1) as f64 } else { spacing };
+        let origin = if extent > 0.0 { lo } else { lo - step * ((nodes - 1) / 2) as f64 };
+        self.origin.push(origin);
+        self.step.push(step);
+        self.nodes.push(nodes);
+    }
+
+    /// True when every value in [min_j, max_j] falls on a node of axis j,
+    /// by the binning's own arithmetic (monotone in the value, so the ends
+    /// decide).
+    fn covers(&self, min: &[f64], max: &[f64]) -> bool {
+        (0..self.dim()).all(|j| {
+            let inv = 1.0 / self.step[j];
+            let (lo, hi) = ((min[j] - self.origin[j]) * inv, (max[j] - self.origin[j]) * inv);
+            lo >= 0.0 && hi < self.nodes[j] as f64 - 0.5
+        })
+    }
+
+    fn empty() -> Self {
+        Self { origin: Vec::new(), step: Vec::new(), nodes: Vec::new() }
+    }
 }
 
-/// The mode of the particles (row-major `points`, `dim` per row) with
-/// normalised `weights`, effective sample size `n_eff` and the rule's
-/// bandwidth times `bandwidth_scale`; `None` for `dim` outside 1..=3 (or a
-/// degenerate set: the caller falls back to another estimator).
-pub fn grid_mode(points: &[f64], weights: &[f64], dim: usize, n_eff: f64, bandwidth_scale: f64) -> Option<Vec<f64>> {
-    if dim == 0 || dim > MAX_GRID_DIM || points.len() < dim {
+/// The mode of the particles (row-major `points`, `summary.dim()` per row,
+/// normalised or not `weights`) summarised by `summary`, with the rule's
+/// bandwidth times `bandwidth_scale`; `None` for a dimension outside 1..=3
+/// or a set without mass (the caller falls back to another estimator).
+pub fn grid_mode(points: &[f64], weights: &[f64], summary: &BeliefSummary, bandwidth_scale: f64) -> Option<Vec<f64>> {
+    let dim = summary.dim();
+    if dim == 0 || dim > MAX_GRID_DIM || points.len() < dim || !(bandwidth_scale > 0.0) {
         return None;
     }
-    let stats = axis_stats(points, weights, dim);
+    let n_eff = summary.effective_sample_size();
     let factor = bandwidth_scale * (4.0 / ((dim as f64 + 2.0) * n_eff.max(1.0))).powf(1.0 / (dim as f64 + 4.0));
     let cap = max_nodes_per_axis(dim);
-    let mut grid = Grid { origin: Vec::new(), step: Vec::new(), nodes: Vec::new(), sigma: Vec::new() };
-    let quantiles = axis_quantiles(points, weights, &stats);
-    for (s, q) in stats.iter().zip(&quantiles) {
-        let scale_floor = 1e-9 * s.mean.abs().max(1.0);
-        let (lo, hi, scale) = if s.max > s.min {
-            let iqr = (q[2] - q[1]) / 1.349;
-            let sd = s.var.sqrt();
-            let scale = if iqr > 0.0 { sd.min(iqr) } else { sd };
-            (q[0], q[3], scale.max(scale_floor))
-        } else {
-            (s.min, s.max, scale_floor)
-        };
-        let h = factor * scale;
-        let start = lo - MARGIN * h;
-        let extent = (hi + MARGIN * h) - start;
-        let nodes = ((extent / (SPACING * h)).ceil() as usize + 1).clamp(3, cap);
-        let step = extent / (nodes - 1) as f64;
-        grid.origin.push(start);
-        grid.step.push(step);
-        grid.nodes.push(nodes);
-        grid.sigma.push(h / step);
+    let mean = summary.mean();
+    let sd: Vec<f64> = (0..dim).map(|j| summary.variance(j).sqrt()).collect();
+    let floor: Vec<f64> = (0..dim).map(|j| 1e-9 * mean[j].abs().max(1.0)).collect();
+    // The first grid, from the summary alone.
+    let mut grid = Grid::empty();
+    for j in 0..dim {
+        let h = factor * sd[j].max(floor[j]);
+        let lo = summary.min()[j].max(mean[j] - RANGE_SD * sd[j]);
+        let hi = summary.max()[j].min(mean[j] + RANGE_SD * sd[j]);
+        grid.push_axis(lo - MARGIN * h, hi + MARGIN * h, SPACING * h, cap);
     }
-    let h: Vec<f64> = grid.sigma.iter().zip(&grid.step).map(|(s, d)| s * d).collect();
-    let (coarse, _) = binned_mode(points, weights, &grid, MARGIN * 0.0)?;
-    if grid.step.iter().zip(&h).all(|(d, h)| *d <= 1.01 * SPACING * h) {
-        return Some(coarse);
+    let mut bins = bin(points, weights, summary.total_weight(), &grid, grid.covers(summary.min(), summary.max()));
+    let mut h = vec![0.0; dim];
+    for _ in 0..NARROWING_ROUNDS {
+        let q = marginal_quantiles(&bins, &grid);
+        let mut narrower = Grid::empty();
+        let mut shrinks = false;
+        for j in 0..dim {
+            let iqr = (q[j][2] - q[j][1]) / 1.349;
+            let scale = if iqr > 0.0 { sd[j].min(iqr) } else { sd[j] };
+            h[j] = factor * scale.max(floor[j]);
+            // A bandwidth finer than the grid, or quartiles the grid does not
+            // resolve: lay the grid again over the central range.
+            let resolved = iqr >= 2.0 * grid.step[j] || sd[j] == 0.0;
+            let coarse = !resolved || grid.step[j] > COARSEST * h[j];
+            // Unresolved quartiles: the finest grid over the central range.
+            let pad = if resolved { MARGIN * h[j] } else { 2.0 * grid.step[j] };
+            let (lo, hi) = (q[j][0] - pad, q[j][3] + pad);
+            let spacing = if resolved { SPACING * h[j] } else { (hi - lo) / (cap - 1) as f64 };
+            let old = (grid.nodes[j] - 1) as f64 * grid.step[j];
+            if coarse && hi - lo < 0.5 * old {
+                shrinks = true;
+                narrower.push_axis(lo, hi, spacing, cap);
+            } else {
+                narrower.origin.push(grid.origin[j]);
+                narrower.step.push(grid.step[j]);
+                narrower.nodes.push(grid.nodes[j]);
+            }
+        }
+        if !shrinks {
+            break;
+        }
+        grid = narrower;
+        bins = bin(points, weights, summary.total_weight(), &grid, grid.covers(summary.min(), summary.max()));
+    }
+    // An axis on which every particle agrees has its mode exactly there
+    // (nearest-node binning would put it on the nearest node).
+    let exact = |mut m: Vec<f64>| {
+        for (j, v) in m.iter_mut().enumerate() {
+            if summary.min()[j] == summary.max()[j] {
+                *v = summary.min()[j];
+            }
+        }
+        m
+    };
+    let (coarse, _) = smoothed_mode(bins, &grid, &h, 0.0)?;
+    if grid.step.iter().zip(&h).all(|(d, h)| *d <= COARSEST * h) {
+        return Some(exact(coarse));
     }
     // The grid was capped (a wide spread against the bandwidth): a second,
     // local grid at the full resolution around the coarse mode, wide enough
     // for the kernel of every node within two coarse steps of it.
-    let mut fine = Grid { origin: Vec::new(), step: Vec::new(), nodes: Vec::new(), sigma: Vec::new() };
+    let mut fine = Grid::empty();
     for j in 0..dim {
         let half = 2.0 * grid.step[j] + MARGIN * h[j];
-        let nodes = ((2.0 * half / (SPACING * h[j])).ceil() as usize + 1).clamp(3, 2 * cap);
-        let step = 2.0 * half / (nodes - 1) as f64;
-        fine.origin.push(coarse[j] - half);
-        fine.step.push(step);
-        fine.nodes.push(nodes);
-        fine.sigma.push(h[j] / step);
+        fine.push_axis(coarse[j] - half, coarse[j] + half, SPACING * h[j], 2 * cap);
     }
-    binned_mode(points, weights, &fine, MARGIN).map(|(m, _)| m)
+    let bins = bin(points, weights, summary.total_weight(), &fine, fine.covers(summary.min(), summary.max()));
+    smoothed_mode(bins, &fine, &h, MARGIN).map(|(m, _)| exact(m))
 }
 
-/// The densest node of the binned Gaussian KDE on `grid` (refined by a
-/// parabola along each axis) and its density, among the nodes at least
-/// `inner` bandwidths inside the grid's edges (whose kernels the grid holds
-/// whole); `None` when no node has mass.
-fn binned_mode(points: &[f64], weights: &[f64], grid: &Grid, inner: f64) -> Option<(Vec<f64>, f64)> {
-    let dim = grid.nodes.len();
-    let mut dens = vec![0.0; grid.len()];
+/// The particles binned onto `grid`'s nearest nodes (those outside it
+/// skipped; `covers` says none is), in fixed point of their `total` weight; in parallel above
+/// [`PARALLEL_MIN`] particles, exact either way.
+fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -> Vec<f64> {
+    let dim = grid.dim();
+    let scale = FIXED_POINT / total;
     let strides: Vec<usize> = (0..dim).map(|j| grid.stride(j)).collect();
-    match dim {
-        1 => bin_d::<1>(points, weights, grid, &strides, &mut dens),
-        2 => bin_d::<2>(points, weights, grid, &strides, &mut dens),
-        _ => bin_d::<3>(points, weights, grid, &strides, &mut dens),
+    let run = |p: &[f64], w: &[f64]| {
+        let mut acc = vec![0u64; grid.len()];
+        match (dim, covers) {
+            (1, true) => bin_d::<1, false>(p, w, grid, &strides, scale, &mut acc),
+            (1, false) => bin_d::<1, true>(p, w, grid, &strides, scale, &mut acc),
+            (2, true) => bin_d::<2, false>(p, w, grid, &strides, scale, &mut acc),
+            (2, false) => bin_d::<2, true>(p, w, grid, &strides, scale, &mut acc),
+            (_, true) => bin_d::<3, false>(p, w, grid, &strides, scale, &mut acc),
+            (_, false) => bin_d::<3, true>(p, w, grid, &strides, scale, &mut acc),
+        }
+        acc
+    };
+    let n = weights.len();
+    let parts = if n >= PARALLEL_MIN { rayon::current_num_threads().clamp(1, n.div_ceil(CHUNK)) } else { 1 };
+    let acc = if parts == 1 {
+        run(points, weights)
+    } else {
+        let per = n.div_ceil(parts);
+        let partial: Vec<Vec<u64>> = points.par_chunks(per * dim).zip(weights.par_chunks(per)).map(|(p, w)| run(p, w)).collect();
+        let mut it = partial.into_iter();
+        let mut acc = it.next().expect("at least one part");
+        for p in it {
+            acc.iter_mut().zip(&p).for_each(|(a, b)| *a = a.wrapping_add(*b));
+        }
+        acc
+    };
+    acc.into_iter().map(|v| v as f64 / FIXED_POINT).collect()
+}
+
+/// Nearest-node binning; with `CHECK`, particles outside the grid are skipped
+/// (without, the grid must hold every particle).
+fn bin_d<const D: usize, const CHECK: bool>(points: &[f64], weights: &[f64], grid: &Grid, strides: &[usize], scale: f64, acc: &mut [u64]) {
+    let (mut origin, mut inv, mut end, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0usize; D]);
+    for j in 0..D {
+        origin[j] = grid.origin[j];
+        inv[j] = 1.0 / grid.step[j];
+        end[j] = grid.nodes[j] as f64 - 0.5;
+        stride[j] = strides[j];
     }
+    for (x, &w) in points.chunks_exact(D).zip(weights) {
+        let mut idx = 0usize;
+        let mut inside = true;
+        for j in 0..D {
+            let p = (x[j] - origin[j]) * inv[j];
+            if CHECK {
+                inside &= p >= -0.5 && p < end[j];
+            }
+            // Unchecked, the grid holds every particle: p >= 0.
+            let p = if CHECK { p.max(0.0) } else { p };
+            idx = idx.wrapping_add((fixed(p) as usize).wrapping_mul(stride[j]));
+        }
+        if !CHECK || inside {
+            acc[idx] = acc[idx].wrapping_add(fixed(w * scale));
+        }
+    }
+}
+
+/// round(v) for 0 <= v <= 2^51, without a branch: v + 2^52 has the integer
+/// in its mantissa (ulp 1 on [2^52, 2^53)).
+#[inline(always)]
+fn fixed(v: f64) -> u64 {
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    (v + TWO_52).to_bits().wrapping_sub(TWO_52.to_bits())
+}
+
+/// Per axis the quantiles 0.05 %, 25 %, 75 % and 99.95 % of the grid's
+/// marginal, each node's mass spread over its half-steps.
+fn marginal_quantiles(bins: &[f64], grid: &Grid) -> Vec<[f64; 4]> {
+    let dim = grid.dim();
+    (0..dim)
+        .map(|j| {
+            let (n, stride) = (grid.nodes[j], grid.stride(j));
+            let mut m = vec![0.0; n];
+            for line in bins.chunks_exact(n * stride) {
+                for (mi, block) in m.iter_mut().zip(line.chunks_exact(stride)) {
+                    *mi += block.iter().sum::<f64>();
+                }
+            }
+            let total: f64 = m.iter().sum();
+            [0.0005, 0.25, 0.75, 0.9995].map(|p| {
+                let target = p * total;
+                let mut cum = 0.0;
+                for (i, &v) in m.iter().enumerate() {
+                    if cum + v >= target && v > 0.0 {
+                        let pos = i as f64 - 0.5 + ((target - cum) / v).clamp(0.0, 1.0);
+                        return grid.origin[j] + pos * grid.step[j];
+                    }
+                    cum += v;
+                }
+                grid.origin[j] + (n - 1) as f64 * grid.step[j]
+            })
+        })
+        .collect()
+}
+
+/// The densest node of the binned Gaussian KDE (bandwidths `h`) on `grid`
+/// (refined by a parabola along each axis) and its density, among the nodes
+/// at least `inner` bandwidths inside the grid's edges (whose kernels the
+/// grid holds whole); `None` when no node has mass.
+fn smoothed_mode(mut dens: Vec<f64>, grid: &Grid, h: &[f64], inner: f64) -> Option<(Vec<f64>, f64)> {
+    let dim = grid.dim();
+    let strides: Vec<usize> = (0..dim).map(|j| grid.stride(j)).collect();
+    let sigma: Vec<f64> = (0..dim).map(|j| h[j] / grid.step[j]).collect();
     // Separable Gaussian smoothing.
     let mut tmp = vec![0.0; dens.len()];
     for (j, &stride) in strides.iter().enumerate() {
-        smooth_axis(&dens, &mut tmp, &grid.nodes, stride, j, grid.sigma[j]);
+        smooth_axis(&dens, &mut tmp, &grid.nodes, stride, j, sigma[j]);
         std::mem::swap(&mut dens, &mut tmp);
     }
     // The densest admissible node (the first of equals), refined along each axis.
-    let margin: Vec<usize> = (0..dim).map(|j| ((inner * grid.sigma[j]).ceil() as usize).min((grid.nodes[j] - 1) / 2)).collect();
+    let margin: Vec<usize> = (0..dim).map(|j| ((inner * sigma[j]).ceil() as usize).min((grid.nodes[j] - 1) / 2)).collect();
     let mut best = None;
     let mut top = 0.0;
     let mut coord = vec![0usize; dim];
@@ -287,42 +347,6 @@ fn binned_mode(points: &[f64], weights: &[f64], grid: &Grid, inner: f64) -> Opti
     Some((mode, top))
 }
 
-/// Linear binning of the particles onto `grid`'s nodes (those outside it skipped).
-fn bin_d<const D: usize>(points: &[f64], weights: &[f64], grid: &Grid, strides: &[usize], dens: &mut [f64]) {
-    let (mut origin, mut inv, mut last, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0usize; D]);
-    for j in 0..D {
-        origin[j] = grid.origin[j];
-        inv[j] = 1.0 / grid.step[j];
-        last[j] = (grid.nodes[j] - 1) as f64;
-        stride[j] = strides[j];
-    }
-    'particles: for (x, &w) in points.chunks_exact(D).zip(weights) {
-        let (mut base, mut frac) = (0usize, [0.0; D]);
-        for j in 0..D {
-            let p = (x[j] - origin[j]) * inv[j];
-            if !(p >= 0.0 && p <= last[j]) {
-                continue 'particles;
-            }
-            let i = (p as usize).min(last[j] as usize - 1);
-            base += i * stride[j];
-            frac[j] = p - i as f64;
-        }
-        for corner in 0..(1usize << D) {
-            let mut idx = base;
-            let mut wc = w;
-            for j in 0..D {
-                if (corner >> j) & 1 == 1 {
-                    idx += stride[j];
-                    wc *= frac[j];
-                } else {
-                    wc *= 1.0 - frac[j];
-                }
-            }
-            dens[idx] += wc;
-        }
-    }
-}
-
 /// `out` = `input` convolved along axis `axis` (stride `stride`, `nodes` per
 /// axis) with a Gaussian of standard deviation `sigma` nodes, truncated at
 /// [`TRUNCATION`] of them (zero outside the grid).
@@ -330,6 +354,21 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
     let n = nodes[axis];
     let radius = ((TRUNCATION * sigma).ceil() as usize).min(n - 1);
     let taps: Vec<f64> = (0..=radius).map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp()).collect();
+    if stride == 1 {
+        // The last axis: a plain convolution of each contiguous line.
+        for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
+            for (i, o) in line_out.iter_mut().enumerate() {
+                let lo = i.saturating_sub(radius);
+                let hi = (i + radius).min(n - 1);
+                let mut acc = 0.0;
+                for (k, v) in line_in[lo..=hi].iter().enumerate() {
+                    acc += taps[(lo + k).abs_diff(i)] * v;
+                }
+                *o = acc;
+            }
+        }
+        return;
+    }
     // Each line along the axis is n blocks of `stride` contiguous values:
     // out block i = sum_k taps[|i - k|] in block k (an axpy per tap).
     for (line_in, line_out) in input.chunks_exact(n * stride).zip(out.chunks_exact_mut(n * stride)) {
@@ -358,10 +397,34 @@ mod tests {
     use rand::{rngs::StdRng, Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
 
+    fn mode(p: &[f64], w: &[f64], dim: usize) -> Option<Vec<f64>> {
+        grid_mode(p, w, &BeliefSummary::of_points(p, w, dim), 1.0)
+    }
+
     fn gaussian(n: usize, seed: u64, mean: &[f64], sd: f64) -> Vec<f64> {
         let mut rng = StdRng::seed_from_u64(seed);
         let nd = Normal::new(0.0, sd).unwrap();
         (0..n).flat_map(|_| mean.iter().map(|m| m + nd.sample(&mut rng)).collect::<Vec<_>>()).collect()
+    }
+
+    #[test]
+    fn fixed_point_rounds_to_the_nearest_integer() {
+        for (v, r) in [(0.0, 0), (0.4, 0), (0.6, 1), (2.0, 2), (1e10 + 0.3, 10_000_000_000), (FIXED_POINT, 1u64 << 51)] {
+            assert_eq!(fixed(v), r, "{v}");
+        }
+    }
+
+    #[test]
+    fn the_same_bits_whatever_the_thread_count() {
+        let n = 100_000;
+        let mut p = gaussian(n / 2, 7, &[1.75, 0.0], 0.25);
+        p.extend(gaussian(n / 2, 8, &[2.6, 1.0], 0.25));
+        let w: Vec<f64> = (0..n).map(|i| 1.0 + (i % 7) as f64).collect();
+        let here = mode(&p, &w, 2).unwrap();
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            assert_eq!(pool.install(|| mode(&p, &w, 2)).unwrap(), here);
+        }
     }
 
     #[test]
@@ -370,7 +433,7 @@ mod tests {
             let n = 100_000;
             let p = gaussian(n, 3, &mean, 0.5);
             let w = vec![1.0 / n as f64; n];
-            let m = grid_mode(&p, &w, dim, n as f64, 1.0).unwrap();
+            let m = mode(&p, &w, dim).unwrap();
             // A KDE mode's error falls slowly with N (as N^(-2/(d+6))): about
             // 0.1 sd at N = 1e5 in 2-D, 0.15 sd in 3-D (benches/map_accuracy.py).
             for j in 0..dim {
@@ -387,7 +450,7 @@ mod tests {
         let w: Vec<f64> = (0..n).map(|i| if i < n / 2 { 1.0 } else { 3.0 }).collect();
         let t: f64 = w.iter().sum();
         let w: Vec<f64> = w.iter().map(|v| v / t).collect();
-        let m = grid_mode(&p, &w, 2, 15_000.0, 1.0).unwrap();
+        let m = mode(&p, &w, 2).unwrap();
         assert!((m[0] - 3.0).abs() < 0.1 && (m[1] - 1.0).abs() < 0.1, "{m:?}");
     }
 
@@ -397,14 +460,14 @@ mod tests {
         let mut p = gaussian(n / 2, 4, &[1.75, 0.0], 0.25);
         p.extend(gaussian(n / 2, 5, &[2.0, 0.5], 0.25));
         let w = vec![1.0 / n as f64; n];
-        let m = grid_mode(&p, &w, 2, n as f64, 1.0).unwrap();
+        let m = mode(&p, &w, 2).unwrap();
         let mut rng = StdRng::seed_from_u64(9);
         let mut order: Vec<usize> = (0..n).collect();
         for i in (1..n).rev() {
             order.swap(i, rng.random_range(0..=i));
         }
         let q: Vec<f64> = order.iter().flat_map(|&i| [p[2 * i], p[2 * i + 1]]).collect();
-        let m2 = grid_mode(&q, &w, 2, n as f64, 1.0).unwrap();
+        let m2 = mode(&q, &w, 2).unwrap();
         for j in 0..2 {
             assert!((m[j] - m2[j]).abs() < 1e-9, "{m:?} vs {m2:?}");
         }
@@ -417,7 +480,7 @@ mod tests {
         p[0] = 1e6;
         p[1] = -1e6;
         let w = vec![1.0 / n as f64; n];
-        let m = grid_mode(&p, &w, 2, n as f64, 1.0).unwrap();
+        let m = mode(&p, &w, 2).unwrap();
         assert!(m[0].abs() < 0.02 && m[1].abs() < 0.02, "{m:?}");
     }
 
@@ -425,8 +488,8 @@ mod tests {
     fn identical_particles_and_unsupported_dimensions() {
         let p = vec![1.0, 2.0, 1.0, 2.0, 1.0, 2.0];
         let w = vec![1.0 / 3.0; 3];
-        let m = grid_mode(&p, &w, 2, 3.0, 1.0).unwrap();
+        let m = mode(&p, &w, 2).unwrap();
         assert!((m[0] - 1.0).abs() < 1e-6 && (m[1] - 2.0).abs() < 1e-6, "{m:?}");
-        assert!(grid_mode(&[0.0; 8], &[0.5, 0.5], 4, 2.0, 1.0).is_none());
+        assert!(mode(&[0.0; 8], &[0.5, 0.5], 4).is_none());
     }
 }

@@ -2,29 +2,33 @@
 //! estimate, never the mean (the mean of a two-mode belief lies between the
 //! modes, where there may be no mass at all).
 //!
-//! Cost O(N + M S) with M candidates and a density subsample of S particles,
-//! both fixed: no O(N^2) step.
+//! By default (1- to 3-D beliefs) the estimate is the mode of a binned
+//! Gaussian KDE over all particles ([`super::grid_mode`]): one streaming
+//! pass after the [`BeliefSummary`] pass, an error that keeps falling with
+//! N, and independent of the particles' order and of the thread count.
+//!
+//! Otherwise (4-D and more, or `grid = false`) the sampled estimator, at cost
+//! O(N log N + M S) with M candidates and a density subsample of S particles:
 //! 1. Bandwidth per axis: Silverman's rule on a robust scale
 //!    min(std, IQR / 1.349), widened for the Epanechnikov kernel.
 //! 2. M candidate points, drawn deterministically in proportion to weight
-//!    (systematic selection with offset 1/2), so every heavy mode gets some.
+//!    (systematic selection with offset 1/2, walking the particles sorted by
+//!    their coordinates, so that the order they are stored in does not
+//!    matter), so every heavy mode gets some.
 //! 3. The density of the Epanechnikov KDE at each candidate, from S
 //!    particles (all of them when N <= S, else a weight-proportional systematic
-//!    subsample).
+//!    subsample, drawn on the same sorted walk).
 //! 4. Accelerated mean-shift from the best few candidates on the subsample
 //!    (optionally polished over all N particles). With the Epanechnikov
 //!    kernel each mean-shift step is the weighted mean of the particles inside
 //!    the kernel's ellipsoid: no exponentials.
 //!
 //! Deterministic: no random numbers, the same belief gives the same estimate.
-//!
-//! With `grid` (1- to 3-D, above S particles) the estimate is instead the
-//! mode of a binned Gaussian KDE over all of them ([`super::grid_mode`]): its
-//! error keeps falling with N, and it does not depend on the particles' order.
 
 use nalgebra::DVector;
 
 use super::particle_belief::ParticleBelief;
+use super::summary::BeliefSummary;
 
 /// Settings of the MAP (mode) estimator.
 #[derive(Debug, Clone)]
@@ -43,10 +47,11 @@ pub struct MapEstimator {
     pub full_iterations: usize,
     /// Multiplier on the rule-of-thumb bandwidth. Default 1.
     pub bandwidth_scale: f64,
-    /// The binned KDE over all particles for 1- to 3-D beliefs of more than
-    /// `density_sample` particles. Default false (for now: at N = 1e5 it
-    /// takes about twice the sampled estimator's time, benches/map_accuracy.py);
-    /// true: more accurate as N grows, and independent of the particles' order.
+    /// The binned KDE over all particles ([`super::grid_mode`]) for 1- to
+    /// 3-D beliefs. Default true:
+    /// its error keeps falling with N, it does not depend on the particles'
+    /// order, and it costs one streaming pass (benches/map_accuracy.py);
+    /// false: the sampled estimator at every N.
     pub grid: bool,
 }
 
@@ -59,7 +64,7 @@ impl Default for MapEstimator {
             subsample_iterations: 200,
             full_iterations: 0,
             bandwidth_scale: 1.0,
-            grid: false,
+            grid: true,
         }
     }
 }
@@ -183,21 +188,34 @@ impl Cloud<'_> {
 }
 
 /// Indices chosen in proportion to `weights` by systematic selection with
-/// offset 1/2 (deterministic).
-fn systematic_indices(weights: &[f64], count: usize) -> Vec<usize> {
+/// offset 1/2 (deterministic), walking the particles in the order `order`.
+fn systematic_indices(weights: &[f64], order: &[usize], count: usize) -> Vec<usize> {
     let mut out = Vec::with_capacity(count);
     let mut cum = 0.0;
     let mut i = 0;
-    let n = weights.len();
+    let n = order.len();
     for k in 0..count {
         let target = (k as f64 + 0.5) / count as f64;
-        while i < n - 1 && cum + weights[i] <= target {
-            cum += weights[i];
+        while i < n - 1 && cum + weights[order[i]] <= target {
+            cum += weights[order[i]];
             i += 1;
         }
-        out.push(i);
+        out.push(order[i]);
     }
     out
+}
+
+/// The particles' indices sorted by their coordinates (lexicographically,
+/// then by weight): a walk that does not depend on the order they are
+/// stored in, so neither does the sampled estimator.
+fn canonical_order(belief: &ParticleBelief) -> Vec<usize> {
+    let w = belief.weights();
+    let mut order: Vec<usize> = (0..belief.len()).collect();
+    order.sort_unstable_by(|&a, &b| {
+        let (pa, pb) = (belief.particle(a), belief.particle(b));
+        pa.iter().zip(pb).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(w[a].total_cmp(&w[b]))
+    });
+    order
 }
 
 /// Weighted quantile of values[.] by sorting (used on the subsample only).
@@ -213,31 +231,53 @@ fn quantile_spread(values: &mut [f64]) -> f64 {
 }
 
 impl MapEstimator {
-    /// The mode of `belief`: for 1- to 3-D beliefs of more than
-    /// `density_sample` particles (where the sampled estimator would use a
-    /// subsample, and its answer would depend on the particles' order) the
-    /// binned Gaussian KDE over all of them ([`super::grid_mode`]), otherwise
-    /// the Epanechnikov estimator of the module docs on all particles.
+    /// The mode of `belief`: for 1- to 3-D beliefs the binned Gaussian KDE
+    /// over all particles ([`super::grid_mode`]), otherwise the sampled
+    /// Epanechnikov estimator of the module docs.
     pub fn estimate(&self, belief: &ParticleBelief) -> DVector<f64> {
+        if self.uses_grid(belief) {
+            self.estimate_summarised(belief, &BeliefSummary::of(belief))
+        } else {
+            self.sampled(belief)
+        }
+    }
+
+    /// True when [`Self::estimate`] takes the binned KDE for `belief`: with
+    /// `grid`, for 1- to 3-D beliefs of more than one particle.
+    pub fn uses_grid(&self, belief: &ParticleBelief) -> bool {
+        self.grid && belief.dim() <= super::grid_mode::MAX_GRID_DIM && belief.len() > 1
+    }
+
+    /// [`Self::estimate`] with the belief's [`BeliefSummary`] already at hand
+    /// (the plan makes that pass for the scatter anyway).
+    pub fn estimate_summarised(&self, belief: &ParticleBelief, summary: &BeliefSummary) -> DVector<f64> {
+        if belief.len() == 1 {
+            return DVector::from_column_slice(belief.particle(0));
+        }
+        if self.uses_grid(belief) {
+            if let Some(m) = super::grid_mode::grid_mode(belief.particles(), belief.weights(), summary, self.bandwidth_scale) {
+                return DVector::from_vec(m);
+            }
+        }
+        self.sampled(belief)
+    }
+
+    /// The sampled Epanechnikov estimator of the module docs.
+    fn sampled(&self, belief: &ParticleBelief) -> DVector<f64> {
         let d = belief.dim();
         let n = belief.len();
         let w = belief.weights();
         if n == 1 {
             return DVector::from_column_slice(belief.particle(0));
         }
-        if self.grid && d <= super::grid_mode::MAX_GRID_DIM && n > self.density_sample {
-            let n_eff = belief.effective_sample_size();
-            if let Some(m) = super::grid_mode::grid_mode(belief.particles(), w, d, n_eff, self.bandwidth_scale) {
-                return DVector::from_vec(m);
-            }
-        }
         let all = Cloud { dim: d, points: std::borrow::Cow::Borrowed(belief.particles()), weights: std::borrow::Cow::Borrowed(w) };
         // Density subsample.
         let s_count = self.density_sample.max(1);
+        let order = canonical_order(belief);
         let sub = if n <= s_count {
             Cloud { dim: d, points: all.points.clone(), weights: all.weights.clone() }
         } else {
-            let idx = systematic_indices(w, s_count);
+            let idx = systematic_indices(w, &order, s_count);
             let mut pts = Vec::with_capacity(s_count * d);
             for &i in &idx {
                 pts.extend_from_slice(belief.particle(i));
@@ -276,7 +316,7 @@ impl MapEstimator {
         // the (already weight-proportional) subsample, which is the same selection.
         let m = self.candidates.max(1);
         let candidates: Vec<Vec<f64>> = if n <= s_count {
-            let mut v = systematic_indices(w, m);
+            let mut v = systematic_indices(w, &order, m);
             v.dedup();
             v.iter().map(|&i| belief.particle(i).to_vec()).collect()
         } else {
@@ -369,12 +409,12 @@ mod tests {
         assert_eq!(one.map_estimate().as_slice(), &[1.0, 2.0]);
         let same = ParticleBelief::new(vec![1.0, 2.0, 1.0, 2.0, 1.0, 2.0], 2, None).unwrap();
         let m = same.map_estimate();
-        assert!((m[0] - 1.0).abs() < 1e-12 && (m[1] - 2.0).abs() < 1e-12);
+        assert!((m[0] - 1.0).abs() < 1e-12 && (m[1] - 2.0).abs() < 1e-12, "{m}");
     }
 
     #[test]
     fn systematic_selection_is_weight_proportional() {
-        let idx = systematic_indices(&[0.25, 0.0, 0.75], 8);
+        let idx = systematic_indices(&[0.25, 0.0, 0.75], &[0, 1, 2], 8);
         assert_eq!(idx.iter().filter(|&&i| i == 0).count(), 2);
         assert_eq!(idx.iter().filter(|&&i| i == 1).count(), 0);
         assert_eq!(idx.iter().filter(|&&i| i == 2).count(), 6);

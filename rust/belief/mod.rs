@@ -7,8 +7,10 @@ pub mod grid_mode;
 pub mod map_estimate;
 pub mod particle_belief;
 pub mod planning_view;
+pub mod summary;
 
 pub use gaussian_mixture::GaussianMixture;
 pub use map_estimate::MapEstimator;
 pub use particle_belief::ParticleBelief;
 pub use planning_view::planning_moments;
+pub use summary::BeliefSummary;

@@ -322,10 +322,10 @@ impl ParticleBelief {
         MapEstimator::default().estimate(self)
     }
 
-    /// The MAP estimate by the binned KDE over all particles (1- to 3-D,
-    /// above the sampled estimator's subsample; [`MapEstimator::grid`]).
-    pub fn map_estimate_grid(&self) -> DVector<f64> {
-        MapEstimator { grid: true, ..MapEstimator::default() }.estimate(self)
+    /// The MAP estimate by the sampled estimator (`grid = false`; the
+    /// default takes the binned KDE in 1 to 3 dimensions, [`MapEstimator::grid`]).
+    pub fn map_estimate_sampled(&self) -> DVector<f64> {
+        MapEstimator { grid: false, ..MapEstimator::default() }.estimate(self)
     }
 }
 

@@ -10,7 +10,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::belief::{MapEstimator, ParticleBelief};
+use crate::belief::{BeliefSummary, MapEstimator, ParticleBelief};
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::dynamics::check_psd;
 use crate::problem::PlanningProblem;
@@ -47,7 +47,16 @@ impl BeliefMoments {
     }
 
     /// MAP by `estimator` and the scatter about it: one O(N) pass (+ the MAP's cost).
+    /// Where the estimator takes the binned KDE (large beliefs), the whole
+    /// O(N) work is two streaming passes: the [`BeliefSummary`] (which gives
+    /// the scatter about any point) and the grid's binning.
     pub fn from_belief(belief: &ParticleBelief, estimator: &MapEstimator) -> Self {
+        if estimator.uses_grid(belief) {
+            let summary = BeliefSummary::of(belief);
+            let map = estimator.estimate_summarised(belief, &summary);
+            let scatter = summary.scatter_about(&map).expect("MAP has the belief's dimension");
+            return Self { map, scatter };
+        }
         let map = estimator.estimate(belief);
         let scatter = belief.scatter_about(&map).expect("MAP has the belief's dimension");
         Self { map, scatter }
@@ -56,6 +65,9 @@ impl BeliefMoments {
     /// [`Self::from_belief`] for a state whose components `angles` are
     /// angles: the MAP on the circle and the scatter of wrapped differences.
     pub fn from_belief_on(belief: &ParticleBelief, estimator: &MapEstimator, angles: &[usize]) -> Result<Self> {
+        if angles.is_empty() {
+            return Ok(Self::from_belief(belief, estimator));
+        }
         let map = estimator.estimate_on(belief, angles)?;
         let scatter = belief.scatter_about_on(&map, angles)?;
         Ok(Self { map, scatter })

@@ -145,7 +145,7 @@ impl PyParticleBelief {
     fn effective_sample_size(&self, py: Python<'_>) -> f64 {
         self.with(py, |b| b.effective_sample_size())
     }
-    #[pyo3(signature = (grid=false, angles=Vec::new()))]
+    #[pyo3(signature = (grid=true, angles=Vec::new()))]
     fn map_estimate<'py>(&self, py: Python<'py>, grid: bool, angles: Vec<usize>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let estimator = crate::belief::MapEstimator { grid, ..crate::belief::MapEstimator::default() };
         let m = self.with(py, |b| estimator.estimate_on(b, &angles)).map_err(to_py)?;

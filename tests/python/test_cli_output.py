@@ -184,7 +184,8 @@ def test_the_iterations_of_a_two_phase_plan_add_up():
     assert res.stage_iterations[-1] == n_message
     line = _iterations_line(res)
     assert f"{res.iterations} in all" in line
-    assert f"the plan kept (route {kept['route']}): {kept['iterations']}" in line
+    label = "convex" if kept["route"] is None else f"route {kept['route']}"
+    assert f"the plan kept ({label}): {kept['iterations']}" in line
     counts = [c["iterations"] for c in res.candidates]
     phase1 = res.iterations - sum(counts)
     assert f"phase 1 (convex) {phase1}" in line

@@ -1,8 +1,13 @@
-"""The binned-KDE MAP estimate (`map_estimate(grid=True)`, issue 14 item 1):
-the heavier mode of a mixture, independent of the particles' order, and
-closer to the exact mode than the default estimator's subsample at large N."""
+"""The binned-KDE MAP estimate (`map_estimate()`, the default since issue 14;
+`grid=False` is the sampled estimator): the heavier mode of a mixture,
+independent of the particles' order and of the thread count, and closer to
+the exact mode than the sampled estimator's subsample at large N."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
 
 import numpy as np
 
@@ -42,3 +47,36 @@ def test_grid_map_error_falls_with_n_where_the_subsample_stalls():
         for grid in (False, True):
             err[grid].append(np.linalg.norm(b.map_estimate(grid=grid) - exact))
     assert np.sqrt(np.mean(np.square(err[True]))) < np.sqrt(np.mean(np.square(err[False])))
+
+
+def test_the_default_map_is_the_grid_and_small_beliefs_are_order_free_too():
+    p = _mixture(1_000, 3)
+    b = bp.ParticleBelief(p)
+    np.testing.assert_array_equal(b.map_estimate(), b.map_estimate(grid=True))
+    order = np.random.default_rng(4).permutation(len(p))
+    shuffled = bp.ParticleBelief(p[order])
+    for grid in (True, False):
+        assert np.abs(b.map_estimate(grid=grid) - shuffled.map_estimate(grid=grid)).max() < 1e-9
+    # Identical particles: the MAP is exactly theirs.
+    same = bp.ParticleBelief(np.tile([1.0, 2.0], (5, 1)))
+    np.testing.assert_array_equal(same.map_estimate(), [1.0, 2.0])
+
+
+_THREADS_SCRIPT = """
+import numpy as np, beliefplan as bp
+rng = np.random.default_rng(5)
+k = rng.choice(2, size=120_000, p=[0.7, 0.3])
+p = np.array([[1.75, 0.0], [2.6, 1.0]])[k] + 0.25 * rng.standard_normal((120_000, 2))
+w = rng.uniform(0.5, 1.5, len(p))
+b = bp.ParticleBelief(p, w)
+print(repr(b.map_estimate().tolist()), repr(b.scatter_about(b.map_estimate()).tolist()))
+"""
+
+
+def test_the_map_and_scatter_are_the_same_bits_on_any_number_of_threads():
+    outs = set()
+    for threads in ("1", "2", "3"):
+        env = dict(os.environ, RAYON_NUM_THREADS=threads)
+        r = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], env=env, capture_output=True, text=True, check=True)
+        outs.add(r.stdout)
+    assert len(outs) == 1, outs

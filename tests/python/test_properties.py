@@ -52,16 +52,17 @@ def test_particle_order_does_not_change_moments_or_goal_probability(b, radius):
     assert a.goal_probability(goal, radius) == pytest.approx(c.goal_probability(goal, radius), abs=1e-12)
 
 
-@settings(max_examples=10, deadline=None)
-@given(beliefs(min_particles=2049, max_particles=6000))
-def test_particle_order_does_not_change_the_grid_map(b):
-    # Above the 2048-particle subsample the grid estimator depends on the set
-    # only (below it, the default estimator's subsample depends on the order:
-    # issue 14).
+@settings(max_examples=20, deadline=None)
+@given(beliefs(min_particles=1, max_particles=6000))
+def test_particle_order_does_not_change_the_map(b):
+    # Both estimators depend on the set only, at every N: the grid (the
+    # default) sums every particle in fixed point; the sampled one walks them
+    # sorted by their coordinates (issue 14).
     p, w, rng = b
     perm = rng.permutation(len(p))
     a, c = bp.ParticleBelief(p, w), bp.ParticleBelief(p[perm], w[perm])
-    np.testing.assert_allclose(a.map_estimate(grid=True), c.map_estimate(grid=True), atol=1e-9)
+    for grid in (True, False):
+        np.testing.assert_allclose(a.map_estimate(grid=grid), c.map_estimate(grid=grid), atol=1e-9)
 
 
 def _controls(sc, rng, k):

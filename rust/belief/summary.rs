@@ -1,0 +1,313 @@
+//! One streaming pass over a particle belief: everything the planner needs of
+//! the particles besides their mode.
+//!
+//! A plan needs, of N particles, the MAP (the mode, [`super::grid_mode`]),
+//! the scatter about it, and the effective sample size; the MAP's grid needs
+//! each axis' range and spread. All of that follows from one pass of sums:
+//! the total weight and the sum of squared weights, the first and second
+//! moments about a shift point (the first particle, so that the second moment
+//! does not cancel), and each axis' minimum and maximum. The scatter about
+//! any point p is then S2 - d s1^T - s1 d^T + W d d^T with d = p - shift.
+//!
+//! The pass runs over fixed chunks of [`CHUNK`] particles, in parallel above
+//! [`PARALLEL_MIN`] particles, and the chunks' sums are added in chunk order:
+//! the result is the same bits whatever the thread count, and a permutation
+//! of the particles changes only the round-off.
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use super::map_estimate::dispatch_dim;
+use super::particle_belief::ParticleBelief;
+use crate::error::{check_finite, check_len, Result};
+
+/// Particles per chunk of the pass.
+pub const CHUNK: usize = 4096;
+/// From this many particles the chunks run in parallel.
+pub const PARALLEL_MIN: usize = 32_768;
+
+/// The sums of one pass over a belief (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BeliefSummary {
+    dim: usize,
+    len: usize,
+    shift: Vec<f64>,
+    total: f64,
+    sum_sq: f64,
+    first: Vec<f64>,
+    /// Upper triangle, row-major d x d.
+    second: Vec<f64>,
+    min: Vec<f64>,
+    max: Vec<f64>,
+}
+
+/// Sums over one chunk.
+struct Partial {
+    total: f64,
+    sum_sq: f64,
+    first: Vec<f64>,
+    second: Vec<f64>,
+    min: Vec<f64>,
+    max: Vec<f64>,
+}
+
+/// Independent accumulator sets of [`chunk_sums_d`]: consecutive particles
+/// go to different sets, so the additions do not wait on one another.
+const LANES: usize = 4;
+
+/// The sums of one chunk; D = 0 means `dim` at run time (see `dispatch_dim`).
+fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Partial {
+    if D == 0 {
+        return chunk_sums_dynamic(dim, points, weights, shift);
+    }
+    let mut sh = [0.0; 4];
+    sh[..D].copy_from_slice(&shift[..D]);
+    let (mut total, mut sum_sq) = ([0.0; LANES], [0.0; LANES]);
+    let mut first = [[0.0; 4]; LANES];
+    let mut second = [[0.0; 16]; LANES];
+    let (mut min, mut max) = ([[0.0; 4]; LANES], [[0.0; 4]; LANES]);
+    for l in 0..LANES {
+        min[l][..D].copy_from_slice(&points[..D]);
+        max[l][..D].copy_from_slice(&points[..D]);
+    }
+    let body = |l: usize,
+                x: &[f64],
+                w: f64,
+                total: &mut [f64; LANES],
+                sum_sq: &mut [f64; LANES],
+                first: &mut [[f64; 4]; LANES],
+                second: &mut [[f64; 16]; LANES],
+                min: &mut [[f64; 4]; LANES],
+                max: &mut [[f64; 4]; LANES]| {
+        total[l] += w;
+        sum_sq[l] += w * w;
+        let mut dev = [0.0; 4];
+        for j in 0..D {
+            let v = x[j];
+            dev[j] = v - sh[j];
+            min[l][j] = if v < min[l][j] { v } else { min[l][j] };
+            max[l][j] = if v > max[l][j] { v } else { max[l][j] };
+        }
+        for j in 0..D {
+            let wj = w * dev[j];
+            first[l][j] += wj;
+            for k in j..D {
+                second[l][j * D + k] += wj * dev[k];
+            }
+        }
+    };
+    let mut pts = points.chunks_exact(D * LANES);
+    let mut ws = weights.chunks_exact(LANES);
+    for (xs, w) in (&mut pts).zip(&mut ws) {
+        for l in 0..LANES {
+            body(l, &xs[l * D..(l + 1) * D], w[l], &mut total, &mut sum_sq, &mut first, &mut second, &mut min, &mut max);
+        }
+    }
+    for (l, (x, &w)) in pts.remainder().chunks_exact(D).zip(ws.remainder()).enumerate() {
+        body(l, x, w, &mut total, &mut sum_sq, &mut first, &mut second, &mut min, &mut max);
+    }
+    let mut out = Partial {
+        total: 0.0,
+        sum_sq: 0.0,
+        first: vec![0.0; D],
+        second: vec![0.0; D * D],
+        min: min[0][..D].to_vec(),
+        max: max[0][..D].to_vec(),
+    };
+    for l in 0..LANES {
+        out.total += total[l];
+        out.sum_sq += sum_sq[l];
+        for j in 0..D {
+            out.first[j] += first[l][j];
+            out.min[j] = out.min[j].min(min[l][j]);
+            out.max[j] = out.max[j].max(max[l][j]);
+            for k in j..D {
+                out.second[j * D + k] += second[l][j * D + k];
+            }
+        }
+    }
+    out
+}
+
+fn chunk_sums_dynamic(d: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Partial {
+    let (mut total, mut sum_sq) = (0.0, 0.0);
+    let mut first = vec![0.0; d];
+    let mut second = vec![0.0; d * d];
+    let mut min = points[..d].to_vec();
+    let mut max = points[..d].to_vec();
+    let mut dev = vec![0.0; d];
+    for (x, &w) in points.chunks_exact(d).zip(weights) {
+        total += w;
+        sum_sq += w * w;
+        for j in 0..d {
+            let v = x[j];
+            dev[j] = v - shift[j];
+            min[j] = min[j].min(v);
+            max[j] = max[j].max(v);
+        }
+        for j in 0..d {
+            let wj = w * dev[j];
+            first[j] += wj;
+            for k in j..d {
+                second[j * d + k] += wj * dev[k];
+            }
+        }
+    }
+    Partial { total, sum_sq, first, second, min, max }
+}
+
+impl BeliefSummary {
+    /// The pass over `belief` (O(N d^2), parallel above [`PARALLEL_MIN`] particles).
+    pub fn of(belief: &ParticleBelief) -> Self {
+        Self::of_points(belief.particles(), belief.weights(), belief.dim())
+    }
+
+    /// The pass over row-major `points` (`dim` per row, at least one row) with `weights`.
+    pub(crate) fn of_points(points: &[f64], weights: &[f64], dim: usize) -> Self {
+        let shift = points[..dim].to_vec();
+        let sums = |(p, w): (&[f64], &[f64])| dispatch_dim!(dim, chunk_sums_d(dim, p, w, &shift));
+        let partials: Vec<Partial> = if weights.len() >= PARALLEL_MIN {
+            points.par_chunks(CHUNK * dim).zip(weights.par_chunks(CHUNK)).map(sums).collect()
+        } else {
+            points.chunks(CHUNK * dim).zip(weights.chunks(CHUNK)).map(sums).collect()
+        };
+        let mut it = partials.into_iter();
+        let first = it.next().expect("at least one particle");
+        let mut s = Self {
+            dim,
+            len: weights.len(),
+            shift,
+            total: first.total,
+            sum_sq: first.sum_sq,
+            first: first.first,
+            second: first.second,
+            min: first.min,
+            max: first.max,
+        };
+        for p in it {
+            s.total += p.total;
+            s.sum_sq += p.sum_sq;
+            s.first.iter_mut().zip(&p.first).for_each(|(a, b)| *a += b);
+            s.second.iter_mut().zip(&p.second).for_each(|(a, b)| *a += b);
+            s.min.iter_mut().zip(&p.min).for_each(|(a, &b)| *a = a.min(b));
+            s.max.iter_mut().zip(&p.max).for_each(|(a, &b)| *a = a.max(b));
+        }
+        s
+    }
+
+    /// State dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Always false: a summary is of at least one particle.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The sum of the weights (1 to round-off for a belief's normalised weights).
+    pub fn total_weight(&self) -> f64 {
+        self.total
+    }
+
+    /// Effective sample size (sum w)^2 / sum w^2, in [1, N].
+    pub fn effective_sample_size(&self) -> f64 {
+        (self.total * self.total / self.sum_sq).clamp(1.0, self.len as f64)
+    }
+
+    /// The smallest value of every component.
+    pub fn min(&self) -> &[f64] {
+        &self.min
+    }
+
+    /// The largest value of every component.
+    pub fn max(&self) -> &[f64] {
+        &self.max
+    }
+
+    /// Weighted mean.
+    pub fn mean(&self) -> DVector<f64> {
+        DVector::from_iterator(self.dim, (0..self.dim).map(|j| self.shift[j] + self.first[j] / self.total))
+    }
+
+    /// Weighted variance of component `j` about the mean (normalised by the total weight).
+    pub fn variance(&self, j: usize) -> f64 {
+        let m = self.first[j] / self.total;
+        (self.second[j * self.dim + j] / self.total - m * m).max(0.0)
+    }
+
+    /// The weighted scatter about `point`, sum_i w_i (x^i - p)(x^i - p)^T, as
+    /// [`ParticleBelief::scatter_about`] gives it (to round-off).
+    pub fn scatter_about(&self, point: &DVector<f64>) -> Result<DMatrix<f64>> {
+        let d = self.dim;
+        check_len("scatter point", d, point.len())?;
+        check_finite("scatter point", point.as_slice())?;
+        let delta: Vec<f64> = (0..d).map(|j| point[j] - self.shift[j]).collect();
+        let mut m = DMatrix::zeros(d, d);
+        for j in 0..d {
+            for k in j..d {
+                let v = self.second[j * d + k] - delta[j] * self.first[k] - self.first[j] * delta[k] + self.total * delta[j] * delta[k];
+                m[(j, k)] = v;
+                m[(k, j)] = v;
+            }
+        }
+        Ok(m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    fn random_belief(n: usize, dim: usize, seed: u64) -> ParticleBelief {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let p: Vec<f64> = (0..n * dim).map(|i| 3.0 + (i % dim) as f64 + rng.random::<f64>() * 2.0 - 1.0).collect();
+        let w: Vec<f64> = (0..n).map(|_| 0.1 + rng.random::<f64>()).collect();
+        ParticleBelief::new(p, dim, Some(w)).unwrap()
+    }
+
+    #[test]
+    fn the_summary_gives_the_direct_passes() {
+        for (n, dim) in [(1, 2), (7, 1), (5000, 2), (40_000, 3), (3000, 5)] {
+            let b = random_belief(n, dim, 3);
+            let s = BeliefSummary::of(&b);
+            assert!((s.effective_sample_size() - b.effective_sample_size()).abs() <= 1e-9 * n as f64);
+            let mean = b.mean();
+            assert!((s.mean() - &mean).amax() < 1e-12);
+            for p in [mean.clone(), DVector::from_element(dim, -7.0), DVector::from_column_slice(b.particle(n - 1))] {
+                let direct = b.scatter_about(&p).unwrap();
+                let fast = s.scatter_about(&p).unwrap();
+                assert!((&direct - &fast).amax() <= 1e-10 * direct.amax().max(1.0), "n {n} dim {dim}: {direct} vs {fast}");
+            }
+            for j in 0..dim {
+                let col = b.particles().iter().skip(j).step_by(dim);
+                assert_eq!(s.min()[j], col.clone().cloned().fold(f64::INFINITY, f64::min));
+                assert_eq!(s.max()[j], col.cloned().fold(f64::NEG_INFINITY, f64::max));
+                assert!((s.variance(j) - b.covariance()[(j, j)]).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn the_same_bits_whatever_the_thread_count() {
+        let b = random_belief(100_000, 2, 5);
+        let here = BeliefSummary::of(&b);
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            assert_eq!(pool.install(|| BeliefSummary::of(&b)), here);
+        }
+    }
+
+    #[test]
+    fn bad_points_are_named() {
+        let s = BeliefSummary::of(&random_belief(10, 2, 1));
+        assert!(s.scatter_about(&DVector::zeros(3)).unwrap_err().to_string().contains("scatter point"));
+        assert!(s.scatter_about(&DVector::from_vec(vec![f64::NAN, 0.0])).is_err());
+    }
+}
