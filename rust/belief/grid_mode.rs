@@ -5,14 +5,17 @@
 //! count.
 //!
 //! 1. The grid from the summary: per axis the range [min, max] (cut to
-//!    [`RANGE_SD`] standard deviations about the mean) widened by
-//!    [`MARGIN`] bandwidths, nodes one rule-of-thumb bandwidth
+//!    8 standard deviations about the mean) widened by
+//!    4 bandwidths, nodes one rule-of-thumb bandwidth
 //!    (Silverman's, on the standard deviation and the effective sample size)
 //!    apart, at most [`max_nodes_per_axis`] per axis.
-//! 2. Linear binning of every particle onto the nodes, in fixed point (each
-//!    share of a weight rounded to 2^-51 of the total): integer sums, so the
-//!    bins are the same bits in any order and on any number of threads, and
-//!    the pass splits over the threads without a reduction in floating point.
+//! 2. Binning of every particle onto the nodes, in fixed point (each share of
+//!    a weight rounded to 2^-51 of the total): integer sums, so the bins are
+//!    the same bits in any order and on any number of threads, and the pass
+//!    splits over the threads without a reduction in floating point. Below
+//!    [`LINEAR_BELOW`] particles the bins are linear (each weight shared
+//!    among the nodes of its cell), where the grid is coarse; above, each
+//!    weight goes to its nearest node, a third of the instructions.
 //! 3. The robust scale per axis, min(std, IQR / 1.349), from the quartiles of
 //!    the grid's marginals, and the bandwidth from it. Where that bandwidth
 //!    is finer than the grid (heavy tails, far outliers: the IQR is much
@@ -20,7 +23,7 @@
 //!    marginals' 0.05 % to 99.95 % range and binned again, while that range
 //!    keeps shrinking by more than half.
 //! 4. Separable smoothing with the Gaussian kernel (truncated at
-//!    [`TRUNCATION`] bandwidths): the binned KDE at every node.
+//!    3.5 bandwidths): the binned KDE at every node.
 //! 5. The densest node, refined by a parabola through it and its neighbours
 //!    along each axis. When the grid had to be capped (a spread wide against
 //!    the bandwidth), a second, local grid at full resolution around that
@@ -60,6 +63,11 @@ const MARGIN: f64 = 4.0;
 const RANGE_SD: f64 = 8.0;
 /// Fixed-point scale of the bins: a weight share w becomes round(w 2^51 / W).
 const FIXED_POINT: f64 = 2_251_799_813_685_248.0;
+/// Below this many particles the bins are linear (a particle's weight shared
+/// among its cell's nodes): the grid is coarse there (the bandwidth is wide)
+/// and the nodes' rounding would be seen in the mode; above, nearest-node bins
+/// cost a third of the instructions and their rounding averages out.
+pub const LINEAR_BELOW: usize = PARALLEL_MIN;
 /// Rounds of narrowing the grid onto the marginals' central range.
 const NARROWING_ROUNDS: usize = 6;
 
@@ -202,15 +210,22 @@ fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -
     let dim = grid.dim();
     let scale = FIXED_POINT / total;
     let strides: Vec<usize> = (0..dim).map(|j| grid.stride(j)).collect();
+    let linear = weights.len() < LINEAR_BELOW;
     let run = |p: &[f64], w: &[f64]| {
         let mut acc = vec![0u64; grid.len()];
-        match (dim, covers) {
-            (1, true) => bin_d::<1, false>(p, w, grid, &strides, scale, &mut acc),
-            (1, false) => bin_d::<1, true>(p, w, grid, &strides, scale, &mut acc),
-            (2, true) => bin_d::<2, false>(p, w, grid, &strides, scale, &mut acc),
-            (2, false) => bin_d::<2, true>(p, w, grid, &strides, scale, &mut acc),
-            (_, true) => bin_d::<3, false>(p, w, grid, &strides, scale, &mut acc),
-            (_, false) => bin_d::<3, true>(p, w, grid, &strides, scale, &mut acc),
+        match (dim, covers, linear) {
+            (1, true, false) => bin_d::<1, false>(p, w, grid, &strides, scale, &mut acc),
+            (1, false, false) => bin_d::<1, true>(p, w, grid, &strides, scale, &mut acc),
+            (2, true, false) => bin_d::<2, false>(p, w, grid, &strides, scale, &mut acc),
+            (2, false, false) => bin_d::<2, true>(p, w, grid, &strides, scale, &mut acc),
+            (_, true, false) => bin_d::<3, false>(p, w, grid, &strides, scale, &mut acc),
+            (_, false, false) => bin_d::<3, true>(p, w, grid, &strides, scale, &mut acc),
+            (1, true, true) => bin_linear_d::<1, false>(p, w, grid, &strides, scale, &mut acc),
+            (1, false, true) => bin_linear_d::<1, true>(p, w, grid, &strides, scale, &mut acc),
+            (2, true, true) => bin_linear_d::<2, false>(p, w, grid, &strides, scale, &mut acc),
+            (2, false, true) => bin_linear_d::<2, true>(p, w, grid, &strides, scale, &mut acc),
+            (_, true, true) => bin_linear_d::<3, false>(p, w, grid, &strides, scale, &mut acc),
+            (_, false, true) => bin_linear_d::<3, true>(p, w, grid, &strides, scale, &mut acc),
         }
         acc
     };
@@ -255,6 +270,58 @@ fn bin_d<const D: usize, const CHECK: bool>(points: &[f64], weights: &[f64], gri
         }
         if !CHECK || inside {
             acc[idx] = acc[idx].wrapping_add(fixed(w * scale));
+        }
+    }
+}
+
+/// Linear binning: each particle's weight shared among the 2^D nodes of its
+/// cell in proportion to its position (so a mode between nodes is not moved
+/// onto one); with `CHECK`, particles outside the grid are skipped.
+fn bin_linear_d<const D: usize, const CHECK: bool>(
+    points: &[f64],
+    weights: &[f64],
+    grid: &Grid,
+    strides: &[usize],
+    scale: f64,
+    acc: &mut [u64],
+) {
+    let (mut origin, mut inv, mut end, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0usize; D]);
+    for j in 0..D {
+        origin[j] = grid.origin[j];
+        inv[j] = 1.0 / grid.step[j];
+        end[j] = (grid.nodes[j] - 1) as f64;
+        stride[j] = strides[j];
+    }
+    for (x, &w) in points.chunks_exact(D).zip(weights) {
+        let (mut base, mut frac) = (0usize, [0.0; D]);
+        let mut inside = true;
+        for j in 0..D {
+            let p = (x[j] - origin[j]) * inv[j];
+            if CHECK {
+                inside &= p >= 0.0 && p <= end[j];
+            }
+            // The cell's lower node: round(p - 1/2), kept below the last node
+            // (a value on a node may take either neighbouring cell).
+            let i = (fixed((p - 0.5).max(0.0)) as usize).min(end[j] as usize - 1);
+            base = base.wrapping_add(i.wrapping_mul(stride[j]));
+            frac[j] = (p - i as f64).clamp(0.0, 1.0);
+        }
+        if CHECK && !inside {
+            continue;
+        }
+        let ws = w * scale;
+        for corner in 0..(1usize << D) {
+            let mut idx = base;
+            let mut wc = ws;
+            for j in 0..D {
+                if (corner >> j) & 1 == 1 {
+                    idx += stride[j];
+                    wc *= frac[j];
+                } else {
+                    wc *= 1.0 - frac[j];
+                }
+            }
+            acc[idx] = acc[idx].wrapping_add(fixed(wc));
         }
     }
 }

@@ -80,3 +80,20 @@ def test_the_map_and_scatter_are_the_same_bits_on_any_number_of_threads():
         r = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], env=env, capture_output=True, text=True, check=True)
         outs.add(r.stdout)
     assert len(outs) == 1, outs
+
+
+def test_at_a_thousand_particles_the_grid_is_no_worse_than_the_sampled_estimator():
+    # Below 32 768 particles the bins are linear, so the coarse grid of a
+    # small belief does not round the mode onto a node (with nearest-node
+    # bins the rms error here was 8-9 % above the sampled estimator's).
+    exact = {"mixture": np.array([1.75, 0.0]), "gaussian": np.zeros(2)}
+    for kind, mode in exact.items():
+        err = {True: [], False: []}
+        for seed in range(10):
+            rng = np.random.default_rng(seed)
+            p = _mixture(1_000, seed) if kind == "mixture" else rng.standard_normal((1_000, 2))
+            b = bp.ParticleBelief(p)
+            for grid in (True, False):
+                err[grid].append(np.linalg.norm(b.map_estimate(grid=grid) - mode))
+        rms = {g: np.sqrt(np.mean(np.square(e))) for g, e in err.items()}
+        assert rms[True] <= rms[False], (kind, rms)
