@@ -11,7 +11,8 @@ Both do: x += u + sqrt(q) * noise; log-likelihood of z under
 N(x, I / (1 + 2 max(x1, 0))); normalise; systematic resampling (forced);
 the MAP as the mode of an Epanechnikov KDE (robust Silverman bandwidth) from
 16 weight-proportional candidates on a 2048-particle subsample, refined by
-mean-shift. Prints medians of repeated runs and the ratio.
+mean-shift. Prints medians of repeated runs, the ratio, and the step's time
+per particle (ns), where a jump between N = 1e5 and 1e6 shows a cache cliff.
 """
 
 import os
@@ -83,9 +84,10 @@ def main(ns):
     sc = bp.load_scenario("light-dark")
     u, z, q = np.array([0.1, 0.0]), np.array([1.9, 0.3]), 1e-4
     print(
-        "| N | step: beliefplan (ms) | step: NumPy (ms) | NumPy / beliefplan | step + MAP: beliefplan (ms) | NumPy (ms) | NumPy / beliefplan |"
+        "| N | step: beliefplan (ms) | step: NumPy (ms) | NumPy / beliefplan | step: beliefplan (ns / particle) | step: NumPy (ns / particle) "
+        "| step + MAP: beliefplan (ms) | NumPy (ms) | NumPy / beliefplan |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for n in ns:
         base = sc.initial_belief(n, seed=1)
         pf = bp.ParticleFilter(sc, seed=7, ess_threshold=1.0)
@@ -120,6 +122,7 @@ def main(ns):
         t_np = median_time(theirs, reps)
         print(
             f"| {n} | {s_ours * 1e3:.3f} | {s_np * 1e3:.3f} | {s_np / s_ours:.1f}x "
+            f"| {s_ours * 1e9 / n:.2f} | {s_np * 1e9 / n:.2f} "
             f"| {t_ours * 1e3:.3f} | {t_np * 1e3:.3f} | {t_np / t_ours:.1f}x |"
         )
 

@@ -145,12 +145,18 @@ impl Predictor<'_> {
         noise.clear();
         noise.resize(count * nw, 0.0);
         if self.diagonal {
-            let diag: Vec<f64> = (0..nw).map(|j| self.factor[j * nw + j]).collect();
-            for wp in noise.chunks_exact_mut(nw) {
-                for (w, &l) in wp.iter_mut().zip(&diag) {
-                    *w = l * z.sample(&mut rng);
-                }
+            let mut diag = [0.0; 8];
+            let mut long = Vec::new();
+            let diag: &mut [f64] = if nw <= 8 {
+                &mut diag[..nw]
+            } else {
+                long.resize(nw, 0.0);
+                &mut long
+            };
+            for (j, l) in diag.iter_mut().enumerate() {
+                *l = self.factor[j * nw + j];
             }
+            dispatch_dim!(nw, diagonal_noise(nw, diag, &z, &mut rng, noise));
         } else {
             let mut xi = vec![0.0; nw];
             for wp in noise.chunks_exact_mut(nw) {
@@ -175,6 +181,10 @@ impl Predictor<'_> {
                 }
             }
         }
+        // A branch-free scan first (it vectorises); the position only when there is one.
+        if chunk.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            return None;
+        }
         chunk.iter().position(|v| !v.is_finite()).map(|k| index * CHUNK + k / d)
     }
 
@@ -184,6 +194,19 @@ impl Predictor<'_> {
         self.draw(index, dst.len() / self.dim, noise);
         self.dynamics.step_particles(dst, &self.u, noise);
         self.finish(index, dst)
+    }
+}
+
+/// `noise` = L xi for a diagonal L (`diag`, NW entries; 0: `nw` at run time),
+/// the draws taken particle by particle, component by component.
+#[inline]
+fn diagonal_noise<const NW: usize>(nw: usize, diag: &[f64], z: &Normal, rng: &mut SmallRng, noise: &mut [f64]) {
+    let nw = if NW == 0 { nw } else { NW };
+    let diag = &diag[..nw];
+    for wp in noise.chunks_exact_mut(nw) {
+        for (w, &l) in wp[..nw].iter_mut().zip(diag) {
+            *w = l * z.sample(rng);
+        }
     }
 }
 
@@ -198,13 +221,12 @@ fn weigh_chunk(
     out: &mut [f64],
     e: &mut [f64],
 ) -> ChunkStats {
-    let d = particles.len() / lw.len();
-    let mut x = DVector::zeros(d);
+    // The chunk's log-likelihoods in one call, into `out`, then the new log-weights in place.
+    sensor.log_likelihoods(particles, z, out);
     let mut max = f64::NEG_INFINITY;
     let mut bad_likelihood = None;
-    for (k, ((p, &l), o)) in particles.chunks_exact(d).zip(lw).zip(out.iter_mut()).enumerate() {
-        x.copy_from_slice(p);
-        let ll = sensor.log_likelihood(&x, z);
+    for (k, (o, &l)) in out.iter_mut().zip(lw).enumerate() {
+        let ll = *o;
         if (ll.is_nan() || ll == f64::INFINITY) && bad_likelihood.is_none() {
             bad_likelihood = Some(index * CHUNK + k);
         }
@@ -395,13 +417,7 @@ impl ParticleFilter {
         let sensor = self.sensor.as_ref();
         out.clear();
         out.resize(belief.len(), 0.0);
-        let work = |(xs, ls): (&[f64], &mut [f64])| {
-            let mut x = DVector::zeros(d);
-            for (p, l) in xs.chunks_exact(d).zip(ls.iter_mut()) {
-                x.copy_from_slice(p);
-                *l = sensor.log_likelihood(&x, z);
-            }
-        };
+        let work = |(xs, ls): (&[f64], &mut [f64])| sensor.log_likelihoods(xs, z, ls);
         if belief.len() >= self.settings.parallel_threshold && !sensor.single_threaded() {
             belief.particles().par_chunks(CHUNK * d).zip(out.par_chunks_mut(CHUNK)).for_each(work);
         } else {

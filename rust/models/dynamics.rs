@@ -124,6 +124,48 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
     }
 }
 
+/// x' = A x + offset + G w for each particle (A, G row-major; D, NW the
+/// dimensions at compile time, 0 for `d`, `nw` at run time): the terms summed
+/// in the same order whatever the dimensions, so the unrolled kernels give the
+/// general loop's values bit for bit.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn linear_steps<const D: usize, const NW: usize>(
+    d: usize,
+    nw: usize,
+    a: &[f64],
+    g: &[f64],
+    offset: &[f64],
+    particles: &mut [f64],
+    w: &[f64],
+) {
+    let d = if D == 0 { d } else { D };
+    let nw = if NW == 0 { nw } else { NW };
+    let (a, g, offset) = (&a[..d * d], &g[..d * nw], &offset[..d]);
+    let mut x = [0.0; 8];
+    let mut xv = Vec::new();
+    let x: &mut [f64] = if d <= 8 {
+        &mut x[..d]
+    } else {
+        xv.resize(d, 0.0);
+        &mut xv
+    };
+    for (p, ws) in particles.chunks_exact_mut(d).zip(w.chunks_exact(nw)) {
+        let (p, ws) = (&mut p[..d], &ws[..nw]);
+        x.copy_from_slice(p);
+        for i in 0..d {
+            let mut v = offset[i];
+            for j in 0..d {
+                v += a[i * d + j] * x[j];
+            }
+            for j in 0..nw {
+                v += g[i * nw + j] * ws[j];
+            }
+            p[i] = v;
+        }
+    }
+}
+
 /// Linear time-invariant dynamics x_{t+1} = A x_t + B u_t + c + G w_t.
 #[derive(Debug, Clone)]
 pub struct LinearDynamics {
@@ -231,19 +273,12 @@ impl Dynamics for LinearDynamics {
         offset.gemv(1.0, &self.b, u, 1.0);
         let a: Vec<f64> = (0..d).flat_map(|i| (0..d).map(move |j| (i, j))).map(|(i, j)| self.a[(i, j)]).collect();
         let g: Vec<f64> = (0..d).flat_map(|i| (0..nw).map(move |j| (i, j))).map(|(i, j)| self.g[(i, j)]).collect();
-        let mut x = vec![0.0; d];
-        for (p, ws) in particles.chunks_exact_mut(d).zip(w.chunks_exact(nw)) {
-            x.copy_from_slice(p);
-            for i in 0..d {
-                let mut v = offset[i];
-                for j in 0..d {
-                    v += a[i * d + j] * x[j];
-                }
-                for j in 0..nw {
-                    v += g[i * nw + j] * ws[j];
-                }
-                p[i] = v;
-            }
+        match (d, nw) {
+            (1, 1) => linear_steps::<1, 1>(d, nw, &a, &g, offset.as_slice(), particles, w),
+            (2, 2) => linear_steps::<2, 2>(d, nw, &a, &g, offset.as_slice(), particles, w),
+            (3, 3) => linear_steps::<3, 3>(d, nw, &a, &g, offset.as_slice(), particles, w),
+            (4, 4) => linear_steps::<4, 4>(d, nw, &a, &g, offset.as_slice(), particles, w),
+            _ => linear_steps::<0, 0>(d, nw, &a, &g, offset.as_slice(), particles, w),
         }
     }
     fn is_linear(&self) -> bool {
@@ -332,6 +367,47 @@ mod tests {
         m.step_particles(&mut ps, &u, &w);
         for (a, b) in ps.iter().zip(&expected) {
             assert!((a - b).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn the_unrolled_linear_kernels_are_the_general_loop_bit_for_bit() {
+        use rand::{rngs::SmallRng, Rng, SeedableRng};
+        let mut rng = SmallRng::seed_from_u64(4);
+        for (d, nw) in [(1, 1), (2, 2), (3, 3), (4, 4), (2, 3), (9, 9)] {
+            let mut r = |k: usize| (0..k).map(|_| rng.random_range(-1.5..1.5)).collect::<Vec<f64>>();
+            let (a, g, offset) = (r(d * d), r(d * nw), r(d));
+            let n = 257;
+            let mut ps = r(n * d);
+            ps[0] = f64::INFINITY;
+            let w = r(n * nw);
+            let mut general = ps.clone();
+            linear_steps::<0, 0>(d, nw, &a, &g, &offset, &mut general, &w);
+            let mut model = ps.clone();
+            let m = LinearDynamics::new(
+                DMatrix::from_row_slice(d, d, &a),
+                DMatrix::identity(d, 1),
+                DMatrix::from_row_slice(d, nw, &g),
+                DMatrix::identity(nw, nw),
+            )
+            .unwrap()
+            .with_drift(DVector::from_column_slice(&offset))
+            .unwrap();
+            // u = 0: the offset is c + B 0 = c.
+            m.step_particles(&mut model, &DVector::zeros(1), &w);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&model), bits(&general), "d {d} nw {nw}");
+            // And the per-particle step, to round-off.
+            for (i, p) in ps.chunks_exact(d).enumerate().skip(1) {
+                let mut out = DVector::zeros(d);
+                m.step_with_noise(
+                    &DVector::from_column_slice(p),
+                    &DVector::zeros(1),
+                    &DVector::from_column_slice(&w[i * nw..(i + 1) * nw]),
+                    &mut out,
+                );
+                assert!(out.iter().zip(&model[i * d..(i + 1) * d]).all(|(a, b)| (a - b).abs() < 1e-12), "d {d} particle {i}");
+            }
         }
     }
 

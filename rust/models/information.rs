@@ -61,6 +61,22 @@ pub trait InformationModel: Send + Sync + std::fmt::Debug {
         gaussian_log_density(&mut res, r.as_mut_slice(), nz)
     }
 
+    /// log p(z | x) at every particle of a block: `particles` row-major (n_x
+    /// per particle), `out` one value per particle (the caller gives
+    /// `out.len() * n_x == particles.len()`). The particle filter's weighting
+    /// calls this once per chunk of particles. The default calls
+    /// [`InformationModel::log_likelihood`] per particle (statically, inside
+    /// the model's own implementation); models with a closed form override it
+    /// with a loop over the slice that gives the same values bit for bit.
+    fn log_likelihoods(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
+        let d = self.state_dim();
+        let mut x = DVector::zeros(d);
+        for (p, o) in particles.chunks_exact(d).zip(out.iter_mut()) {
+            x.copy_from_slice(p);
+            *o = self.log_likelihood(&x, z);
+        }
+    }
+
     /// An observation z = h(x) + L xi with L L^T = noise_covariance(x), for
     /// given standard normal draws `xi` (n_z): the simulator's sensor.
     fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {

@@ -105,6 +105,23 @@ impl LightDarkSensor {
     pub fn noise_variance(&self, x: &DVector<f64>) -> f64 {
         self.noise_scale(x)
     }
+
+    /// [`InformationModel::log_likelihoods`] with the dimension D known at
+    /// compile time (0: `self.dim` at run time).
+    fn log_likelihoods_d<const D: usize>(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
+        let d = if D == 0 { self.dim } else { D };
+        let (axis, gain, offset) = (self.axis, self.gain, self.offset);
+        let half_dim = 0.5 * d as f64;
+        let z = &z[..d];
+        for (p, o) in particles.chunks_exact(d).zip(out.iter_mut()) {
+            let p = &p[..d];
+            // As `noise_scale` and `log_likelihood`, operation for operation.
+            let m = p[axis] - offset;
+            let s = if m > 0.0 { 1.0 / (1.0 + gain * m) } else { 1.0 };
+            let r2: f64 = p.iter().zip(z).map(|(a, b)| (b - a) * (b - a)).sum();
+            *o = -0.5 * r2 / s - half_dim * s.ln();
+        }
+    }
 }
 
 impl InformationModel for LightDarkSensor {
@@ -136,6 +153,17 @@ impl InformationModel for LightDarkSensor {
         let s = self.noise_scale(x);
         let r2: f64 = x.iter().zip(z).map(|(a, b)| (b - a) * (b - a)).sum();
         -0.5 * r2 / s - 0.5 * self.dim as f64 * s.ln()
+    }
+    /// The closed form over a block of particles (2-D unrolled), the same
+    /// arithmetic in the same order as [`Self::log_likelihood`], so bit for bit
+    /// its values.
+    fn log_likelihoods(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
+        match self.dim {
+            1 => self.log_likelihoods_d::<1>(particles, z, out),
+            2 => self.log_likelihoods_d::<2>(particles, z, out),
+            3 => self.log_likelihoods_d::<3>(particles, z, out),
+            _ => self.log_likelihoods_d::<0>(particles, z, out),
+        }
     }
     fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {
         let sd = self.noise_scale(x).sqrt();
@@ -292,6 +320,33 @@ mod tests {
             m.sample_observation(&x, &[0.7, -1.2], &mut z1);
             p.sample_observation(&x, &[0.7, -1.2], &mut z2);
             assert!((z1 - z2).amax() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_batched_likelihoods_are_the_per_particle_ones_bit_for_bit() {
+        use rand::{rngs::SmallRng, Rng, SeedableRng};
+        let mut rng = SmallRng::seed_from_u64(9);
+        for (dim, axis, gain, offset) in [(2, 0, 2.0, 0.0), (2, 1, 0.7, -0.3), (1, 0, 3.0, 0.5), (3, 2, 1.5, 0.1), (5, 3, 2.0, 0.0)] {
+            let m = LightDarkSensor::new(dim, axis, gain, offset).unwrap();
+            let n = 1000;
+            let mut xs: Vec<f64> = (0..n * dim).map(|_| rng.random_range(-3.0..3.0)).collect();
+            // Exactly on the boundary, and a NaN.
+            xs[axis] = offset;
+            xs[dim] = f64::NAN;
+            let z: Vec<f64> = (0..dim).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let mut batched = vec![0.0; n];
+            m.log_likelihoods(&xs, &z, &mut batched);
+            // The trait's default (the per-particle method) through a plain wrapper for 2-D, directly otherwise.
+            for (k, p) in xs.chunks_exact(dim).enumerate() {
+                let one = m.log_likelihood(&DVector::from_column_slice(p), &z);
+                assert_eq!(one.to_bits(), batched[k].to_bits(), "dim {dim} particle {k}: {one} vs {}", batched[k]);
+            }
+            if dim == 2 {
+                let mut default = vec![0.0; n];
+                Plain(m.clone()).log_likelihoods(&xs, &z, &mut default);
+                assert!(default.iter().zip(&batched).all(|(a, b)| (a - b).abs() <= 1e-12 * a.abs().max(1.0) || (a.is_nan() && b.is_nan())));
+            }
         }
     }
 
