@@ -63,7 +63,7 @@ impl Normal {
 
     /// One N(0, 1) draw.
     #[inline(always)]
-    pub fn sample<R: RngCore + ?Sized>(&self, rng: &mut R) -> f64 {
+    pub fn sample<R: RngCore + Clone>(&self, rng: &mut R) -> f64 {
         loop {
             let bits = rng.next_u64();
             let i = (bits & 0xff) as usize;
@@ -73,7 +73,13 @@ impl Normal {
             if x.abs() < self.t.x[i + 1] {
                 return x;
             }
-            if let Some(v) = self.slow(rng, i, u, x) {
+            // The slow path works on a copy of the generator, written back
+            // after it: the generator's address never escapes the fast path,
+            // so a caller's local generator stays in registers.
+            let mut r = rng.clone();
+            let v = self.slow(&mut r, i, u, x);
+            *rng = r;
+            if let Some(v) = v {
                 return v;
             }
         }
@@ -116,7 +122,9 @@ pub fn exp_nonpositive(x: f64) -> f64 {
                                                                // Round x / ln 2 to an integer k by the 1.5 * 2^52 trick.
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
     let xc = if x < -708.0 { -708.0 } else { x };
-    let kf = (xc * LOG2E + SHIFTER) - SHIFTER;
+    // t = 1.5 * 2^52 + k exactly: its low mantissa bits are 2^51 + k.
+    let t = xc * LOG2E + SHIFTER;
+    let kf = t - SHIFTER;
     // |r| <= ln 2 / 2 (+ round-off).
     let r = (xc - kf * LN2_HI) - kf * LN2_LO;
     // exp(r) by its Taylor series to r^13 (relative truncation < 1e-17 on |r| <= 0.35), Horner.
@@ -134,8 +142,10 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     p = p * r + 0.5;
     p = p * r + 1.0;
     p = p * r + 1.0;
-    // 2^k for k in [-1022, 0] by the exponent bits.
-    let scale = f64::from_bits(((kf as i64 + 1023) as u64) << 52);
+    // 2^k for k in [-1022, 0] by the exponent bits: (2^51 + k + 1023) << 52
+    // keeps k + 1023 (in [1, 1023]), from t's bits without a float-to-int
+    // conversion, so the lanes stay in vector registers.
+    let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
     let y = p * scale;
     if x < -708.0 {
         0.0
@@ -183,6 +193,42 @@ mod tests {
         assert!((p2 - 0.045_500).abs() < 5.0 * (0.0455f64 * 0.9545 / nf).sqrt(), "P(|x| > 2) = {p2}");
         let p37 = beyond37 as f64 / nf;
         assert!((p37 - 2.156e-4).abs() < 5.0 * (2.156e-4 / nf).sqrt(), "P(|x| > 3.7) = {p37}");
+    }
+
+    #[test]
+    fn the_sampler_draws_the_stream_it_drew_on_the_generator_itself() {
+        // The sampler as it was (the slow path on the caller's generator), against the copy-and-write-back one.
+        let before = |z: &Normal, rng: &mut SmallRng| loop {
+            let bits = rng.next_u64();
+            let i = (bits & 0xff) as usize;
+            let u = f64::from_bits((bits >> 12) | 0x4000_0000_0000_0000) - 3.0;
+            let x = u * z.t.x[i];
+            if x.abs() < z.t.x[i + 1] {
+                return x;
+            }
+            if let Some(v) = z.slow(rng, i, u, x) {
+                return v;
+            }
+        };
+        let z = Normal::new();
+        let (mut a, mut b) = (SmallRng::seed_from_u64(12), SmallRng::seed_from_u64(12));
+        for _ in 0..300_000 {
+            assert_eq!(z.sample(&mut a).to_bits(), before(&z, &mut b).to_bits());
+        }
+        assert_eq!(a.next_u64(), b.next_u64());
+    }
+
+    #[test]
+    fn the_exponential_scales_by_the_bits_as_by_the_integer() {
+        // 2^k from the shifted sum's bits is 2^k from k converted to an integer.
+        const SHIFTER: f64 = 6_755_399_441_055_744.0;
+        for k in 0..=300_000 {
+            let x = -708.0 * k as f64 / 300_000.0;
+            let t = x * std::f64::consts::LOG2_E + SHIFTER;
+            let kf = t - SHIFTER;
+            assert_eq!(t.to_bits().wrapping_add(1023) << 52, ((kf as i64 + 1023) as u64) << 52, "x = {x}");
+        }
+        assert!(exp_nonpositive(f64::NAN).is_nan());
     }
 
     #[test]

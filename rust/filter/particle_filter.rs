@@ -223,14 +223,16 @@ fn weigh_chunk(
 ) -> ChunkStats {
     // The chunk's log-likelihoods in one call, into `out`, then the new log-weights in place.
     sensor.log_likelihoods(particles, z, out);
+    // A NaN or +inf log-likelihood: a branch-free scan (it vectorises), the position only when there is one.
+    let is_bad = |ll: f64| ll.is_nan() | (ll == f64::INFINITY);
+    let bad_likelihood = if out.iter().fold(false, |b, &ll| b | is_bad(ll)) {
+        out.iter().position(|&ll| is_bad(ll)).map(|k| index * CHUNK + k)
+    } else {
+        None
+    };
     let mut max = f64::NEG_INFINITY;
-    let mut bad_likelihood = None;
-    for (k, (o, &l)) in out.iter_mut().zip(lw).enumerate() {
-        let ll = *o;
-        if (ll.is_nan() || ll == f64::INFINITY) && bad_likelihood.is_none() {
-            bad_likelihood = Some(index * CHUNK + k);
-        }
-        let v = l + ll;
+    for (o, &l) in out.iter_mut().zip(lw) {
+        let v = l + *o;
         *o = v;
         max = if v > max { v } else { max };
     }
@@ -266,15 +268,34 @@ fn systematic_gather<const D: usize>(dim: usize, src: &[f64], e: &[f64], g: &[f6
     let d = if D == 0 { dim } else { D };
     let n = e.len();
     let step = total / n as f64;
-    let mut i = 0;
-    let mut cum = e[0] * g[0];
-    for (k, out) in dst.chunks_exact_mut(d).enumerate() {
-        let t = (k as f64 + u0) * step;
-        while t >= cum && i < n - 1 {
-            i += 1;
-            cum += e[i] * g[i / CHUNK];
+    // Output k takes the first particle i < n - 1 whose cumulative weight
+    // exceeds t_k = (k + u0) step, else the last one. Walked particle by
+    // particle (the cumulative sums and the points t_k the same numbers as an
+    // output-major walk gives), chunk by chunk (one factor g per chunk).
+    let mut out = dst.chunks_exact_mut(d);
+    // The next output: its index as a float (exact), its point.
+    let mut kf = 0.0;
+    let mut t = u0 * step;
+    let mut cum = 0.0;
+    let last = n - 1;
+    'walk: for (c, (es, ps)) in e[..last].chunks(CHUNK).zip(src.chunks(CHUNK * d)).enumerate() {
+        let gc = g[c];
+        for (&ei, p) in es.iter().zip(ps.chunks_exact(d)) {
+            // 0 + e_0 g_0 is e_0 g_0 exactly (the weights are >= 0).
+            cum += ei * gc;
+            while t < cum {
+                match out.next() {
+                    Some(o) => o.copy_from_slice(&p[..d]),
+                    None => break 'walk,
+                }
+                kf += 1.0;
+                t = (kf + u0) * step;
+            }
         }
-        out.copy_from_slice(&src[i * d..(i + 1) * d]);
+    }
+    let p = &src[last * d..(last + 1) * d];
+    for o in out {
+        o.copy_from_slice(p);
     }
 }
 
@@ -769,6 +790,51 @@ mod tests {
                 for (l, w) in reference.log_weights().iter().zip(reference.weights()) {
                     assert!((l.exp() - w).abs() <= 1e-12 * w.max(1e-300), "{l} {w}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_particle_major_systematic_walk_is_the_output_major_one() {
+        /// The gather as it was: output by output, the cumulative sum advanced as needed.
+        fn output_major(d: usize, src: &[f64], e: &[f64], g: &[f64], total: f64, u0: f64, dst: &mut [f64]) {
+            let n = e.len();
+            let step = total / n as f64;
+            let mut i = 0;
+            let mut cum = e[0] * g[0];
+            for (k, out) in dst.chunks_exact_mut(d).enumerate() {
+                let t = (k as f64 + u0) * step;
+                while t >= cum && i < n - 1 {
+                    i += 1;
+                    cum += e[i] * g[i / CHUNK];
+                }
+                out.copy_from_slice(&src[i * d..(i + 1) * d]);
+            }
+        }
+        let mut rng = SmallRng::seed_from_u64(5);
+        for (n, d, kind) in
+            [(1, 2, 0), (2, 1, 0), (CHUNK, 2, 0), (2 * CHUNK + 77, 2, 0), (3 * CHUNK, 3, 1), (CHUNK + 1, 2, 2), (5000, 5, 3)]
+        {
+            let src: Vec<f64> = (0..n * d).map(|k| k as f64).collect();
+            let mut e: Vec<f64> = (0..n)
+                .map(|i| match kind {
+                    0 => rng.random::<f64>(),
+                    1 => (rng.random::<f64>() * 40.0 - 40.0).exp(),   // very uneven
+                    2 => f64::from(i == n - 1),                       // all on the last one
+                    _ => f64::from(i % 7 == 0) * rng.random::<f64>(), // zeros between
+                })
+                .collect();
+            if e.iter().all(|&v| v == 0.0) {
+                e[0] = 1.0;
+            }
+            let chunks = n.div_ceil(CHUNK);
+            let g: Vec<f64> = (0..chunks).map(|c| if c == 0 { 1.0 } else { rng.random::<f64>() }).collect();
+            let total: f64 = e.chunks(CHUNK).zip(&g).map(|(c, g)| c.iter().sum::<f64>() * g).sum();
+            for u0 in [0.0, rng.random::<f64>(), 1.0 - f64::EPSILON] {
+                let (mut a, mut b) = (vec![f64::NAN; n * d], vec![f64::NAN; n * d]);
+                output_major(d, &src, &e, &g, total, u0, &mut a);
+                dispatch_dim!(d, systematic_gather(d, &src, &e, &g, total, u0, &mut b));
+                assert_eq!(a, b, "n {n} d {d} kind {kind} u0 {u0}");
             }
         }
     }
