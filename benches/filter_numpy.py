@@ -11,8 +11,10 @@ Both do: x += u + sqrt(q) * noise; log-likelihood of z under
 N(x, I / (1 + 2 max(x1, 0))); normalise; systematic resampling (forced);
 the MAP as the mode of an Epanechnikov KDE (robust Silverman bandwidth) from
 16 weight-proportional candidates on a 2048-particle subsample, refined by
-mean-shift. Prints medians of repeated runs, the ratio, and the step's time
-per particle (ns), where a jump between N = 1e5 and 1e6 shows a cache cliff.
+mean-shift. Prints medians of repeated runs (the two interleaved; a fresh
+belief for each run of beliefplan's, built outside the timing), the ratio,
+and the step's time per particle (ns), where a jump between N = 1e5 and 1e6
+would show a cache cliff.
 """
 
 import os
@@ -71,13 +73,18 @@ def numpy_step(x, logw, u, z, q, rng):
     return x, logw, c
 
 
-def median_time(f, reps):
-    ts = []
+def median_times(cases, reps):
+    """Median seconds of each ``(setup, f)``: ``f(setup())`` with only ``f``
+    timed, the cases interleaved rep by rep (a load that comes and goes on a
+    shared machine hits them alike)."""
+    ts = [[] for _ in cases]
     for _ in range(reps):
-        t = time.perf_counter()
-        f()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
+        for t_case, (setup, f) in zip(ts, cases, strict=True):
+            arg = setup()
+            t = time.perf_counter()
+            f(arg)
+            t_case.append(time.perf_counter() - t)
+    return [float(np.median(t)) for t in ts]
 
 
 def main(ns):
@@ -93,33 +100,32 @@ def main(ns):
         pf = bp.ParticleFilter(sc, seed=7, ess_threshold=1.0)
         reps = 30 if n <= 10_000 else 15
 
-        def ours(base=base, pf=pf):
-            b = bp.ParticleBelief(base.particles)
+        # A fresh belief per rep (built outside the timing), as the NumPy step starts from x0 each time.
+        def fresh(base=base):
+            return bp.ParticleBelief(base.particles)
+
+        def ours(b, pf=pf):
             pf.step(b, u, z)
             b.map_estimate()
 
-        def ours_step(base=base, pf=pf):
-            b = bp.ParticleBelief(base.particles)
+        def ours_step(b, pf=pf):
             pf.step(b, u, z)
 
         rng = np.random.default_rng(7)
         x0, lw0 = base.particles, np.full(n, -np.log(n))
 
-        def theirs(x0=x0, lw0=lw0, rng=rng):
+        def nothing():
+            return None
+
+        def theirs(_, x0=x0, lw0=lw0, rng=rng):
             numpy_step(x0, lw0, u, z, q, rng)
 
-        def theirs_step(x0=x0, lw0=lw0, rng=rng):
+        def theirs_step(_, x0=x0, lw0=lw0, rng=rng):
             numpy_filter_step(x0, lw0, u, z, q, rng)
 
-        # Building the belief from the array is part of "ours"; time it alone to subtract.
-        def copy_only(base=base):
-            bp.ParticleBelief(base.particles)
-
-        copy = median_time(copy_only, reps)
-        s_ours = median_time(ours_step, reps) - copy
-        s_np = median_time(theirs_step, reps)
-        t_ours = median_time(ours, reps) - copy
-        t_np = median_time(theirs, reps)
+        s_ours, s_np, t_ours, t_np = median_times(
+            [(fresh, ours_step), (nothing, theirs_step), (fresh, ours), (nothing, theirs)], reps
+        )
         print(
             f"| {n} | {s_ours * 1e3:.3f} | {s_np * 1e3:.3f} | {s_np / s_ours:.1f}x "
             f"| {s_ours * 1e9 / n:.2f} | {s_np * 1e9 / n:.2f} "

@@ -142,8 +142,11 @@ impl Predictor<'_> {
         // A fast generator per chunk (Xoshiro256++), seeded from the filter's own stream.
         let mut rng = SmallRng::seed_from_u64(self.base ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let z = Normal::new();
-        noise.clear();
-        noise.resize(count * nw, 0.0);
+        // Every value is overwritten: resized (zeroed) only when the length changes.
+        if noise.len() != count * nw {
+            noise.clear();
+            noise.resize(count * nw, 0.0);
+        }
         if self.diagonal {
             let mut diag = [0.0; 8];
             let mut long = Vec::new();
@@ -181,8 +184,10 @@ impl Predictor<'_> {
                 }
             }
         }
-        // A branch-free scan first (it vectorises); the position only when there is one.
-        if chunk.iter().fold(true, |ok, v| ok & v.is_finite()) {
+        // A branch-free scan first (it vectorises): v * 0 is a zero (no bits
+        // set but the sign's) for a finite v, NaN for an infinite or NaN one;
+        // the position only when there is one.
+        if chunk.iter().fold(0u64, |bits, &v| bits | ((v * 0.0).to_bits() << 1)) == 0 {
             return None;
         }
         chunk.iter().position(|v| !v.is_finite()).map(|k| index * CHUNK + k / d)
@@ -224,7 +229,8 @@ fn weigh_chunk(
     // The chunk's log-likelihoods in one call, into `out`, then the new log-weights in place.
     sensor.log_likelihoods(particles, z, out);
     // A NaN or +inf log-likelihood: a branch-free scan (it vectorises), the position only when there is one.
-    let is_bad = |ll: f64| ll.is_nan() | (ll == f64::INFINITY);
+    // NaN or +inf: not below +inf.
+    let is_bad = |ll: f64| !(ll < f64::INFINITY);
     let bad_likelihood = if out.iter().fold(false, |b, &ll| b | is_bad(ll)) {
         out.iter().position(|&ll| is_bad(ll)).map(|k| index * CHUNK + k)
     } else {
@@ -401,14 +407,12 @@ impl ParticleFilter {
             *noise = all;
             pred.finish(0, back)
         } else {
-            let work = |(index, (dst, src)): (usize, (&mut [f64], &[f64]))| {
-                let mut noise = Vec::new();
-                pred.chunk(index, src, dst, &mut noise)
-            };
+            // One noise buffer per worker, reused from chunk to chunk.
+            let work = |noise: &mut Vec<f64>, (index, (dst, src)): (usize, (&mut [f64], &[f64]))| pred.chunk(index, src, dst, noise);
             let found: Vec<Option<usize>> = if parallel {
-                back.par_chunks_mut(CHUNK * d).zip(src.par_chunks(CHUNK * d)).enumerate().map(work).collect()
+                back.par_chunks_mut(CHUNK * d).zip(src.par_chunks(CHUNK * d)).enumerate().map_init(Vec::new, work).collect()
             } else {
-                back.chunks_mut(CHUNK * d).zip(src.chunks(CHUNK * d)).enumerate().map(work).collect()
+                back.chunks_mut(CHUNK * d).zip(src.chunks(CHUNK * d)).enumerate().map(|item| work(noise, item)).collect()
             };
             found.into_iter().flatten().next()
         };
@@ -599,12 +603,12 @@ impl ParticleFilter {
         let mut exp_w = std::mem::take(&mut self.exp_w);
         ensure_len(&mut log_w, n)?;
         ensure_len(&mut exp_w, n)?;
-        let (pred, back, _) = self.predictor(u);
+        let (pred, back, noise) = self.predictor(u);
         ensure_len(back, n * d)?;
         type Item<'s> = (usize, (((&'s mut [f64], &'s [f64]), &'s [f64]), (&'s mut [f64], &'s mut [f64])));
-        let work = |(index, (((dst, src), lw), (out, e))): Item<'_>| {
-            let mut noise = Vec::new();
-            let bad = pred.chunk(index, src, dst, &mut noise);
+        // One noise buffer per worker, reused from chunk to chunk.
+        let work = |noise: &mut Vec<f64>, (index, (((dst, src), lw), (out, e))): Item<'_>| {
+            let bad = pred.chunk(index, src, dst, noise);
             let mut s = weigh_chunk(sensor, z, index, dst, lw, out, e);
             s.bad_particle = bad;
             s
@@ -616,7 +620,7 @@ impl ParticleFilter {
                 .zip(lw.par_chunks(CHUNK))
                 .zip(log_w.par_chunks_mut(CHUNK).zip(exp_w.par_chunks_mut(CHUNK)))
                 .enumerate()
-                .map(work)
+                .map_init(Vec::new, work)
                 .collect()
         } else {
             back.chunks_mut(CHUNK * d)
@@ -624,7 +628,7 @@ impl ParticleFilter {
                 .zip(lw.chunks(CHUNK))
                 .zip(log_w.chunks_mut(CHUNK).zip(exp_w.chunks_mut(CHUNK)))
                 .enumerate()
-                .map(work)
+                .map(|item| work(noise, item))
                 .collect()
         };
         self.log_w = log_w;
@@ -944,6 +948,25 @@ mod tests {
         // An observation far out in the tail is not depletion: log-weights keep it finite.
         let r = f.update(&mut b, &[40.0, -30.0]).unwrap();
         assert!(r.log_evidence.is_finite() && b.weights().iter().all(|w| w.is_finite()));
+    }
+
+    #[test]
+    fn a_diverging_prediction_names_its_first_particle_and_leaves_the_belief() {
+        // x' = 1e308 x overflows where |x| > 1.8 (particles 5000 and 9000, chunks 1 and 2); no noise.
+        let i = DMatrix::identity(2, 2);
+        let dynamics = LinearDynamics::new(&i * 1e308, i.clone(), i.clone(), DMatrix::zeros(2, 2)).unwrap();
+        let mut xs = vec![0.5; 2 * 10_000];
+        xs[2 * 5000 + 1] = -10.0;
+        xs[2 * 9000] = 3.0;
+        let mut b = ParticleBelief::new(xs, 2, None).unwrap();
+        let before = b.clone();
+        for parallel_threshold in [usize::MAX, 1] {
+            let settings = FilterSettings { parallel_threshold, ..Default::default() };
+            let mut f = ParticleFilter::new(Arc::new(dynamics.clone()), Arc::new(Position { r: 1.0 }), settings, 3).unwrap();
+            assert!(matches!(f.predict(&mut b, &[0.0, 0.0]), Err(BeliefPlanError::NonFinite { index: 5000, .. })));
+            assert!(matches!(f.step(&mut b, &[0.0, 0.0], &[0.0, 0.0]), Err(BeliefPlanError::NonFinite { index: 5000, .. })));
+            assert_eq!(b.particles(), before.particles());
+        }
     }
 
     #[test]

@@ -325,14 +325,16 @@ impl InformationModel for BearingSensor {
         self.heading.is_none() && self.power == 4
     }
     /// Angle residuals wrapped to (-pi, pi].
+    /// The bearing predicted as [`Self::observe`] computes it, landmark by
+    /// landmark (no buffer per particle).
     fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
-        let mut zp = DVector::zeros(self.landmarks.len());
-        self.observe(x, &mut zp);
+        let heading = self.heading.map_or(0.0, |h| x[h]);
         let mut total = 0.0;
         for (k, l) in self.landmarks.iter().enumerate() {
             let d = self.offset(x, l);
+            let zp = d[1].atan2(d[0]) - heading;
             let v = l.variance(d[0] * d[0] + d[1] * d[1]);
-            let mut e = (z[k] - zp[k]) % std::f64::consts::TAU;
+            let mut e = (z[k] - zp) % std::f64::consts::TAU;
             if e > std::f64::consts::PI {
                 e -= std::f64::consts::TAU;
             } else if e <= -std::f64::consts::PI {
@@ -434,6 +436,39 @@ mod tests {
                 let (mut g, mut h) = (DVector::zeros(3), DMatrix::zeros(3, 3));
                 s.uncertainty_cost(&x, &sigma, &mut g, &mut h);
                 assert!(h.symmetric_eigenvalues().min() > -1e-9 * h.amax().max(1.0));
+            }
+        }
+    }
+
+    #[test]
+    fn the_bearing_likelihood_is_the_one_through_observe_bit_for_bit() {
+        let mut rng = StdRng::seed_from_u64(8);
+        let lms = vec![lm(1.0, 2.0), lm(-3.0, 0.5), lm(0.2, -1.0)];
+        for heading in [None, Some(2)] {
+            let s = BearingSensor::new(3, [0, 1], heading, lms.clone(), 0.1, 4).unwrap();
+            for _ in 0..500 {
+                let x = DVector::from_fn(3, |_, _| rng.random_range(-4.0..4.0));
+                let z: Vec<f64> = (0..3).map(|_| rng.random_range(-4.0..4.0)).collect();
+                // As it was: the predicted bearings through `observe`, then the residuals.
+                let mut zp = DVector::zeros(3);
+                s.observe(&x, &mut zp);
+                let mut expected = 0.0;
+                for (k, l) in lms.iter().enumerate() {
+                    let d = s.offset(&x, l);
+                    let v = l.variance(d[0] * d[0] + d[1] * d[1]);
+                    let mut e = (z[k] - zp[k]) % std::f64::consts::TAU;
+                    if e > std::f64::consts::PI {
+                        e -= std::f64::consts::TAU;
+                    } else if e <= -std::f64::consts::PI {
+                        e += std::f64::consts::TAU;
+                    }
+                    expected += -0.5 * e * e / v - 0.5 * v.ln();
+                }
+                assert_eq!(s.log_likelihood(&x, &z).to_bits(), expected.to_bits());
+                // The trait's batched default: the same values.
+                let mut out = [0.0];
+                s.log_likelihoods(x.as_slice(), &z, &mut out);
+                assert_eq!(out[0].to_bits(), expected.to_bits());
             }
         }
     }
