@@ -2,7 +2,8 @@
 //! predict + update + resample (forced, ess_threshold = 1) + MAP estimate,
 //! on one belief stepped repeatedly as the closed loop does; and the filter
 //! step alone (no MAP) from 1e5 to 1e6 particles, on one thread and on the
-//! default rayon pool (the per-particle cost across the cache sizes).
+//! default rayon pool (the per-particle cost across the cache sizes); and the
+//! step's halves, predict and update, at 1e5 on one thread.
 //!
 //! cargo bench --bench filter
 
@@ -47,6 +48,20 @@ fn step(c: &mut Criterion) {
             });
         }
     }
+    g.finish();
+    // The step's two halves on one thread at 1e5: predict (noise and motion) and update (likelihood, weights, resampling).
+    let mut g = c.benchmark_group("filter_parts");
+    g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(3)).sample_size(10);
+    let n = 100_000;
+    let settings = FilterSettings { ess_threshold: 1.0, parallel_threshold: usize::MAX, ..Default::default() };
+    let mut pf =
+        ParticleFilter::new(Arc::new(LinearDynamics::light_dark(1e-4).unwrap()), Arc::new(LightDarkSensor::paper()), settings, 7).unwrap();
+    let mut bel = GaussianMixture::light_dark().sample(n, 1).unwrap();
+    g.throughput(criterion::Throughput::Elements(n as u64));
+    g.bench_with_input(BenchmarkId::new("predict_one_thread", n), &n, |b, _| b.iter(|| pf.predict(&mut bel, &[0.0, 0.0]).unwrap()));
+    g.bench_with_input(BenchmarkId::new("update_one_thread", n), &n, |b, _| {
+        b.iter(|| black_box(pf.update(&mut bel, &[1.9, 0.3]).unwrap()))
+    });
     g.finish();
 }
 
