@@ -111,6 +111,26 @@ impl Normal {
     }
 }
 
+/// Runs `f` compiled for AVX2 where the CPU has it (x86-64; detected once,
+/// then a load and a branch per call), as it is elsewhere: the same IEEE
+/// operations in wider registers (no fused multiply-add), so the same values
+/// bit for bit. For the loops of a chunk; `f` is inlined into the AVX2 body.
+#[inline(always)]
+pub(crate) fn wide<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2<T>(f: impl FnOnce() -> T) -> T {
+            f()
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { avx2(f) };
+        }
+    }
+    f()
+}
+
 /// exp(x) for x <= 0 (0 below -708, where the result would be subnormal),
 /// to within about 2 ulp of the correctly rounded value; branch-free, so a
 /// loop over it vectorises. For the weights' exp(l - max).

@@ -1,7 +1,7 @@
 //! The closed loop's estimator and plant: the particle filter, its resampling
 //! schemes, and the simulated true system.
 
-mod kernels;
+pub(crate) mod kernels;
 pub mod particle_filter;
 pub mod resampling;
 pub mod simulator;

@@ -22,7 +22,7 @@ use rand::{rngs::SmallRng, rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
-use super::kernels::{exp_nonpositive, Normal};
+use super::kernels::{exp_nonpositive, wide, Normal};
 use super::resampling::{resample_indices_into, ResamplingScheme};
 use crate::belief::map_estimate::dispatch_dim;
 use crate::belief::ParticleBelief;
@@ -187,7 +187,11 @@ impl Predictor<'_> {
         // A branch-free scan first (it vectorises): v * 0 is a zero (no bits
         // set but the sign's) for a finite v, NaN for an infinite or NaN one;
         // the position only when there is one.
-        if chunk.iter().fold(0u64, |bits, &v| bits | ((v * 0.0).to_bits() << 1)) == 0 {
+        if wide(
+            #[inline(always)]
+            || chunk.iter().fold(0u64, |bits, &v| bits | ((v * 0.0).to_bits() << 1)),
+        ) == 0
+        {
             return None;
         }
         chunk.iter().position(|v| !v.is_finite()).map(|k| index * CHUNK + k / d)
@@ -228,8 +232,17 @@ fn weigh_chunk(
 ) -> ChunkStats {
     // The chunk's log-likelihoods in one call, into `out`, then the new log-weights in place.
     sensor.log_likelihoods(particles, z, out);
-    // A NaN or +inf log-likelihood: a branch-free scan (it vectorises), the position only when there is one.
-    // NaN or +inf: not below +inf.
+    wide(
+        #[inline(always)]
+        || weights_of_chunk(index, lw, out, e),
+    )
+}
+
+/// [`weigh_chunk`] after the likelihoods (in `out`): inlined into [`wide`]'s body.
+#[inline(always)]
+fn weights_of_chunk(index: usize, lw: &[f64], out: &mut [f64], e: &mut [f64]) -> ChunkStats {
+    // A NaN or +inf log-likelihood (not below +inf): a branch-free scan (it
+    // vectorises), the position only when there is one.
     let is_bad = |ll: f64| !(ll < f64::INFINITY);
     let bad_likelihood = if out.iter().fold(false, |b, &ll| b | is_bad(ll)) {
         out.iter().position(|&ll| is_bad(ll)).map(|k| index * CHUNK + k)
@@ -795,6 +808,30 @@ mod tests {
                     assert!((l.exp() - w).abs() <= 1e-12 * w.max(1e-300), "{l} {w}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_weights_of_a_chunk_are_the_same_in_wide_registers() {
+        // The weighting as compiled for the baseline against its AVX2 build (where the CPU has it), bit for bit.
+        let mut rng = SmallRng::seed_from_u64(6);
+        for len in [1, 3, 4, 1000, CHUNK] {
+            let lw: Vec<f64> = (0..len).map(|_| -rng.random::<f64>() * 5.0 - 3.0).collect();
+            let mut ll: Vec<f64> = (0..len).map(|_| -rng.random::<f64>() * 800.0).collect();
+            ll[len / 2] = f64::NEG_INFINITY;
+            let (mut out_a, mut out_b) = (ll.clone(), ll.clone());
+            let (mut e_a, mut e_b) = (vec![0.0; len], vec![0.0; len]);
+            let a = weights_of_chunk(2, &lw, &mut out_a, &mut e_a);
+            let b = wide(|| weights_of_chunk(2, &lw, &mut out_b, &mut e_b));
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&e_a), bits(&e_b), "len {len}");
+            assert_eq!(bits(&out_a), bits(&out_b));
+            assert_eq!((a.max.to_bits(), a.sum.to_bits(), a.sq.to_bits()), (b.max.to_bits(), b.sum.to_bits(), b.sq.to_bits()));
+            assert!(a.bad_likelihood.is_none() && b.bad_likelihood.is_none());
+            // A NaN is found, at its place.
+            ll[len - 1] = f64::NAN;
+            let mut out = ll.clone();
+            assert_eq!(wide(|| weights_of_chunk(2, &lw, &mut out, &mut e_b)).bad_likelihood, Some(2 * CHUNK + len - 1));
         }
     }
 

@@ -7,6 +7,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{check_finite, BeliefPlanError, Result};
+use crate::filter::kernels::wide;
 
 /// A discrete-time motion model with additive-through-G process noise.
 ///
@@ -129,7 +130,7 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
 /// in the same order whatever the dimensions, so the unrolled kernels give the
 /// general loop's values bit for bit.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn linear_steps<const D: usize, const NW: usize>(
     d: usize,
     nw: usize,
@@ -273,13 +274,16 @@ impl Dynamics for LinearDynamics {
         offset.gemv(1.0, &self.b, u, 1.0);
         let a: Vec<f64> = (0..d).flat_map(|i| (0..d).map(move |j| (i, j))).map(|(i, j)| self.a[(i, j)]).collect();
         let g: Vec<f64> = (0..d).flat_map(|i| (0..nw).map(move |j| (i, j))).map(|(i, j)| self.g[(i, j)]).collect();
-        match (d, nw) {
-            (1, 1) => linear_steps::<1, 1>(d, nw, &a, &g, offset.as_slice(), particles, w),
-            (2, 2) => linear_steps::<2, 2>(d, nw, &a, &g, offset.as_slice(), particles, w),
-            (3, 3) => linear_steps::<3, 3>(d, nw, &a, &g, offset.as_slice(), particles, w),
-            (4, 4) => linear_steps::<4, 4>(d, nw, &a, &g, offset.as_slice(), particles, w),
-            _ => linear_steps::<0, 0>(d, nw, &a, &g, offset.as_slice(), particles, w),
-        }
+        wide(
+            #[inline(always)]
+            || match (d, nw) {
+                (1, 1) => linear_steps::<1, 1>(d, nw, &a, &g, offset.as_slice(), particles, w),
+                (2, 2) => linear_steps::<2, 2>(d, nw, &a, &g, offset.as_slice(), particles, w),
+                (3, 3) => linear_steps::<3, 3>(d, nw, &a, &g, offset.as_slice(), particles, w),
+                (4, 4) => linear_steps::<4, 4>(d, nw, &a, &g, offset.as_slice(), particles, w),
+                _ => linear_steps::<0, 0>(d, nw, &a, &g, offset.as_slice(), particles, w),
+            },
+        )
     }
     fn is_linear(&self) -> bool {
         true

@@ -17,6 +17,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::information::InformationModel;
 use crate::error::{BeliefPlanError, Result};
+use crate::filter::kernels::wide;
 
 /// How the designed cost weight continues into the dark (x_a < offset).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,7 +108,8 @@ impl LightDarkSensor {
     }
 
     /// [`InformationModel::log_likelihoods`] with the dimension D known at
-    /// compile time (0: `self.dim` at run time).
+    /// compile time (0: `self.dim` at run time); inlined into [`wide`]'s body.
+    #[inline(always)]
     fn log_likelihoods_d<const D: usize>(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
         let d = if D == 0 { self.dim } else { D };
         let (axis, gain, offset) = (self.axis, self.gain, self.offset);
@@ -158,12 +160,15 @@ impl InformationModel for LightDarkSensor {
     /// arithmetic in the same order as [`Self::log_likelihood`], so bit for bit
     /// its values.
     fn log_likelihoods(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
-        match self.dim {
-            1 => self.log_likelihoods_d::<1>(particles, z, out),
-            2 => self.log_likelihoods_d::<2>(particles, z, out),
-            3 => self.log_likelihoods_d::<3>(particles, z, out),
-            _ => self.log_likelihoods_d::<0>(particles, z, out),
-        }
+        wide(
+            #[inline(always)]
+            || match self.dim {
+                1 => self.log_likelihoods_d::<1>(particles, z, out),
+                2 => self.log_likelihoods_d::<2>(particles, z, out),
+                3 => self.log_likelihoods_d::<3>(particles, z, out),
+                _ => self.log_likelihoods_d::<0>(particles, z, out),
+            },
+        )
     }
     fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {
         let sd = self.noise_scale(x).sqrt();
