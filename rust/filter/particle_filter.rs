@@ -22,7 +22,7 @@ use rand::{rngs::SmallRng, rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
-use super::kernels::{exp_nonpositive, Normal};
+use super::kernels::{exp_nonpositive, wide, Normal};
 use super::resampling::{resample_indices_into, ResamplingScheme};
 use crate::belief::map_estimate::dispatch_dim;
 use crate::belief::ParticleBelief;
@@ -142,15 +142,24 @@ impl Predictor<'_> {
         // A fast generator per chunk (Xoshiro256++), seeded from the filter's own stream.
         let mut rng = SmallRng::seed_from_u64(self.base ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let z = Normal::new();
-        noise.clear();
-        noise.resize(count * nw, 0.0);
+        // Every value is overwritten: resized (zeroed) only when the length changes.
+        if noise.len() != count * nw {
+            noise.clear();
+            noise.resize(count * nw, 0.0);
+        }
         if self.diagonal {
-            let diag: Vec<f64> = (0..nw).map(|j| self.factor[j * nw + j]).collect();
-            for wp in noise.chunks_exact_mut(nw) {
-                for (w, &l) in wp.iter_mut().zip(&diag) {
-                    *w = l * z.sample(&mut rng);
-                }
+            let mut diag = [0.0; 8];
+            let mut long = Vec::new();
+            let diag: &mut [f64] = if nw <= 8 {
+                &mut diag[..nw]
+            } else {
+                long.resize(nw, 0.0);
+                &mut long
+            };
+            for (j, l) in diag.iter_mut().enumerate() {
+                *l = self.factor[j * nw + j];
             }
+            dispatch_dim!(nw, diagonal_noise(nw, diag, &z, &mut rng, noise));
         } else {
             let mut xi = vec![0.0; nw];
             for wp in noise.chunks_exact_mut(nw) {
@@ -175,6 +184,16 @@ impl Predictor<'_> {
                 }
             }
         }
+        // A branch-free scan first (it vectorises): v * 0 is a zero (no bits
+        // set but the sign's) for a finite v, NaN for an infinite or NaN one;
+        // the position only when there is one.
+        if wide(
+            #[inline(always)]
+            || chunk.iter().fold(0u64, |bits, &v| bits | ((v * 0.0).to_bits() << 1)),
+        ) == 0
+        {
+            return None;
+        }
         chunk.iter().position(|v| !v.is_finite()).map(|k| index * CHUNK + k / d)
     }
 
@@ -184,6 +203,19 @@ impl Predictor<'_> {
         self.draw(index, dst.len() / self.dim, noise);
         self.dynamics.step_particles(dst, &self.u, noise);
         self.finish(index, dst)
+    }
+}
+
+/// `noise` = L xi for a diagonal L (`diag`, NW entries; 0: `nw` at run time),
+/// the draws taken particle by particle, component by component.
+#[inline]
+fn diagonal_noise<const NW: usize>(nw: usize, diag: &[f64], z: &Normal, rng: &mut SmallRng, noise: &mut [f64]) {
+    let nw = if NW == 0 { nw } else { NW };
+    let diag = &diag[..nw];
+    for wp in noise.chunks_exact_mut(nw) {
+        for (w, &l) in wp[..nw].iter_mut().zip(diag) {
+            *w = l * z.sample(rng);
+        }
     }
 }
 
@@ -198,17 +230,28 @@ fn weigh_chunk(
     out: &mut [f64],
     e: &mut [f64],
 ) -> ChunkStats {
-    let d = particles.len() / lw.len();
-    let mut x = DVector::zeros(d);
+    // The chunk's log-likelihoods in one call, into `out`, then the new log-weights in place.
+    sensor.log_likelihoods(particles, z, out);
+    wide(
+        #[inline(always)]
+        || weights_of_chunk(index, lw, out, e),
+    )
+}
+
+/// [`weigh_chunk`] after the likelihoods (in `out`): inlined into [`wide`]'s body.
+#[inline(always)]
+fn weights_of_chunk(index: usize, lw: &[f64], out: &mut [f64], e: &mut [f64]) -> ChunkStats {
+    // A NaN or +inf log-likelihood (not below +inf): a branch-free scan (it
+    // vectorises), the position only when there is one.
+    let is_bad = |ll: f64| !(ll < f64::INFINITY);
+    let bad_likelihood = if out.iter().fold(false, |b, &ll| b | is_bad(ll)) {
+        out.iter().position(|&ll| is_bad(ll)).map(|k| index * CHUNK + k)
+    } else {
+        None
+    };
     let mut max = f64::NEG_INFINITY;
-    let mut bad_likelihood = None;
-    for (k, ((p, &l), o)) in particles.chunks_exact(d).zip(lw).zip(out.iter_mut()).enumerate() {
-        x.copy_from_slice(p);
-        let ll = sensor.log_likelihood(&x, z);
-        if (ll.is_nan() || ll == f64::INFINITY) && bad_likelihood.is_none() {
-            bad_likelihood = Some(index * CHUNK + k);
-        }
-        let v = l + ll;
+    for (o, &l) in out.iter_mut().zip(lw) {
+        let v = l + *o;
         *o = v;
         max = if v > max { v } else { max };
     }
@@ -244,15 +287,34 @@ fn systematic_gather<const D: usize>(dim: usize, src: &[f64], e: &[f64], g: &[f6
     let d = if D == 0 { dim } else { D };
     let n = e.len();
     let step = total / n as f64;
-    let mut i = 0;
-    let mut cum = e[0] * g[0];
-    for (k, out) in dst.chunks_exact_mut(d).enumerate() {
-        let t = (k as f64 + u0) * step;
-        while t >= cum && i < n - 1 {
-            i += 1;
-            cum += e[i] * g[i / CHUNK];
+    // Output k takes the first particle i < n - 1 whose cumulative weight
+    // exceeds t_k = (k + u0) step, else the last one. Walked particle by
+    // particle (the cumulative sums and the points t_k the same numbers as an
+    // output-major walk gives), chunk by chunk (one factor g per chunk).
+    let mut out = dst.chunks_exact_mut(d);
+    // The next output: its index as a float (exact), its point.
+    let mut kf = 0.0;
+    let mut t = u0 * step;
+    let mut cum = 0.0;
+    let last = n - 1;
+    'walk: for (c, (es, ps)) in e[..last].chunks(CHUNK).zip(src.chunks(CHUNK * d)).enumerate() {
+        let gc = g[c];
+        for (&ei, p) in es.iter().zip(ps.chunks_exact(d)) {
+            // 0 + e_0 g_0 is e_0 g_0 exactly (the weights are >= 0).
+            cum += ei * gc;
+            while t < cum {
+                match out.next() {
+                    Some(o) => o.copy_from_slice(&p[..d]),
+                    None => break 'walk,
+                }
+                kf += 1.0;
+                t = (kf + u0) * step;
+            }
         }
-        out.copy_from_slice(&src[i * d..(i + 1) * d]);
+    }
+    let p = &src[last * d..(last + 1) * d];
+    for o in out {
+        o.copy_from_slice(p);
     }
 }
 
@@ -358,14 +420,12 @@ impl ParticleFilter {
             *noise = all;
             pred.finish(0, back)
         } else {
-            let work = |(index, (dst, src)): (usize, (&mut [f64], &[f64]))| {
-                let mut noise = Vec::new();
-                pred.chunk(index, src, dst, &mut noise)
-            };
+            // One noise buffer per worker, reused from chunk to chunk.
+            let work = |noise: &mut Vec<f64>, (index, (dst, src)): (usize, (&mut [f64], &[f64]))| pred.chunk(index, src, dst, noise);
             let found: Vec<Option<usize>> = if parallel {
-                back.par_chunks_mut(CHUNK * d).zip(src.par_chunks(CHUNK * d)).enumerate().map(work).collect()
+                back.par_chunks_mut(CHUNK * d).zip(src.par_chunks(CHUNK * d)).enumerate().map_init(Vec::new, work).collect()
             } else {
-                back.chunks_mut(CHUNK * d).zip(src.chunks(CHUNK * d)).enumerate().map(work).collect()
+                back.chunks_mut(CHUNK * d).zip(src.chunks(CHUNK * d)).enumerate().map(|item| work(noise, item)).collect()
             };
             found.into_iter().flatten().next()
         };
@@ -395,13 +455,7 @@ impl ParticleFilter {
         let sensor = self.sensor.as_ref();
         out.clear();
         out.resize(belief.len(), 0.0);
-        let work = |(xs, ls): (&[f64], &mut [f64])| {
-            let mut x = DVector::zeros(d);
-            for (p, l) in xs.chunks_exact(d).zip(ls.iter_mut()) {
-                x.copy_from_slice(p);
-                *l = sensor.log_likelihood(&x, z);
-            }
-        };
+        let work = |(xs, ls): (&[f64], &mut [f64])| sensor.log_likelihoods(xs, z, ls);
         if belief.len() >= self.settings.parallel_threshold && !sensor.single_threaded() {
             belief.particles().par_chunks(CHUNK * d).zip(out.par_chunks_mut(CHUNK)).for_each(work);
         } else {
@@ -562,12 +616,12 @@ impl ParticleFilter {
         let mut exp_w = std::mem::take(&mut self.exp_w);
         ensure_len(&mut log_w, n)?;
         ensure_len(&mut exp_w, n)?;
-        let (pred, back, _) = self.predictor(u);
+        let (pred, back, noise) = self.predictor(u);
         ensure_len(back, n * d)?;
         type Item<'s> = (usize, (((&'s mut [f64], &'s [f64]), &'s [f64]), (&'s mut [f64], &'s mut [f64])));
-        let work = |(index, (((dst, src), lw), (out, e))): Item<'_>| {
-            let mut noise = Vec::new();
-            let bad = pred.chunk(index, src, dst, &mut noise);
+        // One noise buffer per worker, reused from chunk to chunk.
+        let work = |noise: &mut Vec<f64>, (index, (((dst, src), lw), (out, e))): Item<'_>| {
+            let bad = pred.chunk(index, src, dst, noise);
             let mut s = weigh_chunk(sensor, z, index, dst, lw, out, e);
             s.bad_particle = bad;
             s
@@ -579,7 +633,7 @@ impl ParticleFilter {
                 .zip(lw.par_chunks(CHUNK))
                 .zip(log_w.par_chunks_mut(CHUNK).zip(exp_w.par_chunks_mut(CHUNK)))
                 .enumerate()
-                .map(work)
+                .map_init(Vec::new, work)
                 .collect()
         } else {
             back.chunks_mut(CHUNK * d)
@@ -587,7 +641,7 @@ impl ParticleFilter {
                 .zip(lw.chunks(CHUNK))
                 .zip(log_w.chunks_mut(CHUNK).zip(exp_w.chunks_mut(CHUNK)))
                 .enumerate()
-                .map(work)
+                .map(|item| work(noise, item))
                 .collect()
         };
         self.log_w = log_w;
@@ -758,6 +812,75 @@ mod tests {
     }
 
     #[test]
+    fn the_weights_of_a_chunk_are_the_same_in_wide_registers() {
+        // The weighting as compiled for the baseline against its AVX2 build (where the CPU has it), bit for bit.
+        let mut rng = SmallRng::seed_from_u64(6);
+        for len in [1, 3, 4, 1000, CHUNK] {
+            let lw: Vec<f64> = (0..len).map(|_| -rng.random::<f64>() * 5.0 - 3.0).collect();
+            let mut ll: Vec<f64> = (0..len).map(|_| -rng.random::<f64>() * 800.0).collect();
+            ll[len / 2] = f64::NEG_INFINITY;
+            let (mut out_a, mut out_b) = (ll.clone(), ll.clone());
+            let (mut e_a, mut e_b) = (vec![0.0; len], vec![0.0; len]);
+            let a = weights_of_chunk(2, &lw, &mut out_a, &mut e_a);
+            let b = wide(|| weights_of_chunk(2, &lw, &mut out_b, &mut e_b));
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&e_a), bits(&e_b), "len {len}");
+            assert_eq!(bits(&out_a), bits(&out_b));
+            assert_eq!((a.max.to_bits(), a.sum.to_bits(), a.sq.to_bits()), (b.max.to_bits(), b.sum.to_bits(), b.sq.to_bits()));
+            assert!(a.bad_likelihood.is_none() && b.bad_likelihood.is_none());
+            // A NaN is found, at its place.
+            ll[len - 1] = f64::NAN;
+            let mut out = ll.clone();
+            assert_eq!(wide(|| weights_of_chunk(2, &lw, &mut out, &mut e_b)).bad_likelihood, Some(2 * CHUNK + len - 1));
+        }
+    }
+
+    #[test]
+    fn the_particle_major_systematic_walk_is_the_output_major_one() {
+        /// The gather as it was: output by output, the cumulative sum advanced as needed.
+        fn output_major(d: usize, src: &[f64], e: &[f64], g: &[f64], total: f64, u0: f64, dst: &mut [f64]) {
+            let n = e.len();
+            let step = total / n as f64;
+            let mut i = 0;
+            let mut cum = e[0] * g[0];
+            for (k, out) in dst.chunks_exact_mut(d).enumerate() {
+                let t = (k as f64 + u0) * step;
+                while t >= cum && i < n - 1 {
+                    i += 1;
+                    cum += e[i] * g[i / CHUNK];
+                }
+                out.copy_from_slice(&src[i * d..(i + 1) * d]);
+            }
+        }
+        let mut rng = SmallRng::seed_from_u64(5);
+        for (n, d, kind) in
+            [(1, 2, 0), (2, 1, 0), (CHUNK, 2, 0), (2 * CHUNK + 77, 2, 0), (3 * CHUNK, 3, 1), (CHUNK + 1, 2, 2), (5000, 5, 3)]
+        {
+            let src: Vec<f64> = (0..n * d).map(|k| k as f64).collect();
+            let mut e: Vec<f64> = (0..n)
+                .map(|i| match kind {
+                    0 => rng.random::<f64>(),
+                    1 => (rng.random::<f64>() * 40.0 - 40.0).exp(),   // very uneven
+                    2 => f64::from(i == n - 1),                       // all on the last one
+                    _ => f64::from(i % 7 == 0) * rng.random::<f64>(), // zeros between
+                })
+                .collect();
+            if e.iter().all(|&v| v == 0.0) {
+                e[0] = 1.0;
+            }
+            let chunks = n.div_ceil(CHUNK);
+            let g: Vec<f64> = (0..chunks).map(|c| if c == 0 { 1.0 } else { rng.random::<f64>() }).collect();
+            let total: f64 = e.chunks(CHUNK).zip(&g).map(|(c, g)| c.iter().sum::<f64>() * g).sum();
+            for u0 in [0.0, rng.random::<f64>(), 1.0 - f64::EPSILON] {
+                let (mut a, mut b) = (vec![f64::NAN; n * d], vec![f64::NAN; n * d]);
+                output_major(d, &src, &e, &g, total, u0, &mut a);
+                dispatch_dim!(d, systematic_gather(d, &src, &e, &g, total, u0, &mut b));
+                assert_eq!(a, b, "n {n} d {d} kind {kind} u0 {u0}");
+            }
+        }
+    }
+
+    #[test]
     fn the_predicted_noise_has_the_process_covariance() {
         // A correlated Q (not diagonal): the predicted cloud's covariance is P0 + Q.
         let q = DMatrix::from_row_slice(2, 2, &[0.04, 0.015, 0.015, 0.02]);
@@ -862,6 +985,25 @@ mod tests {
         // An observation far out in the tail is not depletion: log-weights keep it finite.
         let r = f.update(&mut b, &[40.0, -30.0]).unwrap();
         assert!(r.log_evidence.is_finite() && b.weights().iter().all(|w| w.is_finite()));
+    }
+
+    #[test]
+    fn a_diverging_prediction_names_its_first_particle_and_leaves_the_belief() {
+        // x' = 1e308 x overflows where |x| > 1.8 (particles 5000 and 9000, chunks 1 and 2); no noise.
+        let i = DMatrix::identity(2, 2);
+        let dynamics = LinearDynamics::new(&i * 1e308, i.clone(), i.clone(), DMatrix::zeros(2, 2)).unwrap();
+        let mut xs = vec![0.5; 2 * 10_000];
+        xs[2 * 5000 + 1] = -10.0;
+        xs[2 * 9000] = 3.0;
+        let mut b = ParticleBelief::new(xs, 2, None).unwrap();
+        let before = b.clone();
+        for parallel_threshold in [usize::MAX, 1] {
+            let settings = FilterSettings { parallel_threshold, ..Default::default() };
+            let mut f = ParticleFilter::new(Arc::new(dynamics.clone()), Arc::new(Position { r: 1.0 }), settings, 3).unwrap();
+            assert!(matches!(f.predict(&mut b, &[0.0, 0.0]), Err(BeliefPlanError::NonFinite { index: 5000, .. })));
+            assert!(matches!(f.step(&mut b, &[0.0, 0.0], &[0.0, 0.0]), Err(BeliefPlanError::NonFinite { index: 5000, .. })));
+            assert_eq!(b.particles(), before.particles());
+        }
     }
 
     #[test]
