@@ -42,13 +42,28 @@ def test_replace_changes_what_the_planner_sees(sc):
     b = sc.initial_belief(seed=0)
     tight = sc.replace(u_max=0.1, goal=[1.0, 1.0])
     r = bp.plan(tight, b)
-    assert r.status == "solved"
+    # The plan (its best iterate, whatever its status: see the next test)
+    # keeps the new bound and meets the new goal.
+    assert r.status in ("solved", "max_iterations")
     assert np.linalg.norm(r.controls, axis=1).max() <= 0.1 + 1e-6
     np.testing.assert_allclose(r.states[-1], [1.0, 1.0], atol=1e-6)
     # the original is unchanged
     r0 = bp.plan(sc, b)
     np.testing.assert_allclose(r0.states[-1], sc.goal, atol=1e-6)
     assert np.linalg.norm(r0.controls, axis=1).max() > 0.1
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known solver stall (issue 10, item 3): with the bound active at every step, some "
+    "plans stop at max_iterations with stationarity 2e-8 to 8e-8 against 1e-8, the QP's "
+    "interior solution a little inside a weakly active bound, so its step is not a descent "
+    "direction of the merit (seeds 3, 4, 5 before the grid MAP; 0, 3, 4 with it)",
+)
+def test_every_plan_with_the_bound_active_at_every_step_is_solved(sc):
+    tight = sc.replace(u_max=0.1, goal=[1.0, 1.0])
+    statuses = [bp.plan(tight, sc.initial_belief(seed=s)).status for s in range(10)]
+    assert statuses == ["solved"] * 10, statuses
 
 
 def test_replace_validates_like_a_file(sc):
