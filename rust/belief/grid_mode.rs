@@ -243,7 +243,8 @@ fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -
         }
         acc
     };
-    acc.into_iter().map(|v| v as f64 / FIXED_POINT).collect()
+    // Every bin is below 2^52: exact through i64.
+    acc.into_iter().map(|v| v as i64 as f64 / FIXED_POINT).collect()
 }
 
 /// Nearest-node binning; with `CHECK`, particles outside the grid are skipped
@@ -382,19 +383,29 @@ fn smoothed_mode(mut dens: Vec<f64>, grid: &Grid, h: &[f64], inner: f64) -> Opti
     let margin: Vec<usize> = (0..dim).map(|j| ((inner * sigma[j]).ceil() as usize).min((grid.nodes[j] - 1) / 2)).collect();
     let mut best = None;
     let mut top = 0.0;
-    let mut coord = vec![0usize; dim];
-    for (idx, &v) in dens.iter().enumerate() {
-        if v > top && (0..dim).all(|j| coord[j] >= margin[j] && coord[j] + margin[j] < grid.nodes[j]) {
-            top = v;
-            best = Some(idx);
-        }
-        // The next node's coordinates (the last axis the fastest).
-        for j in (0..dim).rev() {
-            coord[j] += 1;
-            if coord[j] < grid.nodes[j] {
-                break;
+    if margin.iter().all(|&m| m == 0) {
+        // Every node admissible: a plain scan.
+        for (idx, &v) in dens.iter().enumerate() {
+            if v > top {
+                top = v;
+                best = Some(idx);
             }
-            coord[j] = 0;
+        }
+    } else {
+        let mut coord = vec![0usize; dim];
+        for (idx, &v) in dens.iter().enumerate() {
+            if v > top && (0..dim).all(|j| coord[j] >= margin[j] && coord[j] + margin[j] < grid.nodes[j]) {
+                top = v;
+                best = Some(idx);
+            }
+            // The next node's coordinates (the last axis the fastest).
+            for j in (0..dim).rev() {
+                coord[j] += 1;
+                if coord[j] < grid.nodes[j] {
+                    break;
+                }
+                coord[j] = 0;
+            }
         }
     }
     let best = best?;
@@ -422,14 +433,16 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
     let radius = ((TRUNCATION * sigma).ceil() as usize).min(n - 1);
     let taps: Vec<f64> = (0..=radius).map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp()).collect();
     if stride == 1 {
-        // The last axis: a plain convolution of each contiguous line.
+        // The last axis: a plain convolution of each contiguous line, the
+        // taps mirrored into one slice (full[radius + d] = taps[|d|]).
+        let full: Vec<f64> = (0..=2 * radius).map(|j| taps[j.abs_diff(radius)]).collect();
         for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
             for (i, o) in line_out.iter_mut().enumerate() {
                 let lo = i.saturating_sub(radius);
                 let hi = (i + radius).min(n - 1);
                 let mut acc = 0.0;
-                for (k, v) in line_in[lo..=hi].iter().enumerate() {
-                    acc += taps[(lo + k).abs_diff(i)] * v;
+                for (t, v) in full[lo + radius - i..=hi + radius - i].iter().zip(&line_in[lo..=hi]) {
+                    acc += t * v;
                 }
                 *o = acc;
             }
