@@ -249,10 +249,14 @@ impl MapEstimator {
     }
 
     /// [`Self::estimate`] with the belief's [`BeliefSummary`] already at hand
-    /// (the plan makes that pass for the scatter anyway).
+    /// (the plan makes that pass for the scatter anyway). A summary of
+    /// another shape than `belief` is not used (the pass is made again).
     pub fn estimate_summarised(&self, belief: &ParticleBelief, summary: &BeliefSummary) -> DVector<f64> {
         if belief.len() == 1 {
             return DVector::from_column_slice(belief.particle(0));
+        }
+        if summary.len() != belief.len() || summary.dim() != belief.dim() {
+            return self.estimate(belief);
         }
         if self.uses_grid(belief) {
             if let Some(m) = super::grid_mode::grid_mode(belief.particles(), belief.weights(), summary, self.bandwidth_scale) {
@@ -410,6 +414,15 @@ mod tests {
         let same = ParticleBelief::new(vec![1.0, 2.0, 1.0, 2.0, 1.0, 2.0], 2, None).unwrap();
         let m = same.map_estimate();
         assert!((m[0] - 1.0).abs() < 1e-12 && (m[1] - 2.0).abs() < 1e-12, "{m}");
+    }
+
+    #[test]
+    fn a_summary_of_another_belief_is_not_used() {
+        let b = mixture(3000, 5, &[([1.0, -2.0], 1.0, 0.5)]);
+        let other = mixture(100, 6, &[([9.0, 9.0], 1.0, 0.5)]);
+        let e = MapEstimator::default();
+        assert_eq!(e.estimate_summarised(&b, &BeliefSummary::of(&other)), e.estimate(&b));
+        assert_eq!(e.estimate_summarised(&b, &BeliefSummary::of(&b)), e.estimate(&b));
     }
 
     #[test]
