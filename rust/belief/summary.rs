@@ -32,6 +32,12 @@ pub struct BeliefSummary {
     dim: usize,
     len: usize,
     shift: Vec<f64>,
+    sums: Sums,
+}
+
+/// The weighted sums of a run of particles (a chunk, or all of them).
+#[derive(Debug, Clone, PartialEq)]
+struct Sums {
     total: f64,
     sum_sq: f64,
     first: Vec<f64>,
@@ -41,14 +47,16 @@ pub struct BeliefSummary {
     max: Vec<f64>,
 }
 
-/// Sums over one chunk.
-struct Partial {
-    total: f64,
-    sum_sq: f64,
-    first: Vec<f64>,
-    second: Vec<f64>,
-    min: Vec<f64>,
-    max: Vec<f64>,
+impl Sums {
+    /// Adds the sums of the particles that follow.
+    fn add(&mut self, next: &Sums) {
+        self.total += next.total;
+        self.sum_sq += next.sum_sq;
+        self.first.iter_mut().zip(&next.first).for_each(|(a, b)| *a += b);
+        self.second.iter_mut().zip(&next.second).for_each(|(a, b)| *a += b);
+        self.min.iter_mut().zip(&next.min).for_each(|(a, &b)| *a = a.min(b));
+        self.max.iter_mut().zip(&next.max).for_each(|(a, &b)| *a = a.max(b));
+    }
 }
 
 /// Independent accumulator sets of [`chunk_sums_d`]: consecutive particles
@@ -56,7 +64,7 @@ struct Partial {
 const LANES: usize = 4;
 
 /// The sums of one chunk; D = 0 means `dim` at run time (see `dispatch_dim`).
-fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Partial {
+fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
     if D == 0 {
         return chunk_sums_dynamic(dim, points, weights, shift);
     }
@@ -106,7 +114,7 @@ fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shi
     for (l, (x, &w)) in pts.remainder().chunks_exact(D).zip(ws.remainder()).enumerate() {
         body(l, x, w, &mut total, &mut sum_sq, &mut first, &mut second, &mut min, &mut max);
     }
-    let mut out = Partial {
+    let mut out = Sums {
         total: 0.0,
         sum_sq: 0.0,
         first: vec![0.0; D],
@@ -129,7 +137,7 @@ fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shi
     out
 }
 
-fn chunk_sums_dynamic(d: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Partial {
+fn chunk_sums_dynamic(d: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
     let (mut total, mut sum_sq) = (0.0, 0.0);
     let mut first = vec![0.0; d];
     let mut second = vec![0.0; d * d];
@@ -153,7 +161,7 @@ fn chunk_sums_dynamic(d: usize, points: &[f64], weights: &[f64], shift: &[f64]) 
             }
         }
     }
-    Partial { total, sum_sq, first, second, min, max }
+    Sums { total, sum_sq, first, second, min, max }
 }
 
 impl BeliefSummary {
@@ -166,33 +174,17 @@ impl BeliefSummary {
     pub(crate) fn of_points(points: &[f64], weights: &[f64], dim: usize) -> Self {
         let shift = points[..dim].to_vec();
         let sums = |(p, w): (&[f64], &[f64])| dispatch_dim!(dim, chunk_sums_d(dim, p, w, &shift));
-        let partials: Vec<Partial> = if weights.len() >= PARALLEL_MIN {
+        let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN {
             points.par_chunks(CHUNK * dim).zip(weights.par_chunks(CHUNK)).map(sums).collect()
         } else {
             points.chunks(CHUNK * dim).zip(weights.chunks(CHUNK)).map(sums).collect()
         };
         let mut it = partials.into_iter();
-        let first = it.next().expect("at least one particle");
-        let mut s = Self {
-            dim,
-            len: weights.len(),
-            shift,
-            total: first.total,
-            sum_sq: first.sum_sq,
-            first: first.first,
-            second: first.second,
-            min: first.min,
-            max: first.max,
-        };
+        let mut sums = it.next().expect("at least one particle");
         for p in it {
-            s.total += p.total;
-            s.sum_sq += p.sum_sq;
-            s.first.iter_mut().zip(&p.first).for_each(|(a, b)| *a += b);
-            s.second.iter_mut().zip(&p.second).for_each(|(a, b)| *a += b);
-            s.min.iter_mut().zip(&p.min).for_each(|(a, &b)| *a = a.min(b));
-            s.max.iter_mut().zip(&p.max).for_each(|(a, &b)| *a = a.max(b));
+            sums.add(&p);
         }
-        s
+        Self { dim, len: weights.len(), shift, sums }
     }
 
     /// State dimension.
@@ -212,33 +204,33 @@ impl BeliefSummary {
 
     /// The sum of the weights (1 to round-off for a belief's normalised weights).
     pub fn total_weight(&self) -> f64 {
-        self.total
+        self.sums.total
     }
 
     /// Effective sample size (sum w)^2 / sum w^2, in [1, N].
     pub fn effective_sample_size(&self) -> f64 {
-        (self.total * self.total / self.sum_sq).clamp(1.0, self.len as f64)
+        (self.sums.total * self.sums.total / self.sums.sum_sq).clamp(1.0, self.len as f64)
     }
 
     /// The smallest value of every component.
     pub fn min(&self) -> &[f64] {
-        &self.min
+        &self.sums.min
     }
 
     /// The largest value of every component.
     pub fn max(&self) -> &[f64] {
-        &self.max
+        &self.sums.max
     }
 
     /// Weighted mean.
     pub fn mean(&self) -> DVector<f64> {
-        DVector::from_iterator(self.dim, (0..self.dim).map(|j| self.shift[j] + self.first[j] / self.total))
+        DVector::from_iterator(self.dim, (0..self.dim).map(|j| self.shift[j] + self.sums.first[j] / self.sums.total))
     }
 
     /// Weighted variance of component `j` about the mean (normalised by the total weight).
     pub fn variance(&self, j: usize) -> f64 {
-        let m = self.first[j] / self.total;
-        (self.second[j * self.dim + j] / self.total - m * m).max(0.0)
+        let m = self.sums.first[j] / self.sums.total;
+        (self.sums.second[j * self.dim + j] / self.sums.total - m * m).max(0.0)
     }
 
     /// The weighted scatter about `point`, sum_i w_i (x^i - p)(x^i - p)^T, as
@@ -251,7 +243,8 @@ impl BeliefSummary {
         let mut m = DMatrix::zeros(d, d);
         for j in 0..d {
             for k in j..d {
-                let v = self.second[j * d + k] - delta[j] * self.first[k] - self.first[j] * delta[k] + self.total * delta[j] * delta[k];
+                let v = self.sums.second[j * d + k] - delta[j] * self.sums.first[k] - self.sums.first[j] * delta[k]
+                    + self.sums.total * delta[j] * delta[k];
                 m[(j, k)] = v;
                 m[(k, j)] = v;
             }
