@@ -271,3 +271,35 @@ fn a_diverging_prediction_leaves_the_belief_unchanged() {
     assert!(pf.step(&mut b, &[0.0, 0.0], &[1.0, 0.0]).is_err());
     assert_eq!(b.particles(), before.particles());
 }
+
+/// Issue 10, item 3: with the bound active at every step (ball or box), the
+/// QP's interior-point solution sits a little inside the bounds, so near the
+/// solution its step can raise the merit by up to the QP's duality gap. The
+/// line search allows that much: every plan ends solved, in a few iterations
+/// (before: 3 of 10 seeds stalled at `max_iterations`, stationarity 2e-8 to 8e-8).
+#[test]
+fn plans_with_every_bound_active_are_solved_in_a_few_iterations() {
+    for (name, problem) in [
+        ("ball 0.1", light_dark_problem(0.1)),
+        (
+            "box 0.075",
+            PlanningProblem::light_dark()
+                .unwrap()
+                .with_control_box(DVector::from_vec(vec![-0.075, -0.075]), DVector::from_vec(vec![0.075, 0.075]))
+                .unwrap(),
+        ),
+    ] {
+        for seed in 0..10u64 {
+            let belief = GaussianMixture::light_dark().sample(1000, seed).unwrap();
+            let mut problem = problem.clone();
+            problem.set_goal(DVector::from_vec(vec![1.0, 1.0])).unwrap();
+            let mut solver = SqpSolver::new(problem, SqpSettings::default()).unwrap();
+            let plan = solver.plan(&belief, 20, None).unwrap();
+            assert_eq!(plan.status, SqpStatus::Solved, "{name} seed {seed}: {}", plan.message);
+            assert!(plan.iterations <= 20, "{name} seed {seed}: {} iterations", plan.iterations);
+            assert!(plan.constraint_violation <= 1e-8, "{name} seed {seed}");
+            let xk = plan.state(20);
+            assert!((xk[0] - 1.0).abs() <= 1e-8 && (xk[1] - 1.0).abs() <= 1e-8, "{name} seed {seed}: terminal {xk:?}");
+        }
+    }
+}

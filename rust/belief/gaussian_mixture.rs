@@ -54,6 +54,16 @@ impl GaussianMixture {
             let eig = c.clone().symmetric_eigen();
             let sq = eig.eigenvalues.map(|l| l.max(0.0).sqrt());
             let l = &eig.eigenvectors * DMatrix::from_diagonal(&sq);
+            // Finite entries can still overflow in the factorisation or in a
+            // sample (mean + L z, |z| up to ~10): refused here, not by `sample`.
+            let reach_finite = (0..dim).all(|i| (m[i].abs() + 10.0 * l.row(i).iter().map(|v| v.abs()).sum::<f64>()).is_finite());
+            if !reach_finite {
+                return Err(BeliefPlanError::param(
+                    format!("mixture covariance {k}"),
+                    c.amax(),
+                    "is too large: its factor or its samples overflow f64",
+                ));
+            }
             weights.push(w);
             means.push(m);
             chols.push(l);
@@ -150,5 +160,13 @@ mod tests {
         assert!(GaussianMixture::new(vec![(0.0, DVector::zeros(2), i.clone())]).is_err());
         assert!(GaussianMixture::new(vec![(1.0, DVector::zeros(3), i.clone())]).is_err());
         assert!(GaussianMixture::light_dark().sample(0, 1).is_err());
+        // Finite, PSD, but its factor overflows (the eigenvalue 2e308): refused, naming it.
+        let huge = DMatrix::from_element(2, 2, 1e308);
+        let e = GaussianMixture::new(vec![(1.0, DVector::zeros(2), huge)]).unwrap_err().to_string();
+        assert!(e.contains("mixture covariance 0") && e.contains("overflow"), "{e}");
+        // As large as still samples: accepted, and its samples are finite.
+        let big = DMatrix::identity(2, 2) * 1e300;
+        let g = GaussianMixture::new(vec![(1.0, DVector::from_vec(vec![1e150, 0.0]), big)]).unwrap();
+        assert!(g.sample(100, 3).unwrap().particles().iter().all(|v| v.is_finite()));
     }
 }

@@ -149,6 +149,28 @@ impl BoundRows {
         }
     }
 
+    /// The bounds' duality gap s^T z summed over every cone and box row, for
+    /// the duals `z` at controls `u` (s = h - G u): how far a QP solution
+    /// with these duals can be from its QP's optimum in the QP's objective.
+    pub fn duality_gap(&self, z: &[f64], u: &[f64]) -> f64 {
+        let nu = self.nu;
+        let mut gap = 0.0;
+        if let Some(radius) = self.radius {
+            for t in 0..self.horizon {
+                let base = t * (nu + 1);
+                let (zt, ut) = (&z[base..base + nu + 1], &u[t * nu..(t + 1) * nu]);
+                gap += (radius * zt[0] + ut.iter().zip(&zt[1..]).map(|(a, b)| a * b).sum::<f64>()).abs();
+            }
+        }
+        for b in &self.upper {
+            gap += (z[b.row] * (b.bound - u[b.var])).abs();
+        }
+        for b in &self.lower {
+            gap += (z[b.row] * (u[b.var] - b.bound)).abs();
+        }
+        gap
+    }
+
     /// Adds A_c^T z to the stationarity residual `r` (K n_u) for the bound
     /// duals `z` (relative rows) at controls `u`, and returns the largest
     /// |s^T z| of a cone or a box row.

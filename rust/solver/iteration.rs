@@ -248,6 +248,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         }
         let dmerit = dir - self.mu * c1;
         let m0 = self.j + self.mu * c1;
+        // The QP's solution is optimal for its model only to its duality gap
+        // s^T z: a step whose predicted decrease is below that gap (near the
+        // solution, with bounds active) may raise the merit by up to it.
+        let qp_gap = ws.rows.duality_gap(&ws.step.bound_duals, v);
         let mut alpha = 1.0;
         let mut accepted = None;
         for _ in 0..self.settings.line_search_max_steps {
@@ -258,7 +262,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let jt = self.cost.stage_costs(&mut ws.trial, false);
             let (_, ct) = terminal_violation(&ws.trial, goal);
             let mt = jt + self.mu * ct;
-            let slack = 1e-13 * m0.abs().max(1.0);
+            let slack = (1e-13 * m0.abs().max(1.0)).max(qp_gap);
             let bound = m0 + self.settings.armijo * alpha * dmerit.min(0.0) + slack;
             if mt.is_finite() && mt <= bound {
                 accepted = Some(alpha);

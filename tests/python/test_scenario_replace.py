@@ -53,17 +53,28 @@ def test_replace_changes_what_the_planner_sees(sc):
     assert np.linalg.norm(r0.controls, axis=1).max() > 0.1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known solver stall (issue 10, item 3): with the bound active at every step, some "
-    "plans stop at max_iterations with stationarity 2e-8 to 8e-8 against 1e-8, the QP's "
-    "interior solution a little inside a weakly active bound, so its step is not a descent "
-    "direction of the merit (seeds 3, 4, 5 before the grid MAP; 0, 3, 4 with it)",
-)
 def test_every_plan_with_the_bound_active_at_every_step_is_solved(sc):
     tight = sc.replace(u_max=0.1, goal=[1.0, 1.0])
-    statuses = [bp.plan(tight, sc.initial_belief(seed=s)).status for s in range(10)]
-    assert statuses == ["solved"] * 10, statuses
+    # Issue 10, item 3: 3 of these 10 once stalled at max_iterations (the QP's
+    # interior solution inside the bounds raised the merit by its duality gap).
+    plans = [bp.plan(tight, sc.initial_belief(seed=s)) for s in range(10)]
+    assert [r.status for r in plans] == ["solved"] * 10, [r.message for r in plans]
+    assert max(r.iterations for r in plans) <= 20
+
+
+def test_generated_bounds_and_goals_near_the_reach_are_solved(sc):
+    # Bounds and goals nobody tuned: the goal 50-97 % of the bound's reach
+    # K u_max from the MAP, in any direction, so the bound is active at most steps.
+    rng = np.random.default_rng(7)
+    for case in range(12):
+        u_max = float(rng.uniform(0.06, 0.3))
+        b = sc.initial_belief(seed=case)
+        angle, reach = rng.uniform(0, 2 * np.pi), rng.uniform(0.5, 0.97) * 20 * u_max
+        goal = np.asarray(b.map_estimate()) + reach * np.array([np.cos(angle), np.sin(angle)])
+        r = bp.plan(sc.replace(u_max=u_max, goal=goal.tolist()), b)
+        assert r.status == "solved" and r.iterations <= 20, (case, u_max, goal, r.message)
+        assert np.linalg.norm(r.controls, axis=1).max() <= u_max + 1e-9
+        np.testing.assert_allclose(r.states[-1], goal, atol=1e-6)
 
 
 def test_replace_validates_like_a_file(sc):
