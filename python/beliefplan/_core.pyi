@@ -434,6 +434,7 @@ class SqpSettings:
     global_routes: int
     all_routes: bool
     parallel_starts: bool
+    speculative_start_after: int
     spread_follows_iterate: bool
     reuse_qp_solver: bool
     qp_tolerance: float
@@ -461,6 +462,7 @@ class SqpSettings:
         global_routes: int = ...,
         all_routes: bool = ...,
         parallel_starts: bool = ...,
+        speculative_start_after: int = ...,
         spread_follows_iterate: bool = ...,
         reuse_qp_solver: bool = ...,
         qp_tolerance: float = ...,

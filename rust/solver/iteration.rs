@@ -64,6 +64,8 @@ pub(crate) struct SqpIteration<'a, 'p> {
 pub(crate) struct Cancel {
     pub first_good: std::sync::Arc<std::sync::atomic::AtomicUsize>,
     pub index: usize,
+    /// SQP iterations this start has run, over its stages (another start may wait on it).
+    pub progress: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
 }
 
 impl Cancel {
@@ -149,6 +151,9 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                 }
             }
             self.iterations = iter;
+            if let Some(p) = self.cancel.as_ref().and_then(|c| c.progress.as_ref()) {
+                p.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
             let (kind, alpha) = match self.step_and_search(iter) {
                 Ok(accepted) => accepted,
                 Err(stop) => return stop,

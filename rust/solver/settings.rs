@@ -288,12 +288,21 @@ sqp_settings! {
     /// and clear: the convex start first when the convex plan's path is clear, else the routes
     /// (shortest first) and the convex start last.
     all_routes: bool = false;
-    /// With `global_routes`: after the first start (alone: most plans need no other), run the
-    /// rest in parallel, as many at once as rayon's pool has threads (`RAYON_NUM_THREADS`),
-    /// still taking them in order: the plan kept, every reported candidate and count are those
-    /// of the sequential run (a start after the first good one is stopped and dropped), only
-    /// the wall time differs. false: one at a time.
+    /// With `global_routes`: run the starts on as many threads as rayon's pool has
+    /// (`RAYON_NUM_THREADS`), each thread taking the next start in order when it is free; the
+    /// first alone (most plans need no other) until `speculative_start_after`. The plan kept,
+    /// every reported candidate and count are those of the sequential run (a start after the
+    /// first good one is stopped and dropped), only the wall time differs. false: one at a time.
     parallel_starts: bool = true;
+    /// With `parallel_starts` and two or more threads: once the first start has run this many
+    /// SQP iterations (over its continuation stages) without ending, the second start (when
+    /// it is known then: the routes when the convex path crosses an obstacle) begins beside it
+    /// instead of after it, and is stopped at once if the first ends good. The plan, the
+    /// candidates and the counts stay the sequential run's; only the wall time differs. About
+    /// the 85th percentile of the iterations of first starts that end good on generated maps
+    /// (`benches/starts.py`: 60 at p90), so that most plans never pay for it; 0: the first two
+    /// starts together from the beginning.
+    speculative_start_after: usize = 50;
     /// Nonlinear dynamics: propagate the particles' spread along each iterate's own Jacobians
     /// (the cost is J(u) itself, its gradient through the dynamics' curvature) instead of along
     /// the start's, held during the solve (false: the paper's linearisation).
@@ -394,9 +403,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 24);
+        assert_eq!(SqpSettings::FIELDS.len(), 25);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[23], "verbose");
+        assert_eq!(SqpSettings::FIELDS[24], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

@@ -31,12 +31,13 @@
 //! the routes, shortest first; when the convex path crosses an obstacle, the
 //! routes first and the convex start last.
 //!
-//! With `parallel_starts` (the default) the starts after the first run as
-//! many at once as rayon's pool has threads, each on its own solver (this one
-//! and its helpers, kept between plans), still in that order (the first runs
-//! alone: most plans need no other, and on this 2-vCPU machine a second
-//! start beside it slowed it down more than it saved): once a start is good,
-//! the starts after it in its window are cancelled and dropped. The plan, the
+//! With `parallel_starts` (the default) the starts run on as many threads as
+//! rayon's pool has, each thread on its own solver (this one and its helpers,
+//! kept between plans) taking the next start in order when it is free. The
+//! first start runs alone (most plans need no other); when the routes are
+//! known from the beginning, the second begins beside it once the first has
+//! run `speculative_start_after` SQP iterations. Once a start is good, the
+//! starts after it are cancelled (or never begun) and dropped. The plan, the
 //! candidates and the counts are the sequential run's whatever the thread
 //! count (a solve's result depends on its input only, not on its workspace's
 //! history); only the wall time differs.
@@ -53,6 +54,15 @@ use crate::belief::ParticleBelief;
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::{check_len, Result};
 use crate::geometry::{global_routes, resample, route_controls, ObstacleMap};
+
+/// What the starts of one window share: the index of the first good one
+/// (the later ones stop), the first start's SQP iterations and whether it
+/// has ended (a gated start waits on them).
+struct StartSignals {
+    first_good: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    progress: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    first_done: std::sync::atomic::AtomicBool,
+}
 
 /// Where a phase-2 solve started.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -269,11 +279,14 @@ impl SqpSolver {
             if next == starts.len() {
                 break;
             }
-            // The first start alone (most plans need no other: running the
-            // next beside it slows it down more than it saves), then as many
-            // at once as there are threads.
-            let end = if next == 0 { 1 } else { (next + threads).min(starts.len()) };
-            let (window, good) = self.run_window(moments, horizon, &starts[next..end], target, all)?;
+            // The first start alone (most plans need no other); then the rest,
+            // each taken by the next free thread, in order. When the routes are
+            // known from the beginning, the second start begins beside the
+            // first once the first has run long (`speculative_start_after`).
+            let speculate = next == 0 && threads >= 2 && !all && starts.len() >= 2;
+            let end = if next == 0 && !speculate { 1 } else { starts.len() };
+            let gate = speculate.then(|| self.settings().speculative_start_after);
+            let (window, good) = self.run_window(moments, horizon, &starts[next..end], target, all, threads, gate)?;
             for (j, (run, c)) in window.into_iter().enumerate() {
                 counts.merge(&c);
                 runs.push((starts[next + j].0, run));
@@ -298,12 +311,15 @@ impl SqpSolver {
             && run.penalty <= self.boundary_value()
     }
 
-    /// Phase 2 from each of `starts`, in parallel when there are several
-    /// (each on its own solver: this one and its helpers). Returns the runs
-    /// up to the first good one ([`Self::is_good`]; every run with `all`) with
-    /// their counts, and that one's index. A run after the first good one is
-    /// cancelled and dropped, so the result is the sequential one.
-    #[allow(clippy::type_complexity)]
+    /// Phase 2 from each of `starts`, on up to `threads` threads (each on its
+    /// own solver: this one and its helpers), each thread taking the next
+    /// start in order when it is free. Returns the runs up to the first good
+    /// one ([`Self::is_good`]; every run with `all`) with their counts, and
+    /// that one's index. A start after the first good one is cancelled (or
+    /// never begun) and dropped, so the result is the sequential one. With
+    /// `gate` = Some(n), the second start waits until the first has run n SQP
+    /// iterations or ended.
+    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
     fn run_window(
         &mut self,
         moments: &BeliefMoments,
@@ -311,52 +327,101 @@ impl SqpSolver {
         starts: &[(StartKind, Vec<f64>)],
         target: f64,
         all: bool,
+        threads: usize,
+        gate: Option<usize>,
     ) -> Result<(Vec<(Phase2, Counts)>, Option<usize>)> {
-        use rayon::prelude::*;
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        if starts.len() == 1 {
-            let mut c = Counts::default();
-            let run = self.phase2(moments, horizon, starts[0].1.clone(), target, &mut c)?;
-            let good = (!all && self.is_good(&run)).then_some(0);
-            return Ok((vec![(run, c)], good));
-        }
+        use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+        use std::sync::Mutex;
+        let workers = threads.clamp(1, starts.len().max(1));
         let mut helpers = std::mem::take(&mut self.helpers);
-        while helpers.len() + 1 < starts.len() {
+        while helpers.len() + 1 < workers {
             let mut settings = self.settings().clone();
             settings.verbose = false;
             helpers.push(SqpSolver::new(self.problem().clone(), settings)?);
         }
-        let first_good = std::sync::Arc::new(AtomicUsize::new(usize::MAX));
-        let results: Vec<Result<(Phase2, Counts)>> = {
-            let mut solvers: Vec<&mut SqpSolver> = Vec::with_capacity(starts.len());
-            solvers.push(&mut *self);
-            solvers.extend(helpers.iter_mut());
-            solvers
-                .into_par_iter()
-                .zip(starts.par_iter())
-                .enumerate()
-                .map(|(j, (solver, (_, start)))| {
-                    solver.cancel = (!all).then(|| Cancel { first_good: first_good.clone(), index: j });
-                    let mut c = Counts::default();
-                    let run = solver.phase2(moments, horizon, start.clone(), target, &mut c);
-                    solver.cancel = None;
-                    if let Ok(r) = &run {
-                        if !all && r.solution.status != SqpStatus::Cancelled && solver.is_good(r) {
-                            first_good.fetch_min(j, Ordering::Relaxed);
-                        }
-                    }
-                    run.map(|r| (r, c))
-                })
-                .collect()
+        let shared = StartSignals {
+            first_good: std::sync::Arc::new(AtomicUsize::new(usize::MAX)),
+            progress: std::sync::Arc::new(AtomicUsize::new(0)),
+            first_done: AtomicBool::new(false),
         };
+        let taken = AtomicUsize::new(0);
+        let slots: Vec<Mutex<Option<Result<(Phase2, Counts)>>>> = starts.iter().map(|_| Mutex::new(None)).collect();
+        // One worker's loop: the next start not yet taken, until none is left
+        // or an earlier one ended good.
+        let work = |solver: &mut SqpSolver| loop {
+            let j = taken.fetch_add(1, Ordering::Relaxed);
+            if j >= starts.len() || shared.first_good.load(Ordering::Relaxed) < j {
+                break;
+            }
+            if let (Some(n), 1) = (gate, j) {
+                // Asleep on its own thread until the first start (taken before
+                // it, by another thread) has run n iterations or ended.
+                while !shared.first_done.load(Ordering::Acquire) && shared.progress.load(Ordering::Relaxed) < n {
+                    std::thread::sleep(std::time::Duration::from_micros(200));
+                }
+            }
+            let run = solver.run_start(j, &starts[j].1, moments, horizon, target, all, &shared);
+            *slots[j].lock().unwrap_or_else(|e| e.into_inner()) = run;
+        };
+        if workers == 1 {
+            work(self);
+        } else {
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = helpers[..workers - 1].iter_mut().map(|h| scope.spawn(|| work(h))).collect();
+                work(self);
+                for h in handles {
+                    h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                }
+            });
+        }
         self.helpers = helpers;
-        let good = first_good.load(Ordering::Relaxed);
+        let good = shared.first_good.load(Ordering::Relaxed);
         let keep = if good == usize::MAX { starts.len() } else { good + 1 };
         let mut out = Vec::with_capacity(keep);
-        for r in results.into_iter().take(keep) {
-            out.push(r?);
+        for slot in slots.into_iter().take(keep) {
+            let run = slot.into_inner().unwrap_or_else(|e| e.into_inner());
+            out.push(run.expect("a start up to the first good one has run")?);
         }
         Ok((out, (good != usize::MAX).then_some(good)))
+    }
+
+    /// One start of a window, as the `index`th: `None` when an earlier start
+    /// ended good before this one began; marks `first_good` when it is good
+    /// (or an error, which ends the plan) and `first_done` for the first.
+    #[allow(clippy::too_many_arguments)]
+    fn run_start(
+        &mut self,
+        index: usize,
+        start: &[f64],
+        moments: &BeliefMoments,
+        horizon: usize,
+        target: f64,
+        all: bool,
+        shared: &StartSignals,
+    ) -> Option<Result<(Phase2, Counts)>> {
+        use std::sync::atomic::Ordering;
+        if shared.first_good.load(Ordering::Relaxed) < index {
+            return None;
+        }
+        self.cancel = (!all).then(|| Cancel {
+            first_good: shared.first_good.clone(),
+            index,
+            progress: (index == 0).then(|| shared.progress.clone()),
+        });
+        let mut c = Counts::default();
+        let run = self.phase2(moments, horizon, start.to_vec(), target, &mut c);
+        self.cancel = None;
+        let good = match &run {
+            Ok(r) => !all && r.solution.status != SqpStatus::Cancelled && self.is_good(r),
+            Err(_) => true,
+        };
+        if good {
+            shared.first_good.fetch_min(index, Ordering::Relaxed);
+        }
+        if index == 0 {
+            shared.first_done.store(true, Ordering::Release);
+        }
+        Some(run.map(|r| (r, c)))
     }
 
     /// The smallest boundary value P_b of the problem's penalties.
