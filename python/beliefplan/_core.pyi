@@ -422,6 +422,7 @@ class SqpSettings:
     tol_complementarity: float
     line_search_max_steps: int
     armijo: float
+    projected_search: bool
     qp_form: _QpForm
     bound_screening: bool
     riccati_ipm: bool
@@ -450,6 +451,7 @@ class SqpSettings:
         tol_complementarity: float = ...,
         line_search_max_steps: int = ...,
         armijo: float = ...,
+        projected_search: bool = ...,
         qp_form: _QpForm = ...,
         bound_screening: bool = ...,
         riccati_ipm: bool = ...,

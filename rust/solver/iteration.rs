@@ -271,6 +271,11 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let bound = m0 + self.settings.armijo * alpha * dmerit.min(0.0) + slack;
             if mt.is_finite() && mt <= bound {
                 accepted = Some(alpha);
+                if alpha == 1.0 && self.settings.projected_search {
+                    if let Some(a) = self.extend_step(mt) {
+                        accepted = Some(a);
+                    }
+                }
                 break;
             }
             // A full step of a nonlinear model rejected: the second-order
@@ -296,6 +301,53 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         }
         self.timings.evaluation += te.elapsed().as_secs_f64();
         accepted.ok_or(dmerit)
+    }
+
+    /// The projected search beyond an accepted full step whose extension
+    /// leaves the control set: the trials P(u + a d) for a = 2, 4, 8 (P the
+    /// projection onto the bounds, d = v - u), each moved back onto the
+    /// terminal constraint by the minimum-norm change of its free controls,
+    /// while the merit keeps falling below the full step's `m1`. The QP's
+    /// step is cut short where its solution meets a bound that the next
+    /// iterate would slide along (a plan pressed against |u| <= u_max whose
+    /// cost falls along the bound: on generated maps the full steps of 0.01
+    /// crept for 100 iterations while P(u + 4 d) lowered the merit six times
+    /// as much). A better trial replaces the full step in `ws.u_trial` /
+    /// `ws.trial` and its a is returned.
+    fn extend_step(&mut self, m1: f64) -> Option<f64> {
+        let ws = &mut *self.ws;
+        let problem = self.cost.problem();
+        let set = problem.control_set();
+        let v = &ws.step.controls;
+        let mut best: Option<(f64, f64)> = None;
+        let mut a = 2.0;
+        while a <= 8.0 {
+            for ((t, ui), vi) in ws.u_ext.iter_mut().zip(&ws.u).zip(v) {
+                *t = ui + a * (vi - ui);
+            }
+            if a == 2.0 && set.sequence_contains(&ws.u_ext, 0.0) {
+                // Inside the bounds: the full step was the model's minimiser, not cut short.
+                return None;
+            }
+            set.project_sequence(&mut ws.u_ext);
+            self.cost.rollout(&ws.u_ext, &mut ws.ext);
+            let mut r = ws.ext.terminal().clone();
+            problem.goal_residual(ws.ext.terminal().as_slice(), r.as_mut_slice());
+            if r.amax() > 0.1 * self.settings.tol_feasibility && ws.terminal.correct(set, problem.goal_mask(), &mut ws.u_ext, &r) {
+                self.cost.rollout(&ws.u_ext, &mut ws.ext);
+            }
+            let je = self.cost.stage_costs(&mut ws.ext, false);
+            let (_, ce) = terminal_violation(&ws.ext, problem);
+            let me = je + self.mu * ce;
+            if !(me.is_finite() && me < best.map_or(m1, |b| b.1)) {
+                break;
+            }
+            best = Some((a, me));
+            std::mem::swap(&mut ws.u_ext, &mut ws.u_trial);
+            std::mem::swap(&mut ws.ext, &mut ws.trial);
+            a *= 2.0;
+        }
+        best.map(|b| b.0)
     }
 
     /// Moves to the accepted trial; returns |u_new - u_old|_inf.

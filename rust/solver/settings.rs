@@ -251,6 +251,11 @@ sqp_settings! {
     line_search_max_steps: usize = 40;
     /// Sufficient-decrease constant of the l1 merit.
     armijo: f64 = 1e-4;
+    /// After an accepted full step whose extension leaves the control set, search on along
+    /// the projected path P(u + a (v - u)), a = 2, 4, 8, each trial moved back onto the
+    /// terminal constraint, while the merit keeps falling (a plan pressed against its bounds
+    /// otherwise creeps along them by the QP's short steps). false: the plain backtracking.
+    projected_search: bool = true;
     /// Condensed or sparse QP.
     qp_form: QpForm = QpForm::Sparse;
     /// Solve each QP without the bounds first (Riccati); keep it when it meets them.
@@ -403,9 +408,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 25);
+        assert_eq!(SqpSettings::FIELDS.len(), 26);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[24], "verbose");
+        assert_eq!(SqpSettings::FIELDS[25], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

@@ -97,6 +97,10 @@ pub(crate) struct Workspace {
     pub u_trial: Vec<f64>,
     /// The second-order correction's trial (nonlinear dynamics).
     pub u_soc: Vec<f64>,
+    /// The projected search's trial beyond the full step and its rollout
+    /// (`SqpIteration::extend_step`).
+    pub u_ext: Vec<f64>,
+    pub ext: Trajectory,
     /// Stage Hessians between the projected and the exact ones (curvature steps).
     pub blend: Vec<DMatrix<f64>>,
     /// Cross blocks between the projected and the exact ones.
@@ -147,6 +151,8 @@ impl Workspace {
             u: vec![0.0; k * nu],
             u_trial: vec![0.0; k * nu],
             u_soc: vec![0.0; k * nu],
+            u_ext: vec![0.0; k * nu],
+            ext: Trajectory::new(nx, nu, k),
             blend: vec![DMatrix::zeros(nx, nx); k],
             blend_cross: vec![DMatrix::zeros(nx, nx); k],
             blend_input: vec![DMatrix::zeros(nx, nu); k],

@@ -104,3 +104,22 @@ def test_the_kept_plan_is_within_the_berth_whenever_some_start_is():
         assert r.candidates[r.chosen] in good
         # Only the last start run can be the first good one (the starts run in turn).
         assert r.candidates[-1] is good[0] or r.candidates[-1] == good[0]
+
+
+def test_the_projected_search_stops_plans_creeping_along_their_bounds():
+    # Plans pressed against |u| <= u_max whose cost falls along the bound: the
+    # QP's full steps are cut short there, and without the projected search
+    # beyond them (P(u + a d), a = 2, 4, 8) the starts crept for 100 iterations.
+    # Maps 30-39, belief 0: 752 SQP iterations in all without, 400 with
+    # (2026-12-22), every plan a success either way.
+    its, longest = {}, {}
+    for projected in (True, False):
+        its[projected], longest[projected] = 0, 0
+        for m in range(30, 40):
+            sc = random_map(m)
+            r = bp.plan(sc, sc.initial_belief(1000, seed=0), settings=bp.SqpSettings(projected_search=projected))
+            assert r.success, (m, projected, r.message)
+            its[projected] += r.iterations
+            longest[projected] = max(longest[projected], max(c["iterations"] for c in r.candidates))
+    assert its[True] < 0.7 * its[False], its
+    assert longest[False] >= 100 > longest[True], longest

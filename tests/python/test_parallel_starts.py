@@ -14,7 +14,7 @@ import json, sys
 import beliefplan as bp
 from beliefplan.scenarios import random_map
 out = []
-for seed, belief in ((23, 0), (34, 1), (5, 0), (48, 0), (36, 0)):
+for seed, belief in ((23, 0), (34, 1), (5, 0), (48, 0), (36, 1)):
     sc = random_map(seed)
     settings = bp.SqpSettings(parallel_starts=sys.argv[1] == "1", speculative_start_after=int(sys.argv[2]))
     r = bp.plan(sc, sc.initial_belief(1000, seed=belief), settings=settings)
@@ -47,7 +47,7 @@ def _run(threads: int, parallel: bool, speculate_after: int = 50) -> list:
 def test_parallel_starts_give_the_sequential_plan_whatever_the_threads():
     sequential = _run(1, parallel=False)
     # Several starts run on these plans (the first is solved but not good on
-    # map 23; it ends max_iterations after 115 iterations on map 48, and map 36
+    # map 23; it ends max_iterations after 115 iterations on map 48, and map 36 (belief 1)
     # runs four), and one start on others (a second one begun beside it is
     # cancelled and dropped).
     assert max(len(p["candidates"]) for p in sequential) >= 4
