@@ -2,10 +2,11 @@
 //! `compute_step -> line_search -> correct_feasibility -> measure ->
 //! check_termination`, each a method of [`SqpIteration`].
 //!
-//! The iterates stay inside the control set (the start is projected onto it
-//! and each step is a convex combination of two points of it), so the l1
-//! merit J(u) + mu |x_K(u) - goal|_1 only has to account for the terminal
-//! constraint.
+//! The iterates stay inside the control set (the start is projected onto it,
+//! a step is a convex combination of two points of it, and the projected
+//! search's trials are projected onto it, the terminal correction refused
+//! when it would leave it), so the l1 merit J(u) + mu |x_K(u) - goal|_1 only
+//! has to account for the terminal constraint.
 
 use std::time::Instant;
 
@@ -238,9 +239,12 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         self.exact_qp_resume = iter + self.exact_qp_backoff;
     }
 
-    /// Backtracking on the l1 merit along u + alpha (v - u); the accepted
-    /// trial is left in `ws.u_trial` / `ws.trial`. Err: the merit's
-    /// directional derivative, when no step length gave a sufficient decrease.
+    /// Backtracking on the l1 merit along u + alpha (v - u), then the
+    /// projected search beyond an accepted full step ([`Self::extend_step`]:
+    /// the step length returned is then its a in {2, 4, 8}, the trial
+    /// P(u + a (v - u)) corrected); the accepted trial is left in
+    /// `ws.u_trial` / `ws.trial`. Err: the merit's directional derivative,
+    /// when no step length gave a sufficient decrease.
     fn line_search(&mut self) -> Result<f64, f64> {
         let te = Instant::now();
         let ws = &mut *self.ws;
@@ -254,8 +258,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         let dmerit = dir - self.mu * c1;
         let m0 = self.j + self.mu * c1;
         // The QP's solution is optimal for its model only to its duality gap
-        // s^T z: a step whose predicted decrease is below that gap (near the
-        // solution, with bounds active) may raise the merit by up to it.
+        // s^T z, so (the model convex) its model value at u + alpha d is
+        // within alpha s^T z of the optimal step's: near the solution with
+        // bounds active, where the predicted decrease is below the gap, the
+        // step may raise the merit by up to alpha times it.
         let qp_gap = ws.rows.duality_gap(&ws.step.bound_duals, v);
         let mut alpha = 1.0;
         let mut accepted = None;
@@ -267,7 +273,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let jt = self.cost.stage_costs(&mut ws.trial, false);
             let (_, ct) = terminal_violation(&ws.trial, goal);
             let mt = jt + self.mu * ct;
-            let slack = (1e-13 * m0.abs().max(1.0)).max(qp_gap);
+            let slack = (1e-13 * m0.abs().max(1.0)).max(alpha * qp_gap);
             let bound = m0 + self.settings.armijo * alpha * dmerit.min(0.0) + slack;
             if mt.is_finite() && mt <= bound {
                 accepted = Some(alpha);

@@ -14,7 +14,8 @@ pub struct IterationInfo {
     pub kkt: f64,
     pub feasibility: f64,
     pub complementarity: f64,
-    /// |u_new - u_old|_inf and the line search's step length.
+    /// |u_new - u_old|_inf and the line search's step length (2, 4 or 8: the
+    /// projected search's trial P(u + a d), corrected onto the terminal constraint).
     pub step: f64,
     pub alpha: f64,
     /// How the step's QP was posed and solved.

@@ -303,7 +303,9 @@ sqp_settings! {
     /// SQP iterations (over its continuation stages) without ending, the second start (when
     /// it is known then: the routes when the convex path crosses an obstacle) begins beside it
     /// instead of after it, and is stopped at once if the first ends good. The plan, the
-    /// candidates and the counts stay the sequential run's; only the wall time differs. About
+    /// candidates and the counts stay the sequential run's; only the wall time differs (with a
+    /// `time_limit`, the first start running beside the second may reach the limit where it
+    /// alone would not). The starts after the second wait until the first has ended. About
     /// the 85th percentile of the iterations of first starts that end good on generated maps
     /// (`benches/starts.py`: 60 at p90), so that most plans never pay for it; 0: the first two
     /// starts together from the beginning.

@@ -344,8 +344,23 @@ impl SqpSolver {
             progress: std::sync::Arc::new(AtomicUsize::new(0)),
             first_done: AtomicBool::new(false),
         };
-        let taken = AtomicUsize::new(0);
+        // The first start is this solver's (its observer sees it), the rest
+        // are taken in order by whichever thread is free.
+        let taken = AtomicUsize::new(1);
         let slots: Vec<Mutex<Option<Result<(Phase2, Counts)>>>> = starts.iter().map(|_| Mutex::new(None)).collect();
+        let run_one = |solver: &mut SqpSolver, j: usize| {
+            if let Some(n) = gate {
+                // With the gate, the second start waits (asleep, on its own
+                // thread) until the first has run n iterations or ended, and
+                // the later ones until the first has ended.
+                let n = if j == 1 { n } else { usize::MAX };
+                while j > 0 && !shared.first_done.load(Ordering::Acquire) && shared.progress.load(Ordering::Relaxed) < n {
+                    std::thread::sleep(std::time::Duration::from_micros(200));
+                }
+            }
+            let run = solver.run_start(j, &starts[j].1, moments, horizon, target, all, &shared);
+            *slots[j].lock().unwrap_or_else(|e| e.into_inner()) = run;
+        };
         // One worker's loop: the next start not yet taken, until none is left
         // or an earlier one ended good.
         let work = |solver: &mut SqpSolver| loop {
@@ -353,21 +368,15 @@ impl SqpSolver {
             if j >= starts.len() || shared.first_good.load(Ordering::Relaxed) < j {
                 break;
             }
-            if let (Some(n), 1) = (gate, j) {
-                // Asleep on its own thread until the first start (taken before
-                // it, by another thread) has run n iterations or ended.
-                while !shared.first_done.load(Ordering::Acquire) && shared.progress.load(Ordering::Relaxed) < n {
-                    std::thread::sleep(std::time::Duration::from_micros(200));
-                }
-            }
-            let run = solver.run_start(j, &starts[j].1, moments, horizon, target, all, &shared);
-            *slots[j].lock().unwrap_or_else(|e| e.into_inner()) = run;
+            run_one(solver, j);
         };
         if workers == 1 {
+            run_one(self, 0);
             work(self);
         } else {
             std::thread::scope(|scope| {
                 let handles: Vec<_> = helpers[..workers - 1].iter_mut().map(|h| scope.spawn(|| work(h))).collect();
+                run_one(self, 0);
                 work(self);
                 for h in handles {
                     h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
@@ -400,6 +409,17 @@ impl SqpSolver {
         shared: &StartSignals,
     ) -> Option<Result<(Phase2, Counts)>> {
         use std::sync::atomic::Ordering;
+        /// Marks the first start ended however it ends (a panic included), so
+        /// that no gated start waits for it forever.
+        struct DoneOnDrop<'s>(Option<&'s std::sync::atomic::AtomicBool>);
+        impl Drop for DoneOnDrop<'_> {
+            fn drop(&mut self) {
+                if let Some(done) = self.0 {
+                    done.store(true, Ordering::Release);
+                }
+            }
+        }
+        let _done = DoneOnDrop((index == 0).then_some(&shared.first_done));
         if shared.first_good.load(Ordering::Relaxed) < index {
             return None;
         }
@@ -417,9 +437,6 @@ impl SqpSolver {
         };
         if good {
             shared.first_good.fetch_min(index, Ordering::Relaxed);
-        }
-        if index == 0 {
-            shared.first_done.store(true, Ordering::Release);
         }
         Some(run.map(|r| (r, c)))
     }
