@@ -149,25 +149,31 @@ impl BoundRows {
         }
     }
 
+    /// |s^T z| of each cone and box row in turn (s = h - G u), for the duals
+    /// `z` (relative rows) at controls `u`.
+    fn for_each_row_gap(&self, z: &[f64], u: &[f64], mut f: impl FnMut(f64)) {
+        let nu = self.nu;
+        if let Some(radius) = self.radius {
+            let ball = super::Ball::new(radius).expect("a validated radius");
+            for t in 0..self.horizon {
+                let base = t * (nu + 1);
+                f(ball.complementarity(&u[t * nu..(t + 1) * nu], &z[base..base + nu + 1]));
+            }
+        }
+        for b in &self.upper {
+            f((z[b.row] * (b.bound - u[b.var])).abs());
+        }
+        for b in &self.lower {
+            f((z[b.row] * (u[b.var] - b.bound)).abs());
+        }
+    }
+
     /// The bounds' duality gap s^T z summed over every cone and box row, for
     /// the duals `z` at controls `u` (s = h - G u): how far a QP solution
     /// with these duals can be from its QP's optimum in the QP's objective.
     pub fn duality_gap(&self, z: &[f64], u: &[f64]) -> f64 {
-        let nu = self.nu;
         let mut gap = 0.0;
-        if let Some(radius) = self.radius {
-            for t in 0..self.horizon {
-                let base = t * (nu + 1);
-                let (zt, ut) = (&z[base..base + nu + 1], &u[t * nu..(t + 1) * nu]);
-                gap += (radius * zt[0] + ut.iter().zip(&zt[1..]).map(|(a, b)| a * b).sum::<f64>()).abs();
-            }
-        }
-        for b in &self.upper {
-            gap += (z[b.row] * (b.bound - u[b.var])).abs();
-        }
-        for b in &self.lower {
-            gap += (z[b.row] * (u[b.var] - b.bound)).abs();
-        }
+        self.for_each_row_gap(z, u, |g| gap += g);
         gap
     }
 
@@ -176,24 +182,21 @@ impl BoundRows {
     /// |s^T z| of a cone or a box row.
     pub fn dual_terms(&self, z: &[f64], u: &[f64], r: &mut [f64]) -> f64 {
         let nu = self.nu;
-        let mut comp = 0.0f64;
         if let Some(radius) = self.radius {
             let ball = super::Ball::new(radius).expect("a validated radius");
             for t in 0..self.horizon {
                 let base = t * (nu + 1);
-                let zt = &z[base..base + nu + 1];
-                ball.add_dual_term(zt, &mut r[t * nu..(t + 1) * nu]);
-                comp = comp.max(ball.complementarity(&u[t * nu..(t + 1) * nu], zt));
+                ball.add_dual_term(&z[base..base + nu + 1], &mut r[t * nu..(t + 1) * nu]);
             }
         }
         for b in &self.upper {
             r[b.var] += z[b.row];
-            comp = comp.max((z[b.row] * (b.bound - u[b.var])).abs());
         }
         for b in &self.lower {
             r[b.var] -= z[b.row];
-            comp = comp.max((z[b.row] * (u[b.var] - b.bound)).abs());
         }
+        let mut comp = 0.0f64;
+        self.for_each_row_gap(z, u, |g| comp = comp.max(g));
         comp
     }
 }

@@ -325,15 +325,18 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         let problem = self.cost.problem();
         let set = problem.control_set();
         let v = &ws.step.controls;
+        for ((t, ui), vi) in ws.u_ext.iter_mut().zip(&ws.u).zip(v) {
+            *t = ui + 2.0 * (vi - ui);
+        }
+        if set.sequence_contains(&ws.u_ext, 0.0) {
+            // Inside the bounds: the full step was the model's minimiser, not cut short.
+            return None;
+        }
         let mut best: Option<(f64, f64)> = None;
         let mut a = 2.0;
         while a <= 8.0 {
             for ((t, ui), vi) in ws.u_ext.iter_mut().zip(&ws.u).zip(v) {
                 *t = ui + a * (vi - ui);
-            }
-            if a == 2.0 && set.sequence_contains(&ws.u_ext, 0.0) {
-                // Inside the bounds: the full step was the model's minimiser, not cut short.
-                return None;
             }
             set.project_sequence(&mut ws.u_ext);
             self.cost.rollout(&ws.u_ext, &mut ws.ext);
