@@ -102,107 +102,296 @@ pub(crate) fn tracking_controls(problem: &PlanningProblem, x0: &DVector<f64>, ta
     u
 }
 
-/// Rollout of `u` from `x0`: the tracking residuals (stacked W x n_x, zero
-/// off `mask`, angles wrapped), those of the window's intermediate states
-/// scaled by `intermediate` and the last by sqrt(W); the Jacobians too when
-/// `jac` is given.
-fn residuals(
+/// One window's fit: its targets, the components fitted (`mask`), and the
+/// weight of the intermediate targets (the last one weighs sqrt(W)).
+type Fit<'a> = (&'a [DVector<f64>], &'a [bool], f64);
+
+/// The buffers of one window's fit, allocated once per window and start:
+/// the rollout, its Jacobians, the residuals and the Riccati gains.
+struct FitWorkspace {
+    /// x_0..x_W of the current iterate, and of the trial.
+    states: Vec<DVector<f64>>,
+    trial_states: Vec<DVector<f64>>,
+    /// Residuals x_{t+1} - target_t (masked, angles wrapped), unscaled.
+    errors: Vec<DVector<f64>>,
+    a: Vec<DMatrix<f64>>,
+    b: Vec<DMatrix<f64>>,
+    /// Feedback gains K_t (n_u x n_x) and feedforward k_t of the step.
+    gains: Vec<DMatrix<f64>>,
+    feedforward: Vec<DVector<f64>>,
+    // Riccati temporaries.
+    p: DMatrix<f64>,
+    pv: DVector<f64>,
+    pa: DMatrix<f64>,
+    pb: DMatrix<f64>,
+    quu: DMatrix<f64>,
+    qux: DMatrix<f64>,
+    qu: DVector<f64>,
+    /// -k_t as the one column the Cholesky solve takes.
+    qu_column: DMatrix<f64>,
+    next_p: DMatrix<f64>,
+    next_pv: DVector<f64>,
+    dx: DVector<f64>,
+    dx_next: DVector<f64>,
+    du: DVector<f64>,
+}
+
+impl FitWorkspace {
+    fn new(nx: usize, nu: usize, w: usize) -> Self {
+        Self {
+            states: vec![DVector::zeros(nx); w + 1],
+            trial_states: vec![DVector::zeros(nx); w + 1],
+            errors: vec![DVector::zeros(nx); w],
+            a: vec![DMatrix::zeros(nx, nx); w],
+            b: vec![DMatrix::zeros(nx, nu); w],
+            gains: vec![DMatrix::zeros(nu, nx); w],
+            feedforward: vec![DVector::zeros(nu); w],
+            p: DMatrix::zeros(nx, nx),
+            pv: DVector::zeros(nx),
+            pa: DMatrix::zeros(nx, nx),
+            pb: DMatrix::zeros(nx, nu),
+            quu: DMatrix::zeros(nu, nu),
+            qux: DMatrix::zeros(nu, nx),
+            qu: DVector::zeros(nu),
+            qu_column: DMatrix::zeros(nu, 1),
+            next_p: DMatrix::zeros(nx, nx),
+            next_pv: DVector::zeros(nx),
+            dx: DVector::zeros(nx),
+            dx_next: DVector::zeros(nx),
+            du: DVector::zeros(nu),
+        }
+    }
+}
+
+/// The weight of the residual after step t: `intermediate` for the
+/// window's intermediate targets, sqrt(W) for its last.
+fn residual_scale(t: usize, w: usize, intermediate: f64) -> f64 {
+    if t + 1 == w {
+        (w as f64).sqrt()
+    } else {
+        intermediate
+    }
+}
+
+/// Rolls `u` out from `x0` into `states` (x_0..x_W) and returns the fit's
+/// cost: sum_t s_t^2 |e_t|^2 + rho |u|^2 with e_t the masked residual of
+/// x_{t+1} (angles wrapped), written into `errors` when given.
+fn rollout(
     problem: &PlanningProblem,
     x0: &DVector<f64>,
-    (targets, mask, intermediate): (&[DVector<f64>], &[bool], f64),
+    (targets, mask, intermediate): Fit,
     u: &[f64],
-    jac: Option<&mut DMatrix<f64>>,
-) -> DVector<f64> {
+    states: &mut [DVector<f64>],
+    mut errors: Option<&mut [DVector<f64>]>,
+    ut: &mut DVector<f64>,
+) -> f64 {
     let (nx, nu, w) = (problem.state_dim(), problem.control_dim(), targets.len());
     let dynamics = problem.dynamics();
     let angles = problem.angles();
-    let mut r = DVector::zeros(w * nx);
-    let (mut x, mut next) = (x0.clone(), DVector::zeros(nx));
-    let (mut a, mut b) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
-    // sens[j] = dx_t / du_j for the current t (j < t), updated in place.
-    let want_jac = jac.is_some();
-    let mut sens: Vec<DMatrix<f64>> = if want_jac { vec![DMatrix::zeros(nx, nu); w] } else { Vec::new() };
-    let mut tmp = DMatrix::zeros(nx, nu);
-    let mut ut = DVector::zeros(nu);
-    let mut jac = jac;
+    states[0].copy_from(x0);
+    let mut cost = CONTROL_REGULARISATION * u.iter().map(|v| v * v).sum::<f64>();
     for t in 0..w {
         ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
-        if want_jac {
-            dynamics.jacobians(&x, &ut, &mut a, &mut b);
-            for m in sens[..t].iter_mut() {
-                tmp.gemm(1.0, &a, m, 0.0);
-                std::mem::swap(m, &mut tmp);
-            }
-            sens[t].copy_from(&b);
-        }
-        dynamics.step(&x, &ut, &mut next);
-        std::mem::swap(&mut x, &mut next);
-        let scale = if t + 1 == w { (w as f64).sqrt() } else { intermediate };
+        let (done, rest) = states.split_at_mut(t + 1);
+        dynamics.step(&done[t], ut, &mut rest[0]);
+        let x = &rest[0];
+        let s2 = residual_scale(t, w, intermediate).powi(2);
         for i in 0..nx {
-            if mask[i] {
+            let e = if mask[i] {
                 let e = x[i] - targets[t][i];
-                r[t * nx + i] = scale * if angles.contains(&i) { wrap_angle(e) } else { e };
-            }
-        }
-        if let Some(j) = jac.as_deref_mut() {
-            for (c, m) in sens[..=t].iter().enumerate() {
-                for i in 0..nx {
-                    if mask[i] {
-                        for q in 0..nu {
-                            j[(t * nx + i, c * nu + q)] = scale * m[(i, q)];
-                        }
-                    }
+                if angles.contains(&i) {
+                    wrap_angle(e)
+                } else {
+                    e
                 }
+            } else {
+                0.0
+            };
+            cost += s2 * e * e;
+            if let Some(errs) = errors.as_deref_mut() {
+                errs[t][i] = e;
             }
         }
     }
-    r
+    cost
+}
+
+/// Solves a small symmetric positive-definite system in place by Cholesky:
+/// `m` (n x n, overwritten by its factor) and the right-hand sides, the
+/// columns of `rhs` (overwritten by the solutions). False when `m` is not
+/// positive definite.
+fn cholesky_solve(m: &mut DMatrix<f64>, rhs: &mut [&mut DMatrix<f64>]) -> bool {
+    let n = m.nrows();
+    for j in 0..n {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= m[(j, k)] * m[(j, k)];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        m[(j, j)] = d;
+        for i in j + 1..n {
+            let mut s = m[(i, j)];
+            for k in 0..j {
+                s -= m[(i, k)] * m[(j, k)];
+            }
+            m[(i, j)] = s / d;
+        }
+    }
+    for r in rhs.iter_mut() {
+        for c in 0..r.ncols() {
+            for i in 0..n {
+                let mut s = r[(i, c)];
+                for k in 0..i {
+                    s -= m[(i, k)] * r[(k, c)];
+                }
+                r[(i, c)] = s / m[(i, i)];
+            }
+            for i in (0..n).rev() {
+                let mut s = r[(i, c)];
+                for k in i + 1..n {
+                    s -= m[(k, i)] * r[(k, c)];
+                }
+                r[(i, c)] = s / m[(i, i)];
+            }
+        }
+    }
+    true
+}
+
+/// The largest diagonal entry of the Gauss-Newton matrix J^T J + rho I of
+/// the window (J: the residuals' Jacobian in the controls), by the backward
+/// recursion G_t = s_t^2 D + A_{t+1}^T G_{t+1} A_{t+1} (D: the mask), the
+/// diagonal of control t being that of B_t^T G_t B_t: the scale of the
+/// Levenberg-Marquardt damping, in O(W) instead of forming J^T J.
+fn damping_scale(ws: &mut FitWorkspace, (targets, mask, intermediate): Fit) -> f64 {
+    let w = targets.len();
+    let mut largest = 0.0f64;
+    ws.p.fill(0.0);
+    for t in (0..w).rev() {
+        if t + 1 < w {
+            ws.pa.gemm(1.0, &ws.p, &ws.a[t + 1], 0.0);
+            ws.p.gemm_tr(1.0, &ws.a[t + 1], &ws.pa, 0.0);
+        }
+        let s2 = residual_scale(t, w, intermediate).powi(2);
+        for (i, &m) in mask.iter().enumerate() {
+            if m {
+                ws.p[(i, i)] += s2;
+            }
+        }
+        ws.pb.gemm(1.0, &ws.p, &ws.b[t], 0.0);
+        for q in 0..ws.b[t].ncols() {
+            largest = largest.max(ws.b[t].column(q).dot(&ws.pb.column(q)));
+        }
+    }
+    (largest + CONTROL_REGULARISATION).max(1e-12)
+}
+
+/// The damped Gauss-Newton step of the fit (`damping` on every control),
+/// by a Riccati recursion over the window's linearisation: the same step
+/// as (J^T J + (rho + damping) I)^{-1} (J^T r + rho u), in O(W) instead of
+/// O(W^3). Writes u + step into `trial`; false when a stage's control block
+/// is not positive definite.
+fn gauss_newton_step(ws: &mut FitWorkspace, (targets, mask, intermediate): Fit, u: &[f64], damping: f64, trial: &mut [f64]) -> bool {
+    let (w, nu) = (targets.len(), ws.b[0].ncols());
+    ws.p.fill(0.0);
+    ws.pv.fill(0.0);
+    for t in (0..w).rev() {
+        // The residual's cost at x_{t+1}: 1/2 s^2 |D (x + dx - target)|^2.
+        let s2 = residual_scale(t, w, intermediate).powi(2);
+        for (i, &m) in mask.iter().enumerate() {
+            if m {
+                ws.p[(i, i)] += s2;
+                ws.pv[i] += s2 * ws.errors[t][i];
+            }
+        }
+        let (a, b) = (&ws.a[t], &ws.b[t]);
+        ws.pb.gemm(1.0, &ws.p, b, 0.0);
+        ws.quu.gemm_tr(1.0, b, &ws.pb, 0.0);
+        ws.qu.gemv_tr(1.0, b, &ws.pv, 0.0);
+        for q in 0..nu {
+            ws.quu[(q, q)] += CONTROL_REGULARISATION + damping;
+            ws.qu[q] += CONTROL_REGULARISATION * u[t * nu + q];
+        }
+        ws.pa.gemm(1.0, &ws.p, a, 0.0);
+        ws.qux.gemm_tr(1.0, b, &ws.pa, 0.0);
+        // K_t = -Quu^{-1} Qux, k_t = -Quu^{-1} Qu.
+        ws.gains[t].copy_from(&ws.qux);
+        ws.qu_column.copy_from_slice(ws.qu.as_slice());
+        if !cholesky_solve(&mut ws.quu, &mut [&mut ws.gains[t], &mut ws.qu_column]) {
+            return false;
+        }
+        ws.gains[t].neg_mut();
+        for q in 0..nu {
+            ws.feedforward[t][q] = -ws.qu_column[(q, 0)];
+        }
+        if t > 0 {
+            // P_t = A^T P A + Qux^T K, p_t = A^T p + Qux^T k.
+            ws.next_p.gemm_tr(1.0, a, &ws.pa, 0.0);
+            ws.next_p.gemm_tr(1.0, &ws.qux, &ws.gains[t], 1.0);
+            ws.next_pv.gemv_tr(1.0, a, &ws.pv, 0.0);
+            ws.next_pv.gemv_tr(1.0, &ws.qux, &ws.feedforward[t], 1.0);
+            let n = ws.p.nrows();
+            for i in 0..n {
+                for j in 0..n {
+                    ws.p[(i, j)] = 0.5 * (ws.next_p[(i, j)] + ws.next_p[(j, i)]);
+                }
+            }
+            ws.pv.copy_from(&ws.next_pv);
+        }
+    }
+    ws.dx.fill(0.0);
+    for t in 0..w {
+        ws.du.copy_from(&ws.feedforward[t]);
+        ws.du.gemv(1.0, &ws.gains[t], &ws.dx, 1.0);
+        for q in 0..nu {
+            trial[t * nu + q] = u[t * nu + q] + ws.du[q];
+        }
+        ws.dx_next.gemv(1.0, &ws.a[t], &ws.dx, 0.0);
+        ws.dx_next.gemv(1.0, &ws.b[t], &ws.du, 1.0);
+        std::mem::swap(&mut ws.dx, &mut ws.dx_next);
+    }
+    trial.iter().all(|v| v.is_finite())
 }
 
 /// Levenberg-Marquardt on one window's controls `u` (projected onto the
 /// control set), `iterations` at most: with `intermediate` = 0 toward the
 /// window's last target alone (a unicycle facing away must turn before it
 /// can follow the line, which a fit to every point would not let it:
-/// stopping is a local minimum there), with 1 along all of them. Returns
-/// the fit's cost at the end.
-fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: (&[DVector<f64>], &[bool], f64), u: &mut [f64], iterations: usize) -> f64 {
-    let targets = fit.0;
-    let (nx, n) = (problem.state_dim(), u.len());
+/// stopping is a local minimum there), with 1 along all of them. Each step
+/// is the damped Gauss-Newton step of the window's linearisation, by a
+/// Riccati recursion. Returns the fit's cost at the end.
+fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: Fit, u: &mut [f64], iterations: usize) -> f64 {
+    let (nx, nu, w) = (problem.state_dim(), problem.control_dim(), fit.0.len());
     let set = problem.control_set();
-    let cost = |r: &DVector<f64>, u: &[f64]| r.norm_squared() + CONTROL_REGULARISATION * u.iter().map(|v| v * v).sum::<f64>();
-    let mut jac = DMatrix::zeros(targets.len() * nx, n);
-    let mut r = residuals(problem, x0, fit, u, Some(&mut jac));
-    let mut f = cost(&r, u);
+    let dynamics = problem.dynamics();
+    let mut ws = FitWorkspace::new(nx, nu, w);
+    let mut ut = DVector::zeros(nu);
+    let linearise = |ws: &mut FitWorkspace, u: &[f64], ut: &mut DVector<f64>| {
+        for t in 0..w {
+            ut.copy_from_slice(&u[t * nu..(t + 1) * nu]);
+            dynamics.jacobians(&ws.states[t], ut, &mut ws.a[t], &mut ws.b[t]);
+        }
+    };
+    let mut f = rollout(problem, x0, fit, u, &mut ws.states, Some(&mut ws.errors), &mut ut);
+    linearise(&mut ws, u, &mut ut);
     let mut lambda = 1e-3;
     let mut trial = u.to_vec();
     for _ in 0..iterations {
         if !f.is_finite() {
             return f;
         }
-        let mut h = jac.tr_mul(&jac);
-        let mut g = jac.tr_mul(&r);
-        for i in 0..n {
-            g[i] += CONTROL_REGULARISATION * u[i];
-            h[(i, i)] += CONTROL_REGULARISATION;
-        }
-        let scale = (0..n).map(|i| h[(i, i)]).fold(0.0f64, f64::max).max(1e-12);
+        let scale = damping_scale(&mut ws, fit);
         let mut improved = false;
         for _ in 0..8 {
-            let mut hd = h.clone();
-            for i in 0..n {
-                hd[(i, i)] += lambda * scale;
-            }
-            let Some(chol) = hd.cholesky() else {
+            if !gauss_newton_step(&mut ws, fit, u, lambda * scale, &mut trial) {
                 lambda *= 10.0;
                 continue;
-            };
-            let step = chol.solve(&g);
-            for i in 0..n {
-                trial[i] = u[i] - step[i];
             }
             set.project_sequence(&mut trial);
-            let rt = residuals(problem, x0, fit, &trial, None);
-            let ft = cost(&rt, &trial);
+            let ft = rollout(problem, x0, fit, &trial, &mut ws.trial_states, None, &mut ut);
             if ft.is_finite() && ft < f {
                 u.copy_from_slice(&trial);
                 lambda = (lambda * 0.3).max(1e-9);
@@ -215,8 +404,8 @@ fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: (&[DVector<f64>]
             return f;
         }
         let f_old = f;
-        r = residuals(problem, x0, fit, u, Some(&mut jac));
-        f = cost(&r, u);
+        f = rollout(problem, x0, fit, u, &mut ws.states, Some(&mut ws.errors), &mut ut);
+        linearise(&mut ws, u, &mut ut);
         if f_old - f <= 1e-10 * f_old.max(1e-12) {
             return f;
         }
