@@ -459,6 +459,9 @@ pub(crate) struct RiccatiIpm {
     d_s: Vec<f64>,
     lambda: DVector<f64>,
     grad: Vec<f64>,
+    /// P_t^T dy_t(v) per control stage at the iteration's v (the input cross
+    /// blocks' part of the control gradient; [`Self::recentre`]).
+    input_cross_grad: Vec<DVector<f64>>,
     /// The model re-centred at the iterate: zero states, the Jacobians, and
     /// the stage gradients at v (each Newton system is solved for the step).
     delta: Trajectory,
@@ -542,6 +545,7 @@ impl RiccatiIpm {
             d_s: vec![0.0; m],
             lambda: DVector::zeros(nx),
             grad: vec![0.0; nv],
+            input_cross_grad: vec![DVector::zeros(nu); horizon],
             delta: Trajectory::new(nx, nu, horizon),
             zero_controls: vec![0.0; nv],
             work: IterationScratch::new(nx, nu, horizon),
@@ -665,7 +669,7 @@ impl RiccatiIpm {
             for a in 0..nu {
                 let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * self.v[t * nu + c]).sum();
                 let g = if model.traj.has_input_grad { model.traj.input_grad[t][a] } else { 0.0 };
-                self.extra.ru[t][a] = b[t * nu + a] + cv + g;
+                self.extra.ru[t][a] = b[t * nu + a] + cv + g + self.input_cross_grad[t][a];
             }
         }
         let lambda =
@@ -780,6 +784,14 @@ impl RiccatiIpm {
     fn recentre(&mut self, model: &QpModel<'_>) {
         self.scratch.stage_gradients(model, &self.v, &mut self.delta.stage_grad, &mut self.xk);
         model.problem.goal_residual(self.xk.as_slice(), self.target.as_mut_slice());
+        // The control side of the dynamics' state-control curvature at v:
+        // d/dv_t of dy_t^T P_t dv_t = P_t^T dy_t(v) (zero at t = 0, dy_0 = 0).
+        for (t, g) in self.input_cross_grad.iter_mut().enumerate() {
+            match model.input_cross {
+                Some(p) if t >= 1 => g.gemv_tr(1.0, &p[t], &self.scratch.dy[t], 0.0),
+                _ => g.fill(0.0),
+            }
+        }
     }
 
     /// The QP model's gradient at `self.v` into `self.grad` (adjoint pass through the linearised dynamics).
@@ -997,7 +1009,7 @@ mod tests {
     use super::*;
     use crate::cost::Trajectory;
     use crate::problem::PlanningProblem;
-    use crate::solver::backend::SparseQp;
+    use crate::solver::backend::{CondensedQp, SparseQp};
     use crate::solver::settings::SqpSettings;
     use crate::solver::terminal::TerminalJacobian;
     use rand::rngs::SmallRng;
@@ -1034,6 +1046,74 @@ mod tests {
             traj.states[t + 1] = &traj.states[t] + DVector::from_column_slice(&u[t * nu..(t + 1) * nu]);
         }
         (traj, u)
+    }
+
+    /// With the dynamics' state-control curvature (the exact model of a
+    /// nonlinear robot: an x_t-u_t block P_t per stage) and active bounds,
+    /// the same solution as Clarabel on the condensed form, in as few
+    /// iterations as without it. The Newton systems once left out P_t^T
+    /// dy_t(v) from the control gradient: the method then stalled at a
+    /// relative error proportional to |v - u|.
+    #[test]
+    fn matches_the_condensed_qp_with_state_control_curvature() {
+        let k = 12;
+        for seed in 0..6u64 {
+            let problem = if seed % 2 == 0 {
+                PlanningProblem::light_dark().unwrap().with_control_bound(0.5).unwrap()
+            } else {
+                PlanningProblem::light_dark()
+                    .unwrap()
+                    .with_control_box(DVector::from_vec(vec![-0.3, -0.4]), DVector::from_vec(vec![0.45, 0.3]))
+                    .unwrap()
+            };
+            let (mut traj, u) = model_data(2 * seed, k);
+            let mut rng = SmallRng::seed_from_u64(100 + seed);
+            for t in 0..k {
+                traj.stage_hess[t] += DMatrix::identity(2, 2);
+                traj.input_cross[t] = if t >= 1 { random(&mut rng, 2, 2) * 0.3 } else { DMatrix::zeros(2, 2) };
+            }
+            traj.has_input_cross = true;
+            let mut problem = problem;
+            problem.set_goal(traj.states[0].clone() + DVector::from_vec(vec![0.8, -0.6])).unwrap();
+            let mut terminal = TerminalJacobian::new(2, 2, k);
+            terminal.compute(&traj);
+            // dJ/du at u for the condensed form (the IPM takes it from the stage gradients).
+            let zeros = vec![0.0; k * 2];
+            let mut grad = vec![0.0; k * 2];
+            let mut model = QpModel {
+                problem: &problem,
+                traj: &traj,
+                hess: &traj.stage_hess,
+                cross: None,
+                input_cross: Some(&traj.input_cross[..]),
+                grad: &zeros,
+                u: &u,
+                terminal: &terminal,
+            };
+            RolloutScratch::new(2, 2, k).model_gradient(&model, &u, &mut grad, &mut DVector::zeros(2));
+            model.grad = &grad;
+            let rows = problem.control_set().rows(k);
+            let settings = SqpSettings::default();
+            let mut reference = QpStep::new(2, k * 2, rows.len());
+            let mut condensed = CondensedQp::new(&problem, k, &rows, &settings).unwrap();
+            assert_eq!(condensed.solve(&model, &mut reference).unwrap(), QpOutcome::Solved, "seed {seed}: Clarabel");
+            let mut ours = QpStep::new(2, k * 2, rows.len());
+            let mut ipm = RiccatiIpm::new(2, 2, k, &rows, 1e-10, 60);
+            assert_eq!(ipm.solve(&model, &mut ours).unwrap(), QpOutcome::Solved, "seed {seed}");
+            eprintln!("seed {seed}: {} iterations (Clarabel {})", ours.iterations, reference.iterations);
+            assert!(ours.iterations <= 25, "seed {seed}: {} iterations", ours.iterations);
+            let active = rows.dual_terms(&reference.bound_duals, &reference.controls, &mut vec![0.0; k * 2]);
+            assert!(active.is_finite());
+            assert!(reference.bound_duals.iter().any(|z| *z > 1e-3), "seed {seed}: a bound is active");
+            for j in 0..k * 2 {
+                assert!(
+                    (ours.controls[j] - reference.controls[j]).abs() < 1e-5,
+                    "seed {seed} v[{j}]: {} vs {}",
+                    ours.controls[j],
+                    reference.controls[j]
+                );
+            }
+        }
     }
 
     /// Same solution as Clarabel on the lifted form, with the ball and with a box.
