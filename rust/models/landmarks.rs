@@ -13,7 +13,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::information::InformationModel;
+use super::information::{project_psd, InformationModel};
 use crate::error::{check_finite, BeliefPlanError, Result};
 
 /// One landmark: position and the noise of its measurement,
@@ -324,6 +324,70 @@ impl InformationModel for BearingSensor {
     fn is_convex(&self) -> bool {
         self.heading.is_none() && self.power == 4
     }
+    /// Closed form, with no differences. With l_k = s_k g_k, s_k^2 = w rho_k^(p/2)
+    /// (rho = r^2) and g_k = (J d_k / rho, -1 on the heading), J the quarter
+    /// turn, tr(W Sigma) = w sum_k rho^(p/2) (d^T T d / rho^2 - 2 d^T b / rho + e)
+    /// with T = J^T S J (S: Sigma's position block), b = J^T c (c: its
+    /// position-heading column) and e its heading variance: a polynomial in d
+    /// for p = 4, a rational function for p = 2, both differentiated
+    /// exactly. The Hessian (on the position block) is then PSD-projected.
+    fn uncertainty_cost(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
+        let [pa, pb] = self.position;
+        let sym = |i: usize, j: usize| 0.5 * (sigma[(i, j)] + sigma[(j, i)]);
+        let (s00, s01, s11) = (sigma[(pa, pa)], sym(pa, pb), sigma[(pb, pb)]);
+        let t = [[s11, -s01], [-s01, s00]];
+        let (b, e) = match self.heading {
+            Some(h) => ([sym(pb, h), -sym(pa, h)], sigma[(h, h)]),
+            None => ([0.0, 0.0], 0.0),
+        };
+        let w = self.weight;
+        let (mut value, mut g, mut hm) = (0.0, [0.0; 2], [[0.0; 2]; 2]);
+        for l in &self.landmarks {
+            let d = self.offset(x, l);
+            let rho = (d[0] * d[0] + d[1] * d[1]).max(1e-24);
+            let td = [t[0][0] * d[0] + t[0][1] * d[1], t[1][0] * d[0] + t[1][1] * d[1]];
+            let u = d[0] * td[0] + d[1] * td[1];
+            let db = d[0] * b[0] + d[1] * b[1];
+            if self.power == 4 {
+                // w (u - 2 rho d^T b + e rho^2).
+                value += w * (u - 2.0 * rho * db + e * rho * rho);
+                for i in 0..2 {
+                    g[i] += w * (2.0 * td[i] - 4.0 * d[i] * db - 2.0 * rho * b[i] + 4.0 * e * rho * d[i]);
+                    for j in 0..2 {
+                        let delta = if i == j { 1.0 } else { 0.0 };
+                        hm[i][j] += w
+                            * (2.0 * t[i][j] - 4.0 * (d[i] * b[j] + b[i] * d[j])
+                                + (4.0 * e * rho - 4.0 * db) * delta
+                                + 8.0 * e * d[i] * d[j]);
+                    }
+                }
+            } else {
+                // w (u / rho - 2 d^T b + e rho).
+                let (r2, r3) = (rho * rho, rho * rho * rho);
+                value += w * (u / rho - 2.0 * db + e * rho);
+                for i in 0..2 {
+                    g[i] += w * (2.0 * td[i] / rho - 2.0 * u * d[i] / r2 - 2.0 * b[i] + 2.0 * e * d[i]);
+                    for j in 0..2 {
+                        let delta = if i == j { 1.0 } else { 0.0 };
+                        hm[i][j] += w
+                            * (2.0 * t[i][j] / rho - 4.0 * (td[i] * d[j] + d[i] * td[j]) / r2 - 2.0 * u * delta / r2
+                                + 8.0 * u * d[i] * d[j] / r3
+                                + 2.0 * e * delta);
+                    }
+                }
+            }
+        }
+        grad.fill(0.0);
+        hess.fill(0.0);
+        for (i, &pi) in [pa, pb].iter().enumerate() {
+            grad[pi] = g[i];
+            for (j, &pj) in [pa, pb].iter().enumerate() {
+                hess[(pi, pj)] = hm[i][j];
+            }
+        }
+        project_psd(hess);
+        value
+    }
     /// Angle residuals wrapped to (-pi, pi].
     /// The bearing predicted as [`Self::observe`] computes it, landmark by
     /// landmark (no buffer per particle).
@@ -509,6 +573,49 @@ mod tests {
         let near = b.log_likelihood(&x, &[z[0] + 0.01]);
         let wrapped = b.log_likelihood(&x, &[z[0] + 0.01 + std::f64::consts::TAU]);
         assert!((near - wrapped).abs() < 1e-9);
+    }
+
+    /// The bearing cost's closed form against its definition: tr(W Sigma),
+    /// the gradient sum_m tr(dW/dx_m Sigma), and the Hessian as the PSD
+    /// projection of central differences of that gradient (the trait's
+    /// default), for both powers, with and without a heading, at states far
+    /// from and near a landmark.
+    #[test]
+    fn bearing_cost_closed_form_matches_its_definition() {
+        let mut rng = <rand::rngs::SmallRng as rand::SeedableRng>::seed_from_u64(7);
+        use rand::Rng;
+        for (heading, power) in [(None, 4), (None, 2), (Some(2), 4), (Some(2), 2)] {
+            let dim = if heading.is_some() { 3 } else { 2 };
+            let s = BearingSensor::new(dim, [0, 1], heading, vec![lm(1.0, 2.0), lm(-0.5, 0.3)], 0.7, power).unwrap();
+            for trial in 0..20 {
+                let x = DVector::from_fn(dim, |i, _| if i < 2 { rng.random_range(-3.0..3.0) } else { rng.random_range(-3.0..3.0) });
+                let l = DMatrix::from_fn(dim, dim, |_, _| rng.random_range(-1.0..1.0));
+                let sigma = &l * l.transpose() * 0.3 + DMatrix::identity(dim, dim) * 0.01;
+                let (mut g, mut h) = (DVector::zeros(dim), DMatrix::zeros(dim, dim));
+                let v = s.uncertainty_cost(&x, &sigma, &mut g, &mut h);
+                let mut w = DMatrix::zeros(dim, dim);
+                s.information_weight(&x, &mut w);
+                assert!((v - w.dot(&sigma)).abs() < 1e-12 * v.abs().max(1.0), "{heading:?} {power} #{trial}: value");
+                let mut dw = vec![DMatrix::zeros(dim, dim); dim];
+                let gradient = |p: &DVector<f64>, dw: &mut [DMatrix<f64>]| {
+                    s.information_weight_gradient(p, dw);
+                    DVector::from_fn(dim, |m, _| dw[m].dot(&sigma))
+                };
+                let exact = gradient(&x, &mut dw);
+                assert!((&g - &exact).amax() < 1e-11 * exact.amax().max(1.0), "{heading:?} {power} #{trial}: gradient {g} vs {exact}");
+                let mut fd = DMatrix::zeros(dim, dim);
+                for k in 0..dim {
+                    let step = 1e-5 * x[k].abs().max(1.0);
+                    let (mut xp, mut xm) = (x.clone(), x.clone());
+                    xp[k] += step;
+                    xm[k] -= step;
+                    let col = (gradient(&xp, &mut dw) - gradient(&xm, &mut dw)) / (2.0 * step);
+                    fd.set_column(k, &col);
+                }
+                project_psd(&mut fd);
+                assert!((&h - &fd).amax() < 1e-6 * fd.amax().max(1.0), "{heading:?} {power} #{trial}: Hessian {h} vs {fd}");
+            }
+        }
     }
 
     #[test]

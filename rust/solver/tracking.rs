@@ -23,6 +23,35 @@ const FIRST_STAGE_ITERATIONS: usize = 10;
 /// Weight of the controls' energy against the tracking error.
 const CONTROL_REGULARISATION: f64 = 1e-4;
 
+/// The tracking error, relative to the route's length, at which a fit's
+/// start is kept without trying the others.
+const TRACKING_TOLERANCE: f64 = 1e-3;
+
+/// The fit's tracking cost (its weights: 1 for the intermediate targets,
+/// W for the last) of a rollout that misses every target by
+/// `TRACKING_TOLERANCE` times the length of the window's route from `x0`
+/// through `targets` (on `mask`'s components, angles wrapped; at least 1e-3).
+fn tracking_tolerance(problem: &PlanningProblem, x0: &DVector<f64>, targets: &[DVector<f64>], mask: &[bool]) -> f64 {
+    let angles = problem.angles();
+    let mut length = 0.0;
+    let mut prev = x0;
+    for target in targets {
+        let d2: f64 = (0..x0.len())
+            .filter(|&i| mask[i])
+            .map(|i| {
+                let d = target[i] - prev[i];
+                let d = if angles.contains(&i) { wrap_angle(d) } else { d };
+                d * d
+            })
+            .sum();
+        length += d2.sqrt();
+        prev = target;
+    }
+    let miss = TRACKING_TOLERANCE * f64::max(length, 1e-3);
+    let weights = (2 * targets.len()).saturating_sub(1) as f64;
+    miss * miss * weights
+}
+
 /// Targets x_1..x_K on `mask`'s components: the straight line from `x0` to
 /// the goal (angles along the shortest arc).
 pub(crate) fn straight_line_targets(problem: &PlanningProblem, x0: &DVector<f64>, horizon: usize) -> Vec<DVector<f64>> {
@@ -78,13 +107,22 @@ pub(crate) fn tracking_controls(problem: &PlanningProblem, x0: &DVector<f64>, ta
     while s < k {
         let w = WINDOW.min(k - s);
         // Both stages from each start; the best final fit (the first of equal ones).
+        // A start whose rollout already follows the targets to within
+        // `TRACKING_TOLERANCE` of the window's route length ends the search:
+        // the later starts are for robots that must first turn round.
+        let window_targets = &targets[s..s + w];
+        let good_enough = tracking_tolerance(problem, &x, window_targets, mask);
         let mut best: Option<(f64, Vec<f64>)> = None;
         for start in &starts {
             let mut trial: Vec<f64> = (0..w).flat_map(|_| start.iter().copied()).collect();
-            fit_stage(problem, &x, (&targets[s..s + w], mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS);
-            let f = fit_stage(problem, &x, (&targets[s..s + w], mask, 1.0), &mut trial, ITERATIONS);
+            fit_stage(problem, &x, (window_targets, mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS);
+            let f = fit_stage(problem, &x, (window_targets, mask, 1.0), &mut trial, ITERATIONS);
+            let tracking = f - CONTROL_REGULARISATION * trial.iter().map(|v| v * v).sum::<f64>();
             if f.is_finite() && best.as_ref().is_none_or(|(bf, _)| f < *bf) {
                 best = Some((f, trial));
+            }
+            if tracking <= good_enough {
+                break;
             }
         }
         let window = best.map_or_else(|| (0..w).flat_map(|_| starts[0].iter().copied()).collect(), |(_, u)| u);
