@@ -229,8 +229,14 @@ def raising(which, at=1, error: BaseException | None = None):
     return fail
 
 
-@pytest.mark.parametrize("at", [1, 7, 200, 3000])
+@pytest.mark.parametrize("at", [1, 7, 200, "last"])
 def test_a_raising_step_is_a_value_error_naming_it(sc, at):
+    if at == "last":
+        # The plan's last call of step (counted on a plan that succeeds).
+        counts: dict = {}
+        assert bp.plan(python_unicycle(sc, counts=counts), sc.initial_belief(seed=0)).success
+        at = counts["step"]
+        assert at > 200
     mine = python_unicycle(sc, fail=raising("step", at))
     with pytest.raises(ValueError, match=r"^PythonDynamics\.step raised ZeroDivisionError: division by zero") as e:
         bp.plan(mine, sc.initial_belief(seed=0))

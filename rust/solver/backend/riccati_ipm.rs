@@ -32,6 +32,12 @@ use crate::error::Result;
 /// the best iterate is accepted when the Newton systems' accuracy runs out
 /// before the tolerance is met.
 const ACCEPTABLE: f64 = 1e-9;
+/// A box side counts as active in the polished guess when the QP's
+/// linearisation point lies within this (relative) distance of it.
+const POLISH_ACTIVE: f64 = 1e-7;
+/// The polishing penalty on an active side, relative to the model's largest
+/// curvature: the control it fixes moves off its bound by about z / rho.
+const POLISH_PENALTY: f64 = 1e12;
 
 /// Fraction of the way to the cones' boundary a step may go.
 const STEP_TO_BOUNDARY: f64 = 0.99;
@@ -848,6 +854,146 @@ impl RiccatiIpm {
 }
 
 impl RiccatiIpm {
+    /// The QP solved in one Riccati solve when its active set is known: with
+    /// box bounds only, the sides the linearisation point `model.u` lies on
+    /// (a function of the QP's data alone, so the answer does not depend on
+    /// the backend's history) are held by a stiff penalty, the rest of the
+    /// LQ solved exactly; the held controls are then set on their bounds,
+    /// their duals read off the dual residual, and the point kept only when
+    /// every dual is non-negative, every other side holds and the relative
+    /// error meets the tolerance. Near an SQP's solution, where the active
+    /// set no longer changes, this replaces the interior-point iterations
+    /// and lands on the bounds exactly (no interior offset). False (the
+    /// interior-point method then runs) otherwise.
+    fn polish(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> bool {
+        if self.cones.is_empty() {
+            return false;
+        }
+        let nu = self.nu;
+        let v2 = model.problem.control_weight();
+        let curvature = model.hess.iter().map(|h| h.amax()).fold(2.0 * v2.amax(), f64::max).max(1.0);
+        let rho = POLISH_PENALTY * curvature;
+        for t in 0..self.horizon {
+            self.extra.ruu[t].fill(0.0);
+        }
+        let mut held = 0usize;
+        self.z.fill(0.0);
+        for c in &self.cones {
+            if let Cone::Side { var, bound, row, .. } = *c {
+                if (model.u[var] - bound).abs() <= POLISH_ACTIVE * bound.abs().max(1.0) {
+                    self.extra.ruu[var / nu][(var % nu, var % nu)] += rho;
+                    // Marks the side held (its dual is read off below).
+                    self.z[row] = 1.0;
+                    held += 1;
+                }
+            }
+        }
+        if held == 0 {
+            return false;
+        }
+        self.v.copy_from_slice(model.u);
+        self.recentre(model);
+        for t in 0..self.horizon {
+            for a in 0..nu {
+                let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * self.v[t * nu + c]).sum();
+                let g = if model.traj.has_input_grad { model.traj.input_grad[t][a] } else { 0.0 };
+                self.extra.ru[t][a] = cv + g + self.input_cross_grad[t][a];
+            }
+        }
+        for c in &self.cones {
+            if let Cone::Side { var, bound, row, .. } = *c {
+                if self.z[row] > 0.0 {
+                    self.extra.ru[var / nu][var % nu] += rho * (model.u[var] - bound);
+                }
+            }
+        }
+        if !self.lq.factor(model.problem, model.traj, Some(&self.extra)) {
+            return false;
+        }
+        let Some(lambda) =
+            self.lq.solve_factored(model.problem, &self.delta, Some(&self.extra), &self.zero_controls, Some(&self.target), &mut self.dv)
+        else {
+            return false;
+        };
+        for (v, d) in self.v.iter_mut().zip(&self.dv) {
+            *v += d;
+        }
+        // The held controls on their bounds; every other side, and every
+        // ball (never held), must hold.
+        for c in &self.cones {
+            match *c {
+                Cone::Side { var, bound, sign, row } => {
+                    if self.z[row] > 0.0 {
+                        // A held control the penalty could not keep on its
+                        // bound: the LQ needs it elsewhere (an infeasible hold).
+                        if (self.v[var] - bound).abs() > POLISH_ACTIVE * bound.abs().max(1.0) {
+                            return false;
+                        }
+                        self.v[var] = bound;
+                    } else if sign * (self.v[var] - bound) > 0.0 {
+                        return false;
+                    }
+                }
+                Cone::Ball { stage, radius, .. } => {
+                    let norm = self.v[stage * nu..(stage + 1) * nu].iter().map(|x| x * x).sum::<f64>().sqrt();
+                    if !(norm < radius) {
+                        return false;
+                    }
+                }
+            }
+        }
+        if self.v.iter().any(|x| !x.is_finite()) {
+            return false;
+        }
+        // The duals that zero the dual residual on the held controls:
+        // grad + C^T lambda + sign z = 0 there.
+        self.lambda.copy_from(&lambda);
+        self.model_gradient(model);
+        let mut stationarity = std::mem::take(&mut self.work.v1);
+        stationarity.copy_from_slice(&self.grad);
+        model.terminal.add_multiplier_term(self.lambda.as_slice(), &mut stationarity);
+        for i in 0..self.cones.len() {
+            if let Cone::Side { var, sign, row, .. } = self.cones[i] {
+                if self.z[row] > 0.0 {
+                    self.z[row] = -sign * stationarity[var];
+                }
+            }
+        }
+        self.work.v1 = stationarity;
+        if self.z.iter().any(|&z| z < 0.0) {
+            return false;
+        }
+        // The terminal constraint at the held controls (model_gradient left x_K(v) in xk).
+        self.target_scratch.copy_from(&self.xk);
+        model.problem.goal_residual(self.target_scratch.as_slice(), self.xk.as_mut_slice());
+        let scale = self.target_scratch.amax().max(1.0);
+        if !(self.xk.amax() <= self.tolerance * scale) {
+            return false;
+        }
+        let mut gv = std::mem::take(&mut self.work.c1);
+        for i in 0..self.cones.len() {
+            let r = self.range(i);
+            self.g_times(i, &self.v, &mut gv);
+            for (k, j) in r.enumerate() {
+                self.s[j] = self.h[j] - gv[k];
+            }
+            if !self.soc[i] {
+                self.s[self.offsets[i]] = self.s[self.offsets[i]].max(0.0);
+            }
+        }
+        self.work.c1 = gv;
+        if !(self.relative_error(model) <= self.tolerance) {
+            return false;
+        }
+        step.iterations = 1;
+        step.controls.copy_from_slice(&self.v);
+        step.terminal_multiplier.copy_from_slice(self.lambda.as_slice());
+        step.bound_duals.copy_from_slice(&self.z);
+        true
+    }
+}
+
+impl RiccatiIpm {
     /// The NT scaling of every cone at (s, z); false when one left its cone.
     fn scale_cones(&mut self) -> bool {
         for i in 0..self.cones.len() {
@@ -948,6 +1094,10 @@ impl QpBackend for RiccatiIpm {
             self.delta.a[t].copy_from(&model.traj.a[t]);
             self.delta.b[t].copy_from(&model.traj.b[t]);
         }
+        if self.polish(model, step) {
+            return Ok(QpOutcome::Solved);
+        }
+        self.start(model.u, 1e-2);
         let mut best = f64::INFINITY;
         let mut failure = None;
         for iteration in 1..=self.max_iterations {
@@ -1112,6 +1262,90 @@ mod tests {
                     ours.controls[j],
                     reference.controls[j]
                 );
+            }
+        }
+    }
+
+    /// A QP linearised at a point on its solution's active bounds is solved
+    /// by the polishing step alone (one iteration), to Clarabel's answer; a
+    /// wrong guess (a side held that is not active) falls back to the
+    /// interior-point method and still finds it.
+    #[test]
+    fn a_qp_at_its_active_bounds_is_polished_in_one_solve() {
+        let k = 12;
+        let (lo, hi) = (DVector::from_vec(vec![-0.3, -0.4]), DVector::from_vec(vec![0.45, 0.3]));
+        for seed in [0u64, 2, 4, 6] {
+            let mut problem = PlanningProblem::light_dark().unwrap().with_control_box(lo.clone(), hi.clone()).unwrap();
+            let (traj, u) = model_data(seed, k);
+            problem.set_goal(traj.states[0].clone() + DVector::from_vec(vec![0.8, -0.6])).unwrap();
+            let rows = problem.control_set().rows(k);
+            let settings = SqpSettings::default();
+            // The same quadratic re-centred at controls `at`: states rolled out, stage gradients shifted by H dy.
+            let recentred = |at: &[f64]| {
+                let mut t2 = traj.clone();
+                for t in 0..k {
+                    t2.states[t + 1] = &t2.states[t] + DVector::from_column_slice(&at[t * 2..t * 2 + 2]);
+                    let dy = &t2.states[t + 1] - &traj.states[t + 1];
+                    t2.stage_grad[t] = &traj.stage_grad[t] + &traj.stage_hess[t] * dy;
+                }
+                t2
+            };
+            let solve = |at: &[f64], ipm: &mut RiccatiIpm| {
+                let t2 = recentred(at);
+                let mut terminal = TerminalJacobian::new(2, 2, k);
+                terminal.compute(&t2);
+                let zeros = vec![0.0; k * 2];
+                let mut grad = vec![0.0; k * 2];
+                let mut model = QpModel {
+                    problem: &problem,
+                    traj: &t2,
+                    hess: &t2.stage_hess,
+                    cross: None,
+                    input_cross: None,
+                    grad: &zeros,
+                    u: at,
+                    terminal: &terminal,
+                };
+                RolloutScratch::new(2, 2, k).model_gradient(&model, at, &mut grad, &mut DVector::zeros(2));
+                model.grad = &grad;
+                let mut reference = QpStep::new(2, k * 2, rows.len());
+                let mut condensed = CondensedQp::new(&problem, k, &rows, &settings).unwrap();
+                assert_eq!(condensed.solve(&model, &mut reference).unwrap(), QpOutcome::Solved);
+                let mut ours = QpStep::new(2, k * 2, rows.len());
+                assert_eq!(ipm.solve(&model, &mut ours).unwrap(), QpOutcome::Solved, "seed {seed}");
+                (ours, reference)
+            };
+            let mut ipm = RiccatiIpm::new(2, 2, k, &rows, 1e-10, 60);
+            let (first, _) = solve(&u, &mut ipm);
+            assert!(first.iterations > 1, "seed {seed}: the start is off the bounds");
+            // On the first solution's bounds: the active sides, exactly.
+            let mut at = first.controls.clone();
+            let mut active = 0;
+            for (j, v) in at.iter_mut().enumerate() {
+                let (l, h) = (lo[j % 2], hi[j % 2]);
+                if (*v - h).abs() < 1e-6 {
+                    *v = h;
+                    active += 1;
+                } else if (*v - l).abs() < 1e-6 {
+                    *v = l;
+                    active += 1;
+                }
+            }
+            assert!(active > 0, "seed {seed}: some bound is active");
+            let (polished, reference) = solve(&at, &mut ipm);
+            assert_eq!(polished.iterations, 1, "seed {seed}: polished");
+            for j in 0..k * 2 {
+                assert!((polished.controls[j] - reference.controls[j]).abs() < 1e-7, "seed {seed} v[{j}]");
+                assert!(polished.controls[j] >= lo[j % 2] && polished.controls[j] <= hi[j % 2], "seed {seed} v[{j}] in the box");
+            }
+            // A side held that is not active: the guess fails, the IPM finds the same solution.
+            let free = (0..k * 2).find(|&j| at[j] > lo[j % 2] + 0.05 && at[j] < hi[j % 2] - 0.05).unwrap();
+            let mut wrong = at.clone();
+            wrong[free] = hi[free % 2];
+            let (fallback, reference) = solve(&wrong, &mut ipm);
+            assert!(fallback.iterations > 1, "seed {seed}: the wrong guess is refused");
+            for j in 0..k * 2 {
+                assert!((fallback.controls[j] - reference.controls[j]).abs() < 1e-5, "seed {seed} v[{j}] after the fallback");
             }
         }
     }
