@@ -588,7 +588,7 @@ mod tests {
             let dim = if heading.is_some() { 3 } else { 2 };
             let s = BearingSensor::new(dim, [0, 1], heading, vec![lm(1.0, 2.0), lm(-0.5, 0.3)], 0.7, power).unwrap();
             for trial in 0..20 {
-                let x = DVector::from_fn(dim, |i, _| if i < 2 { rng.random_range(-3.0..3.0) } else { rng.random_range(-3.0..3.0) });
+                let x = DVector::from_fn(dim, |_, _| rng.random_range(-3.0..3.0));
                 let l = DMatrix::from_fn(dim, dim, |_, _| rng.random_range(-1.0..1.0));
                 let sigma = &l * l.transpose() * 0.3 + DMatrix::identity(dim, dim) * 0.01;
                 let (mut g, mut h) = (DVector::zeros(dim), DMatrix::zeros(dim, dim));
