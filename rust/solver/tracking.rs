@@ -115,8 +115,8 @@ pub(crate) fn tracking_controls(problem: &PlanningProblem, x0: &DVector<f64>, ta
         let mut best: Option<(f64, Vec<f64>)> = None;
         for start in &starts {
             let mut trial: Vec<f64> = (0..w).flat_map(|_| start.iter().copied()).collect();
-            fit_stage(problem, &x, (window_targets, mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS);
-            let f = fit_stage(problem, &x, (window_targets, mask, 1.0), &mut trial, ITERATIONS);
+            fit_stage(problem, &x, (window_targets, mask, 0.0), &mut trial, FIRST_STAGE_ITERATIONS, good_enough);
+            let f = fit_stage(problem, &x, (window_targets, mask, 1.0), &mut trial, ITERATIONS, good_enough);
             let tracking = f - CONTROL_REGULARISATION * trial.iter().map(|v| v * v).sum::<f64>();
             if f.is_finite() && best.as_ref().is_none_or(|(bf, _)| f < *bf) {
                 best = Some((f, trial));
@@ -401,7 +401,7 @@ fn gauss_newton_step(ws: &mut FitWorkspace, (targets, mask, intermediate): Fit, 
 /// stopping is a local minimum there), with 1 along all of them. Each step
 /// is the damped Gauss-Newton step of the window's linearisation, by a
 /// Riccati recursion. Returns the fit's cost at the end.
-fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: Fit, u: &mut [f64], iterations: usize) -> f64 {
+fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: Fit, u: &mut [f64], iterations: usize, good_enough: f64) -> f64 {
     let (nx, nu, w) = (problem.state_dim(), problem.control_dim(), fit.0.len());
     let set = problem.control_set();
     let dynamics = problem.dynamics();
@@ -445,6 +445,9 @@ fn fit_stage(problem: &PlanningProblem, x0: &DVector<f64>, fit: Fit, u: &mut [f6
         f = rollout(problem, x0, fit, u, &mut ws.states, Some(&mut ws.errors), &mut ut);
         linearise(&mut ws, u, &mut ut);
         if f_old - f <= 1e-10 * f_old.max(1e-12) {
+            return f;
+        }
+        if f - CONTROL_REGULARISATION * u.iter().map(|v| v * v).sum::<f64>() <= good_enough {
             return f;
         }
     }
