@@ -37,12 +37,9 @@ pub struct PlanningProblem {
 
 /// The most sub-samples of a segment the automatic rule chooses.
 pub const MAX_AUTO_SEGMENT_SAMPLES: usize = 64;
-/// Whether an unset segment sampling is chosen from the penalties' features.
-/// Off: the segment terms' Hessian is majorised (their cross terms between
-/// consecutive states dropped), so a plan whose optimum keeps samples inside
-/// a covering ellipse converges only linearly (measured in the README); the
-/// paper's penalty at the states is the default, the core's exact segment
-/// check keeps `success` honest, and the global routes start clear.
+/// Whether an unset segment sampling is chosen from the penalties' features
+/// (on: a plan cannot jump over a thin obstacle between two states; off, the
+/// paper's penalty at the states alone, with 1 sample).
 const AUTO_SEGMENT_SAMPLES: bool = true;
 /// The most sub-samples of a segment a problem accepts.
 pub const MAX_SEGMENT_SAMPLES: usize = 1024;
@@ -180,8 +177,8 @@ impl PlanningProblem {
     }
 
     /// The sub-samples per segment for a solve whose longest step is
-    /// `step_length`: the set value, else 1 (the automatic rule below is
-    /// built but off, see `AUTO_SEGMENT_SAMPLES`): ceil(2 L / feature) for the
+    /// `step_length` (on the obstacle map's position components when there
+    /// is a map): the set value, else (`AUTO_SEGMENT_SAMPLES`) ceil(2 L / feature) for the
     /// smallest feature any penalty resolves, with L the one-step reach of
     /// the dynamics under u_max when known, else `step_length` (at most
     /// [`MAX_AUTO_SEGMENT_SAMPLES`]; 1 without penalties).

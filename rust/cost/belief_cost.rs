@@ -321,7 +321,12 @@ impl<'p> BeliefCost<'p> {
             sigmas.push(&phi * &moments.scatter * phi.transpose());
             phis.push(phi.clone());
             dyn_.step(&x, &u, &mut xn);
-            longest_step = longest_step.max((&xn - &x).norm());
+            // On the components the obstacles lie in (a heading's turn is no distance).
+            let step = match problem.obstacle_map().map(|m| m.position()) {
+                Some((i, j)) => (xn[i] - x[i]).hypot(xn[j] - x[j]),
+                None => (&xn - &x).norm(),
+            };
+            longest_step = longest_step.max(step);
             std::mem::swap(&mut x, &mut xn);
         }
         let stage_penalties = if beta > 0.0 && problem.penalties().iter().any(|p| p.under_covariance(&moments.scatter).is_some()) {
