@@ -15,7 +15,7 @@ on the circle) and the scatter S (wrapped differences), sum_{t=1..K} rho tr(W(x_
 Phi_t^T along the controls' own rollout (the default nominal is the controls; the terminal stage included,
 the goal leaving the heading free), W = H^T R H of the range-bearing sensor (range w_r r^2, bearing w_b r^p
 with the heading), plus u^T V u; on two-walls beta times the berth (coverings grown by s Sigma'_t, the EKF
-spread along the rollout) and the segment samples, m = ceil(4 max_t |x_t+1 - x_t| / a_min) held at the
+spread along the rollout) and the segment samples, m = ceil(4 max_t |(x, y)_t+1 - (x, y)_t| / a_min) held at the
 start's value as our SQP holds it per solve. Constraints: (x, y)_K = goal, control_lower <= u <= upper (IPOPT's
 variable bounds). ``--form lifted`` (default) adds states and spreads as variables tied by equality rows.
 
@@ -93,12 +93,12 @@ def rollout(x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 
 
 def segment_samples(d: dict, x0: np.ndarray, u: np.ndarray) -> int:
-    """``PlanningProblem::segment_samples_for(2 L)``, L the rollout's longest step (no u_max): ceil(2 (2 L) / a_min)."""
+    """``PlanningProblem::segment_samples_for(2 L)``, L the rollout's longest step in (x, y) (no u_max): ceil(4 L / a_min)."""
     if d["beta"] == 0.0:
         return 1
     if d["m_fixed"] is not None:
         return int(d["m_fixed"])
-    longest = np.linalg.norm(np.diff(rollout(x0, u, d["dt"]), axis=0), axis=1).max()
+    longest = np.linalg.norm(np.diff(rollout(x0, u, d["dt"])[:, :2], axis=0), axis=1).max()  # on the position
     return int(np.clip(np.ceil(2.0 * 2.0 * longest / d["feature"]), 1, 64))
 
 
