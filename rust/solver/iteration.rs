@@ -47,12 +47,16 @@ pub(crate) struct SqpIteration<'a, 'p> {
     scale: f64,
     have_duals: bool,
     /// Exact-curvature QPs with active bounds are paused until this
-    /// iteration after one needed a short step or failed its line search;
-    /// each pause is twice the last (`exact_qp_backoff`), so a model that
-    /// keeps failing is tried ever more rarely and one that failed once far
-    /// from the solution is used again near it.
+    /// iteration after one failed its line search, or needed a short step
+    /// (below 1/4) where the projected model's last step was longer; each
+    /// pause is twice the last (`exact_qp_backoff`), so a model that keeps
+    /// failing is tried ever more rarely and one that failed once far from
+    /// the solution is used again near it; an exact step of 1/4 or more ends
+    /// the series (the next pause is one iteration again).
     exact_qp_resume: usize,
     exact_qp_backoff: usize,
+    /// The step length of the last projected-model step (1 before one).
+    psd_alpha: f64,
     counts: StepCounts,
     timings: SqpTimings,
     iterations: usize,
@@ -118,6 +122,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             have_duals: false,
             exact_qp_resume: 0,
             exact_qp_backoff: 1,
+            psd_alpha: 1.0,
             counts: StepCounts::default(),
             timings,
             iterations: 0,
@@ -212,8 +217,18 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             }
             match self.line_search() {
                 Ok(alpha) => {
-                    if matches!(kind, StepKind::ExactQp { .. }) && alpha < 0.25 {
-                        self.pause_exact_qp(iter);
+                    if matches!(kind, StepKind::ExactQp { .. }) {
+                        // Paused after a short step only when the projected
+                        // model's last step went further: where both are cut
+                        // short (a penalty stage's curved valley) the exact
+                        // curvature is still the better model.
+                        if alpha < 0.25 && alpha < self.psd_alpha {
+                            self.pause_exact_qp(iter);
+                        } else if alpha >= 0.25 {
+                            self.exact_qp_backoff = 1;
+                        }
+                    } else if !kind.uses_exact_curvature() {
+                        self.psd_alpha = alpha;
                     }
                     return Ok((kind, alpha));
                 }

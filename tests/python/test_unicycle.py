@@ -106,3 +106,39 @@ def test_loader_errors_name_the_key(tmp_path, change, match):
     assert old in BASE
     with pytest.raises(ScenarioError, match=match):
         bp.load_scenario(_write(tmp_path, BASE.replace(old, new, 1)))
+
+
+def test_generated_first_plans_whose_steps_are_all_cut_short_are_solved():
+    # From benches/unicycle_generated.py (beliefs/11 and forward/7 at seed 0):
+    # the projected model's steps and the exact model's were both cut to a
+    # few percent by the line search, and the exact one was paused for ever
+    # longer after each, so the plans crept to max_iterations at 100.
+    two_modes = {
+        "extends_replace": ["initial_belief.components"],
+        "initial_belief": {
+            "components": [
+                {
+                    "weight": 0.7008,
+                    "mean": [-1.6573, -0.0529, 2.57],
+                    "covariance": [
+                        [0.004153, -0.003385, -0.002955],
+                        [-0.003385, 0.004441, -0.00132],
+                        [-0.002955, -0.00132, 0.367814],
+                    ],
+                },
+                {
+                    "weight": 0.2992,
+                    "mean": [1.1154, -2.1169, 0.2914],
+                    "covariance": [
+                        [0.171137, 0.135174, 0.075479],
+                        [0.135174, 0.34063, 0.318106],
+                        [0.075479, 0.318106, 0.534451],
+                    ],
+                },
+            ]
+        },
+    }
+    sc = bp.load_scenario("unicycle-landmarks").replace(toml=two_modes)
+    plan = bp.Planner(sc).plan(sc.initial_belief(1000, seed=1173538092), 30)
+    assert plan.status == "solved", plan.message
+    assert np.abs(plan.states[-1, :2] - [6.0, 0.0]).max() <= 1e-6
