@@ -44,6 +44,14 @@ pub enum BeliefPlanError {
     )]
     GoalUnreachable { distance: f64, reach: f64, horizon: usize, u_max: f64 },
 
+    /// The goal is farther from the start than the dynamics can move in the
+    /// horizon with every control inside its box.
+    #[error(
+        "goal unreachable: it is {distance:.6} away from the start but {horizon} steps with the controls \
+         in [{lower:?}, {upper:?}] can move at most {reach:.6}; raise the horizon or the control bounds"
+    )]
+    GoalUnreachableInBox { distance: f64, reach: f64, horizon: usize, lower: Vec<f64>, upper: Vec<f64> },
+
     /// Every particle gives the observation zero likelihood (or the update
     /// would produce non-finite weights): the belief is left as it was.
     #[error("particle depletion: {0}; the belief was left unchanged (more particles, roughening, or a wider noise model help)")]

@@ -123,6 +123,19 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
     fn reach_bound(&self, _horizon: usize, _u_max: f64) -> Option<f64> {
         None
     }
+
+    /// The same bound over control sequences inside the box [lower, upper]
+    /// (per component). Default: [`Self::reach_bound`] at the norm of the
+    /// box's farthest corner from 0 (every control in the box is no longer),
+    /// `None` for an unbounded side.
+    fn reach_bound_box(&self, horizon: usize, lower: &[f64], upper: &[f64]) -> Option<f64> {
+        let corner = lower.iter().zip(upper).map(|(l, h)| l.abs().max(h.abs()).powi(2)).sum::<f64>().sqrt();
+        if corner.is_finite() {
+            self.reach_bound(horizon, corner)
+        } else {
+            None
+        }
+    }
 }
 
 /// x' = A x + offset + G w for each particle (A, G row-major; D, NW the

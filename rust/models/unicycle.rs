@@ -103,6 +103,11 @@ impl Dynamics for UnicycleDynamics {
     fn reach_bound(&self, horizon: usize, u_max: f64) -> Option<f64> {
         Some(self.dt * horizon as f64 * u_max)
     }
+    /// The position moves dt |v| a step whatever omega does.
+    fn reach_bound_box(&self, horizon: usize, lower: &[f64], upper: &[f64]) -> Option<f64> {
+        let v = lower[0].abs().max(upper[0].abs());
+        v.is_finite().then(|| self.dt * horizon as f64 * v)
+    }
 }
 
 #[cfg(test)]

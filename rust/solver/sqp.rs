@@ -206,6 +206,20 @@ impl SqpSolver {
                 }
             }
         }
+        if let (Some(lo), Some(hi)) = (self.problem.control_lower(), self.problem.control_upper()) {
+            if let Some(reach) = self.problem.dynamics().reach_bound_box(horizon, lo.as_slice(), hi.as_slice()) {
+                let distance = self.problem.goal_distance(moments.map.as_slice());
+                if distance > reach * (1.0 + 1e-12) {
+                    return Err(BeliefPlanError::GoalUnreachableInBox {
+                        distance,
+                        reach,
+                        horizon,
+                        lower: lo.iter().copied().collect(),
+                        upper: hi.iter().copied().collect(),
+                    });
+                }
+            }
+        }
         Ok(())
     }
 

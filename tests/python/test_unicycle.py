@@ -142,3 +142,17 @@ def test_generated_first_plans_whose_steps_are_all_cut_short_are_solved():
     plan = bp.Planner(sc).plan(sc.initial_belief(1000, seed=1173538092), 30)
     assert plan.status == "solved", plan.message
     assert np.abs(plan.states[-1, :2] - [6.0, 0.0]).max() <= 1e-6
+
+
+def test_a_goal_beyond_the_box_bounds_reach_is_a_value_error_naming_it():
+    # K dt max|v| = 30 * 0.5 * 1 = 15 m; no u_max is set, only the box.
+    sc = bp.load_scenario("unicycle-landmarks").replace(toml={"goal": {"state": [15.5, 0.0]}})
+    belief = sc.initial_belief(300, seed=0)
+    with pytest.raises(
+        ValueError,
+        match=r"goal unreachable: .* 30 steps with the controls in \[\[-1\.0, -1\.0\], \[1\.0, 1\.0\]\] can move at most 15\.0",
+    ):
+        bp.plan(sc, belief)
+    # Within reach (a detour allowed), the same scenario plans.
+    near = bp.load_scenario("unicycle-landmarks").replace(toml={"goal": {"state": [12.0, 0.0]}})
+    assert bp.plan(near, belief).status == "solved"
