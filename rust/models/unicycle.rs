@@ -106,7 +106,7 @@ impl Dynamics for UnicycleDynamics {
     /// The position moves dt |v| a step whatever omega does.
     fn reach_bound_box(&self, horizon: usize, lower: &[f64], upper: &[f64]) -> Option<f64> {
         let v = lower[0].abs().max(upper[0].abs());
-        v.is_finite().then(|| self.dt * horizon as f64 * v)
+        v.is_finite().then_some(self.dt * horizon as f64 * v)
     }
 }
 
