@@ -4,6 +4,8 @@ Ctrl-C cancels the queued runs there too."""
 
 from __future__ import annotations
 
+import functools
+import math
 import signal
 import sys
 import threading
@@ -67,16 +69,28 @@ class _CtrlCOnceSubmitted(Executor):
         self.inner.shutdown(wait=wait, cancel_futures=cancel_futures)
 
 
-# Runs that never reach the goal (a goal radius of 1e-9) and stop after 1000 steps: ~0.7 s each.
-LONG = {"goal_radius": 1e-9, "max_steps": 1000, "horizon_policy": "receding"}
+# Runs that never reach the goal (a goal radius of 1e-9) and stop at their step limit.
+LONG = {"goal_radius": 1e-9, "horizon_policy": "receding"}
+
+
+@functools.cache
+def _long_run_steps(seconds: float = 0.7) -> int:
+    """The step limit at which one such run takes about ``seconds`` here (the
+    planner's speed is not this test's premise: 1000 steps once took 0.7 s and
+    now take 0.08 s, and a fixed limit let the queue drain before Ctrl-C)."""
+    t0 = time.perf_counter()
+    bp.run(SCENARIO, "belief", seed=0, max_steps=500, **LONG)
+    per_step = (time.perf_counter() - t0) / 500
+    return max(500, min(100_000, math.ceil(seconds / per_step)))
 
 
 def _interrupted_evaluation(executor: Executor, runs: int = 40):
     """Ctrl-C 1 s after the last run is submitted: ~15 s of runs still queued on two CPUs."""
+    long = {**LONG, "max_steps": _long_run_steps()}
     ex = _CtrlCOnceSubmitted(executor, runs, delay=1.0)
     try:
         with pytest.raises(EvaluationInterrupted) as info:
-            bp.evaluate(SCENARIO, runs=runs, executor=ex, progress=False, **LONG)
+            bp.evaluate(SCENARIO, runs=runs, executor=ex, progress=False, **long)
     finally:
         if ex.timer is not None:
             ex.timer.cancel()
