@@ -4,6 +4,10 @@ away from the goal, and random starts and goals across the two walls.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benches/unicycle_generated.py [--seed 0] [--cases 60]
         [--particles 1000] [--timeout 20] [--workers 1] [--json PATH] [--case CATEGORY/INDEX]
+        [--settings JSON]
+
+``--settings '{"closed_loop_search": false}'`` plans with those SqpSettings
+fields instead of the defaults (to measure what a setting changes).
 
 Every input is drawn from ``--seed`` (case i of a category from the seed, the
 category and i alone: the same seed gives the same inputs whatever ``--cases``
@@ -290,7 +294,7 @@ def run_case(case: dict, particles: int, verbose: bool = False) -> dict:
         belief = sc.initial_belief(particles, seed=case["belief_seed"])
         start = sc.map_estimate(belief)
         rec.update(reachability(sc, start, case["horizon"]))
-        planner = bp.Planner(sc)
+        planner = bp.Planner(sc, json.loads(os.environ.get("UNICYCLE_BENCH_SETTINGS", "{}")) or None)
     except Exception as e:  # the generator's fault, not the planner's
         return {**rec, "outcome": "setup_error", "error": f"{type(e).__name__}: {e}"}
     t0 = time.perf_counter()
@@ -562,8 +566,10 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", help="write every case's record here")
     ap.add_argument("--case", help="rerun one case (CATEGORY/INDEX) here and print its PlanResult")
+    ap.add_argument("--settings", default="{}", help="SqpSettings fields as JSON (default: the defaults)")
     args = ap.parse_args()
 
+    os.environ["UNICYCLE_BENCH_SETTINGS"] = args.settings  # the workers inherit it
     if args.case:
         cat, idx = args.case.split("/")
         case = generate(cat, args.seed, int(idx))
@@ -593,6 +599,7 @@ def main() -> None:
 
     print(
         f"benches/unicycle_generated.py --seed {args.seed} --cases {args.cases} --particles {args.particles} "
+        f"--settings '{args.settings}' "
         f"(beliefplan {bp.__version__}, {len(recs)} cases in {time.perf_counter() - t0:.0f} s, {args.workers} worker(s))\n"
     )
     print(table(recs))

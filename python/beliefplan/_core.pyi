@@ -423,6 +423,7 @@ class SqpSettings:
     line_search_max_steps: int
     armijo: float
     projected_search: bool
+    closed_loop_search: bool
     qp_form: _QpForm
     bound_screening: bool
     riccati_ipm: bool
@@ -452,6 +453,7 @@ class SqpSettings:
         line_search_max_steps: int = ...,
         armijo: float = ...,
         projected_search: bool = ...,
+        closed_loop_search: bool = ...,
         qp_form: _QpForm = ...,
         bound_screening: bool = ...,
         riccati_ipm: bool = ...,

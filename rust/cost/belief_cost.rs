@@ -614,6 +614,19 @@ impl<'p> BeliefCost<'p> {
         }
     }
 
+    /// Rolls out controls chosen step by step from the states reached:
+    /// `policy(t, x_t, u_t)` writes u_t (a closed-loop trial of the SQP's
+    /// line search).
+    pub fn rollout_with(&self, traj: &mut Trajectory, mut policy: impl FnMut(usize, &DVector<f64>, &mut [f64])) {
+        let dyn_ = self.problem.dynamics();
+        traj.states[0].copy_from(&self.x0);
+        for t in 0..self.horizon {
+            let (head, tail) = traj.states.split_at_mut(t + 1);
+            policy(t, &head[t], traj.controls[t].as_mut_slice());
+            dyn_.step(&head[t], &traj.controls[t], &mut tail[0]);
+        }
+    }
+
     /// Cost of the rolled-out trajectory; with `derivatives`, also the stage
     /// gradients and PSD Hessians and the Jacobians A_t, B_t.
     pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {

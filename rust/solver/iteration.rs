@@ -278,13 +278,21 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         // bounds active, where the predicted decrease is below the gap, the
         // step may raise the merit by up to alpha times it.
         let qp_gap = ws.rows.duality_gap(&ws.step.bound_duals, v);
+        let closed_loop = self.settings.closed_loop_search && ws.step.has_gains && !goal.dynamics().is_linear();
+        if closed_loop {
+            predicted_state_change(&ws.traj, &ws.u, v, &mut ws.dz);
+        }
         let mut alpha = 1.0;
         let mut accepted = None;
         for _ in 0..self.settings.line_search_max_steps {
-            for ((t, ui), vi) in ws.u_trial.iter_mut().zip(&ws.u).zip(v) {
-                *t = ui + alpha * (vi - ui);
+            if closed_loop {
+                closed_loop_trial(self.cost, &ws.traj, &ws.u, v, &ws.step.gains, &ws.dz, alpha, &mut ws.u_trial, &mut ws.trial);
+            } else {
+                for ((t, ui), vi) in ws.u_trial.iter_mut().zip(&ws.u).zip(v) {
+                    *t = ui + alpha * (vi - ui);
+                }
+                self.cost.rollout(&ws.u_trial, &mut ws.trial);
             }
-            self.cost.rollout(&ws.u_trial, &mut ws.trial);
             let jt = self.cost.stage_costs(&mut ws.trial, false);
             let (_, ct) = terminal_violation(&ws.trial, goal);
             let mt = jt + self.mu * ct;
@@ -393,7 +401,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         let te = Instant::now();
         let ws = &mut *self.ws;
         let problem = self.cost.problem();
-        let (feas0, _) = terminal_violation(&ws.traj, problem);
+        let (feas0, c0) = terminal_violation(&ws.traj, problem);
         let mut terminal_current = false;
         if feas0 > 0.1 * self.settings.tol_feasibility {
             ws.terminal.compute(&ws.traj);
@@ -404,7 +412,14 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             if ws.terminal.correct(problem.control_set(), problem.goal_mask(), &mut ws.u_trial, &r) {
                 self.cost.rollout(&ws.u_trial, &mut ws.trial);
                 let jt = self.cost.stage_costs(&mut ws.trial, true);
-                if terminal_violation(&ws.trial, problem).0 < feas0 && jt.is_finite() {
+                let (feas1, c1) = terminal_violation(&ws.trial, problem);
+                // Kept only when it lowers the merit too: a large residual (a
+                // closed-loop trial, or a step the merit took for its cost)
+                // corrected through nonlinear dynamics can throw the cost far up
+                // (a plan pushed into a wall: 37 -> 1.6e5 for a residual of 3).
+                let m0 = self.j + self.mu * c0;
+                let merit_ok = jt + self.mu * c1 <= m0 + 1e-13 * m0.abs().max(1.0);
+                if feas1 < feas0 && jt.is_finite() && merit_ok {
                     std::mem::swap(&mut ws.u, &mut ws.u_trial);
                     std::mem::swap(&mut ws.traj, &mut ws.trial);
                     self.j = jt;
@@ -512,6 +527,64 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     }
 }
 
+/// The QP step's state change through the linearised dynamics of `traj`:
+/// dz_0 = 0, dz_{t+1} = A_t dz_t + B_t (v_t - u_t) (flat, n_x per node).
+fn predicted_state_change(traj: &Trajectory, u: &[f64], v: &[f64], dz: &mut [f64]) {
+    let (nx, nu) = (traj.states[0].len(), traj.nu);
+    dz[..nx].iter_mut().for_each(|d| *d = 0.0);
+    for t in 0..traj.horizon() {
+        let (head, tail) = dz.split_at_mut((t + 1) * nx);
+        let (prev, next) = (&head[t * nx..], &mut tail[..nx]);
+        let (a, b) = (&traj.a[t], &traj.b[t]);
+        for (i, n) in next.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (j, p) in prev.iter().enumerate() {
+                acc += a[(i, j)] * p;
+            }
+            for j in 0..nu {
+                acc += b[(i, j)] * (v[t * nu + j] - u[t * nu + j]);
+            }
+            *n = acc;
+        }
+    }
+}
+
+/// The closed-loop trial of step length `alpha`: u_t + alpha (v_t - u_t) +
+/// K_t (x_t(alpha) - x_t - alpha dz_t), projected onto the control set, with
+/// x_t(alpha) the state the trial itself reached (into `u_trial` and `trial`).
+/// Its derivative in alpha at 0 is the open-loop one (x_t(alpha) - x_t =
+/// alpha dz_t + O(alpha^2)), so the merit's directional derivative still
+/// holds; for linear dynamics and a step inside the set it is the open-loop
+/// trial.
+#[allow(clippy::too_many_arguments)]
+fn closed_loop_trial(
+    cost: &BeliefCost<'_>,
+    traj: &Trajectory,
+    u: &[f64],
+    v: &[f64],
+    gains: &[f64],
+    dz: &[f64],
+    alpha: f64,
+    u_trial: &mut [f64],
+    trial: &mut Trajectory,
+) {
+    let (nx, nu) = (traj.states[0].len(), traj.nu);
+    let set = cost.problem().control_set();
+    cost.rollout_with(trial, |t, x, out| {
+        let k = &gains[t * nu * nx..(t + 1) * nu * nx];
+        let (base, pred) = (&traj.states[t], &dz[t * nx..(t + 1) * nx]);
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut c = u[t * nu + i] + alpha * (v[t * nu + i] - u[t * nu + i]);
+            for j in 0..nx {
+                c += k[i + j * nu] * (x[j] - base[j] - alpha * pred[j]);
+            }
+            *o = c;
+        }
+        set.project(out);
+        u_trial[t * nu..(t + 1) * nu].copy_from_slice(out);
+    });
+}
+
 /// Why a QP of iteration `iter` has no feasible point.
 fn infeasible_message(cost: &BeliefCost<'_>, iter: usize) -> String {
     let problem = cost.problem();
@@ -525,5 +598,118 @@ fn infeasible_message(cost: &BeliefCost<'_>, iter: usize) -> String {
         )
     } else {
         format!("the linearised terminal constraint of iteration {iter} cannot be met under the control bounds")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cost::BeliefMoments;
+    use crate::models::{LightDarkSensor, UnicycleDynamics};
+    use crate::problem::PlanningProblem;
+    use nalgebra::{DMatrix, DVector};
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
+    use std::sync::Arc;
+
+    fn unicycle() -> PlanningProblem {
+        PlanningProblem::new(
+            Arc::new(UnicycleDynamics::new(0.5, DMatrix::identity(3, 3) * 1e-4).unwrap()),
+            Arc::new(LightDarkSensor::new(3, 0, 2.0, 0.0).unwrap()),
+            DVector::from_vec(vec![3.0, 2.0, 0.0]),
+            DMatrix::identity(2, 2) * 0.1,
+        )
+        .unwrap()
+        .with_goal_indices(&[0, 1])
+        .unwrap()
+        .with_control_box(DVector::from_vec(vec![-1.0, -1.0]), DVector::from_vec(vec![1.0, 1.0]))
+        .unwrap()
+    }
+
+    fn moments(nx: usize) -> BeliefMoments {
+        BeliefMoments::new(DVector::from_fn(nx, |i, _| 0.1 * i as f64), DMatrix::identity(nx, nx) * 0.05).unwrap()
+    }
+
+    /// A trajectory at `u` with its Jacobians, and a second control sequence `v` inside the box.
+    fn setup(problem: &PlanningProblem, k: usize, seed: u64) -> (Vec<f64>, Vec<f64>, Trajectory) {
+        let (nx, nu) = (problem.state_dim(), problem.control_dim());
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let u: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-0.8..0.8)).collect();
+        let v: Vec<f64> = (0..k * nu).map(|_| rng.random_range(-0.8..0.8)).collect();
+        let cost = BeliefCost::new(problem, &moments(nx), k, &u).unwrap();
+        let mut traj = Trajectory::new(nx, nu, k);
+        cost.rollout(&u, &mut traj);
+        cost.stage_costs(&mut traj, true);
+        (u, v, traj)
+    }
+
+    #[test]
+    fn the_predicted_state_change_is_the_linear_models_rollout() {
+        let problem = PlanningProblem::light_dark().unwrap();
+        let k = 12;
+        let (u, v, traj) = setup(&problem, k, 1);
+        let cost = BeliefCost::new(&problem, &moments(2), k, &u).unwrap();
+        let mut dz = vec![0.0; (k + 1) * 2];
+        predicted_state_change(&traj, &u, &v, &mut dz);
+        let mut at_v = Trajectory::new(2, 2, k);
+        cost.rollout(&v, &mut at_v);
+        for t in 0..=k {
+            for i in 0..2 {
+                let want = at_v.states[t][i] - traj.states[t][i];
+                assert!((dz[t * 2 + i] - want).abs() < 1e-12, "t {t} i {i}: {} vs {want}", dz[t * 2 + i]);
+            }
+        }
+    }
+
+    #[test]
+    fn a_closed_loop_trial_of_a_linear_model_is_the_open_loop_one() {
+        // Linear dynamics follow their prediction exactly, so any gains leave the trial u + a (v - u).
+        let problem = PlanningProblem::light_dark().unwrap();
+        let k = 10;
+        let (u, v, traj) = setup(&problem, k, 2);
+        let cost = BeliefCost::new(&problem, &moments(2), k, &u).unwrap();
+        let mut rng = SmallRng::seed_from_u64(3);
+        let gains: Vec<f64> = (0..k * 4).map(|_| rng.random_range(-5.0..5.0)).collect();
+        let mut dz = vec![0.0; (k + 1) * 2];
+        predicted_state_change(&traj, &u, &v, &mut dz);
+        let (mut u_trial, mut trial) = (vec![0.0; k * 2], Trajectory::new(2, 2, k));
+        for alpha in [1.0, 0.5, 0.125] {
+            closed_loop_trial(&cost, &traj, &u, &v, &gains, &dz, alpha, &mut u_trial, &mut trial);
+            for (i, ((ut, ui), vi)) in u_trial.iter().zip(&u).zip(&v).enumerate() {
+                assert!((ut - (ui + alpha * (vi - ui))).abs() < 1e-11, "alpha {alpha}, control {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_closed_loop_trial_leaves_the_step_to_first_order_and_rolls_out_its_own_controls() {
+        let problem = unicycle();
+        let k = 40;
+        let (u, v, traj) = setup(&problem, k, 4);
+        let cost = BeliefCost::new(&problem, &moments(3), k, &u).unwrap();
+        let mut rng = SmallRng::seed_from_u64(5);
+        let gains: Vec<f64> = (0..k * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut dz = vec![0.0; (k + 1) * 3];
+        predicted_state_change(&traj, &u, &v, &mut dz);
+        let (mut u_trial, mut trial) = (vec![0.0; k * 2], Trajectory::new(3, 2, k));
+        // |u(a) - u - a d| = O(a^2): a tenth of the step length, a hundredth of the deviation.
+        let deviation = |alpha: f64, u_trial: &mut Vec<f64>, trial: &mut Trajectory| {
+            closed_loop_trial(&cost, &traj, &u, &v, &gains, &dz, alpha, u_trial, trial);
+            u_trial.iter().zip(&u).zip(&v).fold(0.0f64, |m, ((t, a), b)| m.max((t - (a + alpha * (b - a))).abs()))
+        };
+        let (d1, d2) = (deviation(1e-2, &mut u_trial, &mut trial), deviation(1e-3, &mut u_trial, &mut trial));
+        assert!(d1 > 0.0 && d2 < 0.02 * d1, "{d1:e} {d2:e}");
+        // Zero gains: the open-loop trial.
+        let zero = vec![0.0; k * 6];
+        closed_loop_trial(&cost, &traj, &u, &v, &zero, &dz, 1.0, &mut u_trial, &mut trial);
+        assert!(u_trial.iter().zip(&v).all(|(a, b)| (a - b).abs() < 1e-15));
+        // The trial's controls are inside the box and its states its own rollout.
+        closed_loop_trial(&cost, &traj, &u, &v, &gains, &dz, 1.0, &mut u_trial, &mut trial);
+        assert!(u_trial.iter().all(|c| c.abs() <= 1.0));
+        let mut check = Trajectory::new(3, 2, k);
+        cost.rollout(&u_trial, &mut check);
+        for t in 0..=k {
+            assert!((&check.states[t] - &trial.states[t]).amax() < 1e-14);
+        }
     }
 }

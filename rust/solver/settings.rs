@@ -256,6 +256,13 @@ sqp_settings! {
     /// terminal constraint, while the merit keeps falling (a plan pressed against its bounds
     /// otherwise creeps along them by the QP's short steps). false: the plain backtracking.
     projected_search: bool = true;
+    /// Nonlinear dynamics: the line search's trials are closed-loop, u_t + a (v_t - u_t) +
+    /// K_t (x_t(a) - x_t - a dz_t) projected onto the control set, with the QP's LQ feedback
+    /// K_t (Riccati backends) and its predicted state change dz_t, so that a trial follows the
+    /// path the QP predicted instead of drifting from it (an open-loop change of the early
+    /// headings swings the whole later path, far outside the linearisation over long
+    /// horizons). false, or a QP solved by Clarabel: the open-loop trials u + a (v - u).
+    closed_loop_search: bool = true;
     /// Condensed or sparse QP.
     qp_form: QpForm = QpForm::Sparse;
     /// Solve each QP without the bounds first (Riccati); keep it when it meets them.
@@ -410,9 +417,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 26);
+        assert_eq!(SqpSettings::FIELDS.len(), 27);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[25], "verbose");
+        assert_eq!(SqpSettings::FIELDS[26], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

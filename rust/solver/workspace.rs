@@ -101,6 +101,9 @@ pub(crate) struct Workspace {
     /// (`SqpIteration::extend_step`).
     pub u_ext: Vec<f64>,
     pub ext: Trajectory,
+    /// The QP step's predicted state change z_t - x_t, t = 0..K (flat, n_x
+    /// per node), through the linearised dynamics (the closed-loop trials).
+    pub dz: Vec<f64>,
     /// Stage Hessians between the projected and the exact ones (curvature steps).
     pub blend: Vec<DMatrix<f64>>,
     /// Cross blocks between the projected and the exact ones.
@@ -153,6 +156,7 @@ impl Workspace {
             u_soc: vec![0.0; k * nu],
             u_ext: vec![0.0; k * nu],
             ext: Trajectory::new(nx, nu, k),
+            dz: vec![0.0; (k + 1) * nx],
             blend: vec![DMatrix::zeros(nx, nx); k],
             blend_cross: vec![DMatrix::zeros(nx, nx); k],
             blend_input: vec![DMatrix::zeros(nx, nu); k],
@@ -354,6 +358,8 @@ impl Workspace {
             }
         }
         counts.clarabel_solves += 1;
+        // Clarabel's solutions come without an LQ's feedback.
+        self.step.has_gains = false;
         let nv = self.horizon * self.nu;
         let condensed_ok = if settings.qp_form == QpForm::Condensed { nv <= MAX_CONDENSED_VARIABLES } else { nv <= MAX_EXACT_QP_VARIABLES };
         if let Some(tau) = blend_tau.filter(|_| flags.exact_qp_enabled && condensed_ok) {

@@ -156,3 +156,91 @@ def test_a_goal_beyond_the_box_bounds_reach_is_a_value_error_naming_it():
     # Within reach (a detour allowed), the same scenario plans.
     near = bp.load_scenario("unicycle-landmarks").replace(toml={"goal": {"state": [12.0, 0.0]}})
     assert bp.plan(near, belief).status == "solved"
+
+
+def test_closed_loop_trials_solve_a_far_goal_the_open_loop_ones_crept_on():
+    # benches/unicycle_generated.py far/15 (seed 0), K = 100: the open-loop
+    # trials u + a (v - u) turn the early headings and swing the whole later
+    # path, so every step was cut to 1/32 and the plan crept to
+    # max_iterations; the closed-loop trials follow the QP's predicted path.
+    sc = bp.load_scenario("unicycle-landmarks").replace(toml={"goal": {"state": [4.4354, -2.7161]}})
+    belief = sc.initial_belief(1000, seed=137889124)
+    plan = bp.Planner(sc).plan(belief, 100)
+    assert plan.status == "solved" and plan.iterations <= 30, plan.message
+    assert np.abs(plan.states[-1, :2] - [4.4354, -2.7161]).max() <= 1e-6
+    assert np.all(plan.controls >= sc.control_lower - 1e-12) and np.all(plan.controls <= sc.control_upper + 1e-12)
+    open_loop = bp.Planner(sc, {"closed_loop_search": False}).plan(belief, 100)
+    assert open_loop.status == "max_iterations"
+    assert plan.cost < open_loop.cost
+
+
+def _mixture(*components):
+    return {
+        "extends_replace": ["initial_belief.components"],
+        "initial_belief": {"components": [{"weight": w, "mean": m, "covariance": c} for w, m, c in components]},
+    }
+
+
+WALLS_1 = _mixture(
+    (
+        0.3234,
+        [-1.8246, -0.2008, -2.7818],
+        [[0.006525, 0.004049, 0.004062], [0.004049, 0.028211, 0.023853], [0.004062, 0.023853, 0.028176]],
+    ),
+    (
+        0.5639,
+        [-2.3887, 0.5926, -1.2214],
+        [[0.010932, -0.014635, -0.010953], [-0.014635, 0.041315, 0.061892], [-0.010953, 0.061892, 0.567816]],
+    ),
+    (
+        0.1127,
+        [-1.6446, -2.0181, -0.0957],
+        [[0.048227, -0.009407, -0.028325], [-0.009407, 0.011398, 0.029726], [-0.028325, 0.029726, 0.411443]],
+    ),
+)
+WALLS_34 = _mixture(
+    (
+        0.1154,
+        [-1.2161, 0.402, 0.02],
+        [[0.067044, 0.010077, -0.06104], [0.010077, 0.042965, 0.023447], [-0.06104, 0.023447, 0.10522]],
+    ),
+    (
+        0.5666,
+        [-2.2834, -0.9512, 2.846],
+        [[0.030863, 0.003238, 0.008202], [0.003238, 0.0347, -0.005577], [0.008202, -0.005577, 0.043503]],
+    ),
+    (
+        0.318,
+        [-1.418, -1.5775, -2.5877],
+        [[0.00298, -0.002948, -0.028681], [-0.002948, 0.00922, 0.035798], [-0.028681, 0.035798, 0.448052]],
+    ),
+)
+
+
+@pytest.mark.parametrize(
+    "goal, belief, seed",
+    [([6.1703, 1.7357], WALLS_1, 1421543174), ([7.2838, 1.7518], WALLS_34, 1332057150)],
+    ids=["walls-1", "walls-34"],
+)
+def test_generated_plans_through_the_walls_are_solved_by_closed_loop_trials(goal, belief, seed):
+    # benches/unicycle_generated.py walls/1 and walls/34 (seed 0), K = 60:
+    # three-mode beliefs left of the walls facing every way, goals right of
+    # them; with open-loop trials every start ends max_iterations.
+    sc = bp.load_scenario("unicycle-two-walls").replace(toml={"goal": {"state": goal}, **belief})
+    b = sc.initial_belief(1000, seed=seed)
+    plan = bp.Planner(sc).plan(b, 60)
+    assert plan.status == "solved" and plan.success and plan.collision_free, plan.message
+    assert np.abs(plan.states[-1, :2] - goal).max() <= 1e-6
+    assert bp.Planner(sc, {"closed_loop_search": False}).plan(b, 60).status == "max_iterations"
+
+
+def test_a_terminal_correction_that_raises_the_merit_is_refused():
+    # unicycle-two-walls, belief seed 6: a step the merit accepted for its cost
+    # left a terminal residual of 3; its minimum-norm correction through the
+    # unicycle threw the cost from 38 to 1.6e5 (into a wall), and the convex
+    # start then crept for 108 iterations. The correction is kept only when it
+    # lowers the merit too.
+    sc = bp.load_scenario("unicycle-two-walls")
+    plan = bp.Planner(sc).plan(sc.initial_belief(1000, seed=6))
+    assert plan.status == "solved" and plan.success, plan.message
+    assert plan.iterations <= 50

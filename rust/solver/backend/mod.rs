@@ -69,11 +69,26 @@ pub(crate) struct QpStep {
     pub bound_duals: Vec<f64>,
     /// Interior-point iterations (0 for the Riccati backend).
     pub iterations: u32,
+    /// The LQ's state feedback at fixed terminal multiplier, K_t (n_u x n_x,
+    /// column-major, stage t at `t n_u n_x`): the solution's controls are
+    /// v_t = k_t + K_t y_t, so a state off the predicted one by dy asks for
+    /// dv = K_t dy (the line search's closed-loop trials of nonlinear
+    /// models). Valid when `has_gains` (the Riccati backends; with the
+    /// bounds, the barrier's curvature of the last Newton system in it).
+    pub gains: Vec<f64>,
+    pub has_gains: bool,
 }
 
 impl QpStep {
     pub fn new(nx: usize, nv: usize, bound_rows: usize) -> Self {
-        Self { controls: vec![0.0; nv], terminal_multiplier: vec![0.0; nx], bound_duals: vec![0.0; bound_rows], iterations: 0 }
+        Self {
+            controls: vec![0.0; nv],
+            terminal_multiplier: vec![0.0; nx],
+            bound_duals: vec![0.0; bound_rows],
+            iterations: 0,
+            gains: vec![0.0; nv * nx],
+            has_gains: false,
+        }
     }
 }
 

@@ -168,6 +168,12 @@ impl RiccatiQp {
         };
         with_core!(self, c => c.solve_factored(traj, extra, u, target, controls))
     }
+
+    /// The last [`Self::factor`]'s state gains K_x (stage t's n_u x n_x
+    /// block, column-major, at `t n_u n_x` of `out`).
+    pub(super) fn export_gains(&mut self, out: &mut [f64]) {
+        with_core!(self, c => c.export_gains(out))
+    }
 }
 
 impl QpBackend for RiccatiQp {
@@ -178,6 +184,8 @@ impl QpBackend for RiccatiQp {
                 step.terminal_multiplier.copy_from_slice(lambda.as_slice());
                 step.bound_duals.iter_mut().for_each(|z| *z = 0.0);
                 step.iterations = 0;
+                self.export_gains(&mut step.gains);
+                step.has_gains = true;
                 Ok(QpOutcome::Solved)
             }
             None => Ok(QpOutcome::Failed("Riccati recursion broke down (indefinite Q_uu or singular F_K)".into())),
@@ -421,6 +429,13 @@ where
         }
         self.f_ok = lu_in_place(&mut self.f_lu, &mut self.f_perm);
         self.f_ok
+    }
+
+    fn export_gains(&self, out: &mut [f64]) {
+        let block = self.gain_x.first().map_or(0, |g| g.len());
+        for (o, g) in out.chunks_exact_mut(block.max(1)).zip(&self.gain_x) {
+            o.copy_from_slice(g.as_slice());
+        }
     }
 
     fn solve_factored(

@@ -1083,6 +1083,16 @@ impl RiccatiIpm {
     }
 }
 
+impl RiccatiIpm {
+    /// The last Newton system's state gains into `step` (the barrier's
+    /// curvature on the active bounds in them: a state off its prediction
+    /// moves the controls along the bounds, hardly across them).
+    fn export_gains(&mut self, step: &mut QpStep) {
+        self.lq.export_gains(&mut step.gains);
+        step.has_gains = true;
+    }
+}
+
 impl QpBackend for RiccatiIpm {
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
         debug_assert_eq!(step.bound_duals.len(), self.rows);
@@ -1094,7 +1104,9 @@ impl QpBackend for RiccatiIpm {
             self.delta.a[t].copy_from(&model.traj.a[t]);
             self.delta.b[t].copy_from(&model.traj.b[t]);
         }
+        step.has_gains = false;
         if self.polish(model, step) {
+            self.export_gains(step);
             return Ok(QpOutcome::Solved);
         }
         self.start(model.u, 1e-2);
@@ -1137,6 +1149,7 @@ impl QpBackend for RiccatiIpm {
                 step.bound_duals.copy_from_slice(&self.z);
             }
             if error <= self.tolerance {
+                self.export_gains(step);
                 return Ok(QpOutcome::Solved);
             }
             // The Newton systems lose accuracy as mu -> 0 (the barrier's
@@ -1147,6 +1160,10 @@ impl QpBackend for RiccatiIpm {
             }
         }
         if best <= ACCEPTABLE {
+            if failure.is_none() {
+                // (After a breakdown the last factorisation is partial: no gains.)
+                self.export_gains(step);
+            }
             return Ok(QpOutcome::Solved);
         }
         let why = failure.unwrap_or_else(|| format!("stopped at a relative error of {best:.1e}"));
