@@ -5,7 +5,7 @@ filter's predicted spread, 3 by default; 0 is the paper's penalty at the MAP). P
 totals: success rate, runs whose *true* path touched an obstacle, plan-time
 percentiles over the maps.
 
-    .venv/bin/python benches/closed_loop_maps.py [--maps 20] [--runs 10] [--covariance-scale 9]
+    .venv/bin/python benches/closed_loop_maps.py [--maps 20] [--runs 10] [--covariance-scale 16]
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--maps", type=int, default=20)
     ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--covariance-scale", type=float, default=9.0)
+    ap.add_argument("--covariance-scale", type=float, default=16.0)
     args = ap.parse_args(argv)
     root = Path(tempfile.mkdtemp(prefix="beliefplan-closed-loop-"))
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """First plans on generated maps, with and without the global start.
 
-    .venv/bin/python benches/first_plans.py [--maps 15] [--beliefs 2] [--particles 1000] [--covariance-scale 9]
+    .venv/bin/python benches/first_plans.py [--maps 15] [--beliefs 2] [--particles 1000] [--covariance-scale 16]
 
 For each map `beliefplan.scenarios.random_map(seed)` (seeds 0..maps-1) and
 each initial-belief seed, one first plan with the paper's start
@@ -32,7 +32,7 @@ def main(argv=None) -> None:
     ap.add_argument("--maps", type=int, default=15)
     ap.add_argument("--beliefs", type=int, default=2)
     ap.add_argument("--particles", type=int, default=1000)
-    ap.add_argument("--covariance-scale", type=float, default=9.0, help="the maps' berth (0: the paper's MAP penalty)")
+    ap.add_argument("--covariance-scale", type=float, default=16.0, help="the maps' berth (0: the paper's MAP penalty)")
     args = ap.parse_args(argv)
     configs = {"paper start (global_routes = 0)": bp.SqpSettings(global_routes=0), "global routes": bp.SqpSettings()}
     out: dict[str, list[dict]] = {k: [] for k in configs}

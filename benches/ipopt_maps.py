@@ -4,7 +4,7 @@
         [--spread rollout|start] [--form lifted|shooting]
 
 (``.venv/bin/python -m pip install casadi`` first.) For each map
-``beliefplan.scenarios.random_map(seed)`` (seeds 0..maps-1, default ``covariance_scale`` 9) and
+``beliefplan.scenarios.random_map(seed)`` (seeds 0..maps-1, default ``covariance_scale`` 16) and
 each initial-belief seed (0..beliefs-1, N = 1000 particles, K = 40), one first plan three ways:
 
 1. ours: ``bp.plan(sc, b)`` with the default settings, timed around the call (MAP and scatter,

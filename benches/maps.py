@@ -2,7 +2,7 @@
 
     .venv/bin/python benches/maps.py [--maps 50] [--beliefs 2] [--particles 1000] [--horizon 40]
         [--closed-loop-maps 20] [--runs 10] [--peer ipopt|none] [--peer-maps M] [--max-iter 3000]
-        [--covariance-scale 9] [--json PATH] [--quick]
+        [--covariance-scale 16] [--json PATH] [--quick]
 
 Maps: ``beliefplan.scenarios.random_map(seed, horizon=K, covariance_scale=s)``, seeds 0..maps-1
 (10 x 10, 5-8 rectangles and a convex polygon, range beacons, the goal behind the obstacles, a
@@ -71,7 +71,7 @@ def _parse(argv) -> argparse.Namespace:
     ap.add_argument("--beliefs", type=int, help="initial-belief seeds per map (default 2)")
     ap.add_argument("--particles", type=int, default=1000, help="N, first plans and closed loop (default 1000)")
     ap.add_argument("--horizon", type=int, default=40, help="K, written into the maps (default 40)")
-    ap.add_argument("--covariance-scale", type=float, default=9.0, help="the maps' berth (0: the paper's MAP penalty)")
+    ap.add_argument("--covariance-scale", type=float, default=16.0, help="the maps' berth (0: the paper's MAP penalty)")
     ap.add_argument("--closed-loop-maps", type=int, help="maps 0..M-1 for the closed loop (default 20; 0: none)")
     ap.add_argument("--runs", type=int, help="closed-loop runs per map (default 10)")
     ap.add_argument("--peer", choices=("ipopt", "none"), help="default: ipopt when casadi imports, else none")

@@ -4,7 +4,7 @@ their outcomes, the continuation's stages, SQP and QP iterations, and the plan t
     .venv/bin/python benches/starts.py [--maps 50] [--beliefs 2] [--particles 1000]
         [--sequential] [--json PATH]
 
-Maps: ``beliefplan.scenarios.random_map(seed)`` (K = 40, the 3-sd berth), seeds 0..maps-1, and
+Maps: ``beliefplan.scenarios.random_map(seed)`` (K = 40, the 4-sd berth), seeds 0..maps-1, and
 initial-belief seeds 0..beliefs-1, as ``benches/maps.py``. Each plan is one
 ``Planner.plan`` with the default settings (``--sequential``: ``parallel_starts = False``).
 Everything but the times is deterministic (and the same with and without ``--sequential``).

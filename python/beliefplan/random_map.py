@@ -83,14 +83,16 @@ def random_map_toml(
     margin: float = 0.2,
     horizon: int = 40,
     u_max: float = 0.5,
-    covariance_scale: float = 9.0,
+    covariance_scale: float = 16.0,
 ) -> str:
     """A random scenario as TOML text (see the module docs); ``n_rectangles``
     (5-8) is drawn from the seed when omitted. ``covariance_scale`` is the
     berth (``obstacles.covariance_scale``: the obstacles' coverings grown by
-    sqrt(s) standard deviations of the filter's predicted spread, 3 by
+    sqrt(s) standard deviations of the filter's predicted spread, 4 by
     default; 0 is the paper's penalty at the MAP, whose closed loop collided
-    in 39 of 200 runs on 20 of these maps, 2026-12-16).
+    in 39 of 200 runs on 20 of these maps, 2026-12-16; with 3, s = 9, 1 of
+    200 runs touched an obstacle, its estimate 2.5 filter standard deviations
+    off toward a corner the plan passed at 0.1-0.2; with 4, none, 2026-12-24).
     A candidate that fails a check
     (an end within the margin of an obstacle, a beacon inside one, a goal not
     behind an obstacle, no free route) is redrawn from a seed derived from
@@ -176,7 +178,7 @@ def random_map(
     margin: float = 0.2,
     horizon: int = 40,
     u_max: float = 0.5,
-    covariance_scale: float = 9.0,
+    covariance_scale: float = 16.0,
     path=None,
 ) -> Scenario:
     """:func:`random_map_toml` written to ``path`` (default: a file named by the

@@ -84,8 +84,9 @@ def test_the_routes_keep_the_berths_clearance_past_a_gap_narrower_than_the_sprea
 @pytest.mark.parametrize("belief_seed", [0, 1])
 def test_a_solved_clear_plan_outside_the_berth_is_not_kept_when_a_later_start_is_within_it(belief_seed):
     # Map 23: the first route's plan is solved and its MAP path clear, but its
-    # berth penalty is 2e3-2e4 (above P_b = 100); the second route's is within.
-    sc = random_map(23)
+    # berth penalty is 2e3-2e4 (above P_b = 100); the second route's is within
+    # (the 3-sd berth these cases were found with).
+    sc = random_map(23, covariance_scale=9.0)
     r = bp.plan(sc, sc.initial_belief(1000, seed=belief_seed))
     assert r.success, r.message
     first, chosen = r.candidates[0], r.candidates[r.chosen]
@@ -97,7 +98,7 @@ def test_a_solved_clear_plan_outside_the_berth_is_not_kept_when_a_later_start_is
 
 def test_the_kept_plan_is_within_the_berth_whenever_some_start_is():
     for seed in (4, 16, 20, 21):
-        sc = random_map(seed)
+        sc = random_map(seed, covariance_scale=9.0)
         r = bp.plan(sc, sc.initial_belief(1000, seed=0))
         good = [c for c in r.candidates if c["status"] == "solved" and c["collision_free"] and c["within_berth"]]
         assert good, f"map {seed}: no start within the berth"
@@ -116,7 +117,7 @@ def test_the_projected_search_stops_plans_creeping_along_their_bounds():
     for projected in (True, False):
         its[projected], longest[projected] = 0, 0
         for m in range(30, 40):
-            sc = random_map(m)
+            sc = random_map(m, covariance_scale=9.0)  # the 3-sd berth of 2026-12-22
             r = bp.plan(sc, sc.initial_belief(1000, seed=0), settings=bp.SqpSettings(projected_search=projected))
             assert r.success, (m, projected, r.message)
             its[projected] += r.iterations
