@@ -17,7 +17,9 @@ _Sensor = Union[LightDarkSensor, RangeSensor, BearingSensor, RangeBearingSensor,
 _Dynamics = Union[LinearDynamics, UnicycleDynamics, PythonDynamics]
 
 # The names of the statuses (the Rust SqpStatus and PlattStatus) and QP forms.
-_SqpStatus = Literal["solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error"]
+_SqpStatus = Literal[
+    "solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error", "stalled"
+]
 _PlattStatus = Literal["solved", "almost_solved", "max_iterations", "infeasible", "numerical_error"]
 _QpForm = Literal["condensed", "sparse"]
 

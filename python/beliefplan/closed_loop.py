@@ -327,7 +327,11 @@ class BeliefPolicy:
             k = k_try
             if res.success:
                 break
-        if res is None or not np.all(np.isfinite(res.controls)) or res.status in ("infeasible", "numerical_error"):
+        if (
+            res is None
+            or not np.all(np.isfinite(res.controls))
+            or res.status in ("infeasible", "numerical_error", "stalled")
+        ):
             raise PlanFailed(errors[-1] if res is None else f"{res.status}: {res.message}")
         # The plan's time includes the belief pass (this step's MAP estimate and the scatter).
         plan = Plan(res.controls, res.states, k, res.solve_time + res.belief_time + estimate.seconds, res.status)

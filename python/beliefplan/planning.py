@@ -17,7 +17,9 @@ SqpSettings = _core.SqpSettings
 
 
 #: The statuses a plan ends with (the Rust ``SqpStatus``).
-PlanStatus = Literal["solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error"]
+PlanStatus = Literal[
+    "solved", "max_iterations", "time_limit", "infeasible", "line_search_failed", "numerical_error", "stalled"
+]
 
 
 @dataclass(repr=False)
@@ -35,7 +37,9 @@ class PlanResult:
         The objective at ``controls``.
     status : str
         ``solved``, ``max_iterations``, ``time_limit``, ``infeasible``,
-        ``line_search_failed`` or ``numerical_error``.
+        ``line_search_failed``, ``numerical_error`` or ``stalled`` (the
+        obstacle continuation made no progress: the MAP path stays inside an
+        obstacle, a local minimum of the penalty).
     success : bool
         ``status == "solved"`` and, with obstacles, ``collision_free``: a plan
         whose MAP path crosses an obstacle between two steps is no success.

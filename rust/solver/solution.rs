@@ -18,6 +18,13 @@ pub enum SqpStatus {
     LineSearchFailed,
     /// The QP solver failed numerically, or the cost became non-finite.
     NumericalError,
+    /// The obstacle continuation stopped making progress: the MAP path stays
+    /// inside an obstacle while the penalty weight grows, its penalty no
+    /// longer falling (a local minimum of the penalty, e.g. a path across a
+    /// wall that cannot be pulled around its end). Raising the weight on to
+    /// its value would only scale the objective until the QP fails; another
+    /// start (a global route) is needed. The solution is the last stage's.
+    Stalled,
     /// Stopped by its caller (a parallel start made redundant by an earlier
     /// one: [`crate::solver::SqpSettings::parallel_starts`]; such a solve is
     /// dropped, never reported).
@@ -33,6 +40,7 @@ impl SqpStatus {
             SqpStatus::Infeasible => "infeasible",
             SqpStatus::LineSearchFailed => "line_search_failed",
             SqpStatus::NumericalError => "numerical_error",
+            SqpStatus::Stalled => "stalled",
             SqpStatus::Cancelled => "cancelled",
         }
     }

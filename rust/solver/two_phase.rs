@@ -456,7 +456,7 @@ impl SqpSolver {
         let mut u = start;
         let (mut betas, mut stage_iterations) = (Vec::new(), Vec::new());
         loop {
-            let sol = self.solve_stage(moments, horizon, Some(&u), b, b < target)?;
+            let mut sol = self.solve_stage(moments, horizon, Some(&u), b, b < target)?;
             betas.push(b);
             stage_iterations.push(sol.iterations);
             counts.add(&sol);
@@ -474,6 +474,29 @@ impl SqpSolver {
             if sol.controls.iter().all(|v| v.is_finite()) {
                 // The stage's best iterate, solved or not: the next stage starts there.
                 u.copy_from_slice(&sol.controls);
+            }
+            // A stage that converged with its MAP path still inside an
+            // obstacle and its weighted penalty over 1 / tol_stationarity
+            // times its belief cost has met a local minimum of the penalty
+            // alone: the belief cost is below the tolerance the stationarity
+            // is judged to, so a larger weight only scales the objective and
+            // cannot move the path out (on the generated maps the paper's
+            // start across a wall went on for 15 stages, its penalty ~7e18
+            // throughout, until Clarabel failed at the problem's weight).
+            let (belief_cost, penalty) = cost_parts(self, moments, horizon, &u)?;
+            let alone = b * penalty * self.settings().tol_stationarity >= belief_cost.abs().max(1e-12);
+            if sol.status == SqpStatus::Solved
+                && alone
+                && self.problem().obstacle_map().is_some_and(|m| !m.path_is_clear(&sol.states, self.problem().state_dim()))
+            {
+                sol.status = SqpStatus::Stalled;
+                sol.message = format!(
+                    "the obstacle continuation stalled at penalty weight {b:.1e} of {target:.1e}: the MAP path stays inside an \
+                     obstacle at a local minimum of the penalty ({penalty:.2e}, over {:.0e} times the belief cost); a start along \
+                     a global route avoids it (settings.global_routes)",
+                    1.0 / self.settings().tol_stationarity
+                );
+                return Ok(Phase2 { solution: sol, betas, stage_iterations, penalty: target * penalty });
             }
             b = self.next_beta(moments, horizon, &u, b, target)?;
         }
@@ -690,11 +713,16 @@ fn route_tracking(
 }
 
 /// (cost without the penalties, unweighted sum of the penalties over x_1..x_K) at
-/// `controls`, from one rollout of the cost with beta = 1.
+/// `controls`, from one rollout of the cost.
 fn cost_parts(solver: &SqpSolver, moments: &BeliefMoments, horizon: usize, controls: &[f64]) -> Result<(f64, f64)> {
-    let cost = BeliefCost::with_penalty_weight(solver.problem(), moments, horizon, controls, 1.0)?;
+    // A weight positive (so the penalties are evaluated, unweighted, into
+    // `traj.penalty`) but too small to change the belief cost: the belief
+    // cost is not the difference of two numbers of the penalty's size (inside
+    // an obstacle the penalty reaches 1e40, and total - penalty was a
+    // multiple of its last bit).
+    let cost = BeliefCost::with_penalty_weight(solver.problem(), moments, horizon, controls, f64::MIN_POSITIVE)?;
     let mut traj = cost.trajectory();
     cost.rollout(controls, &mut traj);
-    let total = cost.stage_costs(&mut traj, false);
-    Ok((total - traj.penalty, traj.penalty))
+    let belief = cost.stage_costs(&mut traj, false);
+    Ok((belief, traj.penalty))
 }

@@ -124,3 +124,24 @@ def test_the_projected_search_stops_plans_creeping_along_their_bounds():
             longest[projected] = max(longest[projected], max(c["iterations"] for c in r.candidates))
     assert its[True] < 0.7 * its[False], its
     assert longest[False] >= 100 > longest[True], longest
+
+
+@pytest.mark.parametrize("belief_seed", [0, 1])
+def test_a_continuation_stuck_inside_a_wall_ends_stalled_not_in_a_numerical_error(belief_seed):
+    # Map 3 from the paper's start (the convex path, across a wall): the
+    # penalty cannot pull the path around the wall's end, and the
+    # continuation raised beta 100-fold for 15 stages, its penalty ~1e40
+    # throughout, until Clarabel failed at the problem's weight
+    # (`numerical_error` after 41-56 iterations). Now it stops as `stalled`
+    # once the weighted penalty exceeds 1 / tol_stationarity times the belief
+    # cost with the path still inside, naming the way out; the global routes
+    # solve it.
+    sc = random_map(3)
+    b = sc.initial_belief(1000, seed=belief_seed)
+    r = bp.plan(sc, b, settings=bp.SqpSettings(global_routes=0))
+    assert r.status == "stalled" and not r.success and r.collision_free is False
+    assert "global_routes" in r.message and "inside an" in r.message
+    assert r.iterations <= 25
+    assert np.all(np.isfinite(r.controls)) and np.all(np.isfinite(r.states))
+    good = bp.plan(sc, b)
+    assert good.status == "solved" and good.success

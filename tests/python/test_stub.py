@@ -70,6 +70,7 @@ def test_status_literals_cover_the_runtime_statuses():
         "infeasible",
         "line_search_failed",
         "numerical_error",
+        "stalled",
     }
     assert "almost_solved" in aliases["_PlattStatus"].__args__
     assert set(aliases["_QpForm"].__args__) == {"condensed", "sparse"}
