@@ -1,5 +1,7 @@
-//! Criterion benchmarks: the belief cost (fast vs literal) and the planner on
-//! the paper's Table I grid (light-dark, NOTES.md defaults).
+//! Criterion benchmarks: the belief cost (fast vs literal), the planner on
+//! the paper's Table I grid (light-dark, NOTES.md defaults), and a unicycle
+//! with range-bearing landmarks (the line search's closed-loop trials
+//! against the open-loop ones).
 //!
 //! cargo bench --bench planner            (all)
 //! cargo bench --bench planner -- plan/   (one group)
@@ -92,5 +94,42 @@ fn replan(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cost, plan, replan);
+/// A unicycle (x, y, heading), (v, omega) in [-1, 1]^2, two range-bearing
+/// landmarks, a goal on the position (as tests/unicycle.rs).
+fn unicycle_problem(goal: [f64; 2]) -> PlanningProblem {
+    let q = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1e-4, 1e-4, 4e-4]));
+    let landmarks = vec![Landmark::new([2.0, 3.0], 0.05, 0.1).unwrap(), Landmark::new([5.0, -1.0], 0.05, 0.1).unwrap()];
+    PlanningProblem::new(
+        std::sync::Arc::new(UnicycleDynamics::new(0.5, q).unwrap()),
+        std::sync::Arc::new(RangeBearingSensor::new(3, [0, 1], 2, landmarks, 1.0, 0.3, 4).unwrap()),
+        nalgebra::DVector::from_vec(vec![goal[0], goal[1], 0.0]),
+        nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.1, 0.02])),
+    )
+    .unwrap()
+    .with_goal_indices(&[0, 1])
+    .unwrap()
+    .with_control_box(nalgebra::DVector::from_vec(vec![-1.0, -1.0]), nalgebra::DVector::from_vec(vec![1.0, 1.0]))
+    .unwrap()
+}
+
+/// First plans of the unicycle: the goal (6, 1) at K = 30 and a far goal
+/// (-4, 5) at K = 100 (where the open-loop trials end at max_iterations),
+/// with closed-loop and open-loop line-search trials.
+fn unicycle(c: &mut Criterion) {
+    let mut g = c.benchmark_group("unicycle");
+    g.warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(2)).sample_size(20);
+    let cov = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.04, 0.04, 0.05]));
+    let b = GaussianMixture::new(vec![(1.0, nalgebra::DVector::from_vec(vec![0.0, 0.0, -0.3]), cov)]).unwrap().sample(1000, 3).unwrap();
+    for (name, goal, k) in [("near_K30", [6.0, 1.0], 30usize), ("far_K100", [-4.0, 5.0], 100)] {
+        for closed in [true, false] {
+            let settings = SqpSettings::builder().closed_loop_search(closed).build().unwrap();
+            let mut solver = SqpSolver::new(unicycle_problem(goal), settings).unwrap();
+            let id = BenchmarkId::new(format!("{name}/{}", if closed { "closed_loop" } else { "open_loop" }), 1000);
+            g.bench_with_input(id, &k, |bench, &k| bench.iter(|| black_box(solver.plan(black_box(&b), k, None).unwrap())));
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cost, plan, replan, unicycle);
 criterion_main!(benches);

@@ -174,3 +174,28 @@ fn following_the_iterate_lowers_the_exact_cost() {
         eprintln!("{form:?} ipm {ipm}: exact J {a:.6} following ({} its, kkt {:.1e}) vs {h:.6} held", plan.iterations, plan.kkt_residual);
     }
 }
+
+/// A far position goal over a long horizon from a belief facing away: the
+/// line search's closed-loop trials (the QP's Riccati feedback on the
+/// reached state) against the open-loop u + a (v - u), whose early turn
+/// rates swing the whole later path.
+#[test]
+fn closed_loop_trials_solve_a_long_plan_the_open_loop_ones_creep_on() {
+    let mut p = problem();
+    p.set_goal(DVector::from_vec(vec![-4.0, 5.0, 0.0])).unwrap();
+    let cov = DMatrix::from_diagonal(&DVector::from_vec(vec![0.04, 0.04, 0.05]));
+    let b = GaussianMixture::new(vec![(1.0, DVector::from_vec(vec![0.0, 0.0, -0.3]), cov)]).unwrap().sample(1000, 3).unwrap();
+    let k = 100;
+    let mut results = Vec::new();
+    for closed in [true, false] {
+        let s = SqpSettings::builder().closed_loop_search(closed).build().unwrap();
+        let plan = SqpSolver::new(p.clone(), s).unwrap().plan(&b, k, None).unwrap();
+        eprintln!("closed {closed}: {:?} in {} iterations, cost {}", plan.status, plan.iterations, plan.cost);
+        results.push(plan);
+    }
+    let (closed, open) = (&results[0], &results[1]);
+    assert_eq!(closed.status, SqpStatus::Solved, "{}", closed.message);
+    let xk = closed.state(k);
+    assert!((xk[0] + 4.0).abs() <= 1e-6 && (xk[1] - 5.0).abs() <= 1e-6, "terminal {xk:?}");
+    assert!(closed.iterations < open.iterations, "{} vs {}", closed.iterations, open.iterations);
+}
