@@ -573,6 +573,11 @@ fn closed_loop_trial(
     cost.rollout_with(trial, |t, x, out| {
         let k = &gains[t * nu * nx..(t + 1) * nu * nx];
         let (base, pred) = (&traj.states[t], &dz[t * nx..(t + 1) * nx]);
+        // The drift off the prediction, an angle's unwrapped too: the
+        // rollouts keep the heading continuous (wrapping the drift of the
+        // built-in unicycle turned two of 360 generated plans from solved
+        // to max_iterations: a trial more than pi off is outside the
+        // linearisation either way).
         for (i, o) in out.iter_mut().enumerate() {
             let mut c = u[t * nu + i] + alpha * (v[t * nu + i] - u[t * nu + i]);
             for j in 0..nx {

@@ -130,9 +130,12 @@ impl StartCandidate {
 pub struct TwoPhaseSolution {
     /// Phase 1 (beta = 0); `None` when phase 2 started from given controls.
     pub convex: Option<SqpSolution>,
-    /// Phase 2's last solve, at the problem's beta: the plan.
+    /// Phase 2's last solve, at the problem's beta: the plan (a start that
+    /// ended `Stalled` stopped at a smaller beta; its cost is still the
+    /// objective at the problem's).
     pub solution: SqpSolution,
-    /// The betas phase 2 solved for, in order (the last is the problem's).
+    /// The betas phase 2 solved for, in order (the last is the problem's,
+    /// unless the plan's start ended `Stalled`).
     pub penalty_weights: Vec<f64>,
     /// SQP iterations of each of phase 2's solves.
     pub stage_iterations: Vec<usize>,
@@ -452,9 +455,11 @@ impl SqpSolver {
         // The start the solves will use (projected onto the bounds), so the
         // continuation's first beta is judged on it.
         self.problem().control_set().project_sequence(&mut start);
-        let mut b = self.next_beta(moments, horizon, &start, 0.0, target)?;
+        let parts = cost_parts(self, moments, horizon, &start)?;
+        let mut b = self.next_beta(parts, 0.0, target);
         let mut u = start;
         let (mut betas, mut stage_iterations) = (Vec::new(), Vec::new());
+        let mut last_penalty = parts.1;
         loop {
             let mut sol = self.solve_stage(moments, horizon, Some(&u), b, b < target)?;
             betas.push(b);
@@ -475,18 +480,25 @@ impl SqpSolver {
                 // The stage's best iterate, solved or not: the next stage starts there.
                 u.copy_from_slice(&sol.controls);
             }
-            // A stage that converged with its MAP path still inside an
-            // obstacle and its weighted penalty over 1 / tol_stationarity
-            // times its belief cost has met a local minimum of the penalty
-            // alone: the belief cost is below the tolerance the stationarity
-            // is judged to, so a larger weight only scales the objective and
-            // cannot move the path out (on the generated maps the paper's
-            // start across a wall went on for 15 stages, its penalty ~7e18
-            // throughout, until Clarabel failed at the problem's weight).
             let (belief_cost, penalty) = cost_parts(self, moments, horizon, &u)?;
-            let alone = b * penalty * self.settings().tol_stationarity >= belief_cost.abs().max(1e-12);
+            // A stage that converged with its MAP path still inside an
+            // obstacle, its penalty fallen less than sqrt(growth)-fold since
+            // the last stage's end and its weighted penalty over
+            // 1 / tol_stationarity times its belief cost, has met a local
+            // minimum of the penalty alone: the belief cost is below the
+            // tolerance the final solve's stationarity is judged to (the
+            // intermediate stages' is looser still), so a larger weight only
+            // scales the objective and cannot move the path out (on the
+            // generated maps the paper's start across a wall went on for 15
+            // stages, its penalty ~7e18 throughout, until Clarabel failed at
+            // the problem's weight).
+            let settings = self.settings();
+            let alone = b * penalty * settings.tol_stationarity >= belief_cost.abs().max(1e-12);
+            let no_progress = penalty > last_penalty / settings.continuation_growth.sqrt();
+            last_penalty = penalty;
             if sol.status == SqpStatus::Solved
                 && alone
+                && no_progress
                 && self.problem().obstacle_map().is_some_and(|m| !m.path_is_clear(&sol.states, self.problem().state_dim()))
             {
                 sol.status = SqpStatus::Stalled;
@@ -494,11 +506,14 @@ impl SqpSolver {
                     "the obstacle continuation stalled at penalty weight {b:.1e} of {target:.1e}: the MAP path stays inside an \
                      obstacle at a local minimum of the penalty ({penalty:.2e}, over {:.0e} times the belief cost); a start along \
                      a global route avoids it (settings.global_routes)",
-                    1.0 / self.settings().tol_stationarity
+                    1.0 / settings.tol_stationarity
                 );
+                // The objective at the problem's weight (the stage's is not
+                // comparable with the other starts' when they are ranked).
+                sol.cost = belief_cost + target * penalty;
                 return Ok(Phase2 { solution: sol, betas, stage_iterations, penalty: target * penalty });
             }
-            b = self.next_beta(moments, horizon, &u, b, target)?;
+            b = self.next_beta((belief_cost, penalty), b, target);
         }
     }
     /// Controls following each global route from the MAP to the goal, when
@@ -612,26 +627,29 @@ impl SqpSolver {
     }
 
     /// The next beta of phase 2 after `last` (0 before the first stage), from
-    /// the stage's iterate `controls`. With `penalty_continuation` it is the
+    /// the stage's iterate's (belief cost, penalty) ([`cost_parts`]). With `penalty_continuation` it is the
     /// beta at which the iterate's weighted penalty is `continuation_ratio`
     /// times its belief cost, but at least `continuation_growth` times `last`;
     /// `target` when that reaches `target / sqrt(continuation_growth)` (or
     /// without continuation). The penalty is exponential in the distance to
     /// the obstacles, so once a stage has pushed the path out of them the next
     /// beta jumps by many orders of magnitude instead of a fixed factor.
-    fn next_beta(&self, moments: &BeliefMoments, horizon: usize, controls: &[f64], last: f64, target: f64) -> Result<f64> {
+    fn next_beta(&self, (belief_cost, penalty): (f64, f64), last: f64, target: f64) -> f64 {
         let settings = self.settings();
         if !settings.penalty_continuation {
-            return Ok(target);
+            return target;
         }
-        let (belief_cost, penalty) = cost_parts(self, moments, horizon, controls)?;
         let (ratio, growth) = (settings.continuation_ratio, settings.continuation_growth);
         let floor = belief_cost.abs().max(1e-12);
         if !penalty.is_finite() || target * penalty <= ratio * floor {
-            return Ok(target);
+            return target;
         }
         let b = (ratio * floor / penalty).max(last * growth);
-        Ok(if b < target / growth.sqrt() { b } else { target })
+        if b < target / growth.sqrt() {
+            b
+        } else {
+            target
+        }
     }
 }
 

@@ -143,5 +143,7 @@ def test_a_continuation_stuck_inside_a_wall_ends_stalled_not_in_a_numerical_erro
     assert "global_routes" in r.message and "inside an" in r.message
     assert r.iterations <= 25
     assert np.all(np.isfinite(r.controls)) and np.all(np.isfinite(r.states))
+    # Its cost is the objective at the problem's weight (the penalty deep in a wall), not the stage's.
+    assert r.cost > 1e6 and r.penalty_weights[-1] < 1.0
     good = bp.plan(sc, b)
     assert good.status == "solved" and good.success

@@ -1111,6 +1111,8 @@ impl QpBackend for RiccatiIpm {
         }
         self.start(model.u, 1e-2);
         let mut best = f64::INFINITY;
+        // Whether the last factorisation is the best iterate's (its gains go with the step).
+        let mut last_is_best = false;
         let mut failure = None;
         for iteration in 1..=self.max_iterations {
             step.iterations = iteration;
@@ -1142,7 +1144,8 @@ impl QpBackend for RiccatiIpm {
             let alpha = self.step_length(&self.ds, &self.dz, STEP_TO_BOUNDARY);
             self.take_step(alpha, lambda);
             let error = self.relative_error(model);
-            if error.is_finite() && error < best {
+            last_is_best = error.is_finite() && error < best;
+            if last_is_best {
                 best = error;
                 step.controls.copy_from_slice(&self.v);
                 step.terminal_multiplier.copy_from_slice(self.lambda.as_slice());
@@ -1160,8 +1163,9 @@ impl QpBackend for RiccatiIpm {
             }
         }
         if best <= ACCEPTABLE {
-            if failure.is_none() {
-                // (After a breakdown the last factorisation is partial: no gains.)
+            if failure.is_none() && last_is_best {
+                // (After a breakdown the last factorisation is partial, and
+                // after a worse last iterate it is not the step's: no gains.)
                 self.export_gains(step);
             }
             return Ok(QpOutcome::Solved);
