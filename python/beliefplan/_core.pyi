@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 from typing_extensions import Self
 
 __version__: str
+SQP_STATUSES: list[str]
 
 _F64 = NDArray[np.float64]
 

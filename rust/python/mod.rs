@@ -23,6 +23,9 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The names of the statuses a solve reports (the stub's `_SqpStatus` is checked against it).
+    let statuses: Vec<&str> = crate::solver::SqpStatus::REPORTED.iter().map(|s| s.name()).collect();
+    m.add("SQP_STATUSES", statuses)?;
     m.add_class::<belief::PyParticleBelief>()?;
     m.add_class::<belief::PyGaussianMixture>()?;
     m.add_class::<models::PyLinearDynamics>()?;

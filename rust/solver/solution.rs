@@ -32,6 +32,17 @@ pub enum SqpStatus {
 }
 
 impl SqpStatus {
+    /// Every status a solve reports (`Cancelled` solves are dropped, never reported).
+    pub const REPORTED: [SqpStatus; 7] = [
+        SqpStatus::Solved,
+        SqpStatus::MaxIterations,
+        SqpStatus::TimeLimit,
+        SqpStatus::Infeasible,
+        SqpStatus::LineSearchFailed,
+        SqpStatus::NumericalError,
+        SqpStatus::Stalled,
+    ];
+
     pub fn name(&self) -> &'static str {
         match self {
             SqpStatus::Solved => "solved",

@@ -10,11 +10,13 @@ import ast
 import os
 import subprocess
 import sys
+import typing
 from pathlib import Path
 from typing import Literal, Optional, Union
 
 import pytest
 
+import beliefplan as bp
 from beliefplan import _core
 
 STUB_PATH = Path(__file__).resolve().parents[2] / "python" / "beliefplan" / "_core.pyi"
@@ -63,15 +65,10 @@ def test_sqp_settings_keywords_are_the_fields():
 
 def test_status_literals_cover_the_runtime_statuses():
     aliases = _stub_aliases()
-    assert set(aliases["_SqpStatus"].__args__) == {
-        "solved",
-        "max_iterations",
-        "time_limit",
-        "infeasible",
-        "line_search_failed",
-        "numerical_error",
-        "stalled",
-    }
+    # From the Rust enum itself, so a new status missing from the stub fails here.
+    assert set(aliases["_SqpStatus"].__args__) == set(_core.SQP_STATUSES)
+    assert {"solved", "max_iterations", "numerical_error", "stalled"} <= set(_core.SQP_STATUSES)
+    assert set(typing.get_args(bp.planning.PlanStatus)) == set(_core.SQP_STATUSES)
     assert "almost_solved" in aliases["_PlattStatus"].__args__
     assert set(aliases["_QpForm"].__args__) == {"condensed", "sparse"}
 
