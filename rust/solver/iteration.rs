@@ -666,6 +666,16 @@ mod tests {
         }
     }
 
+    /// Random gains (uniform in +-`scale`) and the predicted change of the step u -> v.
+    fn gains_and_prediction(traj: &Trajectory, u: &[f64], v: &[f64], scale: f64, seed: u64) -> (Vec<f64>, Vec<f64>) {
+        let (k, nx, nu) = (traj.horizon(), traj.states[0].len(), traj.nu);
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let gains: Vec<f64> = (0..k * nu * nx).map(|_| rng.random_range(-scale..scale)).collect();
+        let mut dz = vec![0.0; (k + 1) * nx];
+        predicted_state_change(traj, u, v, &mut dz);
+        (gains, dz)
+    }
+
     #[test]
     fn a_closed_loop_trial_of_a_linear_model_is_the_open_loop_one() {
         // Linear dynamics follow their prediction exactly, so any gains leave the trial u + a (v - u).
@@ -673,10 +683,7 @@ mod tests {
         let k = 10;
         let (u, v, traj) = setup(&problem, k, 2);
         let cost = BeliefCost::new(&problem, &moments(2), k, &u).unwrap();
-        let mut rng = SmallRng::seed_from_u64(3);
-        let gains: Vec<f64> = (0..k * 4).map(|_| rng.random_range(-5.0..5.0)).collect();
-        let mut dz = vec![0.0; (k + 1) * 2];
-        predicted_state_change(&traj, &u, &v, &mut dz);
+        let (gains, dz) = gains_and_prediction(&traj, &u, &v, 5.0, 3);
         let (mut u_trial, mut trial) = (vec![0.0; k * 2], Trajectory::new(2, 2, k));
         for alpha in [1.0, 0.5, 0.125] {
             closed_loop_trial(&cost, &traj, &u, &v, &gains, &dz, alpha, &mut u_trial, &mut trial);
@@ -692,10 +699,7 @@ mod tests {
         let k = 40;
         let (u, v, traj) = setup(&problem, k, 4);
         let cost = BeliefCost::new(&problem, &moments(3), k, &u).unwrap();
-        let mut rng = SmallRng::seed_from_u64(5);
-        let gains: Vec<f64> = (0..k * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut dz = vec![0.0; (k + 1) * 3];
-        predicted_state_change(&traj, &u, &v, &mut dz);
+        let (gains, dz) = gains_and_prediction(&traj, &u, &v, 1.0, 5);
         let (mut u_trial, mut trial) = (vec![0.0; k * 2], Trajectory::new(3, 2, k));
         // |u(a) - u - a d| = O(a^2): a tenth of the step length, a hundredth of the deviation.
         let deviation = |alpha: f64, u_trial: &mut Vec<f64>, trial: &mut Trajectory| {
