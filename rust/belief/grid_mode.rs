@@ -35,6 +35,7 @@
 use rayon::prelude::*;
 
 use super::summary::{BeliefSummary, CHUNK, PARALLEL_MIN};
+use crate::filter::kernels::wide;
 
 /// Dimensions the grid serves; others keep the sampled estimator.
 pub const MAX_GRID_DIM: usize = 3;
@@ -211,68 +212,105 @@ fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -
     let scale = FIXED_POINT / total;
     let strides: Vec<usize> = (0..dim).map(|j| grid.stride(j)).collect();
     let linear = weights.len() < LINEAR_BELOW;
-    let run = |p: &[f64], w: &[f64]| {
-        let mut acc = vec![0u64; grid.len()];
-        match (dim, covers, linear) {
-            (1, true, false) => bin_d::<1, false>(p, w, grid, &strides, scale, &mut acc),
-            (1, false, false) => bin_d::<1, true>(p, w, grid, &strides, scale, &mut acc),
-            (2, true, false) => bin_d::<2, false>(p, w, grid, &strides, scale, &mut acc),
-            (2, false, false) => bin_d::<2, true>(p, w, grid, &strides, scale, &mut acc),
-            (_, true, false) => bin_d::<3, false>(p, w, grid, &strides, scale, &mut acc),
-            (_, false, false) => bin_d::<3, true>(p, w, grid, &strides, scale, &mut acc),
-            (1, true, true) => bin_linear_d::<1, false>(p, w, grid, &strides, scale, &mut acc),
-            (1, false, true) => bin_linear_d::<1, true>(p, w, grid, &strides, scale, &mut acc),
-            (2, true, true) => bin_linear_d::<2, false>(p, w, grid, &strides, scale, &mut acc),
-            (2, false, true) => bin_linear_d::<2, true>(p, w, grid, &strides, scale, &mut acc),
-            (_, true, true) => bin_linear_d::<3, false>(p, w, grid, &strides, scale, &mut acc),
-            (_, false, true) => bin_linear_d::<3, true>(p, w, grid, &strides, scale, &mut acc),
-        }
-        acc
+    let run = |p: &[f64], w: &[f64], acc: &mut [u64]| match (dim, covers, linear) {
+        (1, true, false) => bin_d::<1, false>(p, w, grid, &strides, scale, acc),
+        (1, false, false) => bin_d::<1, true>(p, w, grid, &strides, scale, acc),
+        (2, true, false) => bin_d::<2, false>(p, w, grid, &strides, scale, acc),
+        (2, false, false) => bin_d::<2, true>(p, w, grid, &strides, scale, acc),
+        (_, true, false) => bin_d::<3, false>(p, w, grid, &strides, scale, acc),
+        (_, false, false) => bin_d::<3, true>(p, w, grid, &strides, scale, acc),
+        (1, true, true) => bin_linear_d::<1, false>(p, w, grid, &strides, scale, acc),
+        (1, false, true) => bin_linear_d::<1, true>(p, w, grid, &strides, scale, acc),
+        (2, true, true) => bin_linear_d::<2, false>(p, w, grid, &strides, scale, acc),
+        (2, false, true) => bin_linear_d::<2, true>(p, w, grid, &strides, scale, acc),
+        (_, true, true) => bin_linear_d::<3, false>(p, w, grid, &strides, scale, acc),
+        (_, false, true) => bin_linear_d::<3, true>(p, w, grid, &strides, scale, acc),
     };
     let n = weights.len();
-    let parts = if n >= PARALLEL_MIN { rayon::current_num_threads().clamp(1, n.div_ceil(CHUNK)) } else { 1 };
-    let acc = if parts == 1 {
-        run(points, weights)
-    } else {
-        let per = n.div_ceil(parts);
-        let partial: Vec<Vec<u64>> = points.par_chunks(per * dim).zip(weights.par_chunks(per)).map(|(p, w)| run(p, w)).collect();
-        let mut it = partial.into_iter();
-        let mut acc = it.next().expect("at least one part");
-        for p in it {
-            acc.iter_mut().zip(&p).for_each(|(a, b)| *a = a.wrapping_add(*b));
-        }
+    let acc = if n < PARALLEL_MIN || rayon::current_num_threads() == 1 {
+        let mut acc = vec![0u64; grid.len()];
+        run(points, weights, &mut acc);
         acc
+    } else {
+        // One accumulator per piece rayon splits the work into (integer sums:
+        // the same bits however it splits).
+        points
+            .par_chunks(CHUNK * dim)
+            .zip(weights.par_chunks(CHUNK))
+            .fold(
+                || vec![0u64; grid.len()],
+                |mut acc, (p, w)| {
+                    run(p, w, &mut acc);
+                    acc
+                },
+            )
+            .reduce_with(|mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(a, b)| *a = a.wrapping_add(*b));
+                a
+            })
+            .expect("at least one chunk")
     };
     // Every bin is below 2^52: exact through i64.
     acc.into_iter().map(|v| v as i64 as f64 / FIXED_POINT).collect()
 }
 
+/// Particles per block of [`bin_d`]: their nodes and shares first (a loop
+/// that vectorises), then the additions.
+const BLOCK: usize = 256;
+
 /// Nearest-node binning; with `CHECK`, particles outside the grid are skipped
-/// (without, the grid must hold every particle).
+/// (without, the grid must hold every particle). A block's node indices are
+/// computed in floating point, round(p_j) stride_j summed exactly (integers
+/// far below 2^52), and its weight shares in fixed point, in a loop compiled
+/// for AVX2 where the CPU has it; a skipped particle adds a zero share.
 fn bin_d<const D: usize, const CHECK: bool>(points: &[f64], weights: &[f64], grid: &Grid, strides: &[usize], scale: f64, acc: &mut [u64]) {
-    let (mut origin, mut inv, mut end, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0usize; D]);
+    let (mut origin, mut inv, mut end, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0.0; D]);
     for j in 0..D {
         origin[j] = grid.origin[j];
         inv[j] = 1.0 / grid.step[j];
         end[j] = grid.nodes[j] as f64 - 0.5;
-        stride[j] = strides[j];
+        stride[j] = strides[j] as f64;
     }
-    for (x, &w) in points.chunks_exact(D).zip(weights) {
-        let mut idx = 0usize;
-        let mut inside = true;
-        for j in 0..D {
-            let p = (x[j] - origin[j]) * inv[j];
-            if CHECK {
-                inside &= p >= -0.5 && p < end[j];
+    // The last node, a bound every index is held to (so the additions need no check).
+    let last = (acc.len() - 1) as f64;
+    wide(
+        #[inline(always)]
+        || {
+            let (mut idx, mut share) = ([0u64; BLOCK], [0u64; BLOCK]);
+            for (xs, ws) in points.chunks(D * BLOCK).zip(weights.chunks(BLOCK)) {
+                let n = ws.len();
+                for k in 0..n {
+                    let mut at = 0.0;
+                    let mut inside = true;
+                    for j in 0..D {
+                        let p = (xs[k * D + j] - origin[j]) * inv[j];
+                        if CHECK {
+                            inside &= p >= -0.5 && p < end[j];
+                        }
+                        // Unchecked, the grid holds every particle: p >= 0.
+                        let p = if CHECK { p.max(0.0) } else { p };
+                        at += round(p) * stride[j];
+                    }
+                    // A particle outside adds a zero share to node 0.
+                    let keep = !CHECK || inside;
+                    idx[k] = if keep { fixed(at.max(0.0).min(last)) } else { 0 };
+                    share[k] = if keep { fixed(ws[k] * scale) } else { 0 };
+                }
+                for (&i, &s) in idx[..n].iter().zip(&share[..n]) {
+                    // SAFETY: i <= last = acc.len() - 1: every index is held to [0, last] above.
+                    let a = unsafe { acc.get_unchecked_mut(i as usize) };
+                    *a = a.wrapping_add(s);
+                }
             }
-            // Unchecked, the grid holds every particle: p >= 0.
-            let p = if CHECK { p.max(0.0) } else { p };
-            idx = idx.wrapping_add((fixed(p) as usize).wrapping_mul(stride[j]));
-        }
-        if !CHECK || inside {
-            acc[idx] = acc[idx].wrapping_add(fixed(w * scale));
-        }
-    }
+        },
+    );
+}
+
+/// round(v) (to nearest, ties to even) for 0 <= v < 2^51, as a float.
+#[inline(always)]
+fn round(v: f64) -> f64 {
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    (v + TWO_52) - TWO_52
 }
 
 /// Linear binning: each particle's weight shared among the 2^D nodes of its
@@ -286,45 +324,63 @@ fn bin_linear_d<const D: usize, const CHECK: bool>(
     scale: f64,
     acc: &mut [u64],
 ) {
-    let (mut origin, mut inv, mut end, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0usize; D]);
+    let (mut origin, mut inv, mut end, mut stride) = ([0.0; D], [0.0; D], [0.0; D], [0.0; D]);
     for j in 0..D {
         origin[j] = grid.origin[j];
         inv[j] = 1.0 / grid.step[j];
         end[j] = (grid.nodes[j] - 1) as f64;
-        stride[j] = strides[j];
+        stride[j] = strides[j] as f64;
     }
-    for (x, &w) in points.chunks_exact(D).zip(weights) {
-        let (mut base, mut frac) = (0usize, [0.0; D]);
-        let mut inside = true;
-        for j in 0..D {
-            let p = (x[j] - origin[j]) * inv[j];
-            if CHECK {
-                inside &= p >= 0.0 && p <= end[j];
-            }
-            // The cell's lower node: round(p - 1/2), kept below the last node
-            // (a value on a node may take either neighbouring cell).
-            let i = (fixed((p - 0.5).max(0.0)) as usize).min(end[j] as usize - 1);
-            base = base.wrapping_add(i.wrapping_mul(stride[j]));
-            frac[j] = (p - i as f64).clamp(0.0, 1.0);
-        }
-        if CHECK && !inside {
-            continue;
-        }
-        let ws = w * scale;
-        for corner in 0..(1usize << D) {
-            let mut idx = base;
-            let mut wc = ws;
-            for j in 0..D {
-                if (corner >> j) & 1 == 1 {
-                    idx += stride[j];
-                    wc *= frac[j];
-                } else {
-                    wc *= 1.0 - frac[j];
+    // Each corner's offset from its cell's lower node, and the last lower
+    // node a cell can have (every index is held to it, so the additions need
+    // no check).
+    let corners = 1usize << D;
+    let offset: Vec<usize> = (0..corners).map(|c| (0..D).filter(|&j| (c >> j) & 1 == 1).map(|j| strides[j]).sum()).collect();
+    let last = (acc.len() - 1 - offset[corners - 1]) as f64;
+    wide(
+        #[inline(always)]
+        || {
+            let mut base = [0u64; BLOCK];
+            let mut share = [[0u64; BLOCK]; 8];
+            for (xs, ws) in points.chunks(D * BLOCK).zip(weights.chunks(BLOCK)) {
+                let n = ws.len();
+                for k in 0..n {
+                    let mut at = 0.0;
+                    let mut frac = [0.0; D];
+                    let mut inside = true;
+                    for j in 0..D {
+                        let p = (xs[k * D + j] - origin[j]) * inv[j];
+                        if CHECK {
+                            inside &= p >= 0.0 && p <= end[j];
+                        }
+                        // The cell's lower node: round(p - 1/2), kept below the last node
+                        // (a value on a node may take either neighbouring cell).
+                        let i = round((p - 0.5).max(0.0)).min(end[j] - 1.0);
+                        at += i * stride[j];
+                        frac[j] = (p - i).clamp(0.0, 1.0);
+                    }
+                    let keep = !CHECK || inside;
+                    base[k] = if keep { fixed(at.max(0.0).min(last)) } else { 0 };
+                    let ws = if keep { ws[k] * scale } else { 0.0 };
+                    for (c, sh) in share.iter_mut().enumerate().take(corners) {
+                        let mut wc = ws;
+                        for (j, &f) in frac.iter().enumerate() {
+                            wc *= if (c >> j) & 1 == 1 { f } else { 1.0 - f };
+                        }
+                        sh[k] = fixed(wc);
+                    }
+                }
+                for (c, &off) in offset.iter().enumerate() {
+                    for (&b, &s) in base[..n].iter().zip(&share[c][..n]) {
+                        // SAFETY: b + off <= last + off[last corner] = acc.len() - 1:
+                        // every lower node is held to [0, last] above.
+                        let a = unsafe { acc.get_unchecked_mut(b as usize + off) };
+                        *a = a.wrapping_add(s);
+                    }
                 }
             }
-            acc[idx] = acc[idx].wrapping_add(fixed(wc));
-        }
-    }
+        },
+    );
 }
 
 /// round(v) for 0 <= v <= 2^51, without a branch: v + 2^52 has the integer
@@ -433,42 +489,53 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
     let radius = ((TRUNCATION * sigma).ceil() as usize).min(n - 1);
     let taps: Vec<f64> = (0..=radius).map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp()).collect();
     if stride == 1 {
-        // The last axis: a plain convolution of each contiguous line, the
-        // taps mirrored into one slice (full[radius + d] = taps[|d|]).
-        let full: Vec<f64> = (0..=2 * radius).map(|j| taps[j.abs_diff(radius)]).collect();
-        for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
-            for (i, o) in line_out.iter_mut().enumerate() {
-                let lo = i.saturating_sub(radius);
-                let hi = (i + radius).min(n - 1);
-                let mut acc = 0.0;
-                for (t, v) in full[lo + radius - i..=hi + radius - i].iter().zip(&line_in[lo..=hi]) {
-                    acc += t * v;
+        // The last axis: each contiguous line plus its shifted copies, one
+        // shift at a time (an axpy per tap and side, which vectorises).
+        wide(
+            #[inline(always)]
+            || {
+                for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
+                    for (o, v) in line_out.iter_mut().zip(line_in) {
+                        *o = taps[0] * v;
+                    }
+                    for (d, &t) in taps.iter().enumerate().skip(1) {
+                        for (o, v) in line_out[d..].iter_mut().zip(&line_in[..n - d]) {
+                            *o += t * v;
+                        }
+                        for (o, v) in line_out[..n - d].iter_mut().zip(&line_in[d..]) {
+                            *o += t * v;
+                        }
+                    }
                 }
-                *o = acc;
-            }
-        }
+            },
+        );
         return;
     }
     // Each line along the axis is n blocks of `stride` contiguous values:
     // out block i = sum_k taps[|i - k|] in block k (an axpy per tap).
-    for (line_in, line_out) in input.chunks_exact(n * stride).zip(out.chunks_exact_mut(n * stride)) {
-        for i in 0..n {
-            let dst = &mut line_out[i * stride..(i + 1) * stride];
-            let lo = i.saturating_sub(radius);
-            let hi = (i + radius).min(n - 1);
-            let src = &line_in[i * stride..(i + 1) * stride];
-            for (d, v) in dst.iter_mut().zip(src) {
-                *d = taps[0] * v;
-            }
-            for k in (lo..=hi).filter(|&k| k != i) {
-                let t = taps[k.abs_diff(i)];
-                let src = &line_in[k * stride..(k + 1) * stride];
-                for (d, v) in dst.iter_mut().zip(src) {
-                    *d += t * v;
+    wide(
+        #[inline(always)]
+        || {
+            for (line_in, line_out) in input.chunks_exact(n * stride).zip(out.chunks_exact_mut(n * stride)) {
+                for i in 0..n {
+                    let dst = &mut line_out[i * stride..(i + 1) * stride];
+                    let lo = i.saturating_sub(radius);
+                    let hi = (i + radius).min(n - 1);
+                    let src = &line_in[i * stride..(i + 1) * stride];
+                    for (d, v) in dst.iter_mut().zip(src) {
+                        *d = taps[0] * v;
+                    }
+                    for k in (lo..=hi).filter(|&k| k != i) {
+                        let t = taps[k.abs_diff(i)];
+                        let src = &line_in[k * stride..(k + 1) * stride];
+                        for (d, v) in dst.iter_mut().zip(src) {
+                            *d += t * v;
+                        }
+                    }
                 }
             }
-        }
-    }
+        },
+    );
 }
 
 #[cfg(test)]

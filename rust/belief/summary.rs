@@ -20,6 +20,7 @@ use rayon::prelude::*;
 use super::map_estimate::dispatch_dim;
 use super::particle_belief::ParticleBelief;
 use crate::error::{check_finite, check_len, Result};
+use crate::filter::kernels::wide;
 
 /// Particles per chunk of the pass.
 pub const CHUNK: usize = 4096;
@@ -64,73 +65,93 @@ impl Sums {
 const LANES: usize = 4;
 
 /// The sums of one chunk; D = 0 means `dim` at run time (see `dispatch_dim`).
+///
+/// Particle i goes to lane i mod [`LANES`], and each accumulator is an array
+/// over the lanes (the lane the innermost index), so that one vector
+/// instruction serves the four lanes; compiled for AVX2 where the CPU has it
+/// ([`wide`]: the same operations, the same bits).
 fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
     if D == 0 {
         return chunk_sums_dynamic(dim, points, weights, shift);
     }
+    wide(
+        #[inline(always)]
+        || chunk_sums_lanes::<D>(points, weights, shift),
+    )
+}
+
+#[inline(always)]
+fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
+    const L: usize = LANES;
     let mut sh = [0.0; 4];
     sh[..D].copy_from_slice(&shift[..D]);
-    let (mut total, mut sum_sq) = ([0.0; LANES], [0.0; LANES]);
-    let mut first = [[0.0; 4]; LANES];
-    let mut second = [[0.0; 16]; LANES];
-    let (mut min, mut max) = ([[0.0; 4]; LANES], [[0.0; 4]; LANES]);
-    for l in 0..LANES {
-        min[l][..D].copy_from_slice(&points[..D]);
-        max[l][..D].copy_from_slice(&points[..D]);
+    let (mut total, mut sum_sq) = ([0.0; L], [0.0; L]);
+    let mut first = [[0.0; L]; 4];
+    let mut second = [[0.0; L]; 16];
+    let (mut min, mut max) = ([[0.0; L]; 4], [[0.0; L]; 4]);
+    for j in 0..D {
+        min[j] = [points[j]; L];
+        max[j] = [points[j]; L];
     }
-    let body = |l: usize,
-                x: &[f64],
-                w: f64,
-                total: &mut [f64; LANES],
-                sum_sq: &mut [f64; LANES],
-                first: &mut [[f64; 4]; LANES],
-                second: &mut [[f64; 16]; LANES],
-                min: &mut [[f64; 4]; LANES],
-                max: &mut [[f64; 4]; LANES]| {
-        total[l] += w;
-        sum_sq[l] += w * w;
-        let mut dev = [0.0; 4];
+    let mut pts = points.chunks_exact(D * L);
+    let mut ws = weights.chunks_exact(L);
+    for (xs, w) in (&mut pts).zip(&mut ws) {
+        let w: [f64; L] = std::array::from_fn(|l| w[l]);
+        let mut dev = [[0.0; L]; 4];
         for j in 0..D {
-            let v = x[j];
-            dev[j] = v - sh[j];
-            min[l][j] = if v < min[l][j] { v } else { min[l][j] };
-            max[l][j] = if v > max[l][j] { v } else { max[l][j] };
-        }
-        for j in 0..D {
-            let wj = w * dev[j];
-            first[l][j] += wj;
-            for k in j..D {
-                second[l][j * D + k] += wj * dev[k];
+            for l in 0..L {
+                let v = xs[l * D + j];
+                dev[j][l] = v - sh[j];
+                min[j][l] = if v < min[j][l] { v } else { min[j][l] };
+                max[j][l] = if v > max[j][l] { v } else { max[j][l] };
             }
         }
-    };
-    let mut pts = points.chunks_exact(D * LANES);
-    let mut ws = weights.chunks_exact(LANES);
-    for (xs, w) in (&mut pts).zip(&mut ws) {
-        for l in 0..LANES {
-            body(l, &xs[l * D..(l + 1) * D], w[l], &mut total, &mut sum_sq, &mut first, &mut second, &mut min, &mut max);
+        for l in 0..L {
+            total[l] += w[l];
+            sum_sq[l] += w[l] * w[l];
+        }
+        for j in 0..D {
+            for l in 0..L {
+                let wj = w[l] * dev[j][l];
+                first[j][l] += wj;
+                for k in j..D {
+                    second[j * D + k][l] += wj * dev[k][l];
+                }
+            }
         }
     }
     for (l, (x, &w)) in pts.remainder().chunks_exact(D).zip(ws.remainder()).enumerate() {
-        body(l, x, w, &mut total, &mut sum_sq, &mut first, &mut second, &mut min, &mut max);
+        total[l] += w;
+        sum_sq[l] += w * w;
+        for j in 0..D {
+            let v = x[j];
+            let dj = v - sh[j];
+            min[j][l] = if v < min[j][l] { v } else { min[j][l] };
+            max[j][l] = if v > max[j][l] { v } else { max[j][l] };
+            let wj = w * dj;
+            first[j][l] += wj;
+            for k in j..D {
+                second[j * D + k][l] += wj * (x[k] - sh[k]);
+            }
+        }
     }
     let mut out = Sums {
         total: 0.0,
         sum_sq: 0.0,
         first: vec![0.0; D],
         second: vec![0.0; D * D],
-        min: min[0][..D].to_vec(),
-        max: max[0][..D].to_vec(),
+        min: (0..D).map(|j| min[j][0]).collect(),
+        max: (0..D).map(|j| max[j][0]).collect(),
     };
-    for l in 0..LANES {
+    for l in 0..L {
         out.total += total[l];
         out.sum_sq += sum_sq[l];
         for j in 0..D {
-            out.first[j] += first[l][j];
-            out.min[j] = out.min[j].min(min[l][j]);
-            out.max[j] = out.max[j].max(max[l][j]);
+            out.first[j] += first[j][l];
+            out.min[j] = out.min[j].min(min[j][l]);
+            out.max[j] = out.max[j].max(max[j][l]);
             for k in j..D {
-                out.second[j * D + k] += second[l][j * D + k];
+                out.second[j * D + k] += second[j * D + k][l];
             }
         }
     }
