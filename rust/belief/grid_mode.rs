@@ -489,21 +489,28 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
     let radius = ((TRUNCATION * sigma).ceil() as usize).min(n - 1);
     let taps: Vec<f64> = (0..=radius).map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp()).collect();
     if stride == 1 {
-        // The last axis: each contiguous line plus its shifted copies, one
-        // shift at a time (an axpy per tap and side, which vectorises).
+        // The last axis: each contiguous line's sum over its shifted copies,
+        // the shifts in increasing order from -radius (out[i] = sum over k
+        // ascending of taps[|k - i|] in[k], from 0: the plain convolution's
+        // order and bits), an axpy per shift, which vectorises.
         wide(
             #[inline(always)]
             || {
                 for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
-                    for (o, v) in line_out.iter_mut().zip(line_in) {
-                        *o = taps[0] * v;
-                    }
-                    for (d, &t) in taps.iter().enumerate().skip(1) {
-                        for (o, v) in line_out[d..].iter_mut().zip(&line_in[..n - d]) {
-                            *o += t * v;
-                        }
-                        for (o, v) in line_out[..n - d].iter_mut().zip(&line_in[d..]) {
-                            *o += t * v;
+                    line_out.iter_mut().for_each(|o| *o = 0.0);
+                    for d in -(radius as isize)..=radius as isize {
+                        let t = taps[d.unsigned_abs()];
+                        let a = d.unsigned_abs();
+                        if d < 0 {
+                            // out[i] += t in[i - a] for i >= a.
+                            for (o, v) in line_out[a..].iter_mut().zip(&line_in[..n - a]) {
+                                *o += t * v;
+                            }
+                        } else {
+                            // out[i] += t in[i + a] for i + a < n.
+                            for (o, v) in line_out[..n - a].iter_mut().zip(&line_in[a..]) {
+                                *o += t * v;
+                            }
                         }
                     }
                 }
