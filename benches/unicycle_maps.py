@@ -3,13 +3,13 @@
     .venv/bin/python benches/unicycle_maps.py [--maps 20] [--beliefs 2] [--closed-loop-maps 20]
         [--runs 10] [--particles 1000] [--workers 2]
 
-Each map is ``random_map_toml(seed)`` (the maps of benches/maps.py: 10 x 10, 5-8 rectangles and a
-convex polygon, range beacons, the goal behind the obstacles, a free route, the 4-sd berth) with
-the robot swapped for the one of ``unicycle-two-walls``: unicycle dynamics (dt 0.5, the same
-process noise), the beacons measured by range *and bearing* (sigma0, sigma1 the map's), controls
-v in [-1, 1] m/s, omega in [-1.5, 1.5] rad/s (0.5 m a step, the map's reach), the goal on the
-position (``indices = [0, 1]``), each belief mode given a heading drawn from the map's seed (sd
-0.14 rad). Nobody designed these inputs for the unicycle.
+Each map is ``random_map(seed, robot="unicycle")``: the maps of benches/maps.py (10 x 10, 5-8
+rectangles and a convex polygon, range beacons, the goal behind the obstacles, a free route, the
+4-sd berth) with the robot of ``unicycle-two-walls``: unicycle dynamics (dt 0.5, the same process
+noise), the beacons measured by range *and bearing*, controls v in [-1, 1] m/s, omega in
+[-1.5, 1.5] rad/s (0.5 m a step, the map's reach), the goal on the position, each belief mode
+given a heading drawn from the map's seed (sd 0.14 rad). Nobody designed these inputs for the
+unicycle.
 
 First plans: ``bp.Planner(sc).plan`` over K = 40 from initial-belief seeds 0..beliefs-1; solved,
 clear (``PlanResult.collision_free``), iterations, wall time. Closed loop: ``bp.evaluate`` (belief
@@ -20,7 +20,6 @@ runs whose *true* path touched an obstacle, plans that did not converge, plan ti
 from __future__ import annotations
 
 import argparse
-import re
 import tempfile
 import time
 from pathlib import Path
@@ -29,44 +28,11 @@ import numpy as np
 
 import beliefplan as bp
 from beliefplan.evaluation import default_executor
-from beliefplan.random_map import random_map_toml
-
-ROBOT = """[dynamics]
-kind = "unicycle"
-dt = 0.5
-process_noise = [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 2e-4]]
-
-[sensor]"""
-
-CONTROLS = """control_weight = [[0.5, 0.0], [0.0, 0.05]]
-control_lower = [-1.0, -1.5]
-control_upper = [1.0, 1.5]"""
-
-
-def unicycle_map_toml(seed: int) -> str:
-    """The generated map ``seed`` with a unicycle (see the module docs)."""
-    t = random_map_toml(seed)
-    t, n1 = re.subn(r"\[dynamics\].*?\n\[sensor\]", ROBOT, t, flags=re.S)
-    t, n2 = re.subn(r'kind = "range"\n', 'kind = "range-bearing"\n', t)
-    t, n3 = re.subn(r"\nweight = ([0-9.e-]+)\n", r"\nrange_weight = \1\nbearing_weight = 0.01\nheading = 2\n", t, count=1)
-    t, n4 = re.subn(r"(\[goal\]\nstate = \[[^\]]*\]\n)", r"\1indices = [0, 1]\n", t)
-    t, n5 = re.subn(r"control_weight = [0-9.]+\nu_max = [0-9.]+", CONTROLS, t)
-    heading = float(np.random.default_rng([seed, 99]).uniform(-np.pi, np.pi))
-    cov = "[[0.02, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.02]]"
-    t, n6 = re.subn(
-        r"mean = \[([-0-9.]+), ([-0-9.]+)\]\ncovariance = ([0-9.e-]+)\n",
-        lambda m: f"mean = [{m.group(1)}, {m.group(2)}, {heading:.4f}]\ncovariance = {cov}\n",
-        t,
-    )
-    if min(n1, n2, n3, n4, n5, n6) == 0:
-        raise RuntimeError(f"map {seed}: the generated TOML changed shape ({n1, n2, n3, n4, n5, n6})")
-    return t
+from beliefplan.random_map import random_map
 
 
 def unicycle_map(seed: int, directory: Path) -> bp.Scenario:
-    path = directory / f"unicycle-map-{seed}.toml"
-    path.write_text(unicycle_map_toml(seed))
-    return bp.load_scenario(str(path))
+    return random_map(seed, robot="unicycle", path=directory / f"random-unicycle-map-{seed}.toml")
 
 
 def main(argv=None) -> None:
@@ -111,7 +77,9 @@ def main(argv=None) -> None:
         totals = np.zeros(3)
         for m in range(args.closed_loop_maps):
             sc = unicycle_map(m, directory)
-            ev = bp.evaluate(sc, "belief", runs=args.runs, seed=0, executor=ex, progress=False, n_particles=args.particles)
+            ev = bp.evaluate(
+                sc, "belief", runs=args.runs, seed=0, executor=ex, progress=False, n_particles=args.particles
+            )
             s = ev.summary()
             totals += (s["success_rate"] * args.runs, s["runs_with_collision"], args.runs)
             print(
@@ -120,6 +88,7 @@ def main(argv=None) -> None:
                 flush=True,
             )
         print(f"| all | {100 * totals[0] / totals[2]:.1f} % | | {totals[1]:.0f} of {totals[2]:.0f} | | |")
+        ex.shutdown()
 
 
 if __name__ == "__main__":

@@ -1,7 +1,11 @@
 """Random maps: a 10 x 10 world with 5-8 rectangles and one convex polygon,
 range beacons, the start belief on the left, the goal on the right behind the
 obstacles, and a guaranteed free route (checked with the global routes at the
-scenario's margin). Deterministic per seed.
+scenario's margin). Deterministic per seed. ``robot="unicycle"`` puts a
+unicycle on the same map: state (x, y, heading), controls v in [-1, 1] m/s and
+omega in [-1.5, 1.5] rad/s with dt = 0.5 (0.5 m a step, the point robot's
+reach), the beacons measured by range and bearing, the goal on the position,
+each belief mode given a heading drawn from the seed.
 
 >>> from beliefplan.scenarios import random_map
 >>> sc = random_map(3)
@@ -23,6 +27,7 @@ from .scenario import Scenario, load_scenario
 __all__ = ["random_map", "random_map_toml"]
 
 WORLD = 10.0
+ROBOTS = ("point", "unicycle")
 _ATTEMPTS = 200
 
 
@@ -84,6 +89,7 @@ def random_map_toml(
     horizon: int = 40,
     u_max: float = 0.5,
     covariance_scale: float = 16.0,
+    robot: str = "point",
 ) -> str:
     """A random scenario as TOML text (see the module docs); ``n_rectangles``
     (5-8) is drawn from the seed when omitted. ``covariance_scale`` is the
@@ -96,7 +102,9 @@ def random_map_toml(
     A candidate that fails a check
     (an end within the margin of an obstacle, a beacon inside one, a goal not
     behind an obstacle, no free route) is redrawn from a seed derived from
-    ``seed`` and the attempt number, so the result depends only on the arguments."""
+    ``seed`` and the attempt number, so the result depends only on the arguments.
+    ``robot``: ``"point"`` (the default; x' = x + u, |u| <= ``u_max``) or
+    ``"unicycle"`` (the module docs), on the same map."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if n_rectangles is not None and not 1 <= n_rectangles <= 12:
@@ -105,6 +113,8 @@ def random_map_toml(
         raise ValueError("need margin > 0, horizon >= 1 and u_max > 0")
     if not (covariance_scale >= 0 and np.isfinite(covariance_scale)):
         raise ValueError(f"covariance_scale must be finite and >= 0, got {covariance_scale!r}")
+    if robot not in ROBOTS:
+        raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
     for attempt in range(_ATTEMPTS):
         rng = np.random.default_rng([int(seed), attempt])
         n = int(rng.integers(5, 9)) if n_rectangles is None else int(n_rectangles)
@@ -121,35 +131,59 @@ def random_map_toml(
                 horizon=horizon,
                 u_max=u_max,
                 scale=covariance_scale,
+                robot=robot,
             )
     raise ValueError(f"no valid map for seed {seed} in {_ATTEMPTS} attempts")
 
 
-def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max, scale) -> str:
+def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max, scale, robot="point") -> str:
+    unicycle = robot == "unicycle"
     lines = [
-        f"# A random map (beliefplan.scenarios.random_map, seed {seed}).",
-        f'name = "random-map-{seed}"',
+        f"# A random map (beliefplan.scenarios.random_map, seed {seed}{', a unicycle' if unicycle else ''}).",
+        f'name = "random-{"unicycle-" if unicycle else ""}map-{seed}"',
         'description = "A random 10 x 10 map: rectangles, a convex polygon, range beacons, the goal behind the obstacles."',
         "[dynamics]",
-        'kind = "linear"',
-        "A = [[1.0, 0.0], [0.0, 1.0]]",
-        "B = [[1.0, 0.0], [0.0, 1.0]]",
-        "G = [[1.0, 0.0], [0.0, 1.0]]",
-        "process_noise = 1e-4",
-        "[sensor]",
-        'kind = "range"',
-        f"landmarks = {_fmt(beacons)}",
-        "sigma0 = 0.05",
-        "sigma1 = 0.15",
-        "weight = 0.05",
-        "[goal]",
-        f"state = {_fmt(goal)}",
-        "radius = 0.5",
-        "threshold = 0.9",
-        "[planner]",
-        f"horizon = {int(horizon)}",
-        "control_weight = 0.5",
-        f"u_max = {float(u_max)}",
+    ]
+    if unicycle:
+        lines += [
+            'kind = "unicycle"',
+            "dt = 0.5",
+            "process_noise = [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 2e-4]]",
+            "[sensor]",
+            'kind = "range-bearing"',
+            f"landmarks = {_fmt(beacons)}",
+            "sigma0 = 0.05",
+            "sigma1 = 0.15",
+            "range_weight = 0.05",
+            "bearing_weight = 0.01",
+            "heading = 2",
+        ]
+    else:
+        lines += [
+            'kind = "linear"',
+            "A = [[1.0, 0.0], [0.0, 1.0]]",
+            "B = [[1.0, 0.0], [0.0, 1.0]]",
+            "G = [[1.0, 0.0], [0.0, 1.0]]",
+            "process_noise = 1e-4",
+            "[sensor]",
+            'kind = "range"',
+            f"landmarks = {_fmt(beacons)}",
+            "sigma0 = 0.05",
+            "sigma1 = 0.15",
+            "weight = 0.05",
+        ]
+    lines += ["[goal]", f"state = {_fmt(goal)}"] + (["indices = [0, 1]"] if unicycle else [])
+    lines += ["radius = 0.5", "threshold = 0.9", "[planner]", f"horizon = {int(horizon)}"]
+    if unicycle:
+        v_max = 2.0 * float(u_max)  # dt = 0.5: the point robot's u_max a step
+        lines += [
+            "control_weight = [[0.5, 0.0], [0.0, 0.05]]",
+            f"control_lower = [{-v_max}, -1.5]",
+            f"control_upper = [{v_max}, 1.5]",
+        ]
+    else:
+        lines += ["control_weight = 0.5", f"u_max = {float(u_max)}"]
+    lines += [
         "[obstacles]",
         f"margin = {float(margin)}",
         f"covariance_scale = {float(scale)}",
@@ -161,13 +195,18 @@ def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max, sc
         lines += ["[[obstacles.rectangles]]", f"min = {_fmt(lo)}", f"max = {_fmt(hi)}"]
     lines += ["[[obstacles.polygons]]", f"vertices = {_fmt(poly)}"]
     lines += ["[initial_belief]", 'kind = "gaussian-mixture"', "particles = 1000"]
+    # The unicycle's heading, from its own stream (the map is the point robot's).
+    heading = float(np.random.default_rng([int(seed), 99]).uniform(-np.pi, np.pi))
     for dy in (0.3, -0.3):
-        lines += [
-            "[[initial_belief.components]]",
-            "weight = 0.5",
-            f"mean = {_fmt(start + np.array([0.0, dy]))}",
-            "covariance = 0.02",
-        ]
+        mean = start + np.array([0.0, dy])
+        lines += ["[[initial_belief.components]]", "weight = 0.5"]
+        if unicycle:
+            lines += [
+                f"mean = {_fmt([*mean, heading])}",
+                "covariance = [[0.02, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.02]]",
+            ]
+        else:
+            lines += [f"mean = {_fmt(mean)}", "covariance = 0.02"]
     return "\n".join(lines) + "\n"
 
 
@@ -179,17 +218,27 @@ def random_map(
     horizon: int = 40,
     u_max: float = 0.5,
     covariance_scale: float = 16.0,
+    robot: str = "point",
     path=None,
 ) -> Scenario:
     """:func:`random_map_toml` written to ``path`` (default: a file named by the
     seed and the text's hash in the temporary directory) and loaded."""
     text = random_map_toml(
-        seed, n_rectangles, margin=margin, horizon=horizon, u_max=u_max, covariance_scale=covariance_scale
+        seed,
+        n_rectangles,
+        margin=margin,
+        horizon=horizon,
+        u_max=u_max,
+        covariance_scale=covariance_scale,
+        robot=robot,
     )
     if path is None:
         root = Path(tempfile.gettempdir()) / "beliefplan-maps"
         root.mkdir(parents=True, exist_ok=True)
-        path = root / f"random-map-{seed}-{hashlib.sha1(text.encode()).hexdigest()[:10]}.toml"
+        path = (
+            root
+            / f"random-{'unicycle-' if robot == 'unicycle' else ''}map-{seed}-{hashlib.sha1(text.encode()).hexdigest()[:10]}.toml"
+        )
     path = Path(path)
     if not path.exists() or path.read_text() != text:
         path.write_text(text)

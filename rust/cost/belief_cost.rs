@@ -329,7 +329,7 @@ impl<'p> BeliefCost<'p> {
             longest_step = longest_step.max(step);
             std::mem::swap(&mut x, &mut xn);
         }
-        let stage_penalties = if beta > 0.0 && problem.penalties().iter().any(|p| p.under_covariance(&moments.scatter).is_some()) {
+        let stage_penalties = if beta > 0.0 && problem.penalties().iter().any(|p| p.under_covariance(&moments.scatter, None).is_some()) {
             let spread = predicted_spread(problem, moments, horizon, nominal_controls);
             Self::spread_penalties(problem, &spread, beta)
         } else {
@@ -384,7 +384,7 @@ impl<'p> BeliefCost<'p> {
             let v = problem
                 .penalties()
                 .iter()
-                .map(|p| match p.under_covariance(sigma) {
+                .map(|p| match p.under_covariance(sigma, Some((problem.goal(), problem.goal_mask()))) {
                     Some(q) => {
                         any = true;
                         q

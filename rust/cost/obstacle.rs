@@ -88,6 +88,10 @@ pub struct ObstaclePenalty {
     /// The smallest penalty on a covering ellipsoid's boundary (P_b from its
     /// geometry; M / e for an ellipsoid given by its shape).
     min_boundary: f64,
+    /// The smallest margin value (the penalty at a covering's margin, the
+    /// level its author calls negligible); infinite when no covering was
+    /// given by its geometry.
+    min_margin: f64,
 }
 
 impl ObstaclePenalty {
@@ -105,6 +109,7 @@ impl ObstaclePenalty {
             covariance_scale: 0.0,
             min_feature: f64::INFINITY,
             min_boundary: f64::INFINITY,
+            min_margin: f64::INFINITY,
         })
     }
 
@@ -189,6 +194,7 @@ impl ObstaclePenalty {
             covariance_scale: 0.0,
             min_feature: self.min_feature,
             min_boundary: self.min_boundary,
+            min_margin: self.min_margin,
         })
     }
 
@@ -234,38 +240,97 @@ impl ObstaclePenalty {
     /// on the grown boundary has its k-sigma ellipsoid touching the obstacle's
     /// covering. An axis E leaves unbounded (a heading) stays unweighed.
     pub fn grown_by(&self, c: &DMatrix<f64>) -> Result<Self> {
+        self.grown_clear_of(c, None)
+    }
+
+    /// [`Self::grown_by`], but no grown covering raises the penalty at the
+    /// point `clear` (its entries where the mask is true; the goal, which the
+    /// plan must reach) above the larger of the ungrown covering's value there
+    /// and the margin value (the negligible level; P_b when no covering was
+    /// given by its geometry): a covering the full spread would grow over it
+    /// is grown by the largest fraction of the spread that keeps that bound. A covering that
+    /// weighs a component outside the mask is grown in full (the point is no
+    /// point there: the plan can leave along that component).
+    pub fn grown_clear_of(&self, c: &DMatrix<f64>, clear: Option<(&DVector<f64>, &[bool])>) -> Result<Self> {
         let mut out = self.empty_for_spread("spread", c)?;
         let n = self.dim;
-        let mut ac = DMatrix::<f64>::zeros(n, n);
         for e in &self.ellipsoids {
-            // E^{-1} = A / kappa; n_E = the rows A weighs.
-            ac.gemm(1.0, &e.shape, c, 0.0);
-            let bounded = (0..n).filter(|&i| (0..n).any(|j| e.shape[(i, j)] != 0.0)).count().max(1);
-            let ratio = (ac.trace() / e.kappa / bounded as f64).max(0.0);
-            if !(ratio > 0.0) {
+            let Some(grown) = Self::grown_shape(e, c, 1.0)? else {
                 out.push(e.clone());
                 continue;
-            }
-            // p = (size of E / size of C)^(1/2) per axis: exact for circles.
-            let p = 1.0 / ratio.sqrt();
-            let (alpha, beta) = (1.0 + 1.0 / p, 1.0 + p);
-            // A' = kappa E'^{-1} = (1 / alpha) (I + beta / (alpha kappa) A C)^{-1} A.
-            let mut m = ac.clone() * (beta / (alpha * e.kappa));
-            for i in 0..n {
-                m[(i, i)] += 1.0;
-            }
-            let shape = m
-                .lu()
-                .solve(&e.shape)
-                .ok_or_else(|| BeliefPlanError::param("spread", "I + A C singular", "must be positive semi-definite"))?
-                / alpha;
-            let shape = 0.5 * (&shape + shape.transpose());
-            if shape.iter().any(|v| !v.is_finite()) {
-                return Err(BeliefPlanError::param("spread", "the grown shape is not finite", "must be positive semi-definite"));
-            }
+            };
+            let limit = clear.and_then(|(point, mask)| {
+                // Only a covering over the masked components holds a point of them.
+                let weighs_free = (0..n).any(|i| !mask[i] && (0..n).any(|j| e.shape[(i, j)] != 0.0));
+                (!weighs_free).then(|| {
+                    let mut d = point - &e.center;
+                    (0..n).filter(|&i| !mask[i]).for_each(|i| d[i] = 0.0);
+                    d
+                })
+            });
+            // The exponent the point's penalty M exp(-q) must keep: q at the
+            // margin value, or the ungrown covering's own where that is lower.
+            let level = if self.min_margin.is_finite() { e.log_scale - self.min_margin.ln() } else { e.kappa };
+            let shape = match limit {
+                Some(d) => {
+                    let (q0, q1) = (d.dot(&(&e.shape * &d)), d.dot(&(&grown * &d)));
+                    if q1 >= level.min(q0) {
+                        grown
+                    } else if q0 <= level {
+                        // The point is within the ungrown covering's margin: no growth.
+                        e.shape.clone()
+                    } else {
+                        // d^T A'(lambda C) d falls as lambda grows: bisect for
+                        // the largest fraction that keeps it at the level.
+                        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+                        let mut best = e.shape.clone();
+                        for _ in 0..40 {
+                            let mid = 0.5 * (lo + hi);
+                            match Self::grown_shape(e, c, mid)? {
+                                Some(a) if d.dot(&(&a * &d)) >= level => {
+                                    lo = mid;
+                                    best = a;
+                                }
+                                _ => hi = mid,
+                            }
+                        }
+                        best
+                    }
+                }
+                _ => grown,
+            };
             out.push(PenaltyEllipsoid { center: e.center.clone(), shape, log_scale: e.log_scale, kappa: e.kappa });
         }
         Ok(out)
+    }
+
+    /// The shape A' of `e` grown by `fraction` of the spread `c` (see
+    /// [`Self::grown_by`]); `None` when the spread adds nothing to it.
+    fn grown_shape(e: &PenaltyEllipsoid, c: &DMatrix<f64>, fraction: f64) -> Result<Option<DMatrix<f64>>> {
+        let n = c.nrows();
+        // E^{-1} = A / kappa; n_E = the rows A weighs.
+        let ac = &e.shape * c * fraction;
+        let bounded = (0..n).filter(|&i| (0..n).any(|j| e.shape[(i, j)] != 0.0)).count().max(1);
+        let ratio = (ac.trace() / e.kappa / bounded as f64).max(0.0);
+        if !(ratio > 0.0) {
+            return Ok(None);
+        }
+        // p = (size of E / size of C)^(1/2) per axis: exact for circles.
+        let p = 1.0 / ratio.sqrt();
+        let (alpha, beta) = (1.0 + 1.0 / p, 1.0 + p);
+        // A' = kappa E'^{-1} = (1 / alpha) (I + beta / (alpha kappa) A C)^{-1} A.
+        let mut m = ac * (beta / (alpha * e.kappa));
+        for i in 0..n {
+            m[(i, i)] += 1.0;
+        }
+        let shape =
+            m.lu().solve(&e.shape).ok_or_else(|| BeliefPlanError::param("spread", "I + A C singular", "must be positive semi-definite"))?
+                / alpha;
+        let shape = 0.5 * (&shape + shape.transpose());
+        if shape.iter().any(|v| !v.is_finite()) {
+            return Err(BeliefPlanError::param("spread", "the grown shape is not finite", "must be positive semi-definite"));
+        }
+        Ok(Some(shape))
     }
 
     /// Chooses max (the paper) or sum (smooth; the default).
@@ -364,6 +429,7 @@ impl ObstaclePenalty {
         check_len("obstacle centre", n, center.len())?;
         self.min_feature = self.min_feature.min(semi_axes.iter().copied().filter(|a| a.is_finite()).fold(f64::INFINITY, f64::min));
         self.min_boundary = self.min_boundary.min(boundary_value);
+        self.min_margin = self.min_margin.min(margin_value);
         self.push(PenaltyEllipsoid { center, shape, log_scale: boundary_value.ln() + kappa, kappa });
         Ok(())
     }
@@ -584,12 +650,14 @@ impl StatePenalty for ObstaclePenalty {
         }
     }
 
-    fn under_covariance(&self, sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
+    fn under_covariance(&self, sigma: &DMatrix<f64>, clear: Option<(&DVector<f64>, &[bool])>) -> Option<std::sync::Arc<dyn StatePenalty>> {
         if self.covariance_scale == 0.0 || self.ellipsoids.is_empty() {
             return None;
         }
         // A spread that is not PSD (round-off) falls back to the MAP penalty.
-        self.grown_by(&(self.covariance_scale * sigma)).ok().map(|p| std::sync::Arc::new(p) as std::sync::Arc<dyn StatePenalty>)
+        self.grown_clear_of(&(self.covariance_scale * sigma), clear)
+            .ok()
+            .map(|p| std::sync::Arc::new(p) as std::sync::Arc<dyn StatePenalty>)
     }
 }
 
@@ -801,8 +869,8 @@ mod tests {
         assert!((z.value(&x) - p.value(&x)).abs() <= 1e-12 * p.value(&x).max(1e-300));
         assert!(p.expected_under(&DMatrix::zeros(3, 3)).is_err());
         assert!(p.clone().with_covariance_scale(-1.0).is_err());
-        assert!(p.under_covariance(&c).is_none(), "scale 0: the paper's MAP penalty");
-        assert!(p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c).is_some());
+        assert!(p.under_covariance(&c, None).is_none(), "scale 0: the paper's MAP penalty");
+        assert!(p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c, None).is_some());
     }
 
     #[test]
@@ -820,7 +888,7 @@ mod tests {
             let (a, b) = (e3.value(&v(&[m[0], m[1], 2.5])), e2.value(&v(&m)));
             assert!((a - b).abs() <= 1e-9 * b, "at {m:?}: {a} against the planar {b}");
         }
-        let under = p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c3);
+        let under = p.clone().with_covariance_scale(1.0).unwrap().under_covariance(&c3, None);
         assert!(under.is_some(), "the berth is kept on a 3-D state");
         let x = v(&[0.75, -0.4, 1.0]);
         let (mut g, mut h) = (DVector::zeros(3), DMatrix::zeros(3, 3));
@@ -872,7 +940,7 @@ mod tests {
         // The berth the cost uses is the grown penalty.
         let q = p.clone().with_covariance_scale(4.0).unwrap();
         let c = 0.01 * DMatrix::<f64>::identity(2, 2);
-        let under = q.under_covariance(&c).unwrap();
+        let under = q.under_covariance(&c, None).unwrap();
         let (mut gr, mut h) = (DVector::zeros(2), DMatrix::zeros(2, 2));
         let on = v(&[1.0 + a + 0.2, -2.0]);
         assert!((under.penalty(&on, &mut gr, &mut h) - pb).abs() <= 1e-9 * pb);
@@ -891,5 +959,54 @@ mod tests {
         assert!(p.add_ellipsoid(v(&[0.0, 0.0]), -DMatrix::identity(2, 2), 1.0).is_err());
         assert!(ObstaclePenalty::new(0).is_err());
         assert_eq!(p.value(&v(&[0.0, 0.0])), 0.0, "nothing added after the errors");
+    }
+
+    /// A goal the full berth would raise the penalty at keeps it at the
+    /// margin value (the growth cut, not dropped); a covering whose margin
+    /// holds the goal already is not grown; one far from it grows in full; a
+    /// covering that weighs a component the goal leaves free grows in full.
+    #[test]
+    fn the_berth_never_raises_the_penalty_at_the_goal() {
+        let (boundary, margin) = (100.0, 1e-6);
+        let mut p = ObstaclePenalty::new(3).unwrap();
+        // A circle of radius 0.5 at the origin and one far away (x, y only), margin 0.2.
+        p.add_from_geometry(v(&[0.0, 0.0, 0.0]), &[0.5, 0.5, f64::INFINITY], None, 0.2, boundary, margin).unwrap();
+        p.add_from_geometry(v(&[20.0, 0.0, 0.0]), &[0.5, 0.5, f64::INFINITY], None, 0.2, boundary, margin).unwrap();
+        let sd = 0.3;
+        let c = DMatrix::from_diagonal(&v(&[sd * sd * 16.0, sd * sd * 16.0, 1.0]));
+        let mask = [true, true, false];
+        let goal = v(&[1.2, 0.0, 7.0]); // 0.5 beyond the margin; a 4-sd berth is 1.2
+        let full = p.grown_by(&c).unwrap();
+        let clear = p.grown_clear_of(&c, Some((&goal, &mask))).unwrap();
+        let at = |pen: &ObstaclePenalty, x: &DVector<f64>| pen.value(x);
+        assert!(at(&p, &goal) < margin, "outside the ungrown margin");
+        assert!(at(&full, &goal) > 1e3 * margin, "the full berth raises it");
+        let g = at(&clear, &goal);
+        assert!((g / margin - 1.0).abs() < 1e-6, "at the margin value: {g}");
+        // Still grown: the berth toward the goal's side is wider than the covering's.
+        let toward = v(&[0.8, 0.0, 0.0]);
+        assert!(at(&clear, &toward) > 10.0 * at(&p, &toward));
+        // Away from the goal the cut covering is the same ellipse, so the same cut there too;
+        // the far circle grows in full.
+        assert_eq!(clear.ellipsoids()[1].shape, full.ellipsoids()[1].shape);
+        // A goal within the covering's margin: that covering is not grown.
+        let near = v(&[0.6, 0.0, 0.0]);
+        assert_eq!(p.grown_clear_of(&c, Some((&near, &mask))).unwrap().ellipsoids()[0].shape, p.ellipsoids()[0].shape);
+        // A covering weighing the free heading grows in full.
+        let mut h = ObstaclePenalty::new(3).unwrap();
+        h.add_from_geometry(v(&[0.0, 0.0, 0.0]), &[0.5, 0.5, 0.5], None, 0.2, boundary, margin).unwrap();
+        assert_eq!(
+            h.grown_clear_of(&c, Some((&goal, &mask))).unwrap().ellipsoids()[0].shape,
+            h.grown_by(&c).unwrap().ellipsoids()[0].shape
+        );
+        // Through the trait, with the covariance scale.
+        let scaled = p.clone().with_covariance_scale(16.0).unwrap();
+        let sigma = DMatrix::from_diagonal(&v(&[sd * sd, sd * sd, 1.0 / 16.0]));
+        let at_goal = |pen: std::sync::Arc<dyn StatePenalty>| {
+            let (mut g, mut hs) = (DVector::zeros(3), DMatrix::zeros(3, 3));
+            pen.penalty(&goal, &mut g, &mut hs)
+        };
+        assert!(at_goal(scaled.under_covariance(&sigma, Some((&goal, &mask))).unwrap()) <= 1.0001 * margin);
+        assert!(at_goal(scaled.under_covariance(&sigma, None).unwrap()) > 1e3 * margin);
     }
 }

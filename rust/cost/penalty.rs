@@ -20,8 +20,14 @@ pub trait StatePenalty: Send + Sync + std::fmt::Debug {
     /// `sigma` (Sigma_t = Phi_t S Phi_t^T), as a penalty of the MAP state;
     /// `None` (the default): this penalty itself, at the MAP, as the paper does.
     /// [`crate::cost::ObstaclePenalty`] returns the penalty of its obstacles
-    /// grown by s Sigma_t when given a covariance scale s > 0 (the berth).
-    fn under_covariance(&self, _sigma: &DMatrix<f64>) -> Option<std::sync::Arc<dyn StatePenalty>> {
+    /// grown by s Sigma_t when given a covariance scale s > 0 (the berth),
+    /// none of them grown over the point `clear` (the goal the plan must
+    /// reach, on the components its mask marks) when one is given.
+    fn under_covariance(
+        &self,
+        _sigma: &DMatrix<f64>,
+        _clear: Option<(&DVector<f64>, &[bool])>,
+    ) -> Option<std::sync::Arc<dyn StatePenalty>> {
         None
     }
 

@@ -244,3 +244,34 @@ def test_a_terminal_correction_that_raises_the_merit_is_refused():
     plan = bp.Planner(sc).plan(sc.initial_belief(1000, seed=6))
     assert plan.status == "solved" and plan.success, plan.message
     assert plan.iterations <= 50
+
+
+def test_a_unicycle_on_a_generated_map():
+    """random_map(robot="unicycle"): the point robot's map, a unicycle on it."""
+    from beliefplan.scenarios import random_map
+
+    point, uni = random_map(11), random_map(11, robot="unicycle")
+    assert uni.name == "random-unicycle-map-11"
+    belief = uni.initial_belief(200, seed=0)
+    assert belief.particles.shape == (200, 3)
+    assert np.array_equal(uni.goal[:2], point.goal)
+    assert uni.goal_indices == (0, 1) and uni.angles == (2,)
+    assert uni.data["obstacles"] == point.data["obstacles"]
+    with pytest.raises(ValueError, match="robot"):
+        random_map(11, robot="tank")
+
+
+def test_the_berth_never_raises_the_penalty_at_the_goal():
+    """Map 11's goal is 0.2 from a box, inside its 4-sd berth for the unicycle's
+    spread: the berth was cut nowhere, and every start ended max_iterations
+    (stationarity 5e8, 0.65 s; the closed loop's plans all unconverged). A
+    covering is now grown only as far as keeps the goal's penalty at the
+    margin value: solved, within the berth, clear."""
+    from beliefplan.scenarios import random_map
+
+    sc = random_map(11, robot="unicycle")
+    for seed in (0, 1):
+        r = bp.Planner(sc).plan(sc.initial_belief(1000, seed=seed), 40)
+        assert r.status == "solved", r.message
+        assert r.collision_free
+        assert r.candidates[r.chosen]["within_berth"]
