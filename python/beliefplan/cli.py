@@ -281,6 +281,10 @@ def _cmd_scenarios(args) -> int:
     for name in builtin_scenarios():
         sc = load_scenario(name)
         print(f"{name:24s} {sc.description}")
+    print(
+        f"{'random-map-SEED':24s} a generated 10 x 10 map for a point robot (SEED = 0, 1, ...; beliefplan.scenarios.random_map)"
+    )
+    print(f'{"random-unicycle-map-SEED":24s} the same map for a unicycle (random_map(SEED, robot="unicycle"))')
     return 0
 
 

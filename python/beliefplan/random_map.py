@@ -16,6 +16,7 @@ each belief mode given a heading drawn from the seed.
 from __future__ import annotations
 
 import hashlib
+import os
 import tempfile
 from pathlib import Path
 
@@ -210,6 +211,24 @@ def _toml(seed, start, goal, rects, poly, beacons, *, margin, horizon, u_max, sc
     return "\n".join(lines) + "\n"
 
 
+def map_file(text: str, path=None) -> Path:
+    """``text`` (a generated map's TOML) written to ``path``, by default a file
+    named by the map's name and the text's hash in the temporary directory
+    (rewritten only when its text differs)."""
+    if path is None:
+        root = Path(tempfile.gettempdir()) / "beliefplan-maps"
+        root.mkdir(parents=True, exist_ok=True)
+        name = text.split('name = "', 1)[1].split('"', 1)[0]
+        path = root / f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:10]}.toml"
+    path = Path(path)
+    if not path.exists() or path.read_text() != text:
+        # Whole or not at all (another process may be reading it).
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    return path
+
+
 def random_map(
     seed: int,
     n_rectangles: int | None = None,
@@ -232,14 +251,5 @@ def random_map(
         covariance_scale=covariance_scale,
         robot=robot,
     )
-    if path is None:
-        root = Path(tempfile.gettempdir()) / "beliefplan-maps"
-        root.mkdir(parents=True, exist_ok=True)
-        path = (
-            root
-            / f"random-{'unicycle-' if robot == 'unicycle' else ''}map-{seed}-{hashlib.sha1(text.encode()).hexdigest()[:10]}.toml"
-        )
-    path = Path(path)
-    if not path.exists() or path.read_text() != text:
-        path.write_text(text)
+    path = map_file(text, path)
     return load_scenario(path)

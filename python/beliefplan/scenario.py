@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -116,9 +117,28 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
+GENERATED_NAMES = ("random-map-SEED", "random-unicycle-map-SEED")
+"""The generated maps a name loads (``beliefplan.scenarios.random_map(SEED)``,
+with ``robot="unicycle"`` for the second), SEED a non-negative integer."""
+
+_GENERATED = re.compile(r"random-(unicycle-)?map-([0-9]+)")
+
+
+def _generated(name: str) -> Path | None:
+    """The file of a generated map's name (written as ``random_map`` does), else None."""
+    m = _GENERATED.fullmatch(name)
+    if m is None:
+        return None
+    from .random_map import map_file, random_map_toml
+
+    return map_file(random_map_toml(int(m.group(2)), robot="unicycle" if m.group(1) else "point"))
+
+
 def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
     if str(name_or_path).strip() == "":
         raise ScenarioError("the scenario name is empty: give a built-in name (beliefplan scenarios) or a TOML file")
+    if isinstance(name_or_path, str) and (generated := _generated(name_or_path)) is not None:
+        return generated
     # A bare name (no directory, no .toml) is a built-in scenario, whatever the working directory holds.
     if isinstance(name_or_path, str) and "/" not in name_or_path and not name_or_path.endswith(".toml"):
         root = resources.files("beliefplan") / "scenarios" / f"{name_or_path}.toml"
@@ -144,6 +164,9 @@ def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
         raise ScenarioError(
             f"unknown scenario {str(name_or_path)!r}: not a file, and the built-in scenarios are "
             + ", ".join(builtin_scenarios())
+            + " (and the generated maps "
+            + ", ".join(GENERATED_NAMES)
+            + ")"
         )
     return Path(str(root))
 

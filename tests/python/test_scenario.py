@@ -419,3 +419,17 @@ def test_typed_parts_of_a_range_scenario_with_obstacles():
 def test_load_scenario_returns_a_loaded_scenario_as_is():
     sc = load_scenario("light-dark")
     assert load_scenario(sc) is sc
+
+
+def test_generated_maps_load_by_name():
+    """random-map-SEED and random-unicycle-map-SEED are random_map(SEED) and its unicycle."""
+    from beliefplan.scenarios import random_map
+
+    sc = bp.load_scenario("random-map-3")
+    assert sc.name == "random-map-3" and sc.state_dim == 2
+    assert sc.data == random_map(3).data
+    uni = bp.load_scenario("random-unicycle-map-3")
+    assert uni.state_dim == 3 and uni.data == random_map(3, robot="unicycle").data
+    for bad in ("random-map-", "random-map--1", "random-map-3x", "random-tank-map-3"):
+        with pytest.raises(ValueError, match="random-map-SEED"):
+            bp.load_scenario(bad)
