@@ -221,11 +221,21 @@ def map_file(text: str, path=None) -> Path:
         name = text.split('name = "', 1)[1].split('"', 1)[0]
         path = root / f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:10]}.toml"
     path = Path(path)
-    if not path.exists() or path.read_text() != text:
-        # Whole or not at all (another process may be reading it).
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+    try:
+        current = path.read_text()
+    except FileNotFoundError:
+        current = None
+    if current != text:
+        # Whole or not at all (another process or thread may be reading or
+        # writing it): a temporary file of this call's own, then one rename.
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     return path
 
 

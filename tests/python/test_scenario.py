@@ -433,3 +433,22 @@ def test_generated_maps_load_by_name():
     for bad in ("random-map-", "random-map--1", "random-map-3x", "random-tank-map-3"):
         with pytest.raises(ValueError, match="random-map-SEED"):
             bp.load_scenario(bad)
+
+
+def test_a_generated_map_file_is_written_whole_by_concurrent_threads(tmp_path):
+    """map_file from many threads on one path: no error, the file whole."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from beliefplan.random_map import map_file, random_map_toml
+
+    texts = (random_map_toml(5), random_map_toml(6))
+    path = tmp_path / "m.toml"
+
+    def write(i):
+        # Alternate texts, so that most calls rewrite the file.
+        return map_file(texts[i % 2], path)
+
+    with ThreadPoolExecutor(8) as ex:
+        assert all(p == path for p in ex.map(write, range(400)))
+    assert path.read_text() in texts
+    assert not list(tmp_path.glob(".*.tmp")), "no temporary file left behind"
