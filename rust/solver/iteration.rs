@@ -17,6 +17,12 @@ use super::step::StepKind;
 use super::workspace::{StepCounts, StepFailure, StepFlags, Workspace};
 use crate::cost::{BeliefCost, Trajectory};
 
+/// Iterations over which the `max_iterations` message judges the objective's trend.
+const TREND_WINDOW: usize = 10;
+/// A relative fall of the objective over [`TREND_WINDOW`] iterations below
+/// which it has settled.
+const SETTLED: f64 = 1e-9;
+
 /// The end of a solve: its status and why.
 pub(crate) struct Stop {
     pub status: SqpStatus,
@@ -58,6 +64,10 @@ pub(crate) struct SqpIteration<'a, 'p> {
     /// The step length of the last projected-model step (1 before one).
     psd_alpha: f64,
     counts: StepCounts,
+    /// The objective after each of the last [`TREND_WINDOW`] + 1 iterations
+    /// (oldest first): the `max_iterations` message says whether it was still
+    /// falling.
+    recent: std::collections::VecDeque<f64>,
     timings: SqpTimings,
     iterations: usize,
     cancel: Option<Cancel>,
@@ -124,6 +134,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             exact_qp_backoff: 1,
             psd_alpha: 1.0,
             counts: StepCounts::default(),
+            recent: std::collections::VecDeque::with_capacity(TREND_WINDOW + 1),
             timings,
             iterations: 0,
             cancel: None,
@@ -167,6 +178,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let step = self.accept(alpha);
             self.correct_feasibility();
             let feas = self.measure();
+            if self.recent.len() > TREND_WINDOW {
+                self.recent.pop_front();
+            }
+            self.recent.push_back(self.j);
             // The objective as the solution reports it: with the terminal stage
             // the iteration leaves out (computed on a copy, only for an observer).
             let reported = if self.observer.is_none() || self.cost.includes_terminal_stage() {
@@ -486,10 +501,31 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                 tests.iter().filter(|(_, v, tol)| !(v <= tol)).map(|(name, v, tol)| format!("{name} {v:.2e} > {tol:.2e}")).collect();
             return Some(Stop::new(
                 SqpStatus::MaxIterations,
-                format!("{} iterations without meeting the tolerances: {}", s.max_iterations, failed.join(", ")),
+                format!("{} iterations without meeting the tolerances: {}{}", s.max_iterations, failed.join(", "), self.trend()),
             ));
         }
         None
+    }
+
+    /// How the objective moved over the last [`TREND_WINDOW`] iterations, as
+    /// a clause of the `max_iterations` message: still falling (more
+    /// iterations may meet the tolerances) or settled (they may be tighter
+    /// than the problem allows); empty before the window is full.
+    fn trend(&self) -> String {
+        let (Some(&first), Some(&last)) = (self.recent.front(), self.recent.back()) else {
+            return String::new();
+        };
+        if self.recent.len() <= TREND_WINDOW || !(first.is_finite() && last.is_finite()) {
+            return String::new();
+        }
+        let fall = (first - last) / first.abs().max(1.0);
+        if fall > SETTLED {
+            format!(
+                "; the objective was still falling ({fall:.1e} relative over the last {TREND_WINDOW} iterations): a higher max_iterations may meet them"
+            )
+        } else {
+            format!("; the objective had settled (within {SETTLED:.0e} relative over the last {TREND_WINDOW} iterations)")
+        }
     }
 
     fn into_solution(self, stop: Stop) -> SqpSolution {

@@ -275,3 +275,21 @@ def test_the_berth_never_raises_the_penalty_at_the_goal():
         assert r.status == "solved", r.message
         assert r.collision_free
         assert r.candidates[r.chosen]["within_berth"]
+
+
+def test_a_max_iterations_message_says_whether_the_objective_was_still_falling():
+    """Two generated far goals at K = 100 (benches/unicycle_generated.py far/7
+    and far/27) end max_iterations at 100: one still descending (it solves
+    with more iterations), one settled (its stationarity creeps at 1e-4)."""
+    sc = bp.load_scenario("unicycle-landmarks")
+    falling = sc.replace(toml={"goal": {"state": [-8.5024, 5.4765]}})
+    b = falling.initial_belief(1000, seed=1510020791)
+    r = bp.Planner(falling).plan(b, 100)
+    assert r.status == "max_iterations"
+    assert "still falling" in r.message and "a higher max_iterations may meet them" in r.message
+    more = bp.Planner(falling, settings={"max_iterations": 400}).plan(b, 100)
+    assert more.status == "solved", more.message
+    settled = sc.replace(toml={"goal": {"state": [0.5989, -11.46]}})
+    r = bp.Planner(settled).plan(settled.initial_belief(1000, seed=1266625044), 100)
+    assert r.status == "max_iterations"
+    assert "the objective had settled" in r.message
