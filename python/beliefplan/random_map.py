@@ -218,6 +218,8 @@ def map_file(text: str, path=None) -> Path:
     if path is None:
         root = Path(tempfile.gettempdir()) / "beliefplan-maps"
         root.mkdir(parents=True, exist_ok=True)
+        if 'name = "' not in text:
+            raise ValueError("map_file: the text has no name line (give a path, or a generated map's TOML)")
         name = text.split('name = "', 1)[1].split('"', 1)[0]
         path = root / f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:10]}.toml"
     path = Path(path)
