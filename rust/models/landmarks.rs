@@ -194,7 +194,9 @@ impl InformationModel for RangeSensor {
     }
 }
 
-/// Bearings to landmarks: z_k = atan2(dy, dx) (- theta with a heading) + v_k.
+/// Bearings to landmarks: z_k = atan2(l_y - y, l_x - x) (- theta with a
+/// heading) + v_k, the direction from the robot to landmark k (0 straight
+/// ahead of a robot with a heading).
 #[derive(Debug, Clone)]
 pub struct BearingSensor {
     dim: usize,
@@ -250,7 +252,8 @@ impl InformationModel for BearingSensor {
     fn observe(&self, x: &DVector<f64>, z: &mut DVector<f64>) {
         for (k, l) in self.landmarks.iter().enumerate() {
             let d = self.offset(x, l);
-            z[k] = d[1].atan2(d[0]) - self.heading.map_or(0.0, |h| x[h]);
+            // d = x - l: the direction to the landmark is that of -d.
+            z[k] = (-d[1]).atan2(-d[0]) - self.heading.map_or(0.0, |h| x[h]);
         }
     }
     fn observation_jacobian(&self, x: &DVector<f64>, h: &mut DMatrix<f64>) {
@@ -396,7 +399,7 @@ impl InformationModel for BearingSensor {
         let mut total = 0.0;
         for (k, l) in self.landmarks.iter().enumerate() {
             let d = self.offset(x, l);
-            let zp = d[1].atan2(d[0]) - heading;
+            let zp = (-d[1]).atan2(-d[0]) - heading;
             let v = l.variance(d[0] * d[0] + d[1] * d[1]);
             let mut e = (z[k] - zp) % std::f64::consts::TAU;
             if e > std::f64::consts::PI {
@@ -502,6 +505,21 @@ mod tests {
                 assert!(h.symmetric_eigenvalues().min() > -1e-9 * h.amax().max(1.0));
             }
         }
+    }
+
+    /// The bearing is the direction from the robot to the landmark, relative
+    /// to the heading: 0 straight ahead, +pi/2 on the left.
+    #[test]
+    fn a_landmark_straight_ahead_has_bearing_zero() {
+        let lms = vec![lm(1.0, 0.0), lm(0.0, 1.0), lm(-1.0, 0.0)];
+        let s = BearingSensor::new(3, [0, 1], Some(2), lms, 0.1, 4).unwrap();
+        let mut z = DVector::zeros(3);
+        s.observe(&DVector::from_column_slice(&[0.0, 0.0, 0.0]), &mut z);
+        assert!(z[0].abs() < 1e-15 && (z[1] - std::f64::consts::FRAC_PI_2).abs() < 1e-15, "{z}");
+        assert!((crate::models::angle::wrap_angle(z[2]).abs() - std::f64::consts::PI).abs() < 1e-15, "behind: {z}");
+        // Facing +y, the landmark at (0, 1) is ahead and (1, 0) on the right.
+        s.observe(&DVector::from_column_slice(&[0.0, 0.0, std::f64::consts::FRAC_PI_2]), &mut z);
+        assert!(z[1].abs() < 1e-15 && (z[0] + std::f64::consts::FRAC_PI_2).abs() < 1e-15, "{z}");
     }
 
     #[test]

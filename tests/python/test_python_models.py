@@ -54,7 +54,8 @@ def range_bearing(landmarks, sigma0=0.05, sigma1=0.2, range_weight=0.05, bearing
         if fail is not None and calls["n"] >= fail:
             return np.full(2 * m, np.nan)
         d, r2 = parts(x)
-        return np.concatenate([np.sqrt(r2), np.arctan2(d[:, 1], d[:, 0]) - x[2]])
+        # The bearing: the direction from the robot to the landmark (-d), relative to the heading.
+        return np.concatenate([np.sqrt(r2), np.arctan2(-d[:, 1], -d[:, 0]) - x[2]])
 
     def jacobian(x):
         d, r2 = parts(x)
