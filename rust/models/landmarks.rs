@@ -227,6 +227,30 @@ impl BearingSensor {
     fn offset(&self, x: &DVector<f64>, l: &Landmark) -> [f64; 2] {
         [x[self.position[0]] - l.position[0], x[self.position[1]] - l.position[1]]
     }
+    /// The log-likelihood of ranges and bearings to these landmarks together
+    /// (z = [ranges, bearings]; the range sensor of the same landmarks and
+    /// position): one offset and one log of the variance a landmark, where
+    /// the two sensors apart take two of each.
+    pub(crate) fn log_likelihood_with_ranges(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
+        let m = self.landmarks.len();
+        let heading = self.heading.map_or(0.0, |h| x[h]);
+        let mut total = 0.0;
+        for (k, l) in self.landmarks.iter().enumerate() {
+            let d = self.offset(x, l);
+            let r2 = d[0] * d[0] + d[1] * d[1];
+            let v = l.variance(r2);
+            let er = z[k] - r2.sqrt();
+            let zp = (-d[1]).atan2(-d[0]) - heading;
+            let mut eb = (z[m + k] - zp) % std::f64::consts::TAU;
+            if eb > std::f64::consts::PI {
+                eb -= std::f64::consts::TAU;
+            } else if eb <= -std::f64::consts::PI {
+                eb += std::f64::consts::TAU;
+            }
+            total += -0.5 * (er * er + eb * eb) / v - v.ln();
+        }
+        total
+    }
     /// The Jacobian row of landmark k scaled by R_k^(1/2): l_k(x) = sqrt(R_k) H_k.
     fn scaled_row(&self, x: &DVector<f64>, l: &Landmark) -> DVector<f64> {
         let d = self.offset(x, l);

@@ -129,8 +129,9 @@ impl InformationModel for RangeBearingSensor {
         *hess += h2;
         v
     }
+    /// Both parts at once (one offset and one log of the variance a landmark).
     fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
-        self.range.log_likelihood(x, &z[..self.m]) + self.bearing.log_likelihood(x, &z[self.m..])
+        self.bearing.log_likelihood_with_ranges(x, z)
     }
     fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {
         let mut r = DMatrix::zeros(2 * self.m, 2 * self.m);
@@ -153,6 +154,20 @@ mod tests {
     fn sensor() -> RangeBearingSensor {
         let lms = vec![Landmark::new([2.0, 1.0], 0.05, 0.1).unwrap(), Landmark::new([-1.0, 3.0], 0.05, 0.05).unwrap()];
         RangeBearingSensor::new(3, [0, 1], 2, lms, 1.0, 0.5, 4).unwrap()
+    }
+
+    #[test]
+    fn the_joint_likelihood_is_the_sum_of_the_range_and_bearing_ones() {
+        let s = sensor();
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        for _ in 0..200 {
+            let x = DVector::from_fn(3, |_, _| rng.random_range(-4.0..4.0));
+            let z: Vec<f64> = (0..4).map(|_| rng.random_range(-4.0..4.0)).collect();
+            let parts = s.range.log_likelihood(&x, &z[..2]) + s.bearing.log_likelihood(&x, &z[2..]);
+            let joint = s.log_likelihood(&x, &z);
+            assert!((joint - parts).abs() <= 1e-12 * parts.abs().max(1.0), "{joint} vs {parts}");
+        }
     }
 
     #[test]
