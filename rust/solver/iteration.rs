@@ -64,10 +64,10 @@ pub(crate) struct SqpIteration<'a, 'p> {
     /// The step length of the last projected-model step (1 before one).
     psd_alpha: f64,
     counts: StepCounts,
-    /// The objective after each of the last [`TREND_WINDOW`] + 1 iterations
-    /// (oldest first): the `max_iterations` message says whether it was still
-    /// falling.
-    recent: std::collections::VecDeque<f64>,
+    /// The objective after iteration i at `recent[i % (TREND_WINDOW + 1)]`
+    /// (the last [`TREND_WINDOW`] + 1 of them, no allocation): the
+    /// `max_iterations` message says whether it was still falling.
+    recent: [f64; TREND_WINDOW + 1],
     timings: SqpTimings,
     iterations: usize,
     cancel: Option<Cancel>,
@@ -134,7 +134,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             exact_qp_backoff: 1,
             psd_alpha: 1.0,
             counts: StepCounts::default(),
-            recent: std::collections::VecDeque::with_capacity(TREND_WINDOW + 1),
+            recent: [f64::NAN; TREND_WINDOW + 1],
             timings,
             iterations: 0,
             cancel: None,
@@ -178,10 +178,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             let step = self.accept(alpha);
             self.correct_feasibility();
             let feas = self.measure();
-            if self.recent.len() > TREND_WINDOW {
-                self.recent.pop_front();
-            }
-            self.recent.push_back(self.j);
+            self.recent[iter % (TREND_WINDOW + 1)] = self.j;
             // The objective as the solution reports it: with the terminal stage
             // the iteration leaves out (computed on a copy, only for an observer).
             let reported = if self.observer.is_none() || self.cost.includes_terminal_stage() {
@@ -501,21 +498,23 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                 tests.iter().filter(|(_, v, tol)| !(v <= tol)).map(|(name, v, tol)| format!("{name} {v:.2e} > {tol:.2e}")).collect();
             return Some(Stop::new(
                 SqpStatus::MaxIterations,
-                format!("{} iterations without meeting the tolerances: {}{}", s.max_iterations, failed.join(", "), self.trend()),
+                format!("{} iterations without meeting the tolerances: {}{}", s.max_iterations, failed.join(", "), self.trend(iter)),
             ));
         }
         None
     }
 
-    /// How the objective moved over the last [`TREND_WINDOW`] iterations, as
-    /// a clause of the `max_iterations` message: still falling (more
-    /// iterations may meet the tolerances) or settled (they may be tighter
-    /// than the problem allows); empty before the window is full.
-    fn trend(&self) -> String {
-        let (Some(&first), Some(&last)) = (self.recent.front(), self.recent.back()) else {
+    /// How the objective moved over the [`TREND_WINDOW`] iterations up to
+    /// `iter`, as a clause of the `max_iterations` message: still falling
+    /// (more iterations may meet the tolerances), settled, or rising; empty
+    /// before the window is full.
+    fn trend(&self, iter: usize) -> String {
+        if iter <= TREND_WINDOW {
             return String::new();
-        };
-        if self.recent.len() <= TREND_WINDOW || !(first.is_finite() && last.is_finite()) {
+        }
+        let n = TREND_WINDOW + 1;
+        let (first, last) = (self.recent[(iter - TREND_WINDOW) % n], self.recent[iter % n]);
+        if !(first.is_finite() && last.is_finite()) {
             return String::new();
         }
         let fall = (first - last) / first.abs().max(1.0);
@@ -523,8 +522,10 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             format!(
                 "; the objective was still falling ({fall:.1e} relative over the last {TREND_WINDOW} iterations): a higher max_iterations may meet them"
             )
-        } else {
+        } else if fall >= -SETTLED {
             format!("; the objective had settled (within {SETTLED:.0e} relative over the last {TREND_WINDOW} iterations)")
+        } else {
+            format!("; the objective rose ({:.1e} relative over the last {TREND_WINDOW} iterations)", -fall)
         }
     }
 
