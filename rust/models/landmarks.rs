@@ -13,6 +13,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::angle::wrap_angle;
 use super::information::{project_psd, InformationModel};
 use crate::error::{check_finite, BeliefPlanError, Result};
 
@@ -240,13 +241,7 @@ impl BearingSensor {
             let r2 = d[0] * d[0] + d[1] * d[1];
             let v = l.variance(r2);
             let er = z[k] - r2.sqrt();
-            let zp = (-d[1]).atan2(-d[0]) - heading;
-            let mut eb = (z[m + k] - zp) % std::f64::consts::TAU;
-            if eb > std::f64::consts::PI {
-                eb -= std::f64::consts::TAU;
-            } else if eb <= -std::f64::consts::PI {
-                eb += std::f64::consts::TAU;
-            }
+            let eb = wrap_angle(z[m + k] - ((-d[1]).atan2(-d[0]) - heading));
             total += -0.5 * (er * er + eb * eb) / v - v.ln();
         }
         total
@@ -425,12 +420,7 @@ impl InformationModel for BearingSensor {
             let d = self.offset(x, l);
             let zp = (-d[1]).atan2(-d[0]) - heading;
             let v = l.variance(d[0] * d[0] + d[1] * d[1]);
-            let mut e = (z[k] - zp) % std::f64::consts::TAU;
-            if e > std::f64::consts::PI {
-                e -= std::f64::consts::TAU;
-            } else if e <= -std::f64::consts::PI {
-                e += std::f64::consts::TAU;
-            }
+            let e = wrap_angle(z[k] - zp);
             total += -0.5 * e * e / v - 0.5 * v.ln();
         }
         total
