@@ -178,7 +178,10 @@ fn following_the_iterate_lowers_the_exact_cost() {
 /// A far position goal over a long horizon from a belief facing away: the
 /// line search's closed-loop trials (the QP's Riccati feedback on the
 /// reached state) against the open-loop u + a (v - u), whose early turn
-/// rates swing the whole later path.
+/// rates swing the whole later path. Without the damping, so that the
+/// trials alone are compared (damped, the closed-loop plan takes 100
+/// iterations here instead of 79, the open-loop one ends closer: the damping
+/// shortens the steps whose open-loop trials overshoot).
 #[test]
 fn closed_loop_trials_solve_a_long_plan_the_open_loop_ones_creep_on() {
     let mut p = problem();
@@ -188,7 +191,7 @@ fn closed_loop_trials_solve_a_long_plan_the_open_loop_ones_creep_on() {
     let k = 100;
     let mut results = Vec::new();
     for closed in [true, false] {
-        let s = SqpSettings::builder().closed_loop_search(closed).build().unwrap();
+        let s = SqpSettings::builder().closed_loop_search(closed).damping(0.0).build().unwrap();
         let plan = SqpSolver::new(p.clone(), s).unwrap().plan(&b, k, None).unwrap();
         eprintln!("closed {closed}: {:?} in {} iterations, cost {}", plan.status, plan.iterations, plan.cost);
         results.push(plan);

@@ -427,6 +427,7 @@ class SqpSettings:
     armijo: float
     projected_search: bool
     closed_loop_search: bool
+    damping: float
     qp_form: _QpForm
     bound_screening: bool
     riccati_ipm: bool
@@ -457,6 +458,7 @@ class SqpSettings:
         armijo: float = ...,
         projected_search: bool = ...,
         closed_loop_search: bool = ...,
+        damping: float = ...,
         qp_form: _QpForm = ...,
         bound_screening: bool = ...,
         riccati_ipm: bool = ...,

@@ -242,6 +242,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                     } else if !kind.uses_exact_curvature() {
                         self.psd_alpha = alpha;
                     }
+                    self.update_damping(alpha);
                     return Ok((kind, alpha));
                 }
                 Err(_) if kind.uses_exact_curvature() && !psd_only => {
@@ -258,6 +259,27 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                     ))
                 }
             }
+        }
+    }
+
+    /// The Levenberg-Marquardt damping of the next QP from this step's
+    /// length (nonlinear dynamics only, `SqpSettings::damping`): raised 4x
+    /// (to at least its floor) when the line search cut the step, halved
+    /// (to 0 below the floor) when it took it whole.
+    fn update_damping(&mut self, alpha: f64) {
+        let problem = self.cost.problem();
+        if self.settings.damping == 0.0 || problem.dynamics().is_linear() {
+            return;
+        }
+        let floor = self.settings.damping * 2.0 * problem.control_weight().diagonal().amax();
+        let ws = &mut *self.ws;
+        if alpha >= 1.0 {
+            ws.damping *= 0.5;
+            if ws.damping < floor {
+                ws.damping = 0.0;
+            }
+        } else {
+            ws.damping = (4.0 * ws.damping).max(floor);
         }
     }
 

@@ -263,6 +263,14 @@ sqp_settings! {
     /// headings swings the whole later path, far outside the linearisation over long
     /// horizons). false, or a QP solved by Clarabel: the open-loop trials u + a (v - u).
     closed_loop_search: bool = true;
+    /// Nonlinear dynamics: Levenberg-Marquardt damping of the QP steps. After a step the
+    /// line search cut (step length below 1), the next QP adds mu/2 |v - u|^2 with
+    /// mu = max(4 mu, `damping` 2 max_i V_ii) (V the control weight); after a full step mu
+    /// halves, to 0 below that floor. A Gauss-Newton step of a long nonlinear plan that
+    /// overshoots its linearisation is then shortened and turned toward the gradient, instead
+    /// of being cut back along the same direction at every iteration. 0: no damping (linear
+    /// dynamics are never damped).
+    damping: f64 = 0.1;
     /// Condensed or sparse QP.
     qp_form: QpForm = QpForm::Sparse;
     /// Solve each QP without the bounds first (Riccati); keep it when it meets them.
@@ -359,6 +367,9 @@ impl SqpSettings {
         if self.line_search_max_steps == 0 {
             return Err(BeliefPlanError::param("line_search_max_steps", 0, "must be >= 1"));
         }
+        if !(self.damping.is_finite() && self.damping >= 0.0) {
+            return Err(BeliefPlanError::param("damping", self.damping, "must be finite and >= 0"));
+        }
         if !(self.armijo > 0.0 && self.armijo < 0.5) {
             return Err(BeliefPlanError::param("armijo", self.armijo, "must be in (0, 0.5)"));
         }
@@ -407,6 +418,9 @@ mod tests {
         assert!(SqpSettings::builder().max_iterations(0).build().is_err());
         assert!(SqpSettings::builder().tol_stationarity(-1.0).build().is_err());
         assert!(SqpSettings::builder().armijo(0.7).build().is_err());
+        assert!(SqpSettings::builder().damping(-1.0).build().is_err());
+        assert!(SqpSettings::builder().damping(f64::NAN).build().is_err());
+        assert!(SqpSettings::builder().damping(0.0).build().is_ok());
         assert!(SqpSettings::builder().time_limit(Some(0.0)).build().is_err());
         assert!(SqpSettings::builder().continuation_growth(1.0).build().is_err());
         assert!(SqpSettings::builder().continuation_ratio(0.0).build().is_err());
@@ -417,9 +431,9 @@ mod tests {
 
     #[test]
     fn fields_get_set_by_name() {
-        assert_eq!(SqpSettings::FIELDS.len(), 27);
+        assert_eq!(SqpSettings::FIELDS.len(), 28);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
-        assert_eq!(SqpSettings::FIELDS[26], "verbose");
+        assert_eq!(SqpSettings::FIELDS[27], "verbose");
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

@@ -35,6 +35,7 @@ macro_rules! psd_model {
             grad: &$ws.grad,
             u: &$ws.u,
             terminal: &$ws.terminal,
+            damping: $ws.damping,
         }
     };
 }
@@ -51,6 +52,7 @@ macro_rules! blend_model {
             grad: &$ws.grad,
             u: &$ws.u,
             terminal: &$ws.terminal,
+            damping: $ws.damping,
         }
     };
 }
@@ -113,6 +115,9 @@ pub(crate) struct Workspace {
     pub terminal: TerminalJacobian,
     pub rows: BoundRows,
     pub step: QpStep,
+    /// The Levenberg-Marquardt damping of the next QP (set by the iteration;
+    /// 0 on linear dynamics).
+    pub damping: f64,
     riccati: RiccatiQp,
     ipm: RiccatiIpm,
     bounded: BoundedQp,
@@ -162,6 +167,7 @@ impl Workspace {
             blend_input: vec![DMatrix::zeros(nx, nu); k],
             terminal: TerminalJacobian::new(nx, nu, k),
             step: QpStep::new(nx, k * nu, rows.len()),
+            damping: 0.0,
             rows,
             riccati: RiccatiQp::new(nx, nu, k),
             ipm,
@@ -189,6 +195,7 @@ impl Workspace {
         self.exact_ipm_backoff = 1;
         self.full_tau_cooldown = 0;
         self.full_tau_backoff = 1;
+        self.damping = 0.0;
     }
 
     pub fn matches(&self, horizon: usize, form: QpForm, nx: usize, nu: usize) -> bool {

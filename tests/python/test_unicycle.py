@@ -163,15 +163,36 @@ def test_closed_loop_trials_solve_a_far_goal_the_open_loop_ones_crept_on():
     # trials u + a (v - u) turn the early headings and swing the whole later
     # path, so every step was cut to 1/32 and the plan crept to
     # max_iterations; the closed-loop trials follow the QP's predicted path.
+    # The trials compared without the damping (which lets the open-loop ones
+    # solve too, in 56 iterations: it shortens the steps they overshoot).
     sc = bp.load_scenario("unicycle-landmarks").replace(toml={"goal": {"state": [4.4354, -2.7161]}})
     belief = sc.initial_belief(1000, seed=137889124)
     plan = bp.Planner(sc).plan(belief, 100)
-    assert plan.status == "solved" and plan.iterations <= 30, plan.message
+    assert plan.status == "solved" and plan.iterations <= 40, plan.message
     assert np.abs(plan.states[-1, :2] - [4.4354, -2.7161]).max() <= 1e-6
     assert np.all(plan.controls >= sc.control_lower - 1e-12) and np.all(plan.controls <= sc.control_upper + 1e-12)
-    open_loop = bp.Planner(sc, {"closed_loop_search": False}).plan(belief, 100)
+    closed = bp.Planner(sc, {"damping": 0.0}).plan(belief, 100)
+    assert closed.status == "solved" and closed.iterations <= 30, closed.message
+    open_loop = bp.Planner(sc, {"closed_loop_search": False, "damping": 0.0}).plan(belief, 100)
     assert open_loop.status == "max_iterations"
-    assert plan.cost < open_loop.cost
+    assert closed.cost < open_loop.cost
+
+
+def test_the_damping_solves_long_plans_the_undamped_steps_crept_on():
+    # benches/unicycle_generated.py far/7 and far/27 (seed 0), K = 100: without
+    # the Levenberg-Marquardt damping the Gauss-Newton steps were cut to
+    # 1/16-1/4 for 90 iterations (far/7: the cost falling 0.05 an iteration;
+    # far/27: stationarity creeping at 2.6e-4); damped, both are solved.
+    sc = bp.load_scenario("unicycle-landmarks")
+    for goal, seed, iterations in (([-8.5024, 5.4765], 1510020791, 100), ([0.5989, -11.46], 1266625044, 40)):
+        case = sc.replace(toml={"goal": {"state": goal}})
+        belief = case.initial_belief(1000, seed=seed)
+        damped = bp.Planner(case).plan(belief, 100)
+        assert damped.status == "solved" and damped.iterations <= iterations, damped.message
+        assert np.abs(damped.states[-1, :2] - goal).max() <= 1e-6
+        undamped = bp.Planner(case, {"damping": 0.0}).plan(belief, 100)
+        assert undamped.status == "max_iterations"
+        assert damped.cost < undamped.cost
 
 
 def _mixture(*components):
@@ -215,6 +236,23 @@ WALLS_34 = _mixture(
         [[0.00298, -0.002948, -0.028681], [-0.002948, 0.00922, 0.035798], [-0.028681, 0.035798, 0.448052]],
     ),
 )
+WALLS_14 = _mixture(
+    (
+        0.3604,
+        [-2.0032, -1.118, 0.9313],
+        [[0.022945, -0.01463, 0.011417], [-0.01463, 0.087321, 0.003907], [0.011417, 0.003907, 0.009292]],
+    ),
+    (
+        0.4773,
+        [0.524, 0.8075, -1.6225],
+        [[0.003705, 0.001355, 0.003714], [0.001355, 0.037172, 0.021292], [0.003714, 0.021292, 0.031142]],
+    ),
+    (
+        0.1624,
+        [-1.2946, 2.1668, 0.735],
+        [[0.015045, 0.000924, 0.015398], [0.000924, 0.0108, 0.011618], [0.015398, 0.011618, 0.119805]],
+    ),
+)
 
 
 @pytest.mark.parametrize(
@@ -225,13 +263,15 @@ WALLS_34 = _mixture(
 def test_generated_plans_through_the_walls_are_solved_by_closed_loop_trials(goal, belief, seed):
     # benches/unicycle_generated.py walls/1 and walls/34 (seed 0), K = 60:
     # three-mode beliefs left of the walls facing every way, goals right of
-    # them; with open-loop trials every start ends max_iterations.
+    # them; with open-loop trials every start ends max_iterations (the trials
+    # compared without the damping, which changes which steps overshoot).
     sc = bp.load_scenario("unicycle-two-walls").replace(toml={"goal": {"state": goal}, **belief})
     b = sc.initial_belief(1000, seed=seed)
-    plan = bp.Planner(sc).plan(b, 60)
-    assert plan.status == "solved" and plan.success and plan.collision_free, plan.message
-    assert np.abs(plan.states[-1, :2] - goal).max() <= 1e-6
-    assert bp.Planner(sc, {"closed_loop_search": False}).plan(b, 60).status == "max_iterations"
+    for settings in ({}, {"damping": 0.0}):
+        plan = bp.Planner(sc, settings).plan(b, 60)
+        assert plan.status == "solved" and plan.success and plan.collision_free, plan.message
+        assert np.abs(plan.states[-1, :2] - goal).max() <= 1e-6
+    assert bp.Planner(sc, {"closed_loop_search": False, "damping": 0.0}).plan(b, 60).status == "max_iterations"
 
 
 def test_a_terminal_correction_that_raises_the_merit_is_refused():
@@ -278,18 +318,19 @@ def test_the_berth_never_raises_the_penalty_at_the_goal():
 
 
 def test_a_max_iterations_message_says_whether_the_objective_was_still_falling():
-    """Two generated far goals at K = 100 (benches/unicycle_generated.py far/7
-    and far/27) end max_iterations at 100: one still descending (it solves
-    with more iterations), one settled (its stationarity creeps at 1e-4)."""
-    sc = bp.load_scenario("unicycle-landmarks")
-    falling = sc.replace(toml={"goal": {"state": [-8.5024, 5.4765]}})
-    b = falling.initial_belief(1000, seed=1510020791)
+    """Two generated inputs end max_iterations at 100 (benches/unicycle_generated.py
+    --seed 1, far/55 and walls/14, K = 100): one still descending (it solves
+    with more iterations), one settled (its stationarity creeps at 2.5e-4)."""
+    falling = bp.load_scenario("unicycle-landmarks").replace(toml={"goal": {"state": [-10.2317, 4.2029]}})
+    b = falling.initial_belief(1000, seed=391653219)
     r = bp.Planner(falling).plan(b, 100)
     assert r.status == "max_iterations"
     assert "still falling" in r.message and "a higher max_iterations may meet them" in r.message
     more = bp.Planner(falling, settings={"max_iterations": 400}).plan(b, 100)
     assert more.status == "solved", more.message
-    settled = sc.replace(toml={"goal": {"state": [0.5989, -11.46]}})
-    r = bp.Planner(settled).plan(settled.initial_belief(1000, seed=1266625044), 100)
+    settled = bp.load_scenario("unicycle-two-walls").replace(
+        toml={"goal": {"state": [6.2101, 1.9258]}, **WALLS_14},
+    )
+    r = bp.Planner(settled).plan(settled.initial_belief(1000, seed=1580903206), 100)
     assert r.status == "max_iterations"
     assert "the objective had settled" in r.message

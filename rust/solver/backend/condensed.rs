@@ -120,6 +120,9 @@ impl CondensedQp {
                 self.blk.gemm(1.0, &self.ls[s], &self.tbuf, 0.0);
                 if s == r {
                     self.blk += &v2;
+                    for i in 0..nu {
+                        self.blk[(i, i)] += m.damping;
+                    }
                 } else if folded {
                     self.blk += &self.nblk;
                 }

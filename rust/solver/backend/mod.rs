@@ -4,12 +4,15 @@
 //! its Jacobians, gradient g, stage Hessians H_t):
 //! ```text
 //! min_v  sum_t [ 1/2 dy_t^T H_t dy_t + g_t^T dy_t ] + sum_t dy_{t-1}^T C_t dy_t
-//!        + sum_t v_t^T V v_t
+//!        + sum_t v_t^T V v_t  + mu/2 |v - u|^2
 //! s.t.   linearised dynamics,  y_K = goal,  v_t in the control set
 //! ```
 //! (plus, in the exact models of nonlinear dynamics, sum_t dy_t^T P_t dv_t and
 //! the dynamics' state curvature inside H_t: the Lagrangian's second-order
 //! terms, [`crate::cost::BeliefCost::add_dynamics_curvature`]).
+//! The damping mu >= 0 (Levenberg-Marquardt, [`QpModel::damping`]) is 0 on
+//! linear dynamics; every backend adds it to its control curvature (mu I)
+//! and its control gradient (mu (v - u)).
 //! The cross blocks C_t (the segment samples couple consecutive states) make
 //! the state Hessian block-tridiagonal. The sparse form keeps them as they
 //! are; the condensed and Riccati forms fold them into stage form through the
@@ -58,6 +61,8 @@ pub(crate) struct QpModel<'a> {
     pub u: &'a [f64],
     /// C = dx_K/du at `u`.
     pub terminal: &'a TerminalJacobian,
+    /// The Levenberg-Marquardt damping mu of the term mu/2 |v - u|^2 (0: none).
+    pub damping: f64,
 }
 
 /// A QP's solution: the new controls and the multipliers, in one layout

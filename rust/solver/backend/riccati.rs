@@ -31,9 +31,28 @@ use crate::problem::PlanningProblem;
 
 /// Extra per-stage control terms of an LQ solve: 1/2 v_t^T ruu_t v_t + ru_t^T v_t
 /// (the interior-point method's barrier model of the control bounds).
+#[derive(Default)]
 pub(crate) struct StageExtra {
     pub ruu: Vec<DMatrix<f64>>,
     pub ru: Vec<DVector<f64>>,
+}
+
+impl StageExtra {
+    pub fn new(nu: usize, horizon: usize) -> Self {
+        Self { ruu: vec![DMatrix::zeros(nu, nu); horizon], ru: vec![DVector::zeros(nu); horizon] }
+    }
+
+    /// The Levenberg-Marquardt term mu/2 |v - u|^2 alone: ruu_t = mu I, ru_t = -mu u_t.
+    pub fn set_damping(&mut self, mu: f64, u: &[f64]) {
+        for (t, (ruu, ru)) in self.ruu.iter_mut().zip(&mut self.ru).enumerate() {
+            let nu = ru.len();
+            ruu.fill_with_identity();
+            *ruu *= mu;
+            for (r, ui) in ru.iter_mut().zip(&u[t * nu..(t + 1) * nu]) {
+                *r = -mu * ui;
+            }
+        }
+    }
 }
 
 /// The bound-free backend. A solve is three passes over its buffers (kept
@@ -56,6 +75,8 @@ pub(crate) struct StageExtra {
 /// dimensions take the same code on runtime-sized blocks.
 pub(crate) struct RiccatiQp {
     core: Core,
+    /// The damping's stage terms (a model with `damping > 0`).
+    damped: StageExtra,
     /// The terminal target and residual when the goal has an angle.
     target: DVector<f64>,
     residual: DVector<f64>,
@@ -92,7 +113,7 @@ impl RiccatiQp {
             (4, 2) => Core::S42(Box::new(LqCore::new(U4, U2, horizon))),
             _ => Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))),
         };
-        Self { core, target: DVector::zeros(nx), residual: DVector::zeros(nx) }
+        Self { core, damped: StageExtra::new(nu, horizon), target: DVector::zeros(nx), residual: DVector::zeros(nx) }
     }
 
     /// The same backend on runtime-sized blocks whatever the dimensions (the
@@ -101,6 +122,7 @@ impl RiccatiQp {
     pub fn new_dynamic(nx: usize, nu: usize, horizon: usize) -> Self {
         Self {
             core: Core::Dynamic(Box::new(LqCore::new(Dyn(nx), Dyn(nu), horizon))),
+            damped: StageExtra::new(nu, horizon),
             target: DVector::zeros(nx),
             residual: DVector::zeros(nx),
         }
@@ -178,7 +200,16 @@ impl RiccatiQp {
 
 impl QpBackend for RiccatiQp {
     fn solve(&mut self, model: &QpModel<'_>, step: &mut QpStep) -> Result<QpOutcome> {
-        let lambda = self.solve_model(model, None, &mut step.controls);
+        let lambda = if model.damping > 0.0 {
+            // mu/2 |v - u|^2 as extra stage terms: mu I, -mu u_t.
+            let mut extra = std::mem::take(&mut self.damped);
+            extra.set_damping(model.damping, model.u);
+            let lambda = self.solve_model(model, Some(&extra), &mut step.controls);
+            self.damped = extra;
+            lambda
+        } else {
+            self.solve_model(model, None, &mut step.controls)
+        };
         match lambda {
             Some(lambda) => {
                 step.terminal_multiplier.copy_from_slice(lambda.as_slice());

@@ -346,8 +346,9 @@ impl RolloutScratch {
                 self.du += &traj.input_grad[t - 1];
             }
             for a in 0..nu {
+                let j = (t - 1) * nu + a;
                 let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * v[(t - 1) * nu + c]).sum();
-                grad[(t - 1) * nu + a] = self.du[a] + cv;
+                grad[j] = self.du[a] + cv + model.damping * (v[j] - model.u[j]);
             }
         }
         self.g = g;
@@ -536,7 +537,7 @@ impl RiccatiIpm {
             offsets,
             dims,
             rows: m,
-            extra: StageExtra { ruu: vec![DMatrix::zeros(nu, nu); horizon], ru: vec![DVector::zeros(nu); horizon] },
+            extra: StageExtra::new(nu, horizon),
             v: vec![0.0; nv],
             dv: vec![0.0; nv],
             s: vec![0.0; m],
@@ -616,7 +617,9 @@ impl RiccatiIpm {
     fn factor_iteration(&mut self, model: &QpModel<'_>) -> bool {
         let nu = self.nu;
         for t in 0..self.horizon {
-            self.extra.ruu[t].fill(0.0);
+            // The damping's curvature mu I, then the barrier's.
+            self.extra.ruu[t].fill_with_identity();
+            self.extra.ruu[t] *= model.damping;
         }
         for i in 0..self.cones.len() {
             with_cone_dim!(self.dims[i], |n| {
@@ -673,9 +676,11 @@ impl RiccatiIpm {
         let v2 = model.problem.control_weight();
         for t in 0..self.horizon {
             for a in 0..nu {
+                let j = t * nu + a;
                 let cv: f64 = (0..nu).map(|c| 2.0 * v2[(a, c)] * self.v[t * nu + c]).sum();
                 let g = if model.traj.has_input_grad { model.traj.input_grad[t][a] } else { 0.0 };
-                self.extra.ru[t][a] = b[t * nu + a] + cv + g + self.input_cross_grad[t][a];
+                let damped = model.damping * (self.v[j] - model.u[j]);
+                self.extra.ru[t][a] = b[j] + cv + g + self.input_cross_grad[t][a] + damped;
             }
         }
         let lambda =
@@ -753,11 +758,14 @@ impl RiccatiIpm {
         let mut xk = std::mem::replace(&mut self.xk, DVector::zeros(0));
         self.scratch.model_gradient(model, &trial, &mut res, &mut xk);
         model.terminal.add_multiplier_term(lambda.as_slice(), &mut res);
+        // D dv: ruu holds the barrier's curvature D plus the damping's mu I,
+        // which the model's gradient at v + dv already carries.
         for t in 0..k {
             let ruu = &self.extra.ruu[t];
             for a in 0..nu {
-                let d: f64 = (0..nu).map(|c| ruu[(a, c)] * self.dv[t * nu + c]).sum();
-                res[t * nu + a] += d + b[t * nu + a];
+                let j = t * nu + a;
+                let d: f64 = (0..nu).map(|c| ruu[(a, c)] * self.dv[t * nu + c]).sum::<f64>() - model.damping * self.dv[j];
+                res[j] += d + b[j];
             }
         }
         // The terminal target goal - x_K(v + dv) (on the goal's components), in xk.
@@ -874,7 +882,9 @@ impl RiccatiIpm {
         let curvature = model.hess.iter().map(|h| h.amax()).fold(2.0 * v2.amax(), f64::max).max(1.0);
         let rho = POLISH_PENALTY * curvature;
         for t in 0..self.horizon {
-            self.extra.ruu[t].fill(0.0);
+            // The damping's curvature (its gradient is 0 at v = u).
+            self.extra.ruu[t].fill_with_identity();
+            self.extra.ruu[t] *= model.damping;
         }
         let mut held = 0usize;
         self.z.fill(0.0);
@@ -1260,6 +1270,7 @@ mod tests {
                 grad: &zeros,
                 u: &u,
                 terminal: &terminal,
+                damping: 0.0,
             };
             RolloutScratch::new(2, 2, k).model_gradient(&model, &u, &mut grad, &mut DVector::zeros(2));
             model.grad = &grad;
@@ -1326,6 +1337,7 @@ mod tests {
                     grad: &zeros,
                     u: at,
                     terminal: &terminal,
+                    damping: 0.0,
                 };
                 RolloutScratch::new(2, 2, k).model_gradient(&model, at, &mut grad, &mut DVector::zeros(2));
                 model.grad = &grad;
@@ -1404,6 +1416,7 @@ mod tests {
                 grad: &grad,
                 u: &u,
                 terminal: &terminal,
+                damping: 0.0,
             };
             let rows = problem.control_set().rows(k);
             let settings = SqpSettings::default();
@@ -1445,6 +1458,72 @@ mod tests {
                 assert!((ta[j] - tb[j]).abs() < 1e-4 * (1.0 + tb[j].abs()), "seed {seed} A^T z [{j}]: {} vs {}", ta[j], tb[j]);
             }
             assert!(ca < 1e-8 && cb < 1e-7, "seed {seed}: complementarity {ca:.1e} (Clarabel {cb:.1e})");
+        }
+    }
+    /// A damped QP (the Levenberg-Marquardt term mu/2 |v - u|^2 of the steps
+    /// of nonlinear models): the interior-point method, Clarabel on the
+    /// condensed and on the sparse form, and (no bound active) the bound-free
+    /// Riccati solve give the same solution; a larger mu a shorter step. The
+    /// interior-point method's refinement once counted the damping's
+    /// curvature twice (it failed on every damped QP with active bounds).
+    #[test]
+    fn a_damped_qp_is_solved_alike_by_every_backend() {
+        let k = 12;
+        for seed in 0..4u64 {
+            for (bound, active) in [(0.5, true), (100.0, false)] {
+                let mut problem = PlanningProblem::light_dark().unwrap().with_control_bound(bound).unwrap();
+                let (traj, u) = model_data(2 * seed, k);
+                problem.set_goal(traj.states[0].clone() + DVector::from_vec(vec![0.8, -0.6])).unwrap();
+                let mut terminal = TerminalJacobian::new(2, 2, k);
+                terminal.compute(&traj);
+                let rows = problem.control_set().rows(k);
+                let settings = SqpSettings::default();
+                let zeros = vec![0.0; k * 2];
+                let mut last = f64::INFINITY;
+                for mu in [0.0, 0.5, 5.0] {
+                    let mut model = QpModel {
+                        problem: &problem,
+                        traj: &traj,
+                        hess: &traj.stage_hess,
+                        cross: None,
+                        input_cross: None,
+                        grad: &zeros,
+                        u: &u,
+                        terminal: &terminal,
+                        damping: mu,
+                    };
+                    // dJ/du at u for the condensed form (the damping's gradient is 0 there).
+                    let mut grad = vec![0.0; k * 2];
+                    RolloutScratch::new(2, 2, k).model_gradient(&model, &u, &mut grad, &mut DVector::zeros(2));
+                    model.grad = &grad;
+                    let mut reference = QpStep::new(2, k * 2, rows.len());
+                    let mut condensed = CondensedQp::new(&problem, k, &rows, &settings).unwrap();
+                    assert_eq!(condensed.solve(&model, &mut reference).unwrap(), QpOutcome::Solved, "seed {seed} mu {mu}");
+                    let mut others = Vec::new();
+                    let mut step = QpStep::new(2, k * 2, rows.len());
+                    assert_eq!(SparseQp::new(&problem, k, &rows, &settings).unwrap().solve(&model, &mut step).unwrap(), QpOutcome::Solved);
+                    others.push(("sparse", step.controls.clone()));
+                    assert_eq!(
+                        RiccatiIpm::new(2, 2, k, &rows, 1e-10, 60).solve(&model, &mut step).unwrap(),
+                        QpOutcome::Solved,
+                        "seed {seed} mu {mu}: IPM"
+                    );
+                    others.push(("ipm", step.controls.clone()));
+                    if !active {
+                        assert_eq!(RiccatiQp::new(2, 2, k).solve(&model, &mut step).unwrap(), QpOutcome::Solved);
+                        others.push(("riccati", step.controls.clone()));
+                    }
+                    for (name, v) in &others {
+                        for (j, (&a, &b)) in v.iter().zip(&reference.controls).enumerate() {
+                            assert!((a - b).abs() < 1e-5, "seed {seed} mu {mu} {name} v[{j}]: {a} vs {b}");
+                        }
+                    }
+                    assert_eq!(active, reference.bound_duals.iter().any(|z| *z > 1e-3), "seed {seed}: bounds active");
+                    let length = reference.controls.iter().zip(&u).map(|(v, u)| (v - u) * (v - u)).sum::<f64>().sqrt();
+                    assert!(length < last, "seed {seed} mu {mu}: step {length} after {last}");
+                    last = length;
+                }
+            }
         }
     }
 }

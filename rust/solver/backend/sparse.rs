@@ -50,7 +50,7 @@ impl SparseQp {
         for _t in 0..k {
             for i in 0..nu {
                 for r in 0..=i {
-                    qp.p.nzval[idx] = v2[(r, i)];
+                    qp.p.nzval[idx] = v2[(r, i)] + if r == i { m.damping } else { 0.0 };
                     idx += 1;
                 }
             }
@@ -78,6 +78,11 @@ impl SparseQp {
         if m.traj.has_input_grad {
             for (t, g) in m.traj.input_grad.iter().enumerate() {
                 qp.q[t * nu..(t + 1) * nu].copy_from_slice(g.as_slice());
+            }
+        }
+        if m.damping > 0.0 {
+            for (q, u) in qp.q[..nv].iter_mut().zip(m.u) {
+                *q -= m.damping * u;
             }
         }
         let states = &m.traj.states;
