@@ -36,6 +36,8 @@ fn the_observer_sees_every_iteration() {
     // Light-dark's bounds are inactive at K = 20: every step is bound-free.
     assert!(seen.iter().all(|s| s.kind == StepKind::BoundFree), "{seen:?}");
     assert_eq!(plan.bound_free_solves, plan.iterations);
+    // Linear dynamics: never damped.
+    assert!(seen.iter().all(|s| s.damping == 0.0));
 }
 
 #[test]

@@ -202,3 +202,52 @@ fn closed_loop_trials_solve_a_long_plan_the_open_loop_ones_creep_on() {
     assert!((xk[0] + 4.0).abs() <= 1e-6 && (xk[1] - 5.0).abs() <= 1e-6, "terminal {xk:?}");
     assert!(closed.iterations < open.iterations, "{} vs {}", closed.iterations, open.iterations);
 }
+
+/// An observer that keeps what it saw where the test can read it after the solve.
+struct Shared(std::sync::Arc<std::sync::Mutex<solver::RecordingObserver>>);
+impl solver::SqpObserver for Shared {
+    fn observe(&mut self, info: &solver::IterationInfo) {
+        self.0.lock().unwrap().observe(info);
+    }
+}
+
+/// The Levenberg-Marquardt damping of a long plan follows its line search:
+/// after a cut step the next QP's mu is max(4 mu, floor) (the floor
+/// `damping` 2 max V_ii), after a full step mu / 2, or 0 below the floor.
+#[test]
+fn the_damping_rises_after_a_cut_step_and_falls_after_a_full_one() {
+    let mut p = problem();
+    p.set_goal(DVector::from_vec(vec![-4.0, 5.0, 0.0])).unwrap();
+    let floor = 0.1 * 2.0 * p.control_weight().diagonal().amax();
+    let cov = DMatrix::from_diagonal(&DVector::from_vec(vec![0.04, 0.04, 0.05]));
+    let b = GaussianMixture::new(vec![(1.0, DVector::from_vec(vec![0.0, 0.0, -0.3]), cov)]).unwrap().sample(1000, 3).unwrap();
+    let record = std::sync::Arc::new(std::sync::Mutex::new(solver::RecordingObserver::default()));
+    let mut solver = SqpSolver::new(p, SqpSettings::default()).unwrap();
+    solver.set_observer(Some(Box::new(Shared(record.clone()))));
+    let plan = solver.plan(&b, 100, None).unwrap();
+    assert_eq!(plan.status, SqpStatus::Solved, "{}", plan.message);
+    let seen = record.lock().unwrap().iterations.clone();
+    assert_eq!(seen[0].damping, 0.0, "the first QP is undamped");
+    for w in seen.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let expected = if a.alpha >= 1.0 {
+            if a.damping / 2.0 < floor {
+                0.0
+            } else {
+                a.damping / 2.0
+            }
+        } else {
+            (4.0 * a.damping).max(floor)
+        };
+        assert!(
+            (b.damping - expected).abs() <= 1e-12 * expected,
+            "iteration {}: alpha {} mu {} -> {}",
+            a.iteration,
+            a.alpha,
+            a.damping,
+            b.damping
+        );
+    }
+    assert!(seen.iter().any(|s| s.damping > 0.0), "no step was damped");
+    assert_eq!(seen.last().unwrap().damping, 0.0, "the last steps are undamped");
+}

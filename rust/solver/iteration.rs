@@ -171,6 +171,8 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             if let Some(p) = self.cancel.as_ref().and_then(|c| c.progress.as_ref()) {
                 p.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }
+            // The damping the step's QP was solved with (the search then updates it for the next).
+            let damping = self.ws.damping;
             let (kind, alpha) = match self.step_and_search(iter) {
                 Ok(accepted) => accepted,
                 Err(stop) => return stop,
@@ -199,6 +201,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                     alpha,
                     kind,
                     qp_iterations,
+                    damping,
                 });
             }
             if let Some(stop) = self.check_termination(iter, feas) {

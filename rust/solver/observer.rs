@@ -22,6 +22,9 @@ pub struct IterationInfo {
     pub kind: StepKind,
     /// Interior-point iterations of the step's QP (0 when bound-free).
     pub qp_iterations: u32,
+    /// The Levenberg-Marquardt damping mu of the step's QP (0: undamped;
+    /// `SqpSettings::damping`).
+    pub damping: f64,
 }
 
 /// Receives every iteration of a solve (Send + Sync: a solver may move between
@@ -37,8 +40,8 @@ pub struct StderrObserver;
 impl SqpObserver for StderrObserver {
     fn observe(&mut self, i: &IterationInfo) {
         eprintln!(
-            "sqp {:3}  cost {:.10e}  kkt {:.2e}  feas {:.2e}  comp {:.2e}  step {:.2e}  alpha {:.3}  {}  qp_it {}",
-            i.iteration, i.cost, i.kkt, i.feasibility, i.complementarity, i.step, i.alpha, i.kind, i.qp_iterations
+            "sqp {:3}  cost {:.10e}  kkt {:.2e}  feas {:.2e}  comp {:.2e}  step {:.2e}  alpha {:.3}  {}  qp_it {}  mu {:.1e}",
+            i.iteration, i.cost, i.kkt, i.feasibility, i.complementarity, i.step, i.alpha, i.kind, i.qp_iterations, i.damping
         );
     }
 }
