@@ -174,6 +174,167 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     }
 }
 
+/// ln(x) to within 3 ulp: for positive x (normal or subnormal), -inf
+/// at 0, +inf at +inf, NaN below 0 or at NaN; branch-free (the special
+/// cases are selects), so a loop over it vectorises. For the likelihoods'
+/// log-variances. ln x = e ln 2 + 2 atanh(s), s = (m - 1) / (m + 1), with
+/// x = 2^e m and m in [sqrt(1/2), sqrt(2)), so |s| <= 0.1716 and the atanh
+/// series s (1 + s^2 / 3 + s^4 / 5 + ...) is within 1e-17 by its 12th term.
+#[inline(always)]
+pub fn ln_positive(x: f64) -> f64 {
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // ln 2's leading 32 bits (fdlibm)
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // the rest
+    const TWO_54: f64 = 18_014_398_509_481_984.0;
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    // Subnormals scaled into the normal range first (exactly).
+    let small = x < f64::MIN_POSITIVE;
+    let xs = if small { x * TWO_54 } else { x };
+    let bits = xs.to_bits();
+    // The biased exponent as a float without an integer conversion: 2^52 + e_b - 2^52.
+    let eb = f64::from_bits(0x4330_0000_0000_0000 | (bits >> 52)) - TWO_52;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { 0.5 * m } else { m };
+    let e = eb - if small { 1023.0 + 54.0 } else { 1023.0 } + if big { 1.0 } else { 0.0 };
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let mut p = 1.0 / 23.0;
+    p = p * s2 + 1.0 / 21.0;
+    p = p * s2 + 1.0 / 19.0;
+    p = p * s2 + 1.0 / 17.0;
+    p = p * s2 + 1.0 / 15.0;
+    p = p * s2 + 1.0 / 13.0;
+    p = p * s2 + 1.0 / 11.0;
+    p = p * s2 + 1.0 / 9.0;
+    p = p * s2 + 1.0 / 7.0;
+    p = p * s2 + 1.0 / 5.0;
+    p = p * s2 + 1.0 / 3.0;
+    p = p * s2 + 1.0;
+    // e ln 2_hi is exact (|e| < 2^11, ln 2_hi has 32 bits).
+    let y = e * LN2_HI + (e * LN2_LO + 2.0 * s * p);
+    if x > 0.0 && x < f64::INFINITY {
+        y
+    } else if x == 0.0 {
+        f64::NEG_INFINITY
+    } else if x == f64::INFINITY {
+        f64::INFINITY
+    } else {
+        f64::NAN
+    }
+}
+
+/// atan2(y, x) to within 3 ulp for finite arguments (the signs of
+/// zeros as the C library takes them: atan2(+-0, -0) = +-pi, atan2(+-0, +0) =
+/// +-0), NaN when either is NaN; branch-free (selects), so a loop over it
+/// vectorises. For the bearings' likelihoods. The ratio t = min / max of
+/// |y|, |x| in [0, 1] is reduced to |u| <= tan(pi / 8) (u = (t - 1) / (t + 1)
+/// and pi / 4 added above tan(pi / 8), in one division of min -+ max), where the Taylor series of atan,
+/// u (1 - u^2 / 3 + u^4 / 5 - ...), is within 6e-17 by its 21st term.
+#[inline(always)]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    let (ax, ay) = (x.abs(), y.abs());
+    let swap = ay > ax;
+    let num = if swap { ax } else { ay };
+    let den = if swap { ay } else { ax };
+    // t > tan(pi / 8): u = (t - 1) / (t + 1) = (num - den) / (num + den), one division either way.
+    let reduce = num > TAN_PI_8 * den;
+    let q = if reduce { (num - den) / (num + den) } else { num / den };
+    let u = if den > 0.0 { q } else { 0.0 };
+    let u2 = u * u;
+    let mut p = 1.0 / 41.0;
+    p = p * u2 - 1.0 / 39.0;
+    p = p * u2 + 1.0 / 37.0;
+    p = p * u2 - 1.0 / 35.0;
+    p = p * u2 + 1.0 / 33.0;
+    p = p * u2 - 1.0 / 31.0;
+    p = p * u2 + 1.0 / 29.0;
+    p = p * u2 - 1.0 / 27.0;
+    p = p * u2 + 1.0 / 25.0;
+    p = p * u2 - 1.0 / 23.0;
+    p = p * u2 + 1.0 / 21.0;
+    p = p * u2 - 1.0 / 19.0;
+    p = p * u2 + 1.0 / 17.0;
+    p = p * u2 - 1.0 / 15.0;
+    p = p * u2 + 1.0 / 13.0;
+    p = p * u2 - 1.0 / 11.0;
+    p = p * u2 + 1.0 / 9.0;
+    p = p * u2 - 1.0 / 7.0;
+    p = p * u2 + 1.0 / 5.0;
+    p = p * u2 - 1.0 / 3.0;
+    p = p * u2 + 1.0;
+    let a = if reduce { FRAC_PI_4 + u * p } else { u * p };
+    let a = if swap { FRAC_PI_2 - a } else { a };
+    let a = if x.is_sign_negative() { PI - a } else { a };
+    let a = a.copysign(y);
+    if x.is_nan() || y.is_nan() {
+        f64::NAN
+    } else {
+        a
+    }
+}
+
+/// The largest |x| [`sin_cos`] reduces accurately (its three-part pi / 2).
+pub const SIN_COS_LIMIT: f64 = 1e5;
+
+/// (sin x, cos x) to within 2 ulp (absolute 2^-53 near a zero) for |x| <=
+/// [`SIN_COS_LIMIT`] (beyond it the reduction loses digits: callers take the
+/// library's there); branch-free, so a loop over it vectorises. For the
+/// particles' headings. x = k pi / 2 + r by a three-part pi / 2 (Cody and
+/// Waite; k pi_1 and k pi_2 exact for |k| < 2^20), |r| <= pi / 4, where the
+/// Taylor series of sin and cos are within 1e-19 by r^17 / 17! and
+/// r^18 / 18!; the quadrant k mod 4 swaps and negates them.
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    const PI2_1: f64 = 1.570_796_326_734_125_6; // pi / 2's leading 32 bits
+    const PI2_2: f64 = 6.077_100_506_303_966e-11; // the next 32
+    const PI2_3: f64 = 2.022_266_248_795_950_6e-21; // the rest
+    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
+    let t = x * std::f64::consts::FRAC_2_PI + SHIFTER;
+    let k = t - SHIFTER;
+    let r = ((x - k * PI2_1) - k * PI2_2) - k * PI2_3;
+    let r2 = r * r;
+    let mut sp = -1.0 / 355_687_428_096_000.0; // -1 / 17!
+    sp = sp * r2 + 1.0 / 1_307_674_368_000.0;
+    sp = sp * r2 - 1.0 / 6_227_020_800.0;
+    sp = sp * r2 + 1.0 / 39_916_800.0;
+    sp = sp * r2 - 1.0 / 362_880.0;
+    sp = sp * r2 + 1.0 / 5_040.0;
+    sp = sp * r2 - 1.0 / 120.0;
+    sp = sp * r2 + 1.0 / 6.0;
+    let sin_r = r - r * r2 * sp;
+    let mut cp = 1.0 / 6_402_373_705_728_000.0; // 1 / 18!
+    cp = cp * r2 - 1.0 / 20_922_789_888_000.0;
+    cp = cp * r2 + 1.0 / 87_178_291_200.0;
+    cp = cp * r2 - 1.0 / 479_001_600.0;
+    cp = cp * r2 + 1.0 / 3_628_800.0;
+    cp = cp * r2 - 1.0 / 40_320.0;
+    cp = cp * r2 + 1.0 / 720.0;
+    cp = cp * r2 - 1.0 / 24.0;
+    cp = cp * r2 + 0.5;
+    let cos_r = 1.0 - r2 * cp;
+    // k mod 4 from t's low mantissa bits (t = 1.5 2^52 + k exactly).
+    let q = t.to_bits();
+    let (s, c) = if q & 1 == 1 { (cos_r, -sin_r) } else { (sin_r, cos_r) };
+    let s = if q & 2 == 2 { -s } else { s };
+    let c = if q & 2 == 2 { -c } else { c };
+    (s, c)
+}
+
+/// `e` moved by a multiple of 2 pi into [-pi, pi] (either end for an odd
+/// multiple of pi), branch-free: for residuals that enter squared (a
+/// bearing's), where [`crate::models::angle::wrap_angle`]'s (-pi, pi] and
+/// its exact remainder are not needed. Exact to round-off for |e| < 1e6.
+#[inline(always)]
+pub fn wrap_residual(e: f64) -> f64 {
+    const TAU_HI: f64 = std::f64::consts::TAU;
+    const TAU_LO: f64 = 2.449_293_598_294_706_4e-16; // 2 pi - TAU_HI
+    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
+    let k = (e * (1.0 / TAU_HI) + SHIFTER) - SHIFTER;
+    (e - k * TAU_HI) - k * TAU_LO
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,5 +424,111 @@ mod tests {
         assert_eq!(exp_nonpositive(0.0), 1.0);
         assert_eq!(exp_nonpositive(-709.0), 0.0);
         assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+    }
+
+    /// The largest |a - b| over the test points, in units of b's ulp (at least 2^-1074).
+    fn ulps(a: f64, b: f64) -> f64 {
+        if a == b {
+            return 0.0;
+        }
+        let ulp = (f64::from_bits(b.abs().to_bits() + 1) - b.abs()).max(f64::from_bits(1));
+        (a - b).abs() / ulp
+    }
+
+    #[test]
+    fn ln_positive_is_the_log_to_three_ulp_with_its_special_values() {
+        let mut rng = SmallRng::seed_from_u64(5);
+        let mut worst = 0.0f64;
+        for _ in 0..400_000 {
+            // Log-uniform over the normal range, and near 1 (where ln is small).
+            let e: f64 = rand::Rng::random_range(&mut rng, -1020.0..1020.0);
+            for x in [2f64.powf(e), 1.0 + rand::Rng::random_range(&mut rng, -0.3..0.4)] {
+                worst = worst.max(ulps(ln_positive(x), x.ln()));
+            }
+        }
+        assert!(worst <= 3.0, "{worst} ulp");
+        for x in [1.0, 2.0, 0.5, std::f64::consts::SQRT_2, f64::MIN_POSITIVE, f64::MAX, 1e-310, 5e-324, 0.9999999999999999] {
+            assert!(ulps(ln_positive(x), x.ln()) <= 3.0, "ln({x:e}): {} vs {}", ln_positive(x), x.ln());
+        }
+        assert_eq!(ln_positive(1.0), 0.0);
+        assert_eq!(ln_positive(0.0), f64::NEG_INFINITY);
+        assert_eq!(ln_positive(f64::INFINITY), f64::INFINITY);
+        assert!(ln_positive(-1.0).is_nan() && ln_positive(f64::NAN).is_nan() && ln_positive(-0.0) == f64::NEG_INFINITY);
+    }
+
+    #[test]
+    fn atan2_is_the_librarys_to_three_ulp_with_its_signs_of_zero() {
+        let mut rng = SmallRng::seed_from_u64(6);
+        let mut worst = 0.0f64;
+        for i in 0..400_000 {
+            let scale = if i % 2 == 0 { 1.0 } else { 10f64.powi(rand::Rng::random_range(&mut rng, -300..300)) };
+            let y = rand::Rng::random_range(&mut rng, -1.0..1.0) * scale;
+            let x = rand::Rng::random_range(&mut rng, -1.0..1.0) * if i % 3 == 0 { scale } else { 1.0 };
+            worst = worst.max(ulps(atan2(y, x), y.atan2(x)));
+        }
+        assert!(worst <= 3.0, "{worst} ulp");
+        let special = [
+            (0.0, 1.0),
+            (-0.0, 1.0),
+            (0.0, -1.0),
+            (-0.0, -1.0),
+            (1.0, 0.0),
+            (-1.0, 0.0),
+            (0.0, 0.0),
+            (-0.0, 0.0),
+            (0.0, -0.0),
+            (-0.0, -0.0),
+            (1.0, 1.0),
+            (-1.0, -1.0),
+            (1.0, -1.0),
+            (3.0, 3.0),
+            (1e-300, -1e300),
+        ];
+        for (y, x) in special {
+            let (a, b) = (atan2(y, x), f64::atan2(y, x));
+            assert!(ulps(a, b) <= 1.0 && a.is_sign_negative() == b.is_sign_negative(), "atan2({y}, {x}) = {a} vs {b}");
+        }
+        assert!(atan2(f64::NAN, 1.0).is_nan() && atan2(1.0, f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn wrap_residual_is_wrap_angle_up_to_the_end_of_the_interval() {
+        let mut rng = SmallRng::seed_from_u64(7);
+        for _ in 0..100_000 {
+            let e: f64 = rand::Rng::random_range(&mut rng, -40.0..40.0);
+            let (a, b) = (wrap_residual(e), crate::models::angle::wrap_angle(e));
+            assert!(a.abs() <= std::f64::consts::PI + 1e-15);
+            // The same angle: equal, or both at an end (+-pi).
+            let d = (a - b).abs();
+            assert!(d <= 4e-15 || (d - std::f64::consts::TAU).abs() <= 4e-15, "{e}: {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn sin_cos_is_the_librarys_to_two_ulp_within_its_limit() {
+        let mut rng = SmallRng::seed_from_u64(8);
+        let (mut worst_s, mut worst_c) = (0.0f64, 0.0f64);
+        // Within 2 ulp, or 2^-53 absolute where the value is near a zero.
+        let err = |a: f64, b: f64| ulps(a, b).min((a - b).abs() / f64::EPSILON * 2.0);
+        for i in 0..400_000 {
+            let x = if i % 2 == 0 {
+                rand::Rng::random_range(&mut rng, -7.0..7.0)
+            } else {
+                rand::Rng::random_range(&mut rng, -SIN_COS_LIMIT..SIN_COS_LIMIT)
+            };
+            let (s, c) = sin_cos(x);
+            let (sl, cl) = x.sin_cos();
+            worst_s = worst_s.max(err(s, sl));
+            worst_c = worst_c.max(err(c, cl));
+        }
+        assert!(worst_s <= 2.0 && worst_c <= 2.0, "sin {worst_s} ulp, cos {worst_c} ulp");
+        for x in
+            [0.0, -0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::PI, -std::f64::consts::PI, 1e-300, 3.0 * std::f64::consts::FRAC_PI_4]
+        {
+            let ((s, c), (sl, cl)) = (sin_cos(x), x.sin_cos());
+            assert!(err(s, sl) <= 2.0 && err(c, cl) <= 2.0, "sin_cos({x}) = ({s}, {c}) vs ({sl}, {cl})");
+        }
+        assert_eq!(sin_cos(0.0), (0.0, 1.0));
+        assert!(sin_cos(f64::NAN).0.is_nan());
     }
 }

@@ -16,6 +16,7 @@ use nalgebra::{DMatrix, DVector};
 use super::angle::wrap_angle;
 use super::information::{project_psd, InformationModel};
 use crate::error::{check_finite, BeliefPlanError, Result};
+use crate::filter::kernels::{atan2, ln_positive, wrap_residual};
 
 /// One landmark: position and the noise of its measurement,
 /// variance = sigma0^2 + sigma1^2 r^2 at distance r.
@@ -40,6 +41,25 @@ impl Landmark {
     fn variance(&self, r2: f64) -> f64 {
         self.sigma0 * self.sigma0 + self.sigma1 * self.sigma1 * r2
     }
+}
+
+/// Particles a block of [`BearingSensor::log_likelihoods_with_ranges`].
+const LIKELIHOOD_BLOCK: usize = 128;
+
+/// One landmark's range and bearing log-likelihood at position (px, py) and
+/// heading `heading`, for measured range `zr` and bearing `zb`: both parts
+/// share the variance v = sigma0^2 + sigma1^2 r^2, so
+/// -(e_r^2 + e_b^2) / (2 v) - ln v (the constant -ln 2 pi left out). The
+/// branch-free atan2, ln and wrap of [`crate::filter::kernels`] (within 3
+/// ulp of the library's), so that a loop over particles vectorises.
+#[inline(always)]
+fn range_bearing_term(l: &Landmark, px: f64, py: f64, heading: f64, zr: f64, zb: f64) -> f64 {
+    let (dx, dy) = (px - l.position[0], py - l.position[1]);
+    let r2 = dx * dx + dy * dy;
+    let v = l.variance(r2);
+    let er = zr - r2.sqrt();
+    let eb = wrap_residual(zb - (atan2(-dy, -dx) - heading));
+    -0.5 * (er * er + eb * eb) / v - ln_positive(v)
 }
 
 fn check_layout(dim: usize, position: [usize; 2], heading: Option<usize>, landmarks: &[Landmark], weight: f64) -> Result<()> {
@@ -234,17 +254,41 @@ impl BearingSensor {
     /// the two sensors apart take two of each.
     pub(crate) fn log_likelihood_with_ranges(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
         let m = self.landmarks.len();
+        let (px, py) = (x[self.position[0]], x[self.position[1]]);
         let heading = self.heading.map_or(0.0, |h| x[h]);
         let mut total = 0.0;
         for (k, l) in self.landmarks.iter().enumerate() {
-            let d = self.offset(x, l);
-            let r2 = d[0] * d[0] + d[1] * d[1];
-            let v = l.variance(r2);
-            let er = z[k] - r2.sqrt();
-            let eb = wrap_angle(z[m + k] - ((-d[1]).atan2(-d[0]) - heading));
-            total += -0.5 * (er * er + eb * eb) / v - v.ln();
+            total += range_bearing_term(l, px, py, heading, z[k], z[m + k]);
         }
         total
+    }
+
+    /// [`Self::log_likelihood_with_ranges`] over a block of particles (`out`
+    /// one value a particle), bit for bit its values: the same terms summed
+    /// in the same order, landmark by landmark over blocks of
+    /// [`LIKELIHOOD_BLOCK`] particles gathered into columns, so that the loop
+    /// over a block vectorises (inlined into [`wide`]'s body).
+    #[inline(always)]
+    pub(crate) fn log_likelihoods_with_ranges(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
+        let (d, m) = (self.dim, self.landmarks.len());
+        let [ix, iy] = self.position;
+        let n = particles.len() / d;
+        let (mut px, mut py, mut th) = ([0.0; LIKELIHOOD_BLOCK], [0.0; LIKELIHOOD_BLOCK], [0.0; LIKELIHOOD_BLOCK]);
+        for (block, o) in particles[..n * d].chunks(LIKELIHOOD_BLOCK * d).zip(out[..n].chunks_mut(LIKELIHOOD_BLOCK)) {
+            let b = o.len();
+            for (i, p) in block.chunks_exact(d).enumerate() {
+                px[i] = p[ix];
+                py[i] = p[iy];
+                th[i] = self.heading.map_or(0.0, |h| p[h]);
+            }
+            o.fill(0.0);
+            for (k, l) in self.landmarks.iter().enumerate() {
+                let (zr, zb) = (z[k], z[m + k]);
+                for (((o, &x), &y), &h) in o.iter_mut().zip(&px[..b]).zip(&py[..b]).zip(&th[..b]) {
+                    *o += range_bearing_term(l, x, y, h, zr, zb);
+                }
+            }
+        }
     }
     /// The Jacobian row of landmark k scaled by R_k^(1/2): l_k(x) = sqrt(R_k) H_k.
     fn scaled_row(&self, x: &DVector<f64>, l: &Landmark) -> DVector<f64> {

@@ -16,6 +16,7 @@ use super::angle::wrap_angle;
 use super::information::InformationModel;
 use super::landmarks::{BearingSensor, Landmark, RangeSensor};
 use crate::error::Result;
+use crate::filter::kernels::wide;
 
 /// Range and bearing (relative to the heading) to each landmark.
 #[derive(Debug, Clone)]
@@ -132,6 +133,13 @@ impl InformationModel for RangeBearingSensor {
     /// Both parts at once (one offset and one log of the variance a landmark).
     fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
         self.bearing.log_likelihood_with_ranges(x, z)
+    }
+    /// The same values over a block of particles, vectorised (AVX2 where the CPU has it).
+    fn log_likelihoods(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
+        wide(
+            #[inline(always)]
+            || self.bearing.log_likelihoods_with_ranges(particles, z, out),
+        )
     }
     fn sample_observation(&self, x: &DVector<f64>, xi: &[f64], z: &mut DVector<f64>) {
         let mut r = DMatrix::zeros(2 * self.m, 2 * self.m);

@@ -12,6 +12,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::dynamics::{check_psd, Dynamics};
 use crate::error::{check_finite, BeliefPlanError, Result};
+use crate::filter::kernels::{sin_cos, wide, SIN_COS_LIMIT};
 
 /// The heading's index in the unicycle's state.
 pub const HEADING: usize = 2;
@@ -79,14 +80,38 @@ impl Dynamics for UnicycleDynamics {
         self.step(x, u, out);
         *out += w;
     }
+    /// Over blocks of particles: the headings' sines and cosines by a
+    /// branch-free `sin_cos` (vectorised; the library's beyond |theta| =
+    /// 1e5), then the steps. Within 2 ulp of the sines and
+    /// cosines of [`Dynamics::step`], so within a few ulp of its states.
     fn step_particles(&self, particles: &mut [f64], u: &DVector<f64>, w: &[f64]) {
+        const BLOCK: usize = 128;
         let (dv, dw) = (self.dt * u[0], self.dt * u[1]);
-        for (p, ws) in particles.chunks_exact_mut(3).zip(w.chunks_exact(3)) {
-            let (s, c) = p[2].sin_cos();
-            p[0] += dv * c + ws[0];
-            p[1] += dv * s + ws[1];
-            p[2] += dw + ws[2];
-        }
+        wide(
+            #[inline(always)]
+            || {
+                let (mut th, mut sn, mut cs) = ([0.0; BLOCK], [0.0; BLOCK], [0.0; BLOCK]);
+                for (block, wb) in particles.chunks_mut(3 * BLOCK).zip(w.chunks(3 * BLOCK)) {
+                    let b = block.len() / 3;
+                    for (t, p) in th.iter_mut().zip(block.chunks_exact(3)) {
+                        *t = p[2];
+                    }
+                    for ((t, s), c) in th[..b].iter().zip(&mut sn[..b]).zip(&mut cs[..b]) {
+                        (*s, *c) = sin_cos(*t);
+                    }
+                    for (i, t) in th[..b].iter().enumerate() {
+                        if !(t.abs() <= SIN_COS_LIMIT) {
+                            (sn[i], cs[i]) = t.sin_cos();
+                        }
+                    }
+                    for ((p, ws), (s, c)) in block.chunks_exact_mut(3).zip(wb.chunks_exact(3)).zip(sn.iter().zip(&cs)) {
+                        p[0] += dv * c + ws[0];
+                        p[1] += dv * s + ws[1];
+                        p[2] += dw + ws[2];
+                    }
+                }
+            },
+        )
     }
     fn angles(&self) -> &[usize] {
         &[HEADING]
@@ -204,6 +229,42 @@ mod tests {
         m.step_particles(&mut ps, &u, &w);
         for (a, b) in ps.iter().zip(&expected) {
             assert!((a - b).abs() < 1e-15);
+        }
+    }
+
+    /// Over many blocks (and their remainder), headings of every size (the
+    /// library's sine and cosine beyond the fast reduction's limit): within
+    /// a few ulp of the per-particle step, NaN where the heading is NaN.
+    #[test]
+    fn blocked_steps_match_the_per_particle_step_for_any_heading() {
+        use rand::{Rng, SeedableRng};
+        let m = model();
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(4);
+        let n = 1000;
+        let mut ps: Vec<f64> = (0..3 * n)
+            .map(|i| match (i % 3, i % 7) {
+                (2, 0) => rng.random_range(-1e9..1e9),
+                (2, 1) => rng.random_range(-1e5..1e5),
+                _ => rng.random_range(-4.0..4.0),
+            })
+            .collect();
+        ps[3 * 17 + 2] = f64::NAN;
+        let w: Vec<f64> = (0..3 * n).map(|_| rng.random_range(-0.01..0.01)).collect();
+        let u = DVector::from_vec(vec![0.8, -0.3]);
+        let mut expected = Vec::new();
+        for i in 0..n {
+            let mut out = DVector::zeros(3);
+            let x = DVector::from_column_slice(&ps[3 * i..3 * i + 3]);
+            m.step_with_noise(&x, &u, &DVector::from_column_slice(&w[3 * i..3 * i + 3]), &mut out);
+            expected.extend(out.iter().copied());
+        }
+        m.step_particles(&mut ps, &u, &w);
+        for (i, (a, b)) in ps.iter().zip(&expected).enumerate() {
+            if i / 3 == 17 {
+                assert!(a.is_nan() == b.is_nan(), "particle 17: {a} vs {b}");
+                continue;
+            }
+            assert!((a - b).abs() <= 4.0 * f64::EPSILON * b.abs().max(1.0), "{i}: {a} vs {b}");
         }
     }
 
