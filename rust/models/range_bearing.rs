@@ -178,6 +178,30 @@ mod tests {
         }
     }
 
+    /// The block path (landmark by landmark over columns of particles,
+    /// vectorised) gives the per-particle values bit for bit, over several
+    /// blocks and a remainder, on the usual layout and on one with the
+    /// position and heading elsewhere in a longer state.
+    #[test]
+    fn block_likelihoods_are_the_per_particle_ones_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let lms = vec![Landmark::new([2.0, 1.0], 0.05, 0.1).unwrap(), Landmark::new([-1.0, 3.0], 0.05, 0.05).unwrap()];
+        let other = RangeBearingSensor::new(5, [3, 0], 1, lms, 1.0, 0.5, 4).unwrap();
+        for s in [sensor(), other] {
+            let d = s.state_dim();
+            let n = 1000;
+            let particles: Vec<f64> = (0..n * d).map(|_| rng.random_range(-6.0..6.0)).collect();
+            let z: Vec<f64> = (0..4).map(|_| rng.random_range(-3.0..3.0)).collect();
+            let mut block = vec![0.0; n];
+            s.log_likelihoods(&particles, &z, &mut block);
+            for (i, b) in block.iter().enumerate() {
+                let x = DVector::from_column_slice(&particles[i * d..(i + 1) * d]);
+                assert_eq!(b.to_bits(), s.log_likelihood(&x, &z).to_bits(), "particle {i}");
+            }
+        }
+    }
+
     #[test]
     fn jacobian_matches_finite_differences_and_w_is_h_r_h() {
         let s = sensor();
