@@ -237,7 +237,7 @@ fn the_damping_rises_after_a_cut_step_and_falls_after_a_full_one() {
                 a.damping / 2.0
             }
         } else {
-            (4.0 * a.damping).max(floor)
+            (4.0 * a.damping).max(floor).min(1e8 * floor)
         };
         assert!(
             (b.damping - expected).abs() <= 1e-12 * expected,
@@ -250,4 +250,31 @@ fn the_damping_rises_after_a_cut_step_and_falls_after_a_full_one() {
     }
     assert!(seen.iter().any(|s| s.damping > 0.0), "no step was damped");
     assert_eq!(seen.last().unwrap().damping, 0.0, "the last steps are undamped");
+}
+
+/// The line search's value-only cost (no derivatives, the uncertainty term
+/// by its value alone, no PSD projection) is the full evaluation's value bit
+/// for bit: with the bearing's indefinite curvature and with an obstacle's
+/// penalty, at random controls.
+#[test]
+fn the_value_alone_is_the_full_evaluations_bit_for_bit() {
+    use rand::{Rng, SeedableRng};
+    let mut pen = ObstaclePenalty::new(3).unwrap();
+    // Mostly on the position (the heading weighs little).
+    pen.add_ellipsoid(DVector::from_vec(vec![2.0, 0.5, 0.0]), DMatrix::from_diagonal(&DVector::from_vec(vec![4.0, 1.5, 0.01])), 1.0)
+        .unwrap();
+    let plain = problem();
+    let walled = problem().with_penalty(Arc::new(pen)).unwrap();
+    let moments = BeliefMoments::new(DVector::from_vec(vec![0.0, 0.0, 0.3]), DMatrix::identity(3, 3) * 0.05).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let k = 20;
+    for p in [&plain, &walled] {
+        for _ in 0..20 {
+            let u: Vec<f64> = (0..2 * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let cost = BeliefCost::new(p, &moments, k, &u).unwrap();
+            let value = cost.evaluate(&u).unwrap();
+            let (full, _) = cost.evaluate_with_gradient(&u).unwrap();
+            assert_eq!(value.to_bits(), full.to_bits(), "{value} vs {full}");
+        }
+    }
 }

@@ -426,7 +426,7 @@ impl<'p> BeliefCost<'p> {
         let t = self.horizon;
         traj.stage_grad[t - 1].fill(0.0);
         traj.stage_hess[t - 1].fill(0.0);
-        let v = self.node_terms(t, traj).0;
+        let v = self.node_terms(t, traj, true).0;
         self.project_stage(t, traj);
         v
     }
@@ -438,7 +438,10 @@ impl<'p> BeliefCost<'p> {
 
     /// Stage t's uncertainty and penalty terms at x_t, added to the stage
     /// buffers (gradient, unprojected Hessian); (value, unweighted penalty).
-    fn node_terms(&self, t: usize, traj: &mut Trajectory) -> (f64, f64) {
+    /// Without `derivatives` the uncertainty term is evaluated by its value
+    /// alone ([`InformationModel::uncertainty_value`]: the same bits) and the
+    /// buffers are left unspecified.
+    fn node_terms(&self, t: usize, traj: &mut Trajectory, derivatives: bool) -> (f64, f64) {
         let p = self.problem;
         let rho = p.information_scale();
         let beta = self.penalty_weight;
@@ -449,7 +452,12 @@ impl<'p> BeliefCost<'p> {
         let mut penalty = 0.0;
         if rho > 0.0 {
             let sigma = if self.follow { &traj.sigmas[t - 1] } else { &self.sigmas[t - 1] };
-            let v = p.information().uncertainty_cost(x, sigma, &mut traj.scratch_g, &mut traj.scratch_h);
+            let info = p.information();
+            let v = if derivatives {
+                info.uncertainty_cost(x, sigma, &mut traj.scratch_g, &mut traj.scratch_h)
+            } else {
+                info.uncertainty_value(x, sigma, &mut traj.scratch_g, &mut traj.scratch_h)
+            };
             total += rho * v;
             g.axpy(rho, &traj.scratch_g, 1.0);
             *h += rho * &traj.scratch_h;
@@ -628,7 +636,10 @@ impl<'p> BeliefCost<'p> {
     }
 
     /// Cost of the rolled-out trajectory; with `derivatives`, also the stage
-    /// gradients and PSD Hessians and the Jacobians A_t, B_t.
+    /// gradients and PSD Hessians and the Jacobians A_t, B_t (without, the
+    /// same value, bit for bit, and the stage buffers unspecified: the line
+    /// search's trials; the uncertainty term by its value alone, no PSD
+    /// projection).
     pub fn stage_costs(&self, traj: &mut Trajectory, derivatives: bool) -> f64 {
         let k = self.horizon;
         traj.curvature_differs = false;
@@ -651,12 +662,14 @@ impl<'p> BeliefCost<'p> {
         let mut total = 0.0;
         let last = if self.terminal_stage { k } else { k - 1 };
         for t in 1..=last {
-            let (v, pen) = self.node_terms(t, traj);
+            let (v, pen) = self.node_terms(t, traj, derivatives);
             total += v;
             traj.penalty += pen;
         }
-        for t in 1..=k {
-            self.project_stage(t, traj);
+        if derivatives {
+            for t in 1..=k {
+                self.project_stage(t, traj);
+            }
         }
         if self.segment_samples > 1 && self.penalised() {
             for t in 1..=k {

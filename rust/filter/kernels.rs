@@ -223,7 +223,8 @@ pub fn ln_positive(x: f64) -> f64 {
     }
 }
 
-/// atan2(y, x) to within 3 ulp for finite arguments (the signs of
+/// atan2(y, x) to within 3 ulp for finite arguments (NaN for two infinite
+/// ones, where the library gives an odd multiple of pi / 4; the signs of
 /// zeros as the C library takes them: atan2(+-0, -0) = +-pi, atan2(+-0, +0) =
 /// +-0), NaN when either is NaN; branch-free (selects), so a loop over it
 /// vectorises. For the bearings' likelihoods. The ratio t = min / max of
@@ -240,7 +241,9 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     let den = if swap { ay } else { ax };
     // t > tan(pi / 8): u = (t - 1) / (t + 1) = (num - den) / (num + den), one division either way.
     let reduce = num > TAN_PI_8 * den;
-    let q = if reduce { (num - den) / (num + den) } else { num / den };
+    // Halved (exactly) where num + den would overflow.
+    let h = if den > 0.25 * f64::MAX { 0.5 } else { 1.0 };
+    let q = if reduce { (num * h - den * h) / (num * h + den * h) } else { num / den };
     let u = if den > 0.0 { q } else { 0.0 };
     let u2 = u * u;
     let mut p = 1.0 / 41.0;
@@ -278,7 +281,7 @@ pub fn atan2(y: f64, x: f64) -> f64 {
 /// The largest |x| [`sin_cos`] reduces accurately (its three-part pi / 2).
 pub const SIN_COS_LIMIT: f64 = 1e5;
 
-/// (sin x, cos x) to within 2 ulp (absolute 2^-53 near a zero) for |x| <=
+/// (sin x, cos x) to within 2 ulp of the library's (absolute 2^-53 near a zero) for |x| <=
 /// [`SIN_COS_LIMIT`] (beyond it the reduction loses digits: callers take the
 /// library's there); branch-free, so a loop over it vectorises. For the
 /// particles' headings. x = k pi / 2 + r by a three-part pi / 2 (Cody and
@@ -303,7 +306,8 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     sp = sp * r2 + 1.0 / 5_040.0;
     sp = sp * r2 - 1.0 / 120.0;
     sp = sp * r2 + 1.0 / 6.0;
-    let sin_r = r - r * r2 * sp;
+    // The sign of r (sin(-0) = -0; sin r has r's sign for |r| <= pi / 4).
+    let sin_r = (r - r * r2 * sp).copysign(r);
     let mut cp = 1.0 / 6_402_373_705_728_000.0; // 1 / 18!
     cp = cp * r2 - 1.0 / 20_922_789_888_000.0;
     cp = cp * r2 + 1.0 / 87_178_291_200.0;
@@ -325,7 +329,10 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 /// `e` moved by a multiple of 2 pi into [-pi, pi] (either end for an odd
 /// multiple of pi), branch-free: for residuals that enter squared (a
 /// bearing's), where [`crate::models::angle::wrap_angle`]'s (-pi, pi] and
-/// its exact remainder are not needed. Exact to round-off for |e| < 1e6.
+/// its exact remainder are not needed. Within half an ulp of the exact
+/// remainder for |e| up to about 47 (k 2 pi_hi exact for |k| <= 7), an
+/// absolute error below |e| 2^-52 up to 2^51, meaningless beyond: for
+/// residuals of wrapped angles (a bearing's lies within 3 pi).
 #[inline(always)]
 pub fn wrap_residual(e: f64) -> f64 {
     const TAU_HI: f64 = std::f64::consts::TAU;
@@ -489,6 +496,10 @@ mod tests {
             assert!(ulps(a, b) <= 1.0 && a.is_sign_negative() == b.is_sign_negative(), "atan2({y}, {x}) = {a} vs {b}");
         }
         assert!(atan2(f64::NAN, 1.0).is_nan() && atan2(1.0, f64::NAN).is_nan());
+        // Near the overflow threshold (the reduction's sum halved).
+        for (y, x) in [(1e308, 1.7e308), (-1.7e308, 1.2e308), (f64::MAX, f64::MAX), (1.7e308, -1e308)] {
+            assert!(ulps(atan2(y, x), f64::atan2(y, x)) <= 3.0, "atan2({y:e}, {x:e}) = {} vs {}", atan2(y, x), f64::atan2(y, x));
+        }
     }
 
     #[test]
@@ -529,6 +540,7 @@ mod tests {
             assert!(err(s, sl) <= 2.0 && err(c, cl) <= 2.0, "sin_cos({x}) = ({s}, {c}) vs ({sl}, {cl})");
         }
         assert_eq!(sin_cos(0.0), (0.0, 1.0));
+        assert!(sin_cos(-0.0).0 == 0.0 && sin_cos(-0.0).0.is_sign_negative());
         assert!(sin_cos(f64::NAN).0.is_nan());
     }
 }

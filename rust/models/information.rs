@@ -136,6 +136,15 @@ pub trait InformationModel: Send + Sync + std::fmt::Debug {
         project_psd(hess);
         value
     }
+
+    /// phi(x; Sigma) alone: the value [`Self::uncertainty_cost`] returns, bit
+    /// for bit (the line search's trials need no derivatives). The default
+    /// calls `uncertainty_cost` (`grad` and `hess` are scratch); a model whose
+    /// derivatives cost many evaluations (a sensor written in Python)
+    /// overrides it.
+    fn uncertainty_value(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
+        self.uncertainty_cost(x, sigma, grad, hess)
+    }
 }
 
 /// Gaussian log-density (without the 2 pi constant) of residual `r` under

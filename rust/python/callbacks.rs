@@ -629,6 +629,19 @@ impl InformationModel for PythonSensor {
         project_psd(hess);
         f0
     }
+    /// trace(W(x) Sigma) from one evaluation of W (the value
+    /// `uncertainty_cost` computes first, the same bits); NaN when a callable failed.
+    fn uncertainty_value(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, _grad: &mut DVector<f64>, _hess: &mut DMatrix<f64>) -> f64 {
+        let n = self.nx;
+        let mut w = DMatrix::zeros(n, n);
+        self.information_weight(x, &mut w);
+        let f0 = w.dot(sigma);
+        if f0.is_finite() {
+            f0
+        } else {
+            f64::NAN
+        }
+    }
     /// The Gaussian log-density of z - h(x), the `angles` components of the
     /// residual wrapped to (-pi, pi]; NaN when a callable failed.
     fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {

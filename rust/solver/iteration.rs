@@ -267,8 +267,8 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
 
     /// The Levenberg-Marquardt damping of the next QP from this step's
     /// length (nonlinear dynamics only, `SqpSettings::damping`): raised 4x
-    /// (to at least its floor) when the line search cut the step, halved
-    /// (to 0 below the floor) when it took it whole.
+    /// (to at least its floor, at most 1e8 floors) when the line search cut
+    /// the step, halved (to 0 below the floor) when it took it whole.
     fn update_damping(&mut self, alpha: f64) {
         let problem = self.cost.problem();
         if self.settings.damping == 0.0 || problem.dynamics().is_linear() {
@@ -282,7 +282,8 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                 ws.damping = 0.0;
             }
         } else {
-            ws.damping = (4.0 * ws.damping).max(floor);
+            // At most 1e8 floors (a step the terminal constraint drives is not shortened by it).
+            ws.damping = (4.0 * ws.damping).max(floor).min(1e8 * floor);
         }
     }
 

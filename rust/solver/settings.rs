@@ -265,7 +265,8 @@ sqp_settings! {
     closed_loop_search: bool = true;
     /// Nonlinear dynamics: Levenberg-Marquardt damping of the QP steps. After a step the
     /// line search cut (step length below 1), the next QP adds mu/2 |v - u|^2 with
-    /// mu = max(4 mu, `damping` 2 max_i V_ii) (V the control weight); after a full step mu
+    /// mu = max(4 mu, `damping` 2 max_i V_ii) (V the control weight; at most 1e8 times that
+    /// floor); after a full step mu
     /// halves, to 0 below that floor. A Gauss-Newton step of a long nonlinear plan that
     /// overshoots its linearisation is then shortened and turned toward the gradient, instead
     /// of being cut back along the same direction at every iteration. 0: no damping (linear
