@@ -291,8 +291,12 @@ class PythonSensor:
         noise_covariance: Callable[[_F64], Any],
         cost_weight: Optional[Callable[[_F64], Any]] = None,
         angles: Sequence[int] = ...,  # ()
+        vectorized: bool = False,
     ) -> Self:
-        """`observe(x) -> z`, `jacobian(x) -> H`, `noise_covariance(x) -> R`; `cost_weight(x)` the designed R of W = H^T R H (default: the noise covariance); `angles` the angle components of z."""
+        """`observe(x) -> z`, `jacobian(x) -> H`, `noise_covariance(x) -> R`; `cost_weight(x)` the designed R of W = H^T R H (default: the noise covariance); `angles` the angle components of z; `vectorized`: every callable takes an (M, n_x) array of states and returns its outputs stacked along a first axis of length M."""
+    @property
+    def vectorized(self) -> bool:
+        """Whether the callables take (M, n_x) arrays of states."""
     @property
     def state_dim(self) -> int:
         """n_x."""

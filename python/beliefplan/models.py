@@ -24,7 +24,7 @@ which puts them into a scenario.
     trajectory, and differences the Jacobians for the dynamics' curvature;
     the filter's prediction calls ``step`` once per step for all particles.
 
-``PythonSensor(state_dim, observation_dim, observe, jacobian, noise_covariance, cost_weight=None, angles=())``
+``PythonSensor(state_dim, observation_dim, observe, jacobian, noise_covariance, cost_weight=None, angles=(), vectorized=False)``
     ``observe(x) -> z`` (n_z,), ``jacobian(x) -> H`` (n_z, n_x),
     ``noise_covariance(x) -> R`` (n_z, n_z), symmetric positive definite (the
     filter's likelihood and the simulated sensor). ``cost_weight(x)``: the
@@ -37,6 +37,12 @@ which puts them into a scenario.
     differences of W (steps 1e-5 and 1e-4 times max(|x_m|, 1)). ``angles``:
     the components of z that are angles; their residuals are wrapped to
     (-pi, pi] in the likelihood, and the simulated observations too.
+    ``vectorized=True``: every callable takes an (M, n_x) array of states and
+    returns its outputs stacked, (M, n_z), (M, n_z, n_x) or (M, n_z, n_z).
+    The filter then weighs all particles in one call of ``observe`` and one
+    of ``noise_covariance`` (instead of one of each per particle), and the
+    planner evaluates W at a stage's 1 + n_x (n_x + 1) difference points in
+    one call of ``jacobian`` and one of ``cost_weight``.
 
 Errors: a callable that raises, returns the wrong shape or returns NaN / inf
 makes the call that ran it (a plan, a filter step, a true-system step or

@@ -502,6 +502,8 @@ pub(crate) struct PythonSensor {
     noise_covariance: Callback,
     cost_weight: Option<Callback>,
     angles: Vec<usize>,
+    /// The callables take (M, n_x) arrays of states and return one output a row.
+    vectorized: bool,
     errors: Arc<ErrorSlot>,
 }
 
@@ -518,6 +520,9 @@ impl fmt::Debug for PythonSensor {
 impl PythonSensor {
     /// `out` (row-major, of `shape`) = `f(x)`; NaN and false on failure.
     fn call_at(&self, f: &Callback, x: &[f64], shape: &[usize], out: &mut [f64]) -> bool {
+        if self.vectorized {
+            return self.call_rows(f, x, 1, shape, out);
+        }
         let ok = attached(&self.errors, |py| {
             let value = f.call(py, (PyArray1::from_slice(py, x),))?;
             out.copy_from_slice(&read_array(py, f.name, None, &value, shape)?);
@@ -527,6 +532,52 @@ impl PythonSensor {
             out.fill(f64::NAN);
         }
         ok
+    }
+
+    /// `out` (row-major, `m` blocks of `shape`) = `f` at the `m` states `xs`
+    /// (row-major, m x n_x): one call of a vectorised callable ((m, n_x) ->
+    /// (m, *shape)), else m calls; NaN and false on failure.
+    fn call_rows(&self, f: &Callback, xs: &[f64], m: usize, shape: &[usize], out: &mut [f64]) -> bool {
+        let nx = self.nx;
+        if !self.vectorized {
+            let size: usize = shape.iter().product();
+            for (x, o) in xs.chunks_exact(nx).zip(out.chunks_exact_mut(size)).take(m) {
+                if !self.call_at(f, x, shape, o) {
+                    out.fill(f64::NAN);
+                    return false;
+                }
+            }
+            return true;
+        }
+        let ok = attached(&self.errors, |py| {
+            let value = f.call(py, (rows_array(py, &xs[..m * nx], m, nx)?,))?;
+            let full: Vec<usize> = std::iter::once(m).chain(shape.iter().copied()).collect();
+            out.copy_from_slice(&read_array(py, f.name, None, &value, &full)?);
+            Ok(())
+        });
+        if !ok {
+            out.fill(f64::NAN);
+        }
+        ok
+    }
+
+    /// phi = trace(W(p) Sigma) at the `m` points `ps` (row-major), W = H^T R H
+    /// as [`InformationModel::information_weight`] computes it (one call of
+    /// each vectorised callable for all of them); false when a callable failed.
+    fn phis(&self, ps: &[f64], m: usize, sigma: &DMatrix<f64>, out: &mut [f64]) -> bool {
+        let (nx, nz) = (self.nx, self.nz);
+        let (mut hs, mut rs) = (vec![0.0; m * nz * nx], vec![0.0; m * nz * nz]);
+        let weight = self.cost_weight.as_ref().unwrap_or(&self.noise_covariance);
+        if !self.call_rows(&self.jacobian, ps, m, &[nz, nx], &mut hs) || !self.call_rows(weight, ps, m, &[nz, nz], &mut rs) {
+            return false;
+        }
+        let (mut h, mut r) = (DMatrix::zeros(nz, nx), DMatrix::zeros(nz, nz));
+        for (i, o) in out.iter_mut().enumerate().take(m) {
+            fill_rows(&mut h, &hs[i * nz * nx..(i + 1) * nz * nx]);
+            fill_rows(&mut r, &rs[i * nz * nz..(i + 1) * nz * nz]);
+            *o = (h.transpose() * &r * &h).dot(sigma);
+        }
+        true
     }
 
     fn matrix_at(&self, f: &Callback, x: &DVector<f64>, m: &mut DMatrix<f64>) -> bool {
@@ -588,8 +639,43 @@ impl InformationModel for PythonSensor {
     /// callable failed.
     fn uncertainty_cost(&self, x: &DVector<f64>, sigma: &DMatrix<f64>, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) -> f64 {
         let n = self.nx;
+        // Vectorised callables: every point's W in one call each, then the same differences.
+        let mut batch = Vec::new();
+        if self.vectorized {
+            let h: Vec<f64> = x.iter().map(|v| COST_STEP * v.abs().max(1.0)).collect();
+            let mut ps = Vec::with_capacity((1 + n * (n + 1)) * n);
+            let mut push = |moves: &[(usize, f64)]| {
+                let start = ps.len();
+                ps.extend_from_slice(x.as_slice());
+                for &(k, d) in moves {
+                    ps[start + k] = x[k] + d;
+                }
+            };
+            push(&[]);
+            for (k, &hk) in h.iter().enumerate() {
+                push(&[(k, hk)]);
+                push(&[(k, -hk)]);
+            }
+            for k in 0..n {
+                for l in 0..k {
+                    push(&[(k, h[k]), (l, h[l])]);
+                    push(&[(k, -h[k]), (l, -h[l])]);
+                }
+            }
+            let m = ps.len() / n;
+            batch = vec![f64::NAN; m];
+            if !self.phis(&ps, m, sigma, &mut batch) {
+                batch.fill(f64::NAN);
+            }
+        }
+        let mut next = batch.into_iter();
         let mut w = DMatrix::zeros(n, n);
+        let vectorized = self.vectorized;
         let mut phi = |p: &DVector<f64>| {
+            if vectorized {
+                // The points in the order they were pushed above.
+                return next.next().unwrap_or(f64::NAN);
+            }
             self.information_weight(p, &mut w);
             w.dot(sigma)
         };
@@ -664,6 +750,43 @@ impl InformationModel for PythonSensor {
         }
         ll
     }
+    /// Per particle ([`InformationModel::log_likelihood`]), or, with
+    /// vectorised callables, from one call of `observe` and one of
+    /// `noise_covariance` for the whole block.
+    fn log_likelihoods(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
+        let (nx, nz, m) = (self.nx, self.nz, out.len());
+        if !self.vectorized {
+            let mut x = DVector::zeros(nx);
+            for (p, o) in particles.chunks_exact(nx).zip(out.iter_mut()) {
+                x.copy_from_slice(p);
+                *o = self.log_likelihood(&x, z);
+            }
+            return;
+        }
+        let (mut zs, mut rs) = (vec![0.0; m * nz], vec![0.0; m * nz * nz]);
+        if !self.call_rows(&self.observe, particles, m, &[nz], &mut zs)
+            || !self.call_rows(&self.noise_covariance, particles, m, &[nz, nz], &mut rs)
+        {
+            out.fill(f64::NAN);
+            return;
+        }
+        let mut res = vec![0.0; nz];
+        for (i, o) in out.iter_mut().enumerate() {
+            for (r, (a, b)) in res.iter_mut().zip(z.iter().zip(&zs[i * nz..(i + 1) * nz])) {
+                *r = a - b;
+            }
+            for &j in &self.angles {
+                res[j] = wrap_angle(res[j]);
+            }
+            let ll = gaussian_log_density(&mut res, &mut rs[i * nz * nz..(i + 1) * nz * nz], nz);
+            *o = if ll == f64::NEG_INFINITY {
+                self.not_positive_definite(&particles[i * nx..(i + 1) * nx]);
+                f64::NAN
+            } else {
+                ll
+            };
+        }
+    }
     fn single_threaded(&self) -> bool {
         true
     }
@@ -690,7 +813,12 @@ impl InformationModel for PythonSensor {
 /// symmetric positive definite), `cost_weight(x)` the designed weight R(x)
 /// of W = H^T R H, larger where the sensor is poor (default: the noise
 /// covariance), `angles` the components of z that are angles. dW/dx and the
-/// cost's derivatives are central differences of W. A callable that raises,
+/// cost's derivatives are central differences of W. With `vectorized`, each
+/// callable takes an (M, n_x) array of states and returns its outputs
+/// stacked, (M, n_z) or (M, n_z, n_x) or (M, n_z, n_z): the filter then
+/// weighs a block of particles in one call of `observe` and one of
+/// `noise_covariance`, and the planner evaluates W at a stage's difference
+/// points in one call of `jacobian` and one of `cost_weight`. A callable that raises,
 /// returns the wrong shape or NaN makes the call that ran it raise ValueError
 /// naming it (see `beliefplan.models`).
 #[pyclass(name = "PythonSensor", module = "beliefplan._core", frozen)]
@@ -721,8 +849,10 @@ impl PyPythonSensor {
 #[pymethods]
 impl PyPythonSensor {
     #[new]
-    #[pyo3(signature = (state_dim, observation_dim, observe, jacobian, noise_covariance, cost_weight=None, angles=Vec::new()))]
-    #[pyo3(text_signature = "(state_dim, observation_dim, observe, jacobian, noise_covariance, cost_weight=None, angles=())")]
+    #[pyo3(signature = (state_dim, observation_dim, observe, jacobian, noise_covariance, cost_weight=None, angles=Vec::new(), vectorized=false))]
+    #[pyo3(
+        text_signature = "(state_dim, observation_dim, observe, jacobian, noise_covariance, cost_weight=None, angles=(), vectorized=False)"
+    )]
     #[allow(clippy::too_many_arguments)]
     fn new(
         state_dim: usize,
@@ -732,6 +862,7 @@ impl PyPythonSensor {
         noise_covariance: Bound<'_, PyAny>,
         cost_weight: Option<Bound<'_, PyAny>>,
         angles: Vec<usize>,
+        vectorized: bool,
     ) -> PyResult<Self> {
         check_dims("PythonSensor", &[("state_dim", state_dim), ("observation_dim", observation_dim)])?;
         check_angles("PythonSensor", &angles, observation_dim)?;
@@ -743,9 +874,14 @@ impl PyPythonSensor {
             noise_covariance: Callback::new(noise_covariance, "PythonSensor.noise_covariance")?,
             cost_weight: cost_weight.filter(|c| !c.is_none()).map(|c| Callback::new(c, "PythonSensor.cost_weight")).transpose()?,
             angles,
+            vectorized,
             errors: Arc::default(),
         };
         Ok(Self { inner: Arc::new(inner) })
+    }
+    #[getter]
+    fn vectorized(&self) -> bool {
+        self.inner.vectorized
     }
     #[getter]
     fn state_dim(&self) -> usize {
@@ -790,6 +926,7 @@ impl PyPythonSensor {
         self.at(py, &x, |s, x| s.log_likelihood(x, z.as_slice()))
     }
     fn __repr__(&self) -> String {
-        format!("PythonSensor(state_dim={}, observation_dim={}, angles={:?})", self.inner.nx, self.inner.nz, self.inner.angles)
+        let v = if self.inner.vectorized { ", vectorized=True" } else { "" };
+        format!("PythonSensor(state_dim={}, observation_dim={}, angles={:?}{v})", self.inner.nx, self.inner.nz, self.inner.angles)
     }
 }

@@ -77,6 +77,57 @@ def range_bearing(landmarks, sigma0=0.05, sigma1=0.2, range_weight=0.05, bearing
     return bp.PythonSensor(3, 2 * m, observe, jacobian, noise_covariance, cost_weight, angles=range(m, 2 * m))
 
 
+def vectorized_range_bearing(landmarks, sigma0=0.05, sigma1=0.2, range_weight=0.05, bearing_weight=0.01, calls=None):
+    """The same sensor with vectorised callables ((M, 3) states in, outputs stacked);
+    ``calls`` tallies the calls of each callable and the states they took."""
+    lm = np.asarray(landmarks, dtype=float)
+    m = len(lm)
+    calls = {} if calls is None else calls
+
+    def tick(name, X):
+        n, k = calls.get(name, (0, 0))
+        calls[name] = (n + 1, k + len(X))
+
+    def parts(X):
+        d = X[:, None, :2] - lm[None]  # (M, m, 2)
+        return d, d[..., 0] ** 2 + d[..., 1] ** 2
+
+    def observe(X):
+        tick("observe", X)
+        d, r2 = parts(X)
+        return np.concatenate([np.sqrt(r2), np.arctan2(-d[..., 1], -d[..., 0]) - X[:, 2:3]], axis=1)
+
+    def jacobian(X):
+        tick("jacobian", X)
+        d, r2 = parts(X)
+        r = np.sqrt(r2)
+        h = np.zeros((len(X), 2 * m, 3))
+        h[:, :m, :2] = d / r[..., None]
+        h[:, m:, 0] = -d[..., 1] / r2
+        h[:, m:, 1] = d[..., 0] / r2
+        h[:, m:, 2] = -1.0
+        return h
+
+    def diagonal(v):
+        out = np.zeros((*v.shape, v.shape[-1]))
+        idx = np.arange(v.shape[-1])
+        out[:, idx, idx] = v
+        return out
+
+    def noise_covariance(X):
+        tick("noise_covariance", X)
+        return diagonal(np.tile(sigma0**2 + sigma1**2 * parts(X)[1], 2))
+
+    def cost_weight(X):
+        tick("cost_weight", X)
+        r2 = parts(X)[1]
+        return diagonal(np.concatenate([range_weight * r2, bearing_weight * r2**2], axis=1))
+
+    return bp.PythonSensor(
+        3, 2 * m, observe, jacobian, noise_covariance, cost_weight, angles=range(m, 2 * m), vectorized=True
+    )
+
+
 @pytest.fixture(scope="module")
 def sc():
     return bp.load_scenario("unicycle-landmarks")
@@ -402,3 +453,47 @@ def test_a_replaced_scenario_does_not_pickle_and_evaluate_refuses_it(sc):
     with pytest.raises(ValueError, match=r"Scenario\.replace"):
         bp.evaluate(mine, runs=1)
     pickle.loads(pickle.dumps(sc))  # the original still pickles
+
+
+def test_a_vectorized_sensor_weighs_a_block_in_one_call_and_plans_as_the_per_state_one(sc):
+    lm = [[2.5, 2.0], [4.0, 2.5]]
+    calls: dict = {}
+    vec = sc.replace(sensor=vectorized_range_bearing(lm, calls=calls))
+    per_state = sc.replace(sensor=range_bearing(lm))
+    assert vec.sensor.vectorized and not per_state.sensor.vectorized and "vectorized=True" in repr(vec.sensor)
+    x = np.array([0.3, -0.2, 2.9])
+    for name in ("observe", "jacobian", "noise_covariance", "cost_weight", "information_weight"):
+        assert np.allclose(getattr(vec.sensor, name)(x), getattr(per_state.sensor, name)(x), rtol=1e-14, atol=1e-14), (
+            name
+        )
+    # The filter: one call of observe and one of noise_covariance for the 3000 particles.
+    b_vec, b_per = sc.initial_belief(3000, seed=2), sc.initial_belief(3000, seed=2)
+    pf_vec, pf_per = bp.ParticleFilter(vec, seed=3), bp.ParticleFilter(per_state, seed=3)
+    z = np.array([3.2, 4.3, 0.9, 0.8])
+    calls.clear()
+    pf_vec.step(b_vec, np.array([0.5, 0.1]), z)
+    assert calls["observe"] == (1, 3000) and calls["noise_covariance"] == (1, 3000), calls
+    pf_per.step(b_per, np.array([0.5, 0.1]), z)
+    assert np.abs(b_vec.particles - b_per.particles).max() < 1e-12
+    # The planner: W at a stage's 13 difference points in one call of each.
+    belief = sc.initial_belief(1000, seed=0)
+    calls.clear()
+    ours, theirs = bp.plan(vec, belief), bp.plan(per_state, belief)
+    assert ours.status == theirs.status == "solved"
+    assert np.abs(ours.controls - theirs.controls).max() < 1e-9
+    n, states = calls["jacobian"]
+    assert states > 13 * n / 2 and n < states / 6, calls
+
+
+def test_a_vectorized_sensor_of_the_wrong_shape_is_an_error_naming_it(sc):
+    def observe(X):
+        return np.zeros(4)  # one row, not (M, 4)
+
+    bad = bp.PythonSensor(
+        3, 4, observe, lambda X: np.zeros((len(X), 4, 3)), lambda X: np.tile(np.eye(4), (len(X), 1, 1)), vectorized=True
+    )
+    with pytest.raises(ValueError, match=r"PythonSensor.observe returned shape \(4,\), expected \(1, 4\)"):
+        bad.observe(np.zeros(3))
+    pf = bp.ParticleFilter(sc.replace(sensor=bad), seed=0)
+    with pytest.raises(ValueError, match=r"PythonSensor.observe returned shape \(4,\), expected \(1000, 4\)"):
+        pf.update(sc.initial_belief(1000, seed=0), np.zeros(4))
