@@ -13,6 +13,7 @@ from typing import cast
 
 import numpy as np
 
+from ._core import SqpSettings
 from .closed_loop import HORIZON_POLICIES, POLICIES, PolicyName, run
 from .evaluation import EvaluationInterrupted, _version, evaluate, terminate_workers, to_jsonable, toml_text
 from .filter_config import RESAMPLING_SCHEMES, FilterConfig
@@ -112,6 +113,7 @@ def _cmd_run(args) -> int:
         if args.plot
         else (),
         filter=_filter_config(sc, args),
+        settings=_settings(args) or None,
     )
     print(f"scenario {sc.name}: {_policy_header(r.policy, r.horizon_policy)}, seed {r.seed}")
     print(f"  status               {r.status}" + (f" ({r.message})" if r.message else ""))
@@ -203,6 +205,7 @@ def _cmd_evaluate(args) -> int:
                 horizon_policy=args.horizon_policy,
                 max_steps=args.max_steps,
                 filter=_filter_config(sc, args),
+                settings=_settings(args) or None,
             )
             summaries.append(ev.summary())
             evaluations.append(ev)
@@ -291,7 +294,7 @@ def _cmd_scenarios(args) -> int:
 def _cmd_plan(args) -> int:
     sc = load_scenario(args.scenario)
     belief = sc.initial_belief(args.particles, seed=args.seed)
-    settings = {"verbose": args.verbose}
+    settings = {"verbose": args.verbose, **_settings(args)}
     planner = Planner(sc, settings)
     k = sc.horizon if args.horizon is None else args.horizon
     if isinstance(k, int) and 1 <= k <= MAX_HORIZON:
@@ -417,6 +420,33 @@ def build_parser() -> argparse.ArgumentParser:
 _JSON_HELP = "also write the result as JSON; '-' (or /dev/stdout): the JSON alone on stdout, the text on stderr"
 
 
+_SET_HELP = (
+    "an SQP setting, NAME=VALUE (repeatable; VALUE as JSON, or a word): e.g. --set max_iterations=400 "
+    "--set damping=0; the names are beliefplan.SqpSettings.fields()"
+)
+
+
+def _settings(args) -> dict:
+    """The SqpSettings fields of the command line's --set NAME=VALUE, checked
+    (ValueError naming the flag and the field)."""
+    out: dict = {}
+    for item in getattr(args, "set", None) or []:
+        name, eq, text = item.partition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE, e.g. --set max_iterations=400")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text.strip()
+        out[name] = value
+    try:
+        SqpSettings(**out)
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"--set: {e}") from None
+    return out
+
+
 def _add_plan(sub) -> None:
     s = sub.add_parser("plan", help="plan once from a scenario's initial belief and print the plan")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
@@ -427,6 +457,7 @@ def _add_plan(sub) -> None:
     s.add_argument("--show-trajectory", action="store_true", help="print the MAP trajectory and controls")
     s.add_argument("--verbose", action="store_true", help="print one line per SQP iteration (on stderr)")
     s.add_argument("--plot", metavar="FILE", help="draw the plan over the scenario's map (PNG/PDF/SVG)")
+    s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help=_SET_HELP)
     s.set_defaults(func=_cmd_plan)
 
 
@@ -444,6 +475,7 @@ def _loop_args(s) -> None:
     s.add_argument("--max-steps", type=int, default=200, help="step limit (default 200)")
     s.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     s.add_argument("--json", metavar="FILE", help=_JSON_HELP)
+    s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help=_SET_HELP)
     f = s.add_argument_group("particle filter (default: the scenario's [filter] table)")
     f.add_argument("--ess-threshold", type=float, default=None, help="resample when ESS / N falls below it, in (0, 1]")
     f.add_argument("--resampling", choices=RESAMPLING_SCHEMES, default=None, help="the resampling scheme")

@@ -119,3 +119,38 @@ def test_output_into_a_closed_pipe_ends_quietly():
     err = p.stderr.read().decode()
     p.wait(timeout=60)
     assert "Traceback" not in err, err
+
+
+def test_set_passes_sqp_settings_to_plan_run_and_evaluate(tmp_path, capsys):
+    # A max_iterations message suggests a higher max_iterations: the command line can give one.
+    rc = main(["plan", "unicycle-landmarks", "--set", "max_iterations=2", "--json", str(tmp_path / "p.json")])
+    out = capsys.readouterr().out
+    assert rc == 1 and "max_iterations" in out
+    assert json.loads((tmp_path / "p.json").read_text())["iterations"] == 2
+    rc = main(["plan", "unicycle-landmarks", "--set", "max_iterations=400", "--set", "qp_form=condensed"])
+    assert rc == 0 and "solved" in capsys.readouterr().out
+    # run and evaluate: the settings reach every plan (one iteration is never enough).
+    rc = main(
+        ["run", "light-dark", "--particles", "200", "--set", "max_iterations=1", "--json", str(tmp_path / "r.json")]
+    )
+    capsys.readouterr()
+    record = json.loads((tmp_path / "r.json").read_text())
+    assert record["unconverged_plans"] > 0
+    rc = main(["evaluate", "light-dark", "--runs", "2", "--workers", "1", "--quiet", "--set", "damping=0"])
+    assert rc == 0
+
+
+@pytest.mark.parametrize(
+    "item, message",
+    [
+        ("foo=1", 'unknown SqpSettings field "foo"'),
+        ("max_iterations", "expected NAME=VALUE"),
+        ("max_iterations=many", "max_iterations"),
+        ("damping=-1", "damping"),
+        ("=3", "expected NAME=VALUE"),
+    ],
+)
+def test_a_bad_set_is_an_error_naming_it(item, message, capsys):
+    rc = main(["plan", "light-dark", "--particles", "100", "--set", item])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--set" in err and message in err, err
