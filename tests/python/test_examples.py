@@ -17,6 +17,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "python"
         ("compare_platt.py", ["200"], "Platt: solved"),
         ("custom_scenario.py", [], "light-dark-wide"),
         ("unicycle_in_python.py", ["1"], "the plans agree"),
+        ("sensor_in_python.py", ["1"], "the sensors agree"),
     ],
 )
 def test_example_runs(script, args, expect, tmp_path):
