@@ -305,6 +305,9 @@ def _cmd_plan(args) -> int:
     line = _iterations_line(res)
     if line:
         print(line)
+    if res.status == "max_iterations" and "a higher max_iterations may meet them" in res.message:
+        limit = SqpSettings(**settings).max_iterations
+        print(f"hint: the objective was still falling; try --set max_iterations={4 * limit}")
     if args.show_trajectory:
         print("   t        x_map                u")
         for t in range(res.horizon + 1):

@@ -125,7 +125,17 @@ def test_set_passes_sqp_settings_to_plan_run_and_evaluate(tmp_path, capsys):
     # A max_iterations message suggests a higher max_iterations: the command line can give one.
     rc = main(["plan", "unicycle-landmarks", "--set", "max_iterations=2", "--json", str(tmp_path / "p.json")])
     out = capsys.readouterr().out
-    assert rc == 1 and "max_iterations" in out
+    assert rc == 1 and "max_iterations" in out and "hint" not in out  # 2 iterations: no trend to judge
+    # A far goal at K = 100 (benches/unicycle_generated.py far/7): still falling at 40, solved by 160.
+    far = tmp_path / "far.toml"
+    far.write_text(
+        'extends = "unicycle-landmarks"\nname = "far-goal"\n[goal]\nstate = [-8.5024, 5.4765]\n[planner]\nhorizon = 100\n'
+    )
+    at = ["plan", str(far), "--seed", "1510020791", "--particles", "1000"]
+    assert main([*at, "--set", "max_iterations=40"]) == 1
+    assert "hint: the objective was still falling; try --set max_iterations=160" in capsys.readouterr().out
+    assert main([*at, "--set", "max_iterations=160"]) == 0
+    capsys.readouterr()
     assert json.loads((tmp_path / "p.json").read_text())["iterations"] == 2
     rc = main(["plan", "unicycle-landmarks", "--set", "max_iterations=400", "--set", "qp_form=condensed"])
     assert rc == 0 and "solved" in capsys.readouterr().out
