@@ -487,6 +487,9 @@ class SqpSettings:
     @staticmethod
     def fields() -> list[str]:
         """The field names."""
+    @staticmethod
+    def doc(name: str) -> str:
+        """Field `name`'s documentation, with its default (ValueError for an unknown name)."""
     def __getstate__(self) -> dict[str, Any]:
         """`{field: value}` for every field."""
     def __setstate__(self, state: dict[str, Any], /) -> None:

@@ -291,6 +291,15 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
+def _cmd_settings(args) -> int:
+    import textwrap
+
+    for name in SqpSettings.fields():
+        print(name)
+        print(textwrap.fill(SqpSettings.doc(name), width=88, initial_indent="    ", subsequent_indent="    "))
+    return 0
+
+
 def _cmd_plan(args) -> int:
     sc = load_scenario(args.scenario)
     belief = sc.initial_belief(args.particles, seed=args.seed)
@@ -399,6 +408,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=_cmd_scenarios)
+    s = sub.add_parser(
+        "settings", help="list the SQP settings (--set NAME=VALUE) with their defaults and documentation"
+    )
+    s.set_defaults(func=_cmd_settings)
     _add_plan(sub)
     _add_run(sub)
     _add_evaluate(sub)
@@ -425,7 +438,7 @@ _JSON_HELP = "also write the result as JSON; '-' (or /dev/stdout): the JSON alon
 
 _SET_HELP = (
     "an SQP setting, NAME=VALUE (repeatable; VALUE as JSON, or a word): e.g. --set max_iterations=400 "
-    "--set damping=0; the names are beliefplan.SqpSettings.fields()"
+    "--set damping=0; `beliefplan settings` lists the names"
 )
 
 

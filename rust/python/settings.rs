@@ -18,12 +18,15 @@ pub struct PySqpSettings {
     pub(crate) inner: SqpSettings,
 }
 
+/// The ValueError of an unknown field name (it lists the fields).
+fn unknown(name: &str) -> PyErr {
+    PyValueError::new_err(format!("unknown SqpSettings field {name:?}; the fields are {}", SqpSettings::FIELDS.join(", ")))
+}
+
 /// A Python value as the kind of value field `name` takes (an unknown name
 /// is a ValueError listing the fields).
 fn to_setting(name: &str, v: &Bound<'_, PyAny>) -> PyResult<SettingValue> {
-    let kind = SqpSettings::kind(name).ok_or_else(|| {
-        PyValueError::new_err(format!("unknown SqpSettings field {name:?}; the fields are {}", SqpSettings::FIELDS.join(", ")))
-    })?;
+    let kind = SqpSettings::kind(name).ok_or_else(|| unknown(name))?;
     // True is an int to Python; as a count or a tolerance it is a mistake.
     let is_bool = v.is_instance_of::<pyo3::types::PyBool>();
     if is_bool && !matches!(kind, SettingKind::Bool) {
@@ -95,6 +98,13 @@ impl PySqpSettings {
     #[staticmethod]
     fn fields() -> Vec<&'static str> {
         SqpSettings::FIELDS.to_vec()
+    }
+    /// Field `name`'s documentation, with its default (ValueError for an unknown name).
+    #[staticmethod]
+    fn doc(name: &str) -> PyResult<String> {
+        let (doc, default) = SqpSettings::doc(name).ok_or_else(|| unknown(name))?;
+        let text: Vec<&str> = doc.lines().map(str::trim).collect();
+        Ok(format!("{} Default: {default}.", text.join(" ").trim()))
     }
     /// `{field: value}` for every field.
     fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {

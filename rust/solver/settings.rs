@@ -201,6 +201,15 @@ macro_rules! sqp_settings {
             /// The field names, in declaration order.
             pub const FIELDS: &'static [&'static str] = &[$(stringify!($name)),+];
 
+            /// Field `name`'s documentation (its doc comment, lines joined by
+            /// newlines) and its default as written, or `None` for an unknown name.
+            pub fn doc(name: &str) -> Option<(&'static str, &'static str)> {
+                match name {
+                    $(stringify!($name) => Some((concat!($($doc, "\n"),+), stringify!($default))),)+
+                    _ => None,
+                }
+            }
+
             /// The value of field `name`, or `None` for an unknown name.
             pub fn get(&self, name: &str) -> Option<SettingValue> {
                 match name {
@@ -435,6 +444,10 @@ mod tests {
         assert_eq!(SqpSettings::FIELDS.len(), 28);
         assert_eq!(SqpSettings::FIELDS[0], "max_iterations");
         assert_eq!(SqpSettings::FIELDS[27], "verbose");
+        let (doc, default) = SqpSettings::doc("damping").unwrap();
+        assert!(doc.contains("Levenberg-Marquardt") && default == "0.1", "{doc} / {default}");
+        assert!(SqpSettings::FIELDS.iter().all(|f| SqpSettings::doc(f).is_some_and(|(d, _)| !d.trim().is_empty())));
+        assert!(SqpSettings::doc("nope").is_none());
         let mut s = SqpSettings::default();
         for name in SqpSettings::FIELDS {
             let v = s.get(name).unwrap();

@@ -164,3 +164,17 @@ def test_a_bad_set_is_an_error_naming_it(item, message, capsys):
     rc = main(["plan", "light-dark", "--particles", "100", "--set", item])
     err = capsys.readouterr().err
     assert rc == 2 and "--set" in err and message in err, err
+
+
+def test_settings_lists_every_field_with_its_default(capsys):
+    from beliefplan import SqpSettings
+
+    assert main(["settings"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    names = [line for line in lines if line and not line.startswith(" ")]
+    assert names == SqpSettings.fields()
+    assert "Levenberg-Marquardt" in out and "Default: 0.1." in SqpSettings.doc("damping")
+    assert all(SqpSettings.doc(f).endswith(".") and "Default:" in SqpSettings.doc(f) for f in SqpSettings.fields())
+    with pytest.raises(ValueError, match="unknown SqpSettings field"):
+        SqpSettings.doc("nope")
