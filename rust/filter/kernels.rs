@@ -131,16 +131,32 @@ pub(crate) fn wide<T>(f: impl FnOnce() -> T) -> T {
     f()
 }
 
+/// ln 2's leading 32 bits (fdlibm's split: e ln2_hi is exact for |e| < 2^20).
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+/// ln 2 - LN2_HI.
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+/// 1.5 * 2^52: x + SHIFTER - SHIFTER rounds x to an integer (|x| < 2^51),
+/// whose low mantissa bits x + SHIFTER keeps.
+const SHIFTER: f64 = 6_755_399_441_055_744.0;
+
+/// The polynomial with `coeffs` (highest degree first) at x, by Horner's
+/// rule: p = c_0, then p = p x + c_k; unrolled where it is inlined.
+#[inline(always)]
+fn horner<const N: usize>(x: f64, coeffs: &[f64; N]) -> f64 {
+    let mut p = coeffs[0];
+    for &c in &coeffs[1..] {
+        p = p * x + c;
+    }
+    p
+}
+
 /// exp(x) for x <= 0 (0 below -708, where the result would be subnormal),
 /// to within about 2 ulp of the correctly rounded value; branch-free, so a
 /// loop over it vectorises. For the weights' exp(l - max).
 #[inline(always)]
 pub fn exp_nonpositive(x: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // ln 2's leading 32 bits (fdlibm)
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // the rest
-                                                               // Round x / ln 2 to an integer k by the 1.5 * 2^52 trick.
-    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    // Round x / ln 2 to an integer k by the 1.5 * 2^52 trick (SHIFTER).
     let xc = if x < -708.0 { -708.0 } else { x };
     // t = 1.5 * 2^52 + k exactly: its low mantissa bits are 2^51 + k.
     let t = xc * LOG2E + SHIFTER;
@@ -148,20 +164,25 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     // |r| <= ln 2 / 2 (+ round-off).
     let r = (xc - kf * LN2_HI) - kf * LN2_LO;
     // exp(r) by its Taylor series to r^13 (relative truncation < 1e-17 on |r| <= 0.35), Horner.
-    let mut p = 1.0 / 6_227_020_800.0;
-    p = p * r + 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    let p = horner(
+        r,
+        &[
+            1.0 / 6_227_020_800.0,
+            1.0 / 479_001_600.0,
+            1.0 / 39_916_800.0,
+            1.0 / 3_628_800.0,
+            1.0 / 362_880.0,
+            1.0 / 40_320.0,
+            1.0 / 5_040.0,
+            1.0 / 720.0,
+            1.0 / 120.0,
+            1.0 / 24.0,
+            1.0 / 6.0,
+            0.5,
+            1.0,
+            1.0,
+        ],
+    );
     // 2^k for k in [-1022, 0] by the exponent bits: (2^51 + k + 1023) << 52
     // keeps k + 1023 (in [1, 1023]), from t's bits without a float-to-int
     // conversion, so the lanes stay in vector registers.
@@ -182,8 +203,6 @@ pub fn exp_nonpositive(x: f64) -> f64 {
 /// series s (1 + s^2 / 3 + s^4 / 5 + ...) is within 1e-17 by its 12th term.
 #[inline(always)]
 pub fn ln_positive(x: f64) -> f64 {
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // ln 2's leading 32 bits (fdlibm)
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // the rest
     const TWO_54: f64 = 18_014_398_509_481_984.0;
     const TWO_52: f64 = 4_503_599_627_370_496.0;
     // Subnormals scaled into the normal range first (exactly).
@@ -198,18 +217,23 @@ pub fn ln_positive(x: f64) -> f64 {
     let e = eb - if small { 1023.0 + 54.0 } else { 1023.0 } + if big { 1.0 } else { 0.0 };
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
-    let mut p = 1.0 / 23.0;
-    p = p * s2 + 1.0 / 21.0;
-    p = p * s2 + 1.0 / 19.0;
-    p = p * s2 + 1.0 / 17.0;
-    p = p * s2 + 1.0 / 15.0;
-    p = p * s2 + 1.0 / 13.0;
-    p = p * s2 + 1.0 / 11.0;
-    p = p * s2 + 1.0 / 9.0;
-    p = p * s2 + 1.0 / 7.0;
-    p = p * s2 + 1.0 / 5.0;
-    p = p * s2 + 1.0 / 3.0;
-    p = p * s2 + 1.0;
+    let p = horner(
+        s2,
+        &[
+            1.0 / 23.0,
+            1.0 / 21.0,
+            1.0 / 19.0,
+            1.0 / 17.0,
+            1.0 / 15.0,
+            1.0 / 13.0,
+            1.0 / 11.0,
+            1.0 / 9.0,
+            1.0 / 7.0,
+            1.0 / 5.0,
+            1.0 / 3.0,
+            1.0,
+        ],
+    );
     // e ln 2_hi is exact (|e| < 2^11, ln 2_hi has 32 bits).
     let y = e * LN2_HI + (e * LN2_LO + 2.0 * s * p);
     if x > 0.0 && x < f64::INFINITY {
@@ -246,27 +270,32 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     let q = if reduce { (num * h - den * h) / (num * h + den * h) } else { num / den };
     let u = if den > 0.0 { q } else { 0.0 };
     let u2 = u * u;
-    let mut p = 1.0 / 41.0;
-    p = p * u2 - 1.0 / 39.0;
-    p = p * u2 + 1.0 / 37.0;
-    p = p * u2 - 1.0 / 35.0;
-    p = p * u2 + 1.0 / 33.0;
-    p = p * u2 - 1.0 / 31.0;
-    p = p * u2 + 1.0 / 29.0;
-    p = p * u2 - 1.0 / 27.0;
-    p = p * u2 + 1.0 / 25.0;
-    p = p * u2 - 1.0 / 23.0;
-    p = p * u2 + 1.0 / 21.0;
-    p = p * u2 - 1.0 / 19.0;
-    p = p * u2 + 1.0 / 17.0;
-    p = p * u2 - 1.0 / 15.0;
-    p = p * u2 + 1.0 / 13.0;
-    p = p * u2 - 1.0 / 11.0;
-    p = p * u2 + 1.0 / 9.0;
-    p = p * u2 - 1.0 / 7.0;
-    p = p * u2 + 1.0 / 5.0;
-    p = p * u2 - 1.0 / 3.0;
-    p = p * u2 + 1.0;
+    let p = horner(
+        u2,
+        &[
+            1.0 / 41.0,
+            -1.0 / 39.0,
+            1.0 / 37.0,
+            -1.0 / 35.0,
+            1.0 / 33.0,
+            -1.0 / 31.0,
+            1.0 / 29.0,
+            -1.0 / 27.0,
+            1.0 / 25.0,
+            -1.0 / 23.0,
+            1.0 / 21.0,
+            -1.0 / 19.0,
+            1.0 / 17.0,
+            -1.0 / 15.0,
+            1.0 / 13.0,
+            -1.0 / 11.0,
+            1.0 / 9.0,
+            -1.0 / 7.0,
+            1.0 / 5.0,
+            -1.0 / 3.0,
+            1.0,
+        ],
+    );
     let a = if reduce { FRAC_PI_4 + u * p } else { u * p };
     let a = if swap { FRAC_PI_2 - a } else { a };
     let a = if x.is_sign_negative() { PI - a } else { a };
@@ -293,30 +322,41 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     const PI2_1: f64 = 1.570_796_326_734_125_6; // pi / 2's leading 32 bits
     const PI2_2: f64 = 6.077_100_506_303_966e-11; // the next 32
     const PI2_3: f64 = 2.022_266_248_795_950_6e-21; // the rest
-    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
     let t = x * std::f64::consts::FRAC_2_PI + SHIFTER;
     let k = t - SHIFTER;
     let r = ((x - k * PI2_1) - k * PI2_2) - k * PI2_3;
     let r2 = r * r;
-    let mut sp = -1.0 / 355_687_428_096_000.0; // -1 / 17!
-    sp = sp * r2 + 1.0 / 1_307_674_368_000.0;
-    sp = sp * r2 - 1.0 / 6_227_020_800.0;
-    sp = sp * r2 + 1.0 / 39_916_800.0;
-    sp = sp * r2 - 1.0 / 362_880.0;
-    sp = sp * r2 + 1.0 / 5_040.0;
-    sp = sp * r2 - 1.0 / 120.0;
-    sp = sp * r2 + 1.0 / 6.0;
+    // -1 / 17!, 1 / 15!, ..., 1 / 3!.
+    let sp = horner(
+        r2,
+        &[
+            -1.0 / 355_687_428_096_000.0,
+            1.0 / 1_307_674_368_000.0,
+            -1.0 / 6_227_020_800.0,
+            1.0 / 39_916_800.0,
+            -1.0 / 362_880.0,
+            1.0 / 5_040.0,
+            -1.0 / 120.0,
+            1.0 / 6.0,
+        ],
+    );
     // The sign of r (sin(-0) = -0; sin r has r's sign for |r| <= pi / 4).
     let sin_r = (r - r * r2 * sp).copysign(r);
-    let mut cp = 1.0 / 6_402_373_705_728_000.0; // 1 / 18!
-    cp = cp * r2 - 1.0 / 20_922_789_888_000.0;
-    cp = cp * r2 + 1.0 / 87_178_291_200.0;
-    cp = cp * r2 - 1.0 / 479_001_600.0;
-    cp = cp * r2 + 1.0 / 3_628_800.0;
-    cp = cp * r2 - 1.0 / 40_320.0;
-    cp = cp * r2 + 1.0 / 720.0;
-    cp = cp * r2 - 1.0 / 24.0;
-    cp = cp * r2 + 0.5;
+    // 1 / 18!, -1 / 16!, ..., 1 / 2!.
+    let cp = horner(
+        r2,
+        &[
+            1.0 / 6_402_373_705_728_000.0,
+            -1.0 / 20_922_789_888_000.0,
+            1.0 / 87_178_291_200.0,
+            -1.0 / 479_001_600.0,
+            1.0 / 3_628_800.0,
+            -1.0 / 40_320.0,
+            1.0 / 720.0,
+            -1.0 / 24.0,
+            0.5,
+        ],
+    );
     let cos_r = 1.0 - r2 * cp;
     // k mod 4 from t's low mantissa bits (t = 1.5 2^52 + k exactly).
     let q = t.to_bits();
@@ -337,7 +377,6 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 pub fn wrap_residual(e: f64) -> f64 {
     const TAU_HI: f64 = std::f64::consts::TAU;
     const TAU_LO: f64 = 2.449_293_598_294_706_4e-16; // 2 pi - TAU_HI
-    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
     let k = (e * (1.0 / TAU_HI) + SHIFTER) - SHIFTER;
     (e - k * TAU_HI) - k * TAU_LO
 }
