@@ -731,38 +731,15 @@ impl InformationModel for PythonSensor {
     /// The Gaussian log-density of z - h(x), the `angles` components of the
     /// residual wrapped to (-pi, pi]; NaN when a callable failed.
     fn log_likelihood(&self, x: &DVector<f64>, z: &[f64]) -> f64 {
-        let nz = self.nz;
-        let (mut zp, mut r) = (vec![0.0; nz], vec![0.0; nz * nz]);
-        if !self.call_at(&self.observe, x.as_slice(), &[nz], &mut zp)
-            || !self.call_at(&self.noise_covariance, x.as_slice(), &[nz, nz], &mut r)
-        {
-            return f64::NAN;
-        }
-        let mut res: Vec<f64> = z.iter().zip(&zp).map(|(a, b)| a - b).collect();
-        for &i in &self.angles {
-            res[i] = wrap_angle(res[i]);
-        }
-        // R is symmetric: its row-major entries are its column-major ones.
-        let ll = gaussian_log_density(&mut res, &mut r, nz);
-        if ll == f64::NEG_INFINITY {
-            self.not_positive_definite(x.as_slice());
-            return f64::NAN;
-        }
-        ll
+        let mut out = [0.0];
+        self.log_likelihoods(x.as_slice(), z, &mut out);
+        out[0]
     }
-    /// Per particle ([`InformationModel::log_likelihood`]), or, with
-    /// vectorised callables, from one call of `observe` and one of
-    /// `noise_covariance` for the whole block.
+    /// From the block's observations and noise covariances: one call of
+    /// `observe` and one of `noise_covariance` when they are vectorised, one
+    /// a particle each otherwise.
     fn log_likelihoods(&self, particles: &[f64], z: &[f64], out: &mut [f64]) {
         let (nx, nz, m) = (self.nx, self.nz, out.len());
-        if !self.vectorized {
-            let mut x = DVector::zeros(nx);
-            for (p, o) in particles.chunks_exact(nx).zip(out.iter_mut()) {
-                x.copy_from_slice(p);
-                *o = self.log_likelihood(&x, z);
-            }
-            return;
-        }
         let (mut zs, mut rs) = (vec![0.0; m * nz], vec![0.0; m * nz * nz]);
         if !self.call_rows(&self.observe, particles, m, &[nz], &mut zs)
             || !self.call_rows(&self.noise_covariance, particles, m, &[nz, nz], &mut rs)
@@ -778,6 +755,7 @@ impl InformationModel for PythonSensor {
             for &j in &self.angles {
                 res[j] = wrap_angle(res[j]);
             }
+            // R is symmetric: its row-major entries are its column-major ones.
             let ll = gaussian_log_density(&mut res, &mut rs[i * nz * nz..(i + 1) * nz * nz], nz);
             *o = if ll == f64::NEG_INFINITY {
                 self.not_positive_definite(&particles[i * nx..(i + 1) * nx]);
