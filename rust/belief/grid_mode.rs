@@ -234,9 +234,12 @@ fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -
     } else {
         // One accumulator per piece rayon splits the work into (integer sums:
         // the same bits however it splits).
+        // About one piece a thread (each piece's accumulator is the grid's size).
+        let per_thread = (n.div_ceil(CHUNK) / rayon::current_num_threads()).max(1);
         points
             .par_chunks(CHUNK * dim)
             .zip(weights.par_chunks(CHUNK))
+            .with_min_len(per_thread)
             .fold(
                 || vec![0u64; grid.len()],
                 |mut acc, (p, w)| {

@@ -7,6 +7,7 @@ pub mod grid_mode;
 pub mod map_estimate;
 pub mod particle_belief;
 pub mod planning_view;
+pub mod pool;
 pub mod summary;
 
 pub use gaussian_mixture::GaussianMixture;

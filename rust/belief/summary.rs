@@ -76,12 +76,26 @@ fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shi
     }
     wide(
         #[inline(always)]
-        || chunk_sums_lanes::<D>(points, weights, shift),
+        || chunk_sums_lanes::<D>(points, weights, shift, avx2()),
     )
 }
 
+/// True where the CPU has AVX2 (the D = 2 steps' intrinsics).
+fn avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The lanes' sums of one chunk; with `simd` (the CPU must have AVX2), the
+/// D = 2 steps by [`steps_2d_avx2`], the same bits as the portable loop.
 #[inline(always)]
-fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
+fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f64], simd: bool) -> Sums {
     const L: usize = LANES;
     let mut sh = [0.0; 4];
     sh[..D].copy_from_slice(&shift[..D]);
@@ -95,12 +109,27 @@ fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f6
     }
     let mut pts = points.chunks_exact(D * L);
     let mut ws = weights.chunks_exact(L);
+    // Lane l of a step takes particle order[l] of its four: for D = 2 the
+    // order in which two 4-wide loads' unpacking gives x and y apart (and a
+    // permutation the weights), the natural order otherwise.
+    let order: [usize; L] = if D == 2 { [0, 2, 1, 3] } else { [0, 1, 2, 3] };
+    #[cfg(target_arch = "x86_64")]
+    if D == 2 && simd {
+        let steps = weights.len() / L;
+        let mut acc = [total, sum_sq, first[0], first[1], second[0], second[1], second[3], min[0], min[1], max[0], max[1]];
+        // SAFETY: the CPU has AVX2 (the caller's `simd`); `points` holds 2 L steps
+        // values and `weights` L per step, for `steps` steps.
+        unsafe { steps_2d_avx2(&points[..2 * L * steps], &weights[..L * steps], [sh[0], sh[1]], &mut acc) };
+        [total, sum_sq, first[0], first[1], second[0], second[1], second[3], min[0], min[1], max[0], max[1]] = acc;
+        (&mut pts).for_each(drop);
+        (&mut ws).for_each(drop);
+    }
     for (xs, w) in (&mut pts).zip(&mut ws) {
-        let w: [f64; L] = std::array::from_fn(|l| w[l]);
+        let w: [f64; L] = std::array::from_fn(|l| w[order[l]]);
         let mut dev = [[0.0; L]; 4];
         for j in 0..D {
             for l in 0..L {
-                let v = xs[l * D + j];
+                let v = xs[order[l] * D + j];
                 dev[j][l] = v - sh[j];
                 min[j][l] = if v < min[j][l] { v } else { min[j][l] };
                 max[j][l] = if v > max[j][l] { v } else { max[j][l] };
@@ -158,6 +187,46 @@ fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f6
     out
 }
 
+/// The steps of [`chunk_sums_lanes`] for D = 2 in AVX2 intrinsics: two
+/// loads of four particles' coordinates unpacked into x and y (lanes in
+/// particle order 0, 2, 1, 3), the weights permuted alike, then the portable
+/// loop's operations in its order (no fused multiply-add): the same bits.
+/// `acc`: total, sum_sq, first x, first y, second xx, xy, yy, min x, min y,
+/// max x, max y, each over the four lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn steps_2d_avx2(points: &[f64], weights: &[f64], shift: [f64; 2], acc: &mut [[f64; LANES]; 11]) {
+    use std::arch::x86_64::*;
+    let ld = |a: &[f64; LANES]| _mm256_loadu_pd(a.as_ptr());
+    let mut r: [__m256d; 11] = std::array::from_fn(|i| ld(&acc[i]));
+    let (sx, sy) = (_mm256_set1_pd(shift[0]), _mm256_set1_pd(shift[1]));
+    for (xs, ws) in points.chunks_exact(2 * LANES).zip(weights.chunks_exact(LANES)) {
+        let a = _mm256_loadu_pd(xs.as_ptr());
+        let b = _mm256_loadu_pd(xs.as_ptr().add(LANES));
+        let x = _mm256_unpacklo_pd(a, b);
+        let y = _mm256_unpackhi_pd(a, b);
+        let w = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_loadu_pd(ws.as_ptr()));
+        // min(v, m) is v where v < m, else m: the portable loop's choice.
+        r[7] = _mm256_min_pd(x, r[7]);
+        r[8] = _mm256_min_pd(y, r[8]);
+        r[9] = _mm256_max_pd(x, r[9]);
+        r[10] = _mm256_max_pd(y, r[10]);
+        let (dx, dy) = (_mm256_sub_pd(x, sx), _mm256_sub_pd(y, sy));
+        r[0] = _mm256_add_pd(r[0], w);
+        r[1] = _mm256_add_pd(r[1], _mm256_mul_pd(w, w));
+        let wx = _mm256_mul_pd(w, dx);
+        r[2] = _mm256_add_pd(r[2], wx);
+        r[4] = _mm256_add_pd(r[4], _mm256_mul_pd(wx, dx));
+        r[5] = _mm256_add_pd(r[5], _mm256_mul_pd(wx, dy));
+        let wy = _mm256_mul_pd(w, dy);
+        r[3] = _mm256_add_pd(r[3], wy);
+        r[6] = _mm256_add_pd(r[6], _mm256_mul_pd(wy, dy));
+    }
+    for (a, v) in acc.iter_mut().zip(r) {
+        _mm256_storeu_pd(a.as_mut_ptr(), v);
+    }
+}
+
 fn chunk_sums_dynamic(d: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
     let (mut total, mut sum_sq) = (0.0, 0.0);
     let mut first = vec![0.0; d];
@@ -195,7 +264,7 @@ impl BeliefSummary {
     pub(crate) fn of_points(points: &[f64], weights: &[f64], dim: usize) -> Self {
         let shift = points[..dim].to_vec();
         let sums = |(p, w): (&[f64], &[f64])| dispatch_dim!(dim, chunk_sums_d(dim, p, w, &shift));
-        let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN {
+        let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN && rayon::current_num_threads() > 1 {
             points.par_chunks(CHUNK * dim).zip(weights.par_chunks(CHUNK)).map(sums).collect()
         } else {
             points.chunks(CHUNK * dim).zip(weights.chunks(CHUNK)).map(sums).collect()
@@ -305,6 +374,19 @@ mod tests {
                 assert_eq!(s.max()[j], col.cloned().fold(f64::NEG_INFINITY, f64::max));
                 assert!((s.variance(j) - b.covariance()[(j, j)]).abs() < 1e-12);
             }
+        }
+    }
+
+    #[test]
+    fn the_avx2_steps_give_the_portable_loops_bits() {
+        if !avx2() {
+            return;
+        }
+        for n in [1, 3, 4, 7, 4096, 4099] {
+            let b = random_belief(n, 2, n as u64);
+            let (p, w) = (b.particles(), b.weights());
+            let shift = [p[0], p[1]];
+            assert_eq!(chunk_sums_lanes::<2>(p, w, &shift, true), chunk_sums_lanes::<2>(p, w, &shift, false), "n = {n}");
         }
     }
 

@@ -12,6 +12,7 @@ use super::convert::{array2, lock, rows, to_py, vecn};
 use super::problem::PyProblem;
 use super::settings::PySqpSettings;
 use super::solution::{PySqpSolution, PyTwoPhaseSolution};
+use crate::belief::pool::in_pool_for_large;
 use crate::belief::{planning_moments, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::solver::{SqpSettings, SqpSolver};
@@ -28,14 +29,17 @@ fn plan_released<T: Send>(
 ) -> PyResult<(T, f64)> {
     let start = start.map(|s| vecn(&s));
     py.detach(|| -> crate::error::Result<(T, f64)> {
-        let mut solver = lock(solver);
-        let t0 = std::time::Instant::now();
-        let moments = {
-            let b: &ParticleBelief = &belief.read();
-            planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?
-        };
-        let prep = t0.elapsed().as_secs_f64();
-        Ok((plan(&mut solver, &moments)?, prep))
+        let mut guard = lock(solver);
+        let solver: &mut SqpSolver = &mut guard;
+        let b = belief.read();
+        let b: &ParticleBelief = &b;
+        // The belief's passes and the solve on one pool thread (`belief::pool`).
+        in_pool_for_large(b.len(), || {
+            let t0 = std::time::Instant::now();
+            let moments = planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?;
+            let prep = t0.elapsed().as_secs_f64();
+            Ok((plan(solver, &moments)?, prep))
+        })
     })
     .map_err(to_py)
 }

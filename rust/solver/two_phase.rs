@@ -50,6 +50,7 @@ use super::iteration::Cancel;
 use super::solution::{SqpSolution, SqpStatus};
 use super::sqp::check_initial_controls;
 use super::sqp::SqpSolver;
+use crate::belief::pool::in_pool_for_large;
 use crate::belief::ParticleBelief;
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::{check_len, Result};
@@ -209,8 +210,10 @@ impl SqpSolver {
         initial_controls: Option<&[f64]>,
     ) -> Result<TwoPhaseSolution> {
         check_len("belief dimension", self.problem().state_dim(), belief.dim())?;
-        let moments = BeliefMoments::from_belief_on(belief, self.map_estimator(), self.problem().angles())?;
-        self.solve_two_phase(&moments, horizon, initial_controls)
+        in_pool_for_large(belief.len(), || {
+            let moments = BeliefMoments::from_belief_on(belief, self.map_estimator(), self.problem().angles())?;
+            self.solve_two_phase(&moments, horizon, initial_controls)
+        })
     }
 
     /// The two-phase solve. Phase 1 (the convex problem) runs only when
