@@ -65,6 +65,25 @@ def test_particle_order_does_not_change_the_map(b):
         np.testing.assert_allclose(a.map_estimate(grid=grid), c.map_estimate(grid=grid), atol=1e-9)
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="known bug (issue 14 note, 2026-12-24): the sampled estimator's accelerated mean-shift leaps between hills, and the weights' normalisation differs in the last bits with the order",
+)
+def test_the_sampled_estimator_is_order_independent_on_a_found_case():
+    # Found by a search over beliefs drawn as `beliefs()` draws them (trial
+    # 2619): from the same start the ascent ends on another hill after a
+    # permutation (2.35, 2.77) against (2.16, 2.91). strict: when the bug is
+    # fixed this fails, and the mark goes.
+    r = np.random.default_rng(2619)
+    n, seed, spread = int(r.integers(1, 6001)), int(r.integers(0, 2**32 - 1)), float(r.uniform(0.01, 1.0))
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-1.0, 3.0, 2) + spread * rng.standard_normal((n, 2))
+    w = rng.uniform(0.05, 1.0, n)
+    perm = rng.permutation(n)
+    a, c = bp.ParticleBelief(p, w), bp.ParticleBelief(p[perm], w[perm])
+    np.testing.assert_allclose(a.map_estimate(grid=False), c.map_estimate(grid=False), atol=1e-9)
+
+
 def _controls(sc, rng, k):
     lo = -0.4 if sc.control_lower is None else np.maximum(sc.control_lower, -0.4)
     hi = 0.4 if sc.control_upper is None else np.minimum(sc.control_upper, 0.4)
