@@ -175,7 +175,10 @@ impl Cloud<'_> {
                 trial[j] = c[j] + omega * (m[j] - c[j]);
             }
             let ft = self.density_and_mean(&trial, ih, &mut mt);
-            if ft >= f || omega == 1.0 {
+            // A stretched step is kept only when it raises the density by
+            // more than round-off: on a flat stretch a tie decided by the last
+            // bits (the particles' order) would send the ascent elsewhere.
+            if ft > f + ROUND_OFF * f.abs() || omega == 1.0 {
                 c.copy_from_slice(&trial);
                 m.copy_from_slice(&mt);
                 f = ft;
@@ -186,6 +189,10 @@ impl Cloud<'_> {
         }
     }
 }
+
+/// Relative density change below which a stretched mean-shift step counts
+/// as no rise ([`Cloud::ascend`]).
+const ROUND_OFF: f64 = 1e-12;
 
 /// Indices chosen in proportion to `weights` by systematic selection with
 /// offset 1/2 (deterministic), walking the particles in the order `order`.

@@ -65,21 +65,31 @@ def test_particle_order_does_not_change_the_map(b):
         np.testing.assert_allclose(a.map_estimate(grid=grid), c.map_estimate(grid=grid), atol=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug (issue 14 note, 2026-12-24): the sampled estimator's accelerated mean-shift leaps between hills, and the weights' normalisation differs in the last bits with the order",
-)
-def test_the_sampled_estimator_is_order_independent_on_a_found_case():
-    # Found by a search over beliefs drawn as `beliefs()` draws them (trial
-    # 2619): from the same start the ascent ends on another hill after a
-    # permutation (2.35, 2.77) against (2.16, 2.91). strict: when the bug is
-    # fixed this fails, and the mark goes.
-    r = np.random.default_rng(2619)
-    n, seed, spread = int(r.integers(1, 6001)), int(r.integers(0, 2**32 - 1)), float(r.uniform(0.01, 1.0))
-    rng = np.random.default_rng(seed)
-    p = rng.uniform(-1.0, 3.0, 2) + spread * rng.standard_normal((n, 2))
+def _found_belief(trial: int):
+    """A belief of the searches that found the sampled estimator's order
+    dependence (2026-12-24): 2-D drawn as `beliefs()` draws them (trial 2619),
+    or a 1- to 5-D mixture (trials 10**6 + t)."""
+    r = np.random.default_rng(trial)
+    if trial < 10**6:
+        n, seed, spread = int(r.integers(1, 6001)), int(r.integers(0, 2**32 - 1)), float(r.uniform(0.01, 1.0))
+        rng = np.random.default_rng(seed)
+        p = rng.uniform(-1.0, 3.0, 2) + spread * rng.standard_normal((n, 2))
+    else:
+        d, n, spread = int(r.integers(1, 6)), int(r.integers(2, 6001)), float(r.uniform(0.01, 1.0))
+        rng = np.random.default_rng(trial - 10**6)
+        centres = rng.uniform(-1.0, 3.0, (int(r.integers(1, 4)), d))
+        p = centres[rng.integers(0, len(centres), n)] + spread * rng.standard_normal((n, d))
     w = rng.uniform(0.05, 1.0, n)
-    perm = rng.permutation(n)
+    return p, w, rng.permutation(n)
+
+
+@pytest.mark.parametrize("trial", [2619, 10**6 + 1391])
+def test_the_sampled_estimator_is_order_independent_on_the_found_cases(trial):
+    # On these beliefs a stretched mean-shift step tied with the density it
+    # left to the last bit (a flat stretch), and the particles' order decided
+    # the tie: the ascent went on to another hill (the MAP moved 0.19 and
+    # 0.42). A stretched step must now beat round-off.
+    p, w, perm = _found_belief(trial)
     a, c = bp.ParticleBelief(p, w), bp.ParticleBelief(p[perm], w[perm])
     np.testing.assert_allclose(a.map_estimate(grid=False), c.map_estimate(grid=False), atol=1e-9)
 
