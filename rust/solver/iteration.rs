@@ -339,7 +339,12 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
             if mt.is_finite() && mt <= bound {
                 accepted = Some(alpha);
                 if alpha == 1.0 && self.settings.projected_search {
-                    if let Some(a) = self.extend_step(mt) {
+                    // The full step fell by more than 1.5x what a model that
+                    // is right along d predicts (-dmerit / 2): the model's
+                    // curvature along d is too high (a projected, or blended,
+                    // Hessian on a curved valley), and longer steps may fall further.
+                    let overshoot = m0 - mt > 0.75 * -dmerit.min(0.0);
+                    if let Some(a) = self.extend_step(mt, overshoot) {
                         accepted = Some(a);
                     }
                 }
@@ -371,7 +376,8 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     }
 
     /// The projected search beyond an accepted full step whose extension
-    /// leaves the control set: the trials P(u + a d) for a = 2, 4, 8 (P the
+    /// leaves the control set, or (`overshoot`) whose merit fell by more than
+    /// 1.5x the model's prediction: the trials P(u + a d) for a = 2, 4, 8 (P the
     /// projection onto the bounds, d = v - u), each moved back onto the
     /// terminal constraint by the minimum-norm change of its free controls,
     /// while the merit keeps falling below the full step's `m1`. The QP's
@@ -379,9 +385,11 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
     /// iterate would slide along (a plan pressed against |u| <= u_max whose
     /// cost falls along the bound: on generated maps the full steps of 0.01
     /// crept for 100 iterations while P(u + 4 d) lowered the merit six times
-    /// as much). A better trial replaces the full step in `ws.u_trial` /
-    /// `ws.trial` and its a is returned.
-    fn extend_step(&mut self, m1: f64) -> Option<f64> {
+    /// as much; a 2-particle belief in the house, its path sliding along a
+    /// wall by full steps of 0.01, took 142 iterations without the overshoot
+    /// test and 61 with it). A better trial replaces the full step in
+    /// `ws.u_trial` / `ws.trial` and its a is returned.
+    fn extend_step(&mut self, m1: f64, overshoot: bool) -> Option<f64> {
         let ws = &mut *self.ws;
         let problem = self.cost.problem();
         let set = problem.control_set();
@@ -389,7 +397,7 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
         for ((t, ui), vi) in ws.u_ext.iter_mut().zip(&ws.u).zip(v) {
             *t = ui + 2.0 * (vi - ui);
         }
-        if set.sequence_contains(&ws.u_ext, 0.0) {
+        if !overshoot && set.sequence_contains(&ws.u_ext, 0.0) {
             // Inside the bounds: the full step was the model's minimiser, not cut short.
             return None;
         }

@@ -260,10 +260,12 @@ sqp_settings! {
     line_search_max_steps: usize = 40;
     /// Sufficient-decrease constant of the l1 merit.
     armijo: f64 = 1e-4;
-    /// After an accepted full step whose extension leaves the control set, search on along
-    /// the projected path P(u + a (v - u)), a = 2, 4, 8, each trial moved back onto the
-    /// terminal constraint, while the merit keeps falling (a plan pressed against its bounds
-    /// otherwise creeps along them by the QP's short steps). false: the plain backtracking.
+    /// After an accepted full step whose extension leaves the control set, or whose merit
+    /// fell by more than 1.5x what a model right along the step predicts (its curvature
+    /// there too high), search on along the projected path P(u + a (v - u)), a = 2, 4, 8,
+    /// each trial moved back onto the terminal constraint, while the merit keeps falling (a
+    /// plan pressed against its bounds, or sliding along an obstacle's curved valley,
+    /// otherwise creeps by the QP's short steps). false: the plain backtracking.
     projected_search: bool = true;
     /// Nonlinear dynamics: the line search's trials are closed-loop, u_t + a (v_t - u_t) +
     /// K_t (x_t(a) - x_t - a dz_t) projected onto the control set, with the QP's LQ feedback

@@ -141,6 +141,20 @@ def test_house_plans_through_the_doors_near_the_beacons():
     assert rr.success and rr.collision_free and rr.horizon == 30
 
 
+def test_full_steps_that_fall_more_than_the_model_predicts_are_extended():
+    # Two particles of the house's belief: the plan slides along a wall by
+    # full steps of about 0.01 whose merit falls more than the QP model
+    # predicts; without extending them it took 142 iterations (max_iterations
+    # at the default 100), with them 61. The plain backtracking still crawls.
+    sc = bp.load_scenario("house")
+    b = bp.ParticleBelief(sc.initial_belief(200, seed=1).particles[:2])
+    extended = bp.plan(sc, b)
+    assert extended.status == "solved" and extended.iterations < 100
+    plain = bp.plan(sc, b, settings={"projected_search": False, "max_iterations": 400})
+    assert plain.status == "solved" and plain.iterations > extended.iterations
+    assert extended.cost == pytest.approx(plain.cost, rel=1e-6)
+
+
 def test_exact_curvature_gives_the_same_optimum_in_fewer_iterations():
     # The penalty's PSD-projected Hessian alone converges linearly on the house
     # (hundreds of iterations); the exact curvature, when the step's QP stays convex, does not.
