@@ -106,6 +106,7 @@ def _cmd_run(args) -> int:
         horizon=args.horizon,
         horizon_policy=args.horizon_policy,
         max_steps=args.max_steps,
+        terminal_phase=args.terminal_phase,
         # a GIF shows the belief at every step; a still plot a few clouds
         record_particles=range(args.max_steps + 1)
         if args.gif
@@ -118,6 +119,10 @@ def _cmd_run(args) -> int:
     print(f"scenario {sc.name}: {_policy_header(r.policy, r.horizon_policy)}, seed {r.seed}")
     print(f"  status               {r.status}" + (f" ({r.message})" if r.message else ""))
     print(f"  steps                {r.steps}  (plans {len(r.plans)})")
+    if r.terminal_step is not None:
+        print(
+            f"  terminal phase       from step {r.terminal_step}  (plans with the belief term off; --no-terminal-phase)"
+        )
     print(f"  P(b, r, goal)        {r.goal_probability[-1]:.3f}  (threshold {sc.goal_threshold})")
     print(f"  true distance        {r.final_true_error:.4f}  (goal radius {r.goal_radius})")
     print(f"  estimate error       {r.final_estimate_error:.4f}  (|x_map - x_true| at the stop)")
@@ -204,6 +209,7 @@ def _cmd_evaluate(args) -> int:
                 horizon=args.horizon,
                 horizon_policy=args.horizon_policy,
                 max_steps=args.max_steps,
+                terminal_phase=args.terminal_phase,
                 filter=_filter_config(sc, args),
                 settings=_settings(args) or None,
             )
@@ -489,6 +495,13 @@ def _loop_args(s) -> None:
         "the MAP leaves the plan); the platt policy has its own rule",
     )
     s.add_argument("--max-steps", type=int, default=200, help="step limit (default 200)")
+    s.add_argument(
+        "--no-terminal-phase",
+        dest="terminal_phase",
+        action="store_false",
+        help="the paper's loop: the belief policy keeps its belief term to the end (by default, once a "
+        "plan ends at the goal without the stopping rule firing, it plans with the belief term off)",
+    )
     s.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     s.add_argument("--json", metavar="FILE", help=_JSON_HELP)
     s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help=_SET_HELP)

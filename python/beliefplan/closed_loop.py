@@ -47,6 +47,7 @@ __all__ = [
     "RunResult",
     "RunStatus",
     "ShrinkingHorizon",
+    "TerminalPhase",
     "platt_information",
     "run",
 ]
@@ -81,6 +82,10 @@ class RunResult:
         ``unconverged_plans`` counts them).
     particle_snapshots : dict
         ``{step: (particles, weights)}`` at the steps ``run(record_particles=...)`` asked for.
+    terminal_step : int or None
+        The step at which the belief policy's terminal phase began (its plans
+        from then on with the belief term off; ``run(terminal_phase=...)``),
+        None when it did not.
     success, reached, collisions, final_true_error, final_estimate_error, control_effort
         Derived properties (see each).
     """
@@ -109,6 +114,7 @@ class RunResult:
     obstacles: list = field(default_factory=list, repr=False)
     #: {step: (particles (N, n_x), weights (N,))} at the steps asked for by ``record_particles``.
     particle_snapshots: dict = field(default_factory=dict, repr=False)
+    terminal_step: int | None = None
 
     @property
     def steps(self) -> int:
@@ -187,6 +193,8 @@ class Plan:
     horizon: int
     seconds: float
     status: str = "solved"
+    #: Made in the belief policy's terminal phase (the belief term off; :func:`run`).
+    terminal: bool = False
 
 
 @dataclass(frozen=True)
@@ -290,6 +298,16 @@ class DeviationHorizon:
         return k_full, None
 
 
+def _belief_policy(sc, policy: str, settings, rule: HorizonRule, cfg, terminal_phase: bool) -> BeliefPolicy:
+    """The belief or baseline policy of :func:`run`; the belief policy with its terminal phase unless it is off."""
+    planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
+    terminal = None
+    if policy == "belief" and terminal_phase:
+        terminal_planner = Planner(sc, settings, information_scale=0.0)
+        terminal = TerminalPhase(terminal_planner, sc.goal, sc.goal_indices, sc.angles, cfg.radius)
+    return BeliefPolicy(planner, rule, cfg.k_full, terminal)
+
+
 def _horizon_rule(name: str, deviation_tolerance: float) -> HorizonRule:
     if name == "shrinking":
         return ShrinkingHorizon()
@@ -298,16 +316,51 @@ def _horizon_rule(name: str, deviation_tolerance: float) -> HorizonRule:
     return DeviationHorizon(deviation_tolerance)
 
 
+class TerminalPhase:
+    """When the belief policy's terminal phase begins: a plan is ending (one
+    control left) with the MAP within ``radius`` of the goal (over the goal's
+    components, angles on the circle) without the stopping rule having fired.
+    From then on the policy plans with ``planner`` (the belief term off: the
+    minimum-energy path to the goal's centre, which then holds still while
+    the filter integrates the measurements). The paper's cost foresees no
+    measurement update (its spread Phi S Phi^T), so a plan made at the goal
+    cannot see that staying localises: it leaves on another loop through the
+    information and loses the localisation on the way back (docs/method.md,
+    "The terminal phase")."""
+
+    def __init__(self, planner: Planner, goal: np.ndarray, indices, angles, radius: float) -> None:
+        self.planner, self.radius = planner, radius
+        self.goal = np.asarray(goal, dtype=float)
+        self.indices, self.angles = list(indices), set(angles)
+
+    def arrived(self, execution: Execution, estimate: MapEstimate) -> bool:
+        rest = execution.remaining
+        if execution.plan is None or rest is None or len(rest) > 1:
+            return False
+        d = np.asarray(estimate.state, dtype=float) - self.goal
+        for i in self.angles:
+            d[i] = (d[i] + np.pi) % (2 * np.pi) - np.pi
+        return bool(np.linalg.norm(d[self.indices]) <= self.radius)
+
+
 class BeliefPolicy:
     """The SQP planner (the paper's cost, or the baseline without the belief
     term) under a horizon rule. A plan is tried warm-started, then cold, then
-    over the full horizon (a shrunk horizon can be too short after the MAP jumps)."""
+    over the full horizon (a shrunk horizon can be too short after the MAP
+    jumps). With ``terminal``, the belief policy's terminal phase
+    (:class:`TerminalPhase`): once it begins, every plan is the terminal
+    phase's planner's."""
 
-    def __init__(self, planner: Planner, rule: HorizonRule, k_full: int) -> None:
+    def __init__(self, planner: Planner, rule: HorizonRule, k_full: int, terminal: TerminalPhase | None = None) -> None:
         self.planner, self.rule, self.k_full = planner, rule, k_full
         self.execution = Execution()
+        self.terminal = terminal
+        self.in_terminal_phase = False
 
     def plan(self, belief: ParticleBelief, estimate: MapEstimate) -> Plan | None:
+        if self.terminal is not None and not self.in_terminal_phase and self.terminal.arrived(self.execution, estimate):
+            self.in_terminal_phase = True
+            self.planner = self.terminal.planner
         request = self.rule.request(self.execution, estimate, self.k_full)
         if request is None:
             return None
@@ -334,7 +387,8 @@ class BeliefPolicy:
         ):
             raise PlanFailed(errors[-1] if res is None else f"{res.status}: {res.message}")
         # The plan's time includes the belief pass (this step's MAP estimate and the scatter).
-        plan = Plan(res.controls, res.states, k, res.solve_time + res.belief_time + estimate.seconds, res.status)
+        seconds = res.solve_time + res.belief_time + estimate.seconds
+        plan = Plan(res.controls, res.states, k, seconds, res.status, terminal=self.in_terminal_phase)
         self.execution.start(plan)
         return plan
 
@@ -536,8 +590,11 @@ class _History:
         self.plan_steps: list[int] = []
         self.plan_statuses: list[str] = []
         self.snapshots: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.terminal_step: int | None = None
 
     def add_plan(self, plan: Plan, step: int) -> None:
+        if plan.terminal and self.terminal_step is None:
+            self.terminal_step = step
         self.plans.append(plan.states)
         self.plan_times.append(plan.seconds)
         self.plan_steps.append(step)
@@ -593,6 +650,35 @@ def _simulate(
     return hist, "step_limit", message
 
 
+def _run_result(sc, policy, horizon_policy, cfg, hist: _History, status, message: str, t_start: float) -> RunResult:
+    """:func:`run`'s result from the loop's history."""
+    return RunResult(
+        scenario=sc.name,
+        policy=policy,
+        horizon_policy=None if policy == "platt" else horizon_policy,  # Platt's rule replans on its own
+        seed=cfg.seed,
+        status=status,
+        message=message,
+        true_states=np.array(hist.true_states),
+        map_estimates=np.array(hist.maps),
+        controls=np.array(hist.controls).reshape(-1, sc.control_dim),
+        goal_probability=np.array(hist.probs),
+        ess=np.array(hist.ess),
+        plan_times=np.array(hist.plan_times),
+        plan_steps=np.array(hist.plan_steps, dtype=int),
+        plans=hist.plans,
+        plan_statuses=hist.plan_statuses,
+        goal=sc.goal.copy(),
+        goal_radius=cfg.radius,
+        goal_indices=tuple(sc.goal_indices),
+        angles=tuple(sc.angles),
+        wall_time=time.perf_counter() - t_start,
+        obstacles=list(sc.obstacles),
+        particle_snapshots=hist.snapshots,
+        terminal_step=hist.terminal_step,
+    )
+
+
 def run(
     scenario: Scenario | str,
     policy: PolicyName = "belief",
@@ -610,6 +696,7 @@ def run(
     platt_replan_ratio: float = 0.5,
     record_particles: Iterable[int] = (),
     true_start=None,
+    terminal_phase: bool = True,
 ) -> RunResult:
     """One closed-loop episode.
 
@@ -642,6 +729,13 @@ def run(
     true_start : the simulated robot's initial state (n_x values, outside the
         obstacles); by default it is drawn, with ``seed``, from the initial
         belief's mixture, as the particles are.
+    terminal_phase : the belief policy only: once a plan ends (one control
+        left) with the MAP within the goal radius and the stopping rule has
+        not fired, plan with the belief term off from then on (the
+        minimum-energy path to the goal's centre, holding there while the
+        filter localises; :class:`TerminalPhase`). False: the paper's loop,
+        belief plans to the end (from the goal they leave on another loop
+        through the information). ``RunResult.terminal_step`` says when it began.
     """
     t_start = time.perf_counter()
     sc = load_scenario(scenario)
@@ -666,30 +760,7 @@ def run(
     if policy == "platt":
         agent = _platt_policy(sc, cfg.k_full, platt_replan_ratio)
     else:
-        planner = Planner(sc, settings, information_scale=0.0 if policy == "baseline" else None)
-        agent = BeliefPolicy(planner, _horizon_rule(horizon_policy, deviation_tolerance), cfg.k_full)
+        rule = _horizon_rule(horizon_policy, deviation_tolerance)
+        agent = _belief_policy(sc, policy, settings, rule, cfg, terminal_phase)
     hist, status, message = _simulate(sc, agent, belief, truth, pf, cfg)
-    return RunResult(
-        scenario=sc.name,
-        policy=policy,
-        horizon_policy=None if policy == "platt" else horizon_policy,  # Platt's rule replans on its own
-        seed=cfg.seed,
-        status=status,
-        message=message,
-        true_states=np.array(hist.true_states),
-        map_estimates=np.array(hist.maps),
-        controls=np.array(hist.controls).reshape(-1, sc.control_dim),
-        goal_probability=np.array(hist.probs),
-        ess=np.array(hist.ess),
-        plan_times=np.array(hist.plan_times),
-        plan_steps=np.array(hist.plan_steps, dtype=int),
-        plans=hist.plans,
-        plan_statuses=hist.plan_statuses,
-        goal=sc.goal.copy(),
-        goal_radius=cfg.radius,
-        goal_indices=tuple(sc.goal_indices),
-        angles=tuple(sc.angles),
-        wall_time=time.perf_counter() - t_start,
-        obstacles=list(sc.obstacles),
-        particle_snapshots=hist.snapshots,
-    )
+    return _run_result(sc, policy, horizon_policy, cfg, hist, status, message, t_start)

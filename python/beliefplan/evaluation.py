@@ -86,6 +86,7 @@ def _one_run(args):
         "map_path": r.map_estimates,
         "plan_steps": r.plan_steps,
         "plan_statuses": list(r.plan_statuses),
+        "terminal_step": r.terminal_step,
     }
 
 
@@ -105,7 +106,9 @@ class Evaluation:
         is not ``solved``), ``collisions``, ``plan_times``, ``true_path`` and
         ``map_path`` (arrays of shape (steps + 1, n_x): the true state and the
         belief's MAP at each step), ``plan_steps`` (the step each plan was
-        made at) and ``plan_statuses`` (each plan's solver status), ...
+        made at), ``plan_statuses`` (each plan's solver status) and
+        ``terminal_step`` (when the belief policy's terminal phase began, or
+        None), ...
     failed : list of dict
         Runs that did not finish: ``index``, ``seed`` and ``error`` (the
         exception's message, e.g. a worker process that died).

@@ -419,3 +419,34 @@ def test_the_planner_starts_from_the_steps_map_estimate(sc, monkeypatch):
     for step, start in zip(r.plan_steps, starts, strict=True):
         assert start is not None
         np.testing.assert_array_equal(start, r.map_estimates[step])
+
+
+def test_the_terminal_phase_holds_the_goal_where_belief_plans_would_leave_it():
+    # unicycle-landmarks with a goal radius of 0.3: the landmarks measure the
+    # goal poorly, a plan that ends there without the stopping rule firing
+    # used to be followed by another loop through the landmarks (the paper's
+    # cost foresees no measurement update), losing the localisation on the
+    # way back; 4 of these 12 runs hit the step limit. With the terminal
+    # phase (the default) every run stops by the rule, faster, at least as
+    # often inside the goal.
+    seeds = [bp.run_seed(0, i) for i in range(12)]
+    on = [bp.run("unicycle-landmarks", seed=s, goal_radius=0.3) for s in seeds]
+    off = [bp.run("unicycle-landmarks", seed=s, goal_radius=0.3, terminal_phase=False) for s in seeds]
+    assert all(r.reached for r in on) and all(r.terminal_step is not None for r in on)
+    assert all(r.terminal_step is None for r in off)
+    assert sum(r.status == "step_limit" for r in off) >= 3
+    assert sum(r.success for r in on) >= sum(r.success for r in off)
+    assert np.mean([r.steps for r in on]) < np.mean([r.steps for r in off])
+    # The terminal plans keep the MAP at the goal: within twice the radius from then on.
+    for r in on:
+        d = np.linalg.norm(r.map_estimates[r.terminal_step + 1 :, :2] - r.goal[:2], axis=1)
+        assert d.max() < 0.6
+
+
+def test_the_terminal_phase_does_not_change_a_run_the_rule_stops_during_a_plan():
+    a = bp.run("two-walls", seed=0)
+    b = bp.run("two-walls", seed=0, terminal_phase=False)
+    assert a.terminal_step is None and b.terminal_step is None
+    np.testing.assert_array_equal(a.true_states, b.true_states)
+    # Neither the baseline nor Platt's policy has one.
+    assert bp.run("light-dark", "baseline", seed=1, n_particles=200).terminal_step is None
