@@ -322,7 +322,10 @@ class TerminalPhase:
     components, angles on the circle) without the stopping rule having fired.
     From then on the policy plans with ``planner`` (the belief term off: the
     minimum-energy path to the goal's centre, which then holds still while
-    the filter integrates the measurements). The paper's cost foresees no
+    the filter integrates the measurements). It needs plans that end: the
+    shrinking and deviation horizon rules; under the receding rule (K at
+    every step) a plan never has one control left, and the phase does not
+    begin. The paper's cost foresees no
     measurement update (its spread Phi S Phi^T), so a plan made at the goal
     cannot see that staying localises: it leaves on another loop through the
     information and loses the localisation on the way back (docs/method.md,
@@ -331,7 +334,8 @@ class TerminalPhase:
     def __init__(self, planner: Planner, goal: np.ndarray, indices, angles, radius: float) -> None:
         self.planner, self.radius = planner, radius
         self.goal = np.asarray(goal, dtype=float)
-        self.indices, self.angles = list(indices), set(angles)
+        # No indices: the goal is on every component (as in RunResult).
+        self.indices, self.angles = list(indices) or list(range(len(self.goal))), set(angles)
 
     def arrived(self, execution: Execution, estimate: MapEstimate) -> bool:
         rest = execution.remaining
@@ -526,9 +530,12 @@ def _validate(
     deviation_tolerance: float,
     seed: Any,
     record_particles: Iterable[Any],
+    terminal_phase: Any = True,
 ) -> _LoopConfig:
     """Checks :func:`run`'s arguments, each named in its error."""
     _check_choice("policy", policy, POLICIES)
+    if not isinstance(terminal_phase, (bool, np.bool_)):
+        raise TypeError(f"terminal_phase must be True or False, got {terminal_phase!r}")
     _check_choice("horizon_policy", horizon_policy, HORIZON_POLICIES)
     k_full = sc.horizon if horizon is None else horizon
     if not _is_int(k_full, 1) or k_full > MAX_HORIZON:
@@ -735,7 +742,9 @@ def run(
         minimum-energy path to the goal's centre, holding there while the
         filter localises; :class:`TerminalPhase`). False: the paper's loop,
         belief plans to the end (from the goal they leave on another loop
-        through the information). ``RunResult.terminal_step`` says when it began.
+        through the information). Under ``horizon_policy="receding"`` plans
+        never end, and it does not begin. ``RunResult.terminal_step`` says
+        when its first plan was made.
     """
     t_start = time.perf_counter()
     sc = load_scenario(scenario)
@@ -751,6 +760,7 @@ def run(
         deviation_tolerance=deviation_tolerance,
         seed=seed,
         record_particles=record_particles,
+        terminal_phase=terminal_phase,
     )
     belief = sc.initial_belief(n_particles, seed=cfg.seed)
     # The true system's and the filter's streams: offsets of the seed, modulo 2^64.

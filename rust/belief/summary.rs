@@ -92,7 +92,7 @@ fn avx2() -> bool {
     }
 }
 
-/// The lanes' sums of one chunk; with `simd` (the CPU must have AVX2), the
+/// The lanes' sums of one chunk; with `simd` (and a CPU with AVX2), the
 /// D = 2 steps by [`steps_2d_avx2`], the same bits as the portable loop.
 #[inline(always)]
 fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f64], simd: bool) -> Sums {
@@ -114,10 +114,10 @@ fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f6
     // permutation the weights), the natural order otherwise.
     let order: [usize; L] = if D == 2 { [0, 2, 1, 3] } else { [0, 1, 2, 3] };
     #[cfg(target_arch = "x86_64")]
-    if D == 2 && simd {
+    if D == 2 && simd && avx2() {
         let steps = weights.len() / L;
         let mut acc = [total, sum_sq, first[0], first[1], second[0], second[1], second[3], min[0], min[1], max[0], max[1]];
-        // SAFETY: the CPU has AVX2 (the caller's `simd`); `points` holds 2 L steps
+        // SAFETY: the CPU has AVX2 (checked just above); `points` holds 2 L steps
         // values and `weights` L per step, for `steps` steps.
         unsafe { steps_2d_avx2(&points[..2 * L * steps], &weights[..L * steps], [sh[0], sh[1]], &mut acc) };
         [total, sum_sq, first[0], first[1], second[0], second[1], second[3], min[0], min[1], max[0], max[1]] = acc;
@@ -193,6 +193,10 @@ fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f6
 /// loop's operations in its order (no fused multiply-add): the same bits.
 /// `acc`: total, sum_sq, first x, first y, second xx, xy, yy, min x, min y,
 /// max x, max y, each over the four lanes.
+///
+/// # Safety
+/// The CPU must have AVX2; `points` must hold twice as many values as
+/// `weights` (whole steps of four particles).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn steps_2d_avx2(points: &[f64], weights: &[f64], shift: [f64; 2], acc: &mut [[f64; LANES]; 11]) {

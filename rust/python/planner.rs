@@ -22,6 +22,7 @@ use crate::solver::{SqpSettings, SqpSolver};
 /// the plan and the seconds the O(N) belief pass took.
 fn plan_released<T: Send>(
     py: Python<'_>,
+    callbacks: &CallbackErrors,
     solver: &Mutex<SqpSolver>,
     belief: &PyParticleBelief,
     start: Option<PyReadonlyArray1<'_, f64>>,
@@ -33,8 +34,10 @@ fn plan_released<T: Send>(
         let solver: &mut SqpSolver = &mut guard;
         let b = belief.read();
         let b: &ParticleBelief = &b;
-        // The belief's passes and the solve on one pool thread (`belief::pool`).
-        in_pool_for_large(b.len(), || {
+        // The belief's passes and the solve on one pool thread (`belief::pool`),
+        // unless Python models would then be called from that thread.
+        let particles = if callbacks.has_python_models() { 0 } else { b.len() };
+        in_pool_for_large(particles, || {
             let t0 = std::time::Instant::now();
             let moments = planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?;
             let prep = t0.elapsed().as_secs_f64();
@@ -75,7 +78,7 @@ impl PyPlanner {
         let u0 = initial_controls.map(|u| rows(&u));
         let (sol, prep) = self
             .callbacks
-            .guard(py, || plan_released(py, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref())))?;
+            .guard(py, || plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref())))?;
         PySqpSolution::new(py, &sol, prep)
     }
 
@@ -93,7 +96,7 @@ impl PyPlanner {
         let u0 = initial_controls.map(|u| rows(&u));
         let (sol, prep) = self
             .callbacks
-            .guard(py, || plan_released(py, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref())))?;
+            .guard(py, || plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref())))?;
         PyTwoPhaseSolution::new(py, &sol, prep)
     }
 

@@ -340,10 +340,13 @@ impl<'a, 'p> SqpIteration<'a, 'p> {
                 accepted = Some(alpha);
                 if alpha == 1.0 && self.settings.projected_search {
                     // The full step fell by more than 1.5x what a model that
-                    // is right along d predicts (-dmerit / 2): the model's
+                    // is right along d predicts (-dir / 2 for the objective,
+                    // the whole violation mu c1 for the l1 term): the model's
                     // curvature along d is too high (a projected, or blended,
-                    // Hessian on a curved valley), and longer steps may fall further.
-                    let overshoot = m0 - mt > 0.75 * -dmerit.min(0.0);
+                    // Hessian on a curved valley), and longer steps may fall
+                    // further. Only along a descent direction of the objective.
+                    let predicted = self.mu * c1 - 0.5 * dir;
+                    let overshoot = dir < 0.0 && m0 - mt > 1.5 * predicted;
                     if let Some(a) = self.extend_step(mt, overshoot) {
                         accepted = Some(a);
                     }

@@ -450,3 +450,21 @@ def test_the_terminal_phase_does_not_change_a_run_the_rule_stops_during_a_plan()
     np.testing.assert_array_equal(a.true_states, b.true_states)
     # Neither the baseline nor Platt's policy has one.
     assert bp.run("light-dark", "baseline", seed=1, n_particles=200).terminal_step is None
+
+
+def test_the_terminal_phase_begins_at_a_plans_last_control_inside_the_radius():
+    from beliefplan.closed_loop import Execution, MapEstimate, Plan, TerminalPhase
+
+    # No goal indices: every component; the heading (component 2) on the circle.
+    phase = TerminalPhase(None, np.array([1.0, 0.0, np.pi]), (), [2], 0.3)
+    ex = Execution()
+    at = lambda x: MapEstimate(np.array(x, dtype=float), 0.0)  # noqa: E731
+    assert not phase.arrived(ex, at([1.0, 0.0, np.pi]))  # no plan yet
+    ex.start(Plan(np.zeros((2, 2)), np.zeros((3, 3)), 2, 0.0))
+    assert not phase.arrived(ex, at([1.0, 0.0, np.pi]))  # two controls left
+    ex.next_control()
+    assert phase.arrived(ex, at([1.1, 0.1, -np.pi + 0.05]))  # the heading wraps
+    assert not phase.arrived(ex, at([1.1, 0.1, 0.0]))  # the heading counts too
+    assert not phase.arrived(ex, at([1.4, 0.0, np.pi]))
+    with pytest.raises(TypeError, match="terminal_phase"):
+        bp.run("light-dark", terminal_phase="yes")
