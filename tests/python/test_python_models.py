@@ -154,6 +154,22 @@ def test_the_python_unicycle_plans_as_the_built_in_one(sc):
     assert again.success
 
 
+def test_python_models_are_called_on_the_planning_thread_for_large_beliefs(sc):
+    # From 32 768 particles a plan runs on one of the thread pool's threads
+    # (belief::pool), except with Python models: their callbacks stay on the
+    # caller's thread, where its thread-local state (np.errstate, ...) holds.
+    import threading
+
+    threads = set()
+
+    def fail(name, n):
+        threads.add(threading.get_ident())
+
+    mine = python_unicycle(sc, fail=fail)
+    r = bp.plan(mine, sc.initial_belief(40_000, seed=1))
+    assert r.success and threads == {threading.get_ident()}
+
+
 def test_the_python_unicycle_is_callable_through_its_checks(sc):
     d = unicycle(sc.dt, sc.process_noise)
     x, u = np.array([0.3, -1.0, 2.9]), np.array([0.7, -0.4])
