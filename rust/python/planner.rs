@@ -76,9 +76,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PySqpSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = self
-            .callbacks
-            .guard(py, || plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref())))?;
+        let (sol, prep) = self.callbacks.guard(py, || {
+            plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))
+        })?;
         PySqpSolution::new(py, &sol, prep)
     }
 
@@ -94,9 +94,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PyTwoPhaseSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = self
-            .callbacks
-            .guard(py, || plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref())))?;
+        let (sol, prep) = self.callbacks.guard(py, || {
+            plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))
+        })?;
         PyTwoPhaseSolution::new(py, &sol, prep)
     }
 
