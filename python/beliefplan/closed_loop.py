@@ -325,11 +325,10 @@ class TerminalPhase:
     the filter integrates the measurements). It needs plans that end: the
     shrinking and deviation horizon rules; under the receding rule (K at
     every step) a plan never has one control left, and the phase does not
-    begin. The paper's cost foresees no
-    measurement update (its spread Phi S Phi^T), so a plan made at the goal
-    cannot see that staying localises: it leaves on another loop through the
-    information and loses the localisation on the way back (docs/method.md,
-    "The terminal phase")."""
+    begin. The paper's cost foresees no measurement update (its spread
+    Phi S Phi^T), so a plan made at the goal cannot see that staying
+    localises: it leaves on another loop through the information and loses
+    the localisation on the way back (docs/method.md, "The terminal phase")."""
 
     def __init__(self, planner: Planner, goal: np.ndarray, indices, angles, radius: float) -> None:
         self.planner, self.radius = planner, radius
