@@ -26,7 +26,7 @@ from .filter import ParticleFilter, TrueSystem
 from .filter_config import FilterConfig
 from .geometry import point_inside
 from .planning import MAX_HORIZON, Planner
-from .scenario import LightDarkSpec, Scenario, load_scenario
+from .scenario import LightDarkSpec, Scenario, goal_distance, load_scenario
 
 __all__ = [
     "HORIZON_POLICIES",
@@ -132,12 +132,7 @@ class RunResult:
 
     def _distance(self, a: np.ndarray, b: np.ndarray) -> float:
         """|a - b| over the goal's components, angles on the circle."""
-        ix = list(self.goal_indices) if self.goal_indices else list(range(len(a)))
-        d = np.asarray(a, dtype=float)[ix] - np.asarray(b, dtype=float)[ix]
-        for k, i in enumerate(ix):
-            if i in self.angles:
-                d[k] = (d[k] + np.pi) % (2 * np.pi) - np.pi
-        return float(np.linalg.norm(d))
+        return float(goal_distance(a, b, self.goal_indices, self.angles)[0])
 
     @property
     def final_true_error(self) -> float:
@@ -332,18 +327,13 @@ class TerminalPhase:
 
     def __init__(self, planner: Planner, goal: np.ndarray, indices, angles, radius: float) -> None:
         self.planner, self.radius = planner, radius
-        self.goal = np.asarray(goal, dtype=float)
-        # No indices: the goal is on every component (as in RunResult).
-        self.indices, self.angles = list(indices) or list(range(len(self.goal))), set(angles)
+        self.goal, self.indices, self.angles = np.asarray(goal, dtype=float), tuple(indices), tuple(angles)
 
     def arrived(self, execution: Execution, estimate: MapEstimate) -> bool:
         rest = execution.remaining
         if execution.plan is None or rest is None or len(rest) > 1:
             return False
-        d = np.asarray(estimate.state, dtype=float) - self.goal
-        for i in self.angles:
-            d[i] = (d[i] + np.pi) % (2 * np.pi) - np.pi
-        return bool(np.linalg.norm(d[self.indices]) <= self.radius)
+        return bool(goal_distance(estimate.state, self.goal, self.indices, self.angles)[0] <= self.radius)
 
 
 class BeliefPolicy:

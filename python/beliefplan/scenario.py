@@ -31,6 +31,7 @@ __all__ = [
     "ScenarioError",
     "SensorSpec",
     "builtin_scenarios",
+    "goal_distance",
     "load_scenario",
 ]
 
@@ -871,6 +872,18 @@ def _build_initial_path(path: Path, pl: dict, dynamics: DynamicsSpec, shapes: li
     return initial_path
 
 
+def goal_distance(states, goal, indices, angles) -> np.ndarray:
+    """|x - goal| over the components ``indices`` (all when empty), the
+    differences of ``angles`` on the circle, per row of ``states``."""
+    x = np.atleast_2d(np.asarray(states, dtype=float))
+    ix = list(indices) or list(range(x.shape[1]))
+    d = x[:, ix] - np.asarray(goal, dtype=float)[ix]
+    for k, i in enumerate(ix):
+        if i in angles:
+            d[:, k] = (d[:, k] + np.pi) % (2 * np.pi) - np.pi
+    return np.linalg.norm(d, axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A planning scenario: the core problem plus what the loop and the
@@ -1004,13 +1017,7 @@ class Scenario:
 
     def distance_to_goal(self, states) -> np.ndarray:
         """|x - goal| over the goal's components (angles on the circle), per row of ``states``."""
-        x = np.atleast_2d(np.asarray(states, dtype=float))
-        ix = list(self.goal_indices)
-        d = x[:, ix] - self.goal[ix]
-        for k, i in enumerate(ix):
-            if i in self.angles:
-                d[:, k] = (d[:, k] + np.pi) % (2 * np.pi) - np.pi
-        return np.linalg.norm(d, axis=1)
+        return goal_distance(states, self.goal, self.goal_indices, self.angles)
 
     def goal_probability(self, belief, radius: float | None = None) -> float:
         """P(b, r, goal) over the goal's components (``goal_radius`` when ``radius`` is None)."""

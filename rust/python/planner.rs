@@ -34,15 +34,19 @@ fn plan_released<T: Send>(
         let solver: &mut SqpSolver = &mut guard;
         let b = belief.read();
         let b: &ParticleBelief = &b;
-        // The belief's passes and the solve on one pool thread (`belief::pool`),
-        // unless Python models would then be called from that thread.
-        let particles = if callbacks.has_python_models() { 0 } else { b.len() };
-        in_pool_for_large(particles, || {
+        let run = || {
             let t0 = std::time::Instant::now();
             let moments = planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?;
             let prep = t0.elapsed().as_secs_f64();
             Ok((plan(solver, &moments)?, prep))
-        })
+        };
+        // The belief's passes and the solve on one pool thread (`belief::pool`),
+        // unless Python models would then be called from that thread.
+        if callbacks.has_python_models() {
+            run()
+        } else {
+            in_pool_for_large(b.len(), run)
+        }
     })
     .map_err(to_py)
 }
