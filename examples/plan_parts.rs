@@ -1,8 +1,7 @@
 //! Times the parts of a plan on light-dark at N = 100 and 1e5: the
 //! `BeliefSummary` pass, the MAP (the grid's binning and smoothing), the SQP
 //! alone (from the plan's moments) and the whole plan (all of them); the best
-//! of nine batches. A second line times the same inside one entry into
-//! rayon's pool (no hand-over from the caller's thread to the pool's).
+//! of nine batches.
 //!
 //! cargo run --release --example plan_parts
 //! RAYON_NUM_THREADS=1 cargo run --release --example plan_parts   (one thread)
@@ -29,7 +28,7 @@ fn main() {
         let s = BeliefSummary::of(&b);
         let moments = BeliefMoments::from_belief(&b, &est);
         let mut solver = SqpSolver::new(PlanningProblem::light_dark().unwrap(), SqpSettings::default()).unwrap();
-        let mut parts = |place: &str| {
+        {
             let ts = best(reps, || {
                 std::hint::black_box(BeliefSummary::of(&b));
             });
@@ -42,9 +41,7 @@ fn main() {
             let tp = best(reps, || {
                 std::hint::black_box(solver.plan(&b, 20, None).unwrap());
             });
-            println!("N={n} {place}: summary {ts:.1} us, map {tm:.1} us, sqp {tq:.1} us, plan {tp:.1} us");
-        };
-        parts("from the caller");
-        rayon::scope(|_| parts("in the pool"));
+            println!("N={n}: summary {ts:.1} us, map {tm:.1} us, sqp {tq:.1} us, plan {tp:.1} us");
+        }
     }
 }

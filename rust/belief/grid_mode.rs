@@ -32,8 +32,7 @@
 //! Every sum is over all particles, so the estimate keeps improving with N
 //! (the bandwidth shrinks as N^(-1/(d+4))).
 
-use rayon::prelude::*;
-
+use super::pool::share_chunks;
 use super::summary::{BeliefSummary, CHUNK, PARALLEL_MIN};
 use crate::filter::kernels::wide;
 
@@ -227,31 +226,27 @@ fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -
         (_, false, true) => bin_linear_d::<3, true>(p, w, grid, &strides, scale, acc),
     };
     let n = weights.len();
-    let acc = if n < PARALLEL_MIN || rayon::current_num_threads() == 1 {
+    let acc = if n < PARALLEL_MIN {
         let mut acc = vec![0u64; grid.len()];
         run(points, weights, &mut acc);
         acc
     } else {
-        // One accumulator per piece rayon splits the work into (integer sums:
-        // the same bits however it splits).
-        // About one piece a thread (each piece's accumulator is the grid's size).
-        let per_thread = (n.div_ceil(CHUNK) / rayon::current_num_threads()).max(1);
-        points
-            .par_chunks(CHUNK * dim)
-            .zip(weights.par_chunks(CHUNK))
-            .with_min_len(per_thread)
-            .fold(
-                || vec![0u64; grid.len()],
-                |mut acc, (p, w)| {
-                    run(p, w, &mut acc);
-                    acc
-                },
-            )
-            .reduce_with(|mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(a, b)| *a = a.wrapping_add(*b));
-                a
-            })
-            .expect("at least one chunk")
+        // An accumulator for the caller and for each helper that joins
+        // (`share_chunks`): integer sums, the same bits whoever bins which chunk.
+        let accs = share_chunks(
+            n.div_ceil(CHUNK),
+            || vec![0u64; grid.len()],
+            |c, acc| {
+                let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+                run(&points[r.start * dim..r.end * dim], &weights[r], acc);
+            },
+        );
+        let mut it = accs.into_iter();
+        let mut acc = it.next().expect("at least one chunk");
+        for b in it {
+            acc.iter_mut().zip(&b).for_each(|(a, b)| *a = a.wrapping_add(*b));
+        }
+        acc
     };
     // Every bin is below 2^52: exact through i64.
     acc.into_iter().map(|v| v as i64 as f64 / FIXED_POINT).collect()
@@ -487,34 +482,32 @@ fn smoothed_mode(mut dens: Vec<f64>, grid: &Grid, h: &[f64], inner: f64) -> Opti
 /// `out` = `input` convolved along axis `axis` (stride `stride`, `nodes` per
 /// axis) with a Gaussian of standard deviation `sigma` nodes, truncated at
 /// [`TRUNCATION`] of them (zero outside the grid).
+///
+/// Register-blocked: [`STRIP`] outputs at a time, each the sum over the taps
+/// in one order (from the lowest offset up) kept in registers (an axpy per
+/// tap would load and store every output once a tap; a strip of one vector
+/// would wait on its one chain of additions); compiled for AVX2 where the
+/// CPU has it. Along the last axis (contiguous lines) each line is first
+/// copied into a zero-padded buffer, so that every output sums over all taps.
 fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, axis: usize, sigma: f64) {
+    const W: usize = STRIP;
     let n = nodes[axis];
     let radius = ((TRUNCATION * sigma).ceil() as usize).min(n - 1);
     let taps: Vec<f64> = (0..=radius).map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp()).collect();
+    // Tap of offset d - radius, d in 0..=2 radius.
+    let full: Vec<f64> = (0..=2 * radius).map(|d| taps[d.abs_diff(radius)]).collect();
     if stride == 1 {
-        // The last axis: each contiguous line's sum over its shifted copies,
-        // the shifts in increasing order from -radius (out[i] = sum over k
-        // ascending of taps[|k - i|] in[k], from 0: the plain convolution's
-        // order and bits), an axpy per shift, which vectorises.
+        // out[i] = sum over d of full[d] pad[i + d], pad = line shifted by radius.
+        let mut pad = vec![0.0; n + 2 * radius + W];
         wide(
             #[inline(always)]
             || {
                 for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
-                    line_out.iter_mut().for_each(|o| *o = 0.0);
-                    for d in -(radius as isize)..=radius as isize {
-                        let t = taps[d.unsigned_abs()];
-                        let a = d.unsigned_abs();
-                        if d < 0 {
-                            // out[i] += t in[i - a] for i >= a.
-                            for (o, v) in line_out[a..].iter_mut().zip(&line_in[..n - a]) {
-                                *o += t * v;
-                            }
-                        } else {
-                            // out[i] += t in[i + a] for i + a < n.
-                            for (o, v) in line_out[..n - a].iter_mut().zip(&line_in[a..]) {
-                                *o += t * v;
-                            }
-                        }
+                    pad[radius..radius + n].copy_from_slice(line_in);
+                    for i0 in (0..n).step_by(W) {
+                        let acc = strip_sum::<W>(&full, |d| &pad[i0 + d..i0 + d + W]);
+                        let m = (n - i0).min(W);
+                        line_out[i0..i0 + m].copy_from_slice(&acc[..m]);
                     }
                 }
             },
@@ -522,30 +515,47 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
         return;
     }
     // Each line along the axis is n blocks of `stride` contiguous values:
-    // out block i = sum_k taps[|i - k|] in block k (an axpy per tap).
+    // out block i = sum over k of taps[|i - k|] in block k, |i - k| <= radius.
     wide(
         #[inline(always)]
         || {
             for (line_in, line_out) in input.chunks_exact(n * stride).zip(out.chunks_exact_mut(n * stride)) {
                 for i in 0..n {
+                    let (lo, hi) = (i.saturating_sub(radius), (i + radius).min(n - 1));
+                    let t = &full[lo + radius - i..=hi + radius - i];
                     let dst = &mut line_out[i * stride..(i + 1) * stride];
-                    let lo = i.saturating_sub(radius);
-                    let hi = (i + radius).min(n - 1);
-                    let src = &line_in[i * stride..(i + 1) * stride];
-                    for (d, v) in dst.iter_mut().zip(src) {
-                        *d = taps[0] * v;
+                    let src = |c: usize, d: usize| (lo + d) * stride + c;
+                    // Strips of STRIP, then of 4, then single outputs.
+                    let (wide_end, narrow_end) = (stride / W * W, stride / 4 * 4);
+                    for c0 in (0..wide_end).step_by(W) {
+                        dst[c0..c0 + W].copy_from_slice(&strip_sum::<W>(t, |d| &line_in[src(c0, d)..src(c0, d) + W]));
                     }
-                    for k in (lo..=hi).filter(|&k| k != i) {
-                        let t = taps[k.abs_diff(i)];
-                        let src = &line_in[k * stride..(k + 1) * stride];
-                        for (d, v) in dst.iter_mut().zip(src) {
-                            *d += t * v;
-                        }
+                    for c0 in (wide_end..narrow_end).step_by(4) {
+                        dst[c0..c0 + 4].copy_from_slice(&strip_sum::<4>(t, |d| &line_in[src(c0, d)..src(c0, d) + 4]));
+                    }
+                    for c in narrow_end..stride {
+                        dst[c] = strip_sum::<1>(t, |d| &line_in[src(c, d)..src(c, d) + 1])[0];
                     }
                 }
             }
         },
     );
+}
+
+/// Outputs a strip of the smoothing computes at once (eight AVX2 vectors).
+const STRIP: usize = 32;
+
+/// sum over d (ascending) of taps[d] src(d), element-wise over a strip of `S`.
+#[inline(always)]
+fn strip_sum<'a, const S: usize>(taps: &[f64], src: impl Fn(usize) -> &'a [f64]) -> [f64; S] {
+    let mut acc = [0.0; S];
+    for (d, &t) in taps.iter().enumerate() {
+        let s: &[f64; S] = src(d).try_into().expect("a strip");
+        for l in 0..S {
+            acc[l] += t * s[l];
+        }
+    }
+    acc
 }
 
 #[cfg(test)]
@@ -562,6 +572,36 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(seed);
         let nd = Normal::new(0.0, sd).unwrap();
         (0..n).flat_map(|_| mean.iter().map(|m| m + nd.sample(&mut rng)).collect::<Vec<_>>()).collect()
+    }
+
+    #[test]
+    fn the_smoothing_is_the_literal_truncated_convolution() {
+        let mut rng = StdRng::seed_from_u64(5);
+        for nodes in [vec![7usize], vec![3, 9], vec![13, 6], vec![4, 5, 11], vec![9, 1, 3]] {
+            let len: usize = nodes.iter().product();
+            let input: Vec<f64> = (0..len).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
+            for axis in 0..nodes.len() {
+                let stride: usize = nodes[axis + 1..].iter().product();
+                for sigma in [0.3, 1.0, 1.7] {
+                    let mut out = vec![f64::NAN; len];
+                    smooth_axis(&input, &mut out, &nodes, stride, axis, sigma);
+                    let n = nodes[axis];
+                    let radius = ((TRUNCATION * sigma).ceil() as usize).min(n - 1);
+                    for (idx, &o) in out.iter().enumerate() {
+                        let i = (idx / stride) % n;
+                        let base = idx - i * stride;
+                        let want: f64 = (0..n)
+                            .filter(|k| k.abs_diff(i) <= radius)
+                            .map(|k| (-0.5 * (k.abs_diff(i) as f64 / sigma).powi(2)).exp() * input[base + k * stride])
+                            .sum();
+                        assert!(
+                            (o - want).abs() <= 1e-14 * (1.0 + want.abs()),
+                            "{nodes:?} axis {axis} sigma {sigma} node {idx}: {o} vs {want}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

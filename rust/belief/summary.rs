@@ -14,8 +14,8 @@
 //! the result is the same bits whatever the thread count, and a permutation
 //! of the particles changes only the round-off.
 
+use super::pool::share_chunks;
 use nalgebra::{DMatrix, DVector};
-use rayon::prelude::*;
 
 use super::map_estimate::dispatch_dim;
 use super::particle_belief::ParticleBelief;
@@ -268,8 +268,18 @@ impl BeliefSummary {
     pub(crate) fn of_points(points: &[f64], weights: &[f64], dim: usize) -> Self {
         let shift = points[..dim].to_vec();
         let sums = |(p, w): (&[f64], &[f64])| dispatch_dim!(dim, chunk_sums_d(dim, p, w, &shift));
-        let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN && rayon::current_num_threads() > 1 {
-            points.par_chunks(CHUNK * dim).zip(weights.par_chunks(CHUNK)).map(sums).collect()
+        let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN {
+            // The chunks on the caller and the helpers that join (`share_chunks`),
+            // each chunk's sums kept by its index.
+            let n = weights.len();
+            let chunk = |c: usize| {
+                let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+                sums((&points[r.start * dim..r.end * dim], &weights[r]))
+            };
+            let mut made: Vec<(usize, Sums)> =
+                share_chunks(n.div_ceil(CHUNK), Vec::new, |c, out: &mut Vec<(usize, Sums)>| out.push((c, chunk(c)))).concat();
+            made.sort_unstable_by_key(|m| m.0);
+            made.into_iter().map(|m| m.1).collect()
         } else {
             points.chunks(CHUNK * dim).zip(weights.chunks(CHUNK)).map(sums).collect()
         };

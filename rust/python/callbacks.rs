@@ -114,13 +114,6 @@ impl CallbackErrors {
         Self(slots)
     }
 
-    /// True when the problem has Python models (their callbacks then stay on
-    /// the calling thread: `belief::pool` is not entered, so thread-local
-    /// Python state such as `np.errstate` holds inside them).
-    pub(crate) fn has_python_models(&self) -> bool {
-        !self.0.is_empty()
-    }
-
     /// Runs `f` with the slots cleared; a failure recorded meanwhile is raised
     /// (rather than `f`'s own error, which it caused).
     pub(crate) fn guard<T>(&self, py: Python<'_>, f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {

@@ -12,7 +12,6 @@ use super::convert::{array2, lock, rows, to_py, vecn};
 use super::problem::PyProblem;
 use super::settings::PySqpSettings;
 use super::solution::{PySqpSolution, PyTwoPhaseSolution};
-use crate::belief::pool::in_pool_for_large;
 use crate::belief::{planning_moments, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::solver::{SqpSettings, SqpSolver};
@@ -22,7 +21,6 @@ use crate::solver::{SqpSettings, SqpSolver};
 /// the plan and the seconds the O(N) belief pass took.
 fn plan_released<T: Send>(
     py: Python<'_>,
-    callbacks: &CallbackErrors,
     solver: &Mutex<SqpSolver>,
     belief: &PyParticleBelief,
     start: Option<PyReadonlyArray1<'_, f64>>,
@@ -34,19 +32,10 @@ fn plan_released<T: Send>(
         let solver: &mut SqpSolver = &mut guard;
         let b = belief.read();
         let b: &ParticleBelief = &b;
-        let run = || {
-            let t0 = std::time::Instant::now();
-            let moments = planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?;
-            let prep = t0.elapsed().as_secs_f64();
-            Ok((plan(solver, &moments)?, prep))
-        };
-        // The belief's passes and the solve on one pool thread (`belief::pool`),
-        // unless Python models would then be called from that thread.
-        if callbacks.has_python_models() {
-            run()
-        } else {
-            in_pool_for_large(b.len(), run)
-        }
+        let t0 = std::time::Instant::now();
+        let moments = planning_moments(b, solver.problem().state_dim(), start, solver.problem().angles())?;
+        let prep = t0.elapsed().as_secs_f64();
+        Ok((plan(solver, &moments)?, prep))
     })
     .map_err(to_py)
 }
@@ -80,9 +69,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PySqpSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = self.callbacks.guard(py, || {
-            plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref()))
-        })?;
+        let (sol, prep) = self
+            .callbacks
+            .guard(py, || plan_released(py, &self.inner, belief, start, |solver, m| solver.solve(m, horizon, u0.as_deref())))?;
         PySqpSolution::new(py, &sol, prep)
     }
 
@@ -98,9 +87,9 @@ impl PyPlanner {
         start: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<PyTwoPhaseSolution> {
         let u0 = initial_controls.map(|u| rows(&u));
-        let (sol, prep) = self.callbacks.guard(py, || {
-            plan_released(py, &self.callbacks, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref()))
-        })?;
+        let (sol, prep) = self
+            .callbacks
+            .guard(py, || plan_released(py, &self.inner, belief, start, |solver, m| solver.solve_two_phase(m, horizon, u0.as_deref())))?;
         PyTwoPhaseSolution::new(py, &sol, prep)
     }
 

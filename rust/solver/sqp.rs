@@ -12,7 +12,6 @@ use super::observer::{SqpObserver, StderrObserver};
 use super::settings::{QpForm, SqpSettings};
 use super::solution::SqpSolution;
 use super::workspace::{Workspace, MAX_CONDENSED_VARIABLES};
-use crate::belief::pool::in_pool_for_large;
 use crate::belief::{MapEstimator, ParticleBelief};
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
@@ -95,11 +94,8 @@ impl SqpSolver {
     /// Plans from a particle belief: its MAP and scatter (one O(N) pass), then [`Self::solve`].
     pub fn plan(&mut self, belief: &ParticleBelief, horizon: usize, initial_controls: Option<&[f64]>) -> Result<SqpSolution> {
         check_len("belief dimension", self.problem.state_dim(), belief.dim())?;
-        // The passes and the SQP on one pool thread (module `belief::pool`).
-        in_pool_for_large(belief.len(), || {
-            let moments = BeliefMoments::from_belief_on(belief, &self.map_estimator, self.problem.angles())?;
-            self.solve(&moments, horizon, initial_controls)
-        })
+        let moments = BeliefMoments::from_belief_on(belief, &self.map_estimator, self.problem.angles())?;
+        self.solve(&moments, horizon, initial_controls)
     }
 
     /// Solves the planning problem from `moments` over `horizon` steps,

@@ -50,7 +50,6 @@ use super::iteration::Cancel;
 use super::solution::{SqpSolution, SqpStatus};
 use super::sqp::check_initial_controls;
 use super::sqp::SqpSolver;
-use crate::belief::pool::in_pool_for_large;
 use crate::belief::ParticleBelief;
 use crate::cost::{BeliefCost, BeliefMoments};
 use crate::error::{check_len, Result};
@@ -210,10 +209,8 @@ impl SqpSolver {
         initial_controls: Option<&[f64]>,
     ) -> Result<TwoPhaseSolution> {
         check_len("belief dimension", self.problem().state_dim(), belief.dim())?;
-        in_pool_for_large(belief.len(), || {
-            let moments = BeliefMoments::from_belief_on(belief, self.map_estimator(), self.problem().angles())?;
-            self.solve_two_phase(&moments, horizon, initial_controls)
-        })
+        let moments = BeliefMoments::from_belief_on(belief, self.map_estimator(), self.problem().angles())?;
+        self.solve_two_phase(&moments, horizon, initial_controls)
     }
 
     /// The two-phase solve. Phase 1 (the convex problem) runs only when
