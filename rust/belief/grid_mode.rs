@@ -34,7 +34,7 @@
 
 use super::pool::share_chunks;
 use super::summary::{BeliefSummary, CHUNK, PARALLEL_MIN};
-use crate::filter::kernels::wide;
+use crate::filter::kernels::wide512;
 
 /// Dimensions the grid serves; others keep the sampled estimator.
 pub const MAX_GRID_DIM: usize = 3;
@@ -271,7 +271,7 @@ fn bin_d<const D: usize, const CHECK: bool>(points: &[f64], weights: &[f64], gri
     }
     // The last node, a bound every index is held to (so the additions need no check).
     let last = (acc.len() - 1) as f64;
-    wide(
+    wide512(
         #[inline(always)]
         || {
             let (mut idx, mut share) = ([0u64; BLOCK], [0u64; BLOCK]);
@@ -335,7 +335,7 @@ fn bin_linear_d<const D: usize, const CHECK: bool>(
     let corners = 1usize << D;
     let offset: Vec<usize> = (0..corners).map(|c| (0..D).filter(|&j| (c >> j) & 1 == 1).map(|j| strides[j]).sum()).collect();
     let last = (acc.len() - 1 - offset[corners - 1]) as f64;
-    wide(
+    wide512(
         #[inline(always)]
         || {
             let mut base = [0u64; BLOCK];
@@ -396,10 +396,21 @@ fn marginal_quantiles(bins: &[f64], grid: &Grid) -> Vec<[f64; 4]> {
     (0..dim)
         .map(|j| {
             let (n, stride) = (grid.nodes[j], grid.stride(j));
+            // The bins are multiples of 2^-51 summing to 1: every partial sum
+            // is exact, in any order (so the sums run in eight lanes).
             let mut m = vec![0.0; n];
             for line in bins.chunks_exact(n * stride) {
+                if stride == 1 {
+                    m.iter_mut().zip(line).for_each(|(mi, v)| *mi += v);
+                    continue;
+                }
                 for (mi, block) in m.iter_mut().zip(line.chunks_exact(stride)) {
-                    *mi += block.iter().sum::<f64>();
+                    let mut lanes = [0.0; 8];
+                    let mut parts = block.chunks_exact(8);
+                    for part in &mut parts {
+                        lanes.iter_mut().zip(part).for_each(|(a, v)| *a += v);
+                    }
+                    *mi += lanes.iter().sum::<f64>() + parts.remainder().iter().sum::<f64>();
                 }
             }
             let total: f64 = m.iter().sum();
@@ -438,12 +449,17 @@ fn smoothed_mode(mut dens: Vec<f64>, grid: &Grid, h: &[f64], inner: f64) -> Opti
     let mut best = None;
     let mut top = 0.0;
     if margin.iter().all(|&m| m == 0) {
-        // Every node admissible: a plain scan.
-        for (idx, &v) in dens.iter().enumerate() {
-            if v > top {
-                top = v;
-                best = Some(idx);
-            }
+        // Every node admissible: the largest value (max is exact in any
+        // order, so it runs in eight lanes), then its first node.
+        let mut lanes = [0.0f64; 8];
+        let mut parts = dens.chunks_exact(8);
+        for part in &mut parts {
+            lanes.iter_mut().zip(part).for_each(|(a, &v)| *a = if v > *a { v } else { *a });
+        }
+        let largest = parts.remainder().iter().chain(&lanes).fold(0.0f64, |a, &v| if v > a { v } else { a });
+        if largest > 0.0 {
+            top = largest;
+            best = dens.iter().position(|&v| v == largest);
         }
     } else {
         let mut coord = vec![0usize; dim];
@@ -499,7 +515,7 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
     if stride == 1 {
         // out[i] = sum over d of full[d] pad[i + d], pad = line shifted by radius.
         let mut pad = vec![0.0; n + 2 * radius + W];
-        wide(
+        wide512(
             #[inline(always)]
             || {
                 for (line_in, line_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
@@ -516,7 +532,7 @@ fn smooth_axis(input: &[f64], out: &mut [f64], nodes: &[usize], stride: usize, a
     }
     // Each line along the axis is n blocks of `stride` contiguous values:
     // out block i = sum over k of taps[|i - k|] in block k, |i - k| <= radius.
-    wide(
+    wide512(
         #[inline(always)]
         || {
             for (line_in, line_out) in input.chunks_exact(n * stride).zip(out.chunks_exact_mut(n * stride)) {

@@ -20,7 +20,7 @@ use nalgebra::{DMatrix, DVector};
 use super::map_estimate::dispatch_dim;
 use super::particle_belief::ParticleBelief;
 use crate::error::{check_finite, check_len, Result};
-use crate::filter::kernels::wide;
+use crate::filter::kernels::wide512;
 
 /// Particles per chunk of the pass.
 pub const CHUNK: usize = 4096;
@@ -62,40 +62,65 @@ impl Sums {
 
 /// Independent accumulator sets of [`chunk_sums_d`]: consecutive particles
 /// go to different sets, so the additions do not wait on one another.
-const LANES: usize = 4;
+const LANES: usize = 8;
 
 /// The sums of one chunk; D = 0 means `dim` at run time (see `dispatch_dim`).
 ///
-/// Particle i goes to lane i mod [`LANES`], and each accumulator is an array
-/// over the lanes (the lane the innermost index), so that one vector
-/// instruction serves the four lanes; compiled for AVX2 where the CPU has it
-/// ([`wide`]: the same operations, the same bits).
+/// Particle i goes to a lane by its place in its step of [`LANES`], and each
+/// accumulator is an array over the lanes (the lane the innermost index), so
+/// that one vector instruction serves the eight lanes (two with AVX2);
+/// compiled for AVX-512 or AVX2 where the CPU has it ([`wide512`]: the same
+/// operations, the same bits).
 fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shift: &[f64]) -> Sums {
     if D == 0 {
         return chunk_sums_dynamic(dim, points, weights, shift);
     }
-    wide(
+    wide512(
         #[inline(always)]
-        || chunk_sums_lanes::<D>(points, weights, shift, avx2()),
+        || chunk_sums_lanes::<D>(points, weights, shift, Simd::best()),
     )
 }
 
-/// True where the CPU has AVX2 (the D = 2 steps' intrinsics).
-fn avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
+/// The instructions of the D = 2 steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    /// The portable loop.
+    Portable,
+    /// [`steps_2d_avx2`].
+    Avx2,
+    /// [`steps_2d_avx512`].
+    Avx512,
+}
+
+impl Simd {
+    /// The widest this CPU has.
+    fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Simd::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Portable
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+
+    /// True when the CPU can run `self`.
+    fn available(self) -> bool {
+        match (self, Self::best()) {
+            (Simd::Portable, _) | (_, Simd::Avx512) => true,
+            (Simd::Avx2, best) => best == Simd::Avx2,
+            (Simd::Avx512, _) => false,
+        }
     }
 }
 
-/// The lanes' sums of one chunk; with `simd` (and a CPU with AVX2), the
-/// D = 2 steps by [`steps_2d_avx2`], the same bits as the portable loop.
+/// The lanes' sums of one chunk; the D = 2 steps by `simd` (where the CPU
+/// has it: checked here), the same bits as the portable loop.
 #[inline(always)]
-fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f64], simd: bool) -> Sums {
+fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f64], simd: Simd) -> Sums {
     const L: usize = LANES;
     let mut sh = [0.0; 4];
     sh[..D].copy_from_slice(&shift[..D]);
@@ -109,17 +134,24 @@ fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f6
     }
     let mut pts = points.chunks_exact(D * L);
     let mut ws = weights.chunks_exact(L);
-    // Lane l of a step takes particle order[l] of its four: for D = 2 the
-    // order in which two 4-wide loads' unpacking gives x and y apart (and a
+    // Lane l of a step takes particle order[l] of its eight: for D = 2 the
+    // order in which unpacking 4- or 8-wide loads gives x and y apart (and a
     // permutation the weights), the natural order otherwise.
-    let order: [usize; L] = if D == 2 { [0, 2, 1, 3] } else { [0, 1, 2, 3] };
+    let order: [usize; L] = if D == 2 { [0, 4, 1, 5, 2, 6, 3, 7] } else { [0, 1, 2, 3, 4, 5, 6, 7] };
     #[cfg(target_arch = "x86_64")]
-    if D == 2 && simd && avx2() {
+    if D == 2 && simd != Simd::Portable && simd.available() {
         let steps = weights.len() / L;
         let mut acc = [total, sum_sq, first[0], first[1], second[0], second[1], second[3], min[0], min[1], max[0], max[1]];
-        // SAFETY: the CPU has AVX2 (checked just above); `points` holds 2 L steps
-        // values and `weights` L per step, for `steps` steps.
-        unsafe { steps_2d_avx2(&points[..2 * L * steps], &weights[..L * steps], [sh[0], sh[1]], &mut acc) };
+        let (p, w) = (&points[..2 * L * steps], &weights[..L * steps]);
+        // SAFETY: the CPU has the instructions (checked just above); `p` holds
+        // 2 L values and `w` L a step, for `steps` steps.
+        unsafe {
+            if simd == Simd::Avx512 {
+                steps_2d_avx512(p, w, [sh[0], sh[1]], &mut acc)
+            } else {
+                steps_2d_avx2(p, w, [sh[0], sh[1]], &mut acc)
+            }
+        };
         [total, sum_sq, first[0], first[1], second[0], second[1], second[3], min[0], min[1], max[0], max[1]] = acc;
         (&mut pts).for_each(drop);
         (&mut ws).for_each(drop);
@@ -187,47 +219,90 @@ fn chunk_sums_lanes<const D: usize>(points: &[f64], weights: &[f64], shift: &[f6
     out
 }
 
-/// The steps of [`chunk_sums_lanes`] for D = 2 in AVX2 intrinsics: two
-/// loads of four particles' coordinates unpacked into x and y (lanes in
-/// particle order 0, 2, 1, 3), the weights permuted alike, then the portable
+/// The steps of [`chunk_sums_lanes`] for D = 2 in AVX2 intrinsics, each
+/// accumulator in two registers (lanes 0-3 and 4-7): four loads of eight
+/// particles' coordinates unpacked into x and y (lanes in particle order
+/// 0, 4, 1, 5 | 2, 6, 3, 7), the weights permuted alike, then the portable
 /// loop's operations in its order (no fused multiply-add): the same bits.
 /// `acc`: total, sum_sq, first x, first y, second xx, xy, yy, min x, min y,
-/// max x, max y, each over the four lanes.
+/// max x, max y, each over the eight lanes.
 ///
 /// # Safety
 /// The CPU must have AVX2; `points` must hold twice as many values as
-/// `weights` (whole steps of four particles).
+/// `weights` (whole steps of eight particles).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn steps_2d_avx2(points: &[f64], weights: &[f64], shift: [f64; 2], acc: &mut [[f64; LANES]; 11]) {
     use std::arch::x86_64::*;
-    let ld = |a: &[f64; LANES]| _mm256_loadu_pd(a.as_ptr());
-    let mut r: [__m256d; 11] = std::array::from_fn(|i| ld(&acc[i]));
+    let mut r: [[__m256d; 2]; 11] = std::array::from_fn(|i| [_mm256_loadu_pd(acc[i].as_ptr()), _mm256_loadu_pd(acc[i].as_ptr().add(4))]);
     let (sx, sy) = (_mm256_set1_pd(shift[0]), _mm256_set1_pd(shift[1]));
     for (xs, ws) in points.chunks_exact(2 * LANES).zip(weights.chunks_exact(LANES)) {
-        let a = _mm256_loadu_pd(xs.as_ptr());
-        let b = _mm256_loadu_pd(xs.as_ptr().add(LANES));
-        let x = _mm256_unpacklo_pd(a, b);
-        let y = _mm256_unpackhi_pd(a, b);
-        let w = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_loadu_pd(ws.as_ptr()));
-        // min(v, m) is v where v < m, else m: the portable loop's choice.
-        r[7] = _mm256_min_pd(x, r[7]);
-        r[8] = _mm256_min_pd(y, r[8]);
-        r[9] = _mm256_max_pd(x, r[9]);
-        r[10] = _mm256_max_pd(y, r[10]);
-        let (dx, dy) = (_mm256_sub_pd(x, sx), _mm256_sub_pd(y, sy));
-        r[0] = _mm256_add_pd(r[0], w);
-        r[1] = _mm256_add_pd(r[1], _mm256_mul_pd(w, w));
-        let wx = _mm256_mul_pd(w, dx);
-        r[2] = _mm256_add_pd(r[2], wx);
-        r[4] = _mm256_add_pd(r[4], _mm256_mul_pd(wx, dx));
-        r[5] = _mm256_add_pd(r[5], _mm256_mul_pd(wx, dy));
-        let wy = _mm256_mul_pd(w, dy);
-        r[3] = _mm256_add_pd(r[3], wy);
-        r[6] = _mm256_add_pd(r[6], _mm256_mul_pd(wy, dy));
+        let p = xs.as_ptr();
+        let (a0, a1, b0, b1) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)), _mm256_loadu_pd(p.add(8)), _mm256_loadu_pd(p.add(12)));
+        let x = [_mm256_unpacklo_pd(a0, b0), _mm256_unpacklo_pd(a1, b1)];
+        let y = [_mm256_unpackhi_pd(a0, b0), _mm256_unpackhi_pd(a1, b1)];
+        let (w0, w1) = (_mm256_loadu_pd(ws.as_ptr()), _mm256_loadu_pd(ws.as_ptr().add(4)));
+        let (lo, hi) = (_mm256_unpacklo_pd(w0, w1), _mm256_unpackhi_pd(w0, w1));
+        let w = [_mm256_permute2f128_pd::<0x20>(lo, hi), _mm256_permute2f128_pd::<0x31>(lo, hi)];
+        for h in 0..2 {
+            let (x, y, w) = (x[h], y[h], w[h]);
+            // min(v, m) is v where v < m, else m: the portable loop's choice.
+            r[7][h] = _mm256_min_pd(x, r[7][h]);
+            r[8][h] = _mm256_min_pd(y, r[8][h]);
+            r[9][h] = _mm256_max_pd(x, r[9][h]);
+            r[10][h] = _mm256_max_pd(y, r[10][h]);
+            let (dx, dy) = (_mm256_sub_pd(x, sx), _mm256_sub_pd(y, sy));
+            r[0][h] = _mm256_add_pd(r[0][h], w);
+            r[1][h] = _mm256_add_pd(r[1][h], _mm256_mul_pd(w, w));
+            let wx = _mm256_mul_pd(w, dx);
+            r[2][h] = _mm256_add_pd(r[2][h], wx);
+            r[4][h] = _mm256_add_pd(r[4][h], _mm256_mul_pd(wx, dx));
+            r[5][h] = _mm256_add_pd(r[5][h], _mm256_mul_pd(wx, dy));
+            let wy = _mm256_mul_pd(w, dy);
+            r[3][h] = _mm256_add_pd(r[3][h], wy);
+            r[6][h] = _mm256_add_pd(r[6][h], _mm256_mul_pd(wy, dy));
+        }
     }
     for (a, v) in acc.iter_mut().zip(r) {
-        _mm256_storeu_pd(a.as_mut_ptr(), v);
+        _mm256_storeu_pd(a.as_mut_ptr(), v[0]);
+        _mm256_storeu_pd(a.as_mut_ptr().add(4), v[1]);
+    }
+}
+
+/// [`steps_2d_avx2`] in AVX-512 intrinsics, an accumulator a register: two
+/// loads of eight particles' coordinates unpacked into x and y (the same lane
+/// order), the weights permuted alike, the same operations: the same bits.
+///
+/// # Safety
+/// The CPU must have AVX-512F; `points` and `weights` as for [`steps_2d_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn steps_2d_avx512(points: &[f64], weights: &[f64], shift: [f64; 2], acc: &mut [[f64; LANES]; 11]) {
+    use std::arch::x86_64::*;
+    let mut r: [__m512d; 11] = std::array::from_fn(|i| _mm512_loadu_pd(acc[i].as_ptr()));
+    let (sx, sy) = (_mm512_set1_pd(shift[0]), _mm512_set1_pd(shift[1]));
+    let order = _mm512_setr_epi64(0, 4, 1, 5, 2, 6, 3, 7);
+    for (xs, ws) in points.chunks_exact(2 * LANES).zip(weights.chunks_exact(LANES)) {
+        let (a, b) = (_mm512_loadu_pd(xs.as_ptr()), _mm512_loadu_pd(xs.as_ptr().add(8)));
+        let (x, y) = (_mm512_unpacklo_pd(a, b), _mm512_unpackhi_pd(a, b));
+        let w = _mm512_permutexvar_pd(order, _mm512_loadu_pd(ws.as_ptr()));
+        r[7] = _mm512_min_pd(x, r[7]);
+        r[8] = _mm512_min_pd(y, r[8]);
+        r[9] = _mm512_max_pd(x, r[9]);
+        r[10] = _mm512_max_pd(y, r[10]);
+        let (dx, dy) = (_mm512_sub_pd(x, sx), _mm512_sub_pd(y, sy));
+        r[0] = _mm512_add_pd(r[0], w);
+        r[1] = _mm512_add_pd(r[1], _mm512_mul_pd(w, w));
+        let wx = _mm512_mul_pd(w, dx);
+        r[2] = _mm512_add_pd(r[2], wx);
+        r[4] = _mm512_add_pd(r[4], _mm512_mul_pd(wx, dx));
+        r[5] = _mm512_add_pd(r[5], _mm512_mul_pd(wx, dy));
+        let wy = _mm512_mul_pd(w, dy);
+        r[3] = _mm512_add_pd(r[3], wy);
+        r[6] = _mm512_add_pd(r[6], _mm512_mul_pd(wy, dy));
+    }
+    for (a, v) in acc.iter_mut().zip(r) {
+        _mm512_storeu_pd(a.as_mut_ptr(), v);
     }
 }
 
@@ -392,15 +467,17 @@ mod tests {
     }
 
     #[test]
-    fn the_avx2_steps_give_the_portable_loops_bits() {
-        if !avx2() {
-            return;
-        }
-        for n in [1, 3, 4, 7, 4096, 4099] {
-            let b = random_belief(n, 2, n as u64);
-            let (p, w) = (b.particles(), b.weights());
-            let shift = [p[0], p[1]];
-            assert_eq!(chunk_sums_lanes::<2>(p, w, &shift, true), chunk_sums_lanes::<2>(p, w, &shift, false), "n = {n}");
+    fn the_vector_steps_give_the_portable_loops_bits() {
+        for simd in [Simd::Avx2, Simd::Avx512].into_iter().filter(|s| s.available()) {
+            for n in [1, 3, 7, 8, 9, 15, 4096, 4099] {
+                let b = random_belief(n, 2, n as u64);
+                let (p, w) = (b.particles(), b.weights());
+                let shift = [p[0], p[1]];
+                let portable = chunk_sums_lanes::<2>(p, w, &shift, Simd::Portable);
+                assert_eq!(chunk_sums_lanes::<2>(p, w, &shift, simd), portable, "{simd:?}, n = {n}");
+                // Compiled for the wider registers too.
+                assert_eq!(wide512(|| chunk_sums_lanes::<2>(p, w, &shift, Simd::Portable)), portable, "n = {n}");
+            }
         }
     }
 

@@ -131,6 +131,28 @@ pub(crate) fn wide<T>(f: impl FnOnce() -> T) -> T {
     f()
 }
 
+/// [`wide`], compiled for AVX-512 (F, DQ, VL, BW) where the CPU has it: the
+/// same IEEE operations in still wider registers (no fused multiply-add).
+#[inline(always)]
+pub(crate) fn wide512<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw,avx2")]
+        fn avx512<T>(f: impl FnOnce() -> T) -> T {
+            f()
+        }
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+        {
+            // SAFETY: the CPU has these features, checked just above.
+            return unsafe { avx512(f) };
+        }
+    }
+    wide(f)
+}
+
 /// ln 2's leading 32 bits (fdlibm's split: e ln2_hi is exact for |e| < 2^20).
 const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
 /// ln 2 - LN2_HI.
