@@ -20,41 +20,59 @@
 //!
 //! A helper that wakes from sleep arrives 20-30 us after it was asked for on
 //! this machine (and asking costs the caller ~9 us), as long as a whole pass
-//! at 1e5 particles; so a helper, its pass done, waits [`LINGER`] for the
-//! next pass posted on a board, spinning with `rayon::yield_now` (which runs
-//! the pool's other pending jobs meanwhile), before it returns its thread to
-//! the pool. A plan's passes follow one another within that time.
+//! at 1e5 particles. So for a caller outside every pool (whose helpers are
+//! the global pool's threads) a helper, its pass done, waits [`LINGER`] for
+//! the next such pass posted on a board, yielding to the pool's other
+//! pending jobs (`rayon::yield_now`) and to the machine's other threads,
+//! before it returns its thread to the pool (and at the latest after
+//! [`SERVE_LIMIT`]). A plan's passes follow one another within that time.
+//! A caller on a pool's thread (a plan inside a parallel loop, or in
+//! `ThreadPool::install`) asks that pool for helpers for its one pass, which
+//! do not linger: passes of different pools never join each other.
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering::SeqCst};
-use std::sync::{Arc, Mutex};
+use std::any::Any;
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::SeqCst};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// How long a helper waits for the next pass after its last one.
 pub const LINGER: Duration = Duration::from_micros(200);
 
+/// The longest a helper serves passes before it returns its thread.
+pub const SERVE_LIMIT: Duration = Duration::from_millis(2);
+
 /// A pass's work on chunk `c` with a participant's state (made on its first chunk).
 type Task<'a, S> = dyn Fn(usize, &mut Option<S>) + Sync + 'a;
 
+/// A panic's payload.
+type Payload = Box<dyn Any + Send>;
+
 /// What the caller and its helpers share: the counter of claimed chunks, the
-/// count of helpers at work, the task and the helpers' states.
+/// count of helpers at work, the task, the helpers' states and the first
+/// helper's panic.
 struct Shared<S> {
     chunks: usize,
     next: AtomicUsize,
     active: AtomicUsize,
-    panicked: AtomicBool,
     /// The caller's task, its lifetime erased: valid while a claim below
     /// `chunks` can succeed (the caller returns only after every claim has
     /// failed and no helper is at work).
     task: *const Task<'static, S>,
     states: Mutex<Vec<S>>,
+    panic: Mutex<Option<Payload>>,
 }
 
 // SAFETY: `task` is only called through a successful claim, while the caller
 // (which owns it, and which is `Sync`) waits in `share_chunks`; the rest is
-// atomics and a mutex over `S: Send`.
+// atomics and mutexes over `S: Send` and a `Send` payload.
 unsafe impl<S: Send> Send for Shared<S> {}
 unsafe impl<S: Send> Sync for Shared<S> {}
+
+/// A mutex's guard, whether or not a holder panicked.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 impl<S> Shared<S> {
     /// Claims and makes chunks until every one is claimed.
@@ -68,6 +86,11 @@ impl<S> Shared<S> {
             // `share_chunks`, which keeps the task alive (see `task`).
             unsafe { (*self.task)(c, state) };
         }
+    }
+
+    /// True while chunks are left to claim.
+    fn open(&self) -> bool {
+        self.next.load(SeqCst) < self.chunks
     }
 
     /// Ends the claims (none succeeds after) and waits for the helpers at work.
@@ -85,33 +108,49 @@ impl<S> Shared<S> {
     }
 }
 
-/// A helper: counts itself at work, drains, and leaves its state.
+/// Counts a helper out of `active` however it leaves (also when dropping a
+/// panic's payload panics).
+struct LeaveOnDrop<'a>(&'a AtomicUsize);
+
+impl Drop for LeaveOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, SeqCst);
+    }
+}
+
+/// A helper: counts itself at work, drains, and leaves its state (or the
+/// first panic's payload, after which no claim succeeds).
 fn help<S: Send>(shared: &Shared<S>) {
     shared.active.fetch_add(1, SeqCst);
+    let _leave = LeaveOnDrop(&shared.active);
     let mut state = None;
-    if catch_unwind(AssertUnwindSafe(|| shared.drain(&mut state))).is_err() {
-        shared.panicked.store(true, SeqCst);
+    if let Err(payload) = catch_unwind(AssertUnwindSafe(|| shared.drain(&mut state))) {
         shared.next.fetch_max(shared.chunks, SeqCst);
+        lock(&shared.panic).get_or_insert(payload);
     }
     if let Some(s) = state {
-        shared.states.lock().unwrap_or_else(|e| e.into_inner()).push(s);
+        lock(&shared.states).push(s);
     }
-    shared.active.fetch_sub(1, SeqCst);
 }
 
 /// A pass a helper can join, whatever its state's type.
 trait Pass: Send + Sync {
     fn join(&self);
+    fn open(&self) -> bool;
 }
 
 impl<S: Send> Pass for Shared<S> {
     fn join(&self) {
         help(self)
     }
+
+    fn open(&self) -> bool {
+        Shared::open(self)
+    }
 }
 
-/// The pass posted last (for lingering helpers), the count of posts, and the
-/// helpers lingering.
+/// The pass posted last by a caller outside every pool (for the global
+/// pool's lingering helpers), the count of posts, and the helpers lingering.
 struct Board {
     pass: Mutex<Option<Arc<dyn Pass>>>,
     posts: AtomicU64,
@@ -121,41 +160,56 @@ struct Board {
 static BOARD: Board = Board { pass: Mutex::new(None), posts: AtomicU64::new(0), lingering: AtomicUsize::new(0) };
 
 impl Board {
-    fn slot(&self) -> std::sync::MutexGuard<'_, Option<Arc<dyn Pass>>> {
-        self.pass.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
     /// Posts `pass`; returns the helpers that were lingering.
     fn post(&self, pass: Arc<dyn Pass>) -> usize {
-        *self.slot() = Some(pass);
+        *lock(&self.pass) = Some(pass);
         self.posts.fetch_add(1, SeqCst);
         self.lingering.load(SeqCst)
     }
 
     /// Takes `pass` off the board if it is still there.
     fn unpost(&self, pass: *const ()) {
-        let mut slot = self.slot();
+        let mut slot = lock(&self.pass);
         if slot.as_ref().is_some_and(|p| Arc::as_ptr(p) as *const () == pass) {
             *slot = None;
         }
     }
 
-    /// Joins `first`, then each pass posted within [`LINGER`] of the last.
+    /// The posted pass, while it has chunks left.
+    fn open_pass(&self) -> Option<Arc<dyn Pass>> {
+        lock(&self.pass).clone().filter(|p| p.open())
+    }
+
+    /// Joins `first`, then each pass posted within [`LINGER`] of the last,
+    /// for at most [`SERVE_LIMIT`].
     fn serve(&self, first: Arc<dyn Pass>) {
+        let begun = Instant::now();
         let mut pass = Some(first);
         while let Some(p) = pass.take() {
+            // Posts from here on are new to this helper (one made while it
+            // joins `p` is seen below).
+            let seen = self.posts.load(SeqCst);
             p.join();
             drop(p);
-            let seen = self.posts.load(SeqCst);
+            if begun.elapsed() >= SERVE_LIMIT {
+                return;
+            }
             self.lingering.fetch_add(1, SeqCst);
             let start = Instant::now();
             while start.elapsed() < LINGER {
                 if self.posts.load(SeqCst) != seen {
-                    pass = self.slot().clone();
-                    break;
+                    pass = self.open_pass();
+                    if pass.is_some() {
+                        break;
+                    }
                 }
-                // The pool's pending jobs first, then the machine's other threads.
-                if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                // The pool's pending jobs first (not counted as lingering
+                // while one runs: this helper cannot answer then), then the
+                // machine's other threads.
+                self.lingering.fetch_sub(1, SeqCst);
+                let ran = rayon::yield_now() == Some(rayon::Yield::Executed);
+                self.lingering.fetch_add(1, SeqCst);
+                if !ran {
                     std::thread::yield_now();
                 }
             }
@@ -164,13 +218,15 @@ impl Board {
     }
 }
 
-/// Closes the claims and waits for the helpers however the caller leaves
-/// (also when its own chunk panics: the helpers must not outlive the task).
-struct CloseOnDrop<'a, S>(&'a Shared<S>);
+/// Closes the claims, waits for the helpers and takes the pass off the board
+/// however the caller leaves (also when its own chunk panics: the helpers
+/// must not outlive the task).
+struct CloseOnDrop<'a, S: Send + 'static>(&'a Arc<Shared<S>>);
 
-impl<S> Drop for CloseOnDrop<'_, S> {
+impl<S: Send + 'static> Drop for CloseOnDrop<'_, S> {
     fn drop(&mut self) {
         self.0.close();
+        BOARD.unpost(Arc::as_ptr(self.0) as *const ());
     }
 }
 
@@ -178,9 +234,10 @@ impl<S> Drop for CloseOnDrop<'_, S> {
 /// thread and on the helpers (up to one fewer than the current pool's
 /// threads) that join while chunks are left; each participant makes its
 /// state with `init` on its first chunk. Returns the states of the
-/// participants that made a chunk, the caller's first (empty for no chunks).
-/// With one thread in the pool or one chunk, the caller makes them all, in
-/// order.
+/// participants that made a chunk, the caller's first when it made one
+/// (empty for no chunks). With one thread in the pool or one chunk, the
+/// caller makes them all, in order. A panic in a chunk reaches the caller
+/// (a helper's with its payload) once no chunk is being made.
 pub fn share_chunks<S: Send + 'static>(chunks: usize, init: impl Fn() -> S + Sync, work: impl Fn(usize, &mut S) + Sync) -> Vec<S> {
     let task = |c: usize, state: &mut Option<S>| work(c, state.get_or_insert_with(&init));
     let helpers = rayon::current_num_threads().saturating_sub(1).min(chunks.saturating_sub(1));
@@ -196,25 +253,34 @@ pub fn share_chunks<S: Send + 'static>(chunks: usize, init: impl Fn() -> S + Syn
         chunks,
         next: AtomicUsize::new(0),
         active: AtomicUsize::new(0),
-        panicked: AtomicBool::new(false),
         task: erased,
         states: Mutex::new(Vec::new()),
+        panic: Mutex::new(None),
     });
-    // Helpers lingering after an earlier pass join this one from the board;
-    // the rest are asked of the pool.
-    let lingering = BOARD.post(shared.clone());
-    for _ in lingering.min(helpers)..helpers {
-        let shared: Arc<dyn Pass> = shared.clone();
-        rayon::spawn(move || BOARD.serve(shared));
-    }
     {
         let _close = CloseOnDrop(&shared);
+        if rayon::current_thread_index().is_none() {
+            // Helpers lingering after an earlier pass join from the board;
+            // the rest are asked of the global pool, and linger after.
+            let lingering = BOARD.post(shared.clone());
+            for _ in lingering.min(helpers)..helpers {
+                let shared: Arc<dyn Pass> = shared.clone();
+                rayon::spawn(move || BOARD.serve(shared));
+            }
+        } else {
+            // On a pool's thread: that pool's helpers, for this pass alone.
+            for _ in 0..helpers {
+                let shared = Arc::clone(&shared);
+                rayon::spawn(move || help(&*shared));
+            }
+        }
         shared.drain(&mut state);
     }
-    BOARD.unpost(Arc::as_ptr(&shared) as *const ());
-    assert!(!shared.panicked.load(SeqCst), "a helper of a parallel pass panicked");
+    if let Some(payload) = lock(&shared.panic).take() {
+        resume_unwind(payload);
+    }
     let mut states: Vec<S> = state.into_iter().collect();
-    states.append(&mut shared.states.lock().unwrap_or_else(|e| e.into_inner()));
+    states.append(&mut lock(&shared.states));
     states
 }
 
@@ -269,7 +335,26 @@ mod tests {
     }
 
     #[test]
-    fn a_panic_in_a_chunk_reaches_the_caller() {
+    fn from_outside_the_pools_the_global_pools_helpers_join_and_linger() {
+        let slow = |c: usize, s: &mut Vec<(usize, std::thread::ThreadId)>| {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+            s.push((c, std::thread::current().id()));
+        };
+        let caller = std::thread::current().id();
+        for _ in 0..3 {
+            let states = share_chunks(40, Vec::new, slow);
+            let mut made: Vec<usize> = states.iter().flatten().map(|p| p.0).collect();
+            made.sort_unstable();
+            assert_eq!(made, (0..40).collect::<Vec<_>>());
+            assert!(states[0].iter().all(|p| p.1 == caller));
+            if rayon::current_num_threads() > 1 {
+                assert!(states.len() >= 2, "a helper joined within 80 ms");
+            }
+        }
+    }
+
+    #[test]
+    fn a_panic_in_a_chunk_reaches_the_caller_with_its_message() {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         for bad in [0, 7, 63] {
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
@@ -278,13 +363,16 @@ mod tests {
                         64,
                         || 0usize,
                         |c, s| {
-                            assert!(c != bad, "chunk {c}");
+                            std::thread::sleep(std::time::Duration::from_micros(200));
+                            assert!(c != bad, "chunk {c} is bad");
                             *s += 1;
                         },
                     )
                 })
             }));
-            assert!(r.is_err(), "chunk {bad}");
+            let payload = r.expect_err("the panic reaches the caller");
+            let message = payload.downcast_ref::<String>().cloned().unwrap_or_default();
+            assert_eq!(message, format!("chunk {bad} is bad"));
         }
     }
 }
