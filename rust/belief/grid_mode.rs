@@ -33,7 +33,7 @@
 //! (the bandwidth shrinks as N^(-1/(d+4))).
 
 use super::pool::share_chunks;
-use super::summary::{BeliefSummary, CHUNK, PARALLEL_MIN};
+use super::summary::{chunk, BeliefSummary, CHUNK, PARALLEL_MIN};
 use crate::filter::kernels::wide512;
 
 /// Dimensions the grid serves; others keep the sampled estimator.
@@ -237,8 +237,8 @@ fn bin(points: &[f64], weights: &[f64], total: f64, grid: &Grid, covers: bool) -
             n.div_ceil(CHUNK),
             || vec![0u64; grid.len()],
             |c, acc| {
-                let r = c * CHUNK..((c + 1) * CHUNK).min(n);
-                run(&points[r.start * dim..r.end * dim], &weights[r], acc);
+                let (p, w) = chunk(points, weights, dim, c);
+                run(p, w, acc);
             },
         );
         let mut it = accs.into_iter();

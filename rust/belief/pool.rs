@@ -21,19 +21,21 @@
 //! A helper that wakes from sleep arrives 20-30 us after it was asked for on
 //! this machine (and asking costs the caller ~9 us), as long as a whole pass
 //! at 1e5 particles. So for a caller outside every pool (whose helpers are
-//! the global pool's threads) a helper, its pass done, waits [`LINGER`] for
-//! the next such pass posted on a board, yielding to the pool's other
-//! pending jobs (`rayon::yield_now`) and to the machine's other threads,
-//! before it returns its thread to the pool (and at the latest after
-//! [`SERVE_LIMIT`]). A plan's passes follow one another within that time.
+//! the global pool's threads) a helper, its pass done, waits [`LINGER`] in
+//! its mailbox for the next such pass, yielding to the pool's other pending
+//! jobs (`rayon::yield_now`) and to the machine's other threads, before it
+//! returns its thread to the pool (and at the latest after [`SERVE_LIMIT`]).
+//! A plan's passes follow one another within that time. A caller gives its
+//! pass to waiting helpers and asks the pool for the rest; a helper it gave
+//! the pass to is sure to come (see [`Board`]).
 //! A caller on a pool's thread (a plan inside a parallel loop, or in
 //! `ThreadPool::install`) asks that pool for helpers for its one pass, which
 //! do not linger: passes of different pools never join each other.
 
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::SeqCst};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering::SeqCst};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
 
 /// How long a helper waits for the next pass after its last one.
@@ -88,11 +90,6 @@ impl<S> Shared<S> {
         }
     }
 
-    /// True while chunks are left to claim.
-    fn open(&self) -> bool {
-        self.next.load(SeqCst) < self.chunks
-    }
-
     /// Ends the claims (none succeeds after) and waits for the helpers at work.
     fn close(&self) {
         self.next.fetch_max(self.chunks, SeqCst);
@@ -136,97 +133,122 @@ fn help<S: Send>(shared: &Shared<S>) {
 /// A pass a helper can join, whatever its state's type.
 trait Pass: Send + Sync {
     fn join(&self);
-    fn open(&self) -> bool;
 }
 
 impl<S: Send> Pass for Shared<S> {
     fn join(&self) {
         help(self)
     }
-
-    fn open(&self) -> bool {
-        Shared::open(self)
-    }
 }
 
-/// The pass posted last by a caller outside every pool (for the global
-/// pool's lingering helpers), the count of posts, and the helpers lingering.
-struct Board {
+/// A lingering helper's mailbox: its state and the pass it is given.
+struct Mailbox {
+    state: AtomicU8,
     pass: Mutex<Option<Arc<dyn Pass>>>,
-    posts: AtomicU64,
-    lingering: AtomicUsize,
 }
 
-static BOARD: Board = Board { pass: Mutex::new(None), posts: AtomicU64::new(0), lingering: AtomicUsize::new(0) };
+/// Not lingering (working, running another job, or gone).
+const IDLE: u8 = 0;
+/// Lingering: a caller may give it a pass.
+const WAITING: u8 = 1;
+/// A caller is putting a pass in (the helper waits for it).
+const GIVING: u8 = 2;
+/// A pass is in: the helper must join it.
+const GIVEN: u8 = 3;
+
+/// The global pool's lingering helpers, one mailbox per pool thread (a
+/// helper uses its thread's). A caller outside every pool takes waiting
+/// helpers by their mailbox's state, so a helper it counts on is sure to
+/// come: a helper leaves only by turning its own mailbox from waiting to
+/// idle, which fails once a caller has taken it. Callers on several threads
+/// at once each get their own helpers.
+struct Board {
+    boxes: OnceLock<Box<[Mailbox]>>,
+}
+
+static BOARD: Board = Board { boxes: OnceLock::new() };
 
 impl Board {
-    /// Posts `pass`; returns the helpers that were lingering.
-    fn post(&self, pass: Arc<dyn Pass>) -> usize {
-        *lock(&self.pass) = Some(pass);
-        self.posts.fetch_add(1, SeqCst);
-        self.lingering.load(SeqCst)
+    /// The mailboxes, one per thread of the global pool.
+    fn boxes(&self) -> &[Mailbox] {
+        self.boxes.get_or_init(|| {
+            let n = rayon::current_num_threads();
+            (0..n).map(|_| Mailbox { state: AtomicU8::new(IDLE), pass: Mutex::new(None) }).collect()
+        })
     }
 
-    /// Takes `pass` off the board if it is still there.
-    fn unpost(&self, pass: *const ()) {
-        let mut slot = lock(&self.pass);
-        if slot.as_ref().is_some_and(|p| Arc::as_ptr(p) as *const () == pass) {
-            *slot = None;
+    /// Gives `pass` to up to `wanted` lingering helpers; returns how many took it.
+    fn give(&self, pass: &Arc<dyn Pass>, wanted: usize) -> usize {
+        let mut given = 0;
+        for b in self.boxes() {
+            if given == wanted {
+                break;
+            }
+            if b.state.compare_exchange(WAITING, GIVING, SeqCst, SeqCst).is_ok() {
+                *lock(&b.pass) = Some(Arc::clone(pass));
+                b.state.store(GIVEN, SeqCst);
+                given += 1;
+            }
         }
+        given
     }
 
-    /// The posted pass, while it has chunks left.
-    fn open_pass(&self) -> Option<Arc<dyn Pass>> {
-        lock(&self.pass).clone().filter(|p| p.open())
-    }
-
-    /// Joins `first`, then each pass posted within [`LINGER`] of the last,
+    /// Joins `first`, then each pass given within [`LINGER`] of the last,
     /// for at most [`SERVE_LIMIT`].
     fn serve(&self, first: Arc<dyn Pass>) {
         let begun = Instant::now();
+        let mailbox = rayon::current_thread_index().and_then(|i| self.boxes().get(i));
         let mut pass = Some(first);
         while let Some(p) = pass.take() {
-            // Posts from here on are new to this helper (one made while it
-            // joins `p` is seen below).
-            let seen = self.posts.load(SeqCst);
             p.join();
             drop(p);
+            let Some(b) = mailbox else { return };
             if begun.elapsed() >= SERVE_LIMIT {
                 return;
             }
-            self.lingering.fetch_add(1, SeqCst);
-            let start = Instant::now();
-            while start.elapsed() < LINGER {
-                if self.posts.load(SeqCst) != seen {
-                    pass = self.open_pass();
-                    if pass.is_some() {
-                        break;
-                    }
-                }
-                // The pool's pending jobs first (not counted as lingering
-                // while one runs: this helper cannot answer then), then the
-                // machine's other threads.
-                self.lingering.fetch_sub(1, SeqCst);
-                let ran = rayon::yield_now() == Some(rayon::Yield::Executed);
-                self.lingering.fetch_add(1, SeqCst);
-                if !ran {
+            pass = Self::linger(b);
+        }
+    }
+
+    /// Waits [`LINGER`] in `b` for a pass; returns the one given.
+    fn linger(b: &Mailbox) -> Option<Arc<dyn Pass>> {
+        // The mailbox is idle here: its last pass was taken out, and a caller
+        // only gives to a waiting one.
+        b.state.store(WAITING, SeqCst);
+        let start = Instant::now();
+        loop {
+            let leave = start.elapsed() >= LINGER;
+            // Stop waiting (to leave, or to run one of the pool's pending jobs,
+            // during which this helper cannot answer); fails once a caller took it.
+            if b.state.compare_exchange(WAITING, IDLE, SeqCst, SeqCst).is_err() {
+                // The caller is putting the pass in (one store away).
+                while b.state.load(SeqCst) != GIVEN {
                     std::thread::yield_now();
                 }
+                let pass = lock(&b.pass).take();
+                b.state.store(IDLE, SeqCst);
+                return pass;
             }
-            self.lingering.fetch_sub(1, SeqCst);
+            if leave {
+                return None;
+            }
+            let ran = rayon::yield_now() == Some(rayon::Yield::Executed);
+            if !ran {
+                std::thread::yield_now();
+            }
+            // A job run above may have lingered here too, and left it idle.
+            b.state.store(WAITING, SeqCst);
         }
     }
 }
 
-/// Closes the claims, waits for the helpers and takes the pass off the board
-/// however the caller leaves (also when its own chunk panics: the helpers
-/// must not outlive the task).
+/// Closes the claims and waits for the helpers however the caller leaves
+/// (also when its own chunk panics: the helpers must not outlive the task).
 struct CloseOnDrop<'a, S: Send + 'static>(&'a Arc<Shared<S>>);
 
 impl<S: Send + 'static> Drop for CloseOnDrop<'_, S> {
     fn drop(&mut self) {
         self.0.close();
-        BOARD.unpost(Arc::as_ptr(self.0) as *const ());
     }
 }
 
@@ -260,12 +282,12 @@ pub fn share_chunks<S: Send + 'static>(chunks: usize, init: impl Fn() -> S + Syn
     {
         let _close = CloseOnDrop(&shared);
         if rayon::current_thread_index().is_none() {
-            // Helpers lingering after an earlier pass join from the board;
+            // Helpers lingering after an earlier pass are given this one;
             // the rest are asked of the global pool, and linger after.
-            let lingering = BOARD.post(shared.clone());
-            for _ in lingering.min(helpers)..helpers {
-                let shared: Arc<dyn Pass> = shared.clone();
-                rayon::spawn(move || BOARD.serve(shared));
+            let pass: Arc<dyn Pass> = shared.clone();
+            for _ in BOARD.give(&pass, helpers)..helpers {
+                let pass = Arc::clone(&pass);
+                rayon::spawn(move || BOARD.serve(pass));
             }
         } else {
             // On a pool's thread: that pool's helpers, for this pass alone.
@@ -317,40 +339,93 @@ mod tests {
         assert!(states[0].iter().all(|p| p.1 == caller));
     }
 
+    /// Who made which chunk.
+    type Made = Vec<(usize, std::thread::ThreadId)>;
+
+    /// A chunk's work that makes the caller and a helper meet without timing:
+    /// the caller's chunk waits until a helper has started one and a helper's
+    /// chunk until the caller has (each at most 10 s, so a pass no helper
+    /// joins fails the test instead of hanging it).
+    fn meets(caller: std::thread::ThreadId, flags: &[AtomicUsize; 2]) -> impl Fn(usize, &mut Made) + Sync + '_ {
+        move |c, s| {
+            let me = std::thread::current().id();
+            let (mine, theirs) = if me == caller { (0, 1) } else { (1, 0) };
+            flags[mine].store(1, SeqCst);
+            let start = Instant::now();
+            while flags[theirs].load(SeqCst) == 0 && start.elapsed() < Duration::from_secs(10) {
+                std::thread::sleep(Duration::from_micros(50));
+            }
+            s.push((c, me));
+        }
+    }
+
     #[test]
     fn the_caller_makes_chunks_itself_and_helpers_join() {
-        // Slow chunks: the helper (one of two threads) arrives while chunks are left.
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         let (caller, states) = pool.install(|| {
-            let work = |c: usize, s: &mut Vec<(usize, std::thread::ThreadId)>| {
-                std::thread::sleep(std::time::Duration::from_millis(2));
-                s.push((c, std::thread::current().id()));
-            };
-            (std::thread::current().id(), share_chunks(40, Vec::new, work))
+            let caller = std::thread::current().id();
+            let flags = [AtomicUsize::new(0), AtomicUsize::new(0)];
+            (caller, share_chunks(40, Vec::new, meets(caller, &flags)))
         });
         assert!(states[0].iter().all(|p| p.1 == caller), "the caller's state first");
         assert!(!states[0].is_empty());
-        assert_eq!(states.len(), 2, "a helper joined within 80 ms");
+        assert_eq!(states.len(), 2, "the pool's other thread joined");
         assert!(states[1].iter().all(|p| p.1 != caller));
     }
 
     #[test]
-    fn from_outside_the_pools_the_global_pools_helpers_join_and_linger() {
-        let slow = |c: usize, s: &mut Vec<(usize, std::thread::ThreadId)>| {
-            std::thread::sleep(std::time::Duration::from_millis(2));
-            s.push((c, std::thread::current().id()));
-        };
+    fn from_outside_the_pools_the_global_pools_helpers_join() {
+        if rayon::current_num_threads() < 2 {
+            return;
+        }
         let caller = std::thread::current().id();
         for _ in 0..3 {
-            let states = share_chunks(40, Vec::new, slow);
+            let flags = [AtomicUsize::new(0), AtomicUsize::new(0)];
+            let states = share_chunks(40, Vec::new, meets(caller, &flags));
             let mut made: Vec<usize> = states.iter().flatten().map(|p| p.0).collect();
             made.sort_unstable();
             assert_eq!(made, (0..40).collect::<Vec<_>>());
-            assert!(states[0].iter().all(|p| p.1 == caller));
-            if rayon::current_num_threads() > 1 {
-                assert!(states.len() >= 2, "a helper joined within 80 ms");
-            }
+            assert!(states[0].iter().all(|p| p.1 == caller) && !states[0].is_empty());
+            assert!(states.len() >= 2, "a helper joined");
         }
+    }
+
+    #[test]
+    fn callers_on_several_threads_at_once_each_get_a_helper() {
+        if rayon::current_num_threads() < 2 {
+            return;
+        }
+        std::thread::scope(|scope| {
+            for _ in 0..4 {
+                scope.spawn(|| {
+                    let caller = std::thread::current().id();
+                    for _ in 0..3 {
+                        let flags = [AtomicUsize::new(0), AtomicUsize::new(0)];
+                        let states = share_chunks(20, Vec::new, meets(caller, &flags));
+                        assert_eq!(states.iter().map(Vec::len).sum::<usize>(), 20);
+                        assert!(states.len() >= 2, "a helper joined");
+                    }
+                });
+            }
+        });
+    }
+
+    #[test]
+    fn many_short_passes_at_once_make_every_chunk_once() {
+        // Helpers given passes while others linger, leave or run other jobs.
+        std::thread::scope(|scope| {
+            for t in 0..4 {
+                scope.spawn(move || {
+                    for pass in 0..300 {
+                        let chunks = 1 + (t * 7 + pass) % 9;
+                        let states = share_chunks(chunks, Vec::new, |c, s: &mut Vec<usize>| s.push(c));
+                        let mut made = states.concat();
+                        made.sort_unstable();
+                        assert_eq!(made, (0..chunks).collect::<Vec<_>>());
+                    }
+                });
+            }
+        });
     }
 
     #[test]

@@ -24,6 +24,13 @@ use crate::filter::kernels::wide512;
 
 /// Particles per chunk of the pass.
 pub const CHUNK: usize = 4096;
+/// Chunk `c` (of [`CHUNK`] particles, the last one shorter) of row-major
+/// `points` (`dim` per row) and their `weights`.
+pub(crate) fn chunk<'a>(points: &'a [f64], weights: &'a [f64], dim: usize, c: usize) -> (&'a [f64], &'a [f64]) {
+    let r = c * CHUNK..((c + 1) * CHUNK).min(weights.len());
+    (&points[r.start * dim..r.end * dim], &weights[r])
+}
+
 /// From this many particles the chunks run in parallel.
 pub const PARALLEL_MIN: usize = 32_768;
 
@@ -82,7 +89,8 @@ fn chunk_sums_d<const D: usize>(dim: usize, points: &[f64], weights: &[f64], shi
 }
 
 /// The instructions of the D = 2 steps.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Ordered by width: a CPU that runs one runs those before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Simd {
     /// The portable loop.
     Portable,
@@ -109,11 +117,7 @@ impl Simd {
 
     /// True when the CPU can run `self`.
     fn available(self) -> bool {
-        match (self, Self::best()) {
-            (Simd::Portable, _) | (_, Simd::Avx512) => true,
-            (Simd::Avx2, best) => best == Simd::Avx2,
-            (Simd::Avx512, _) => false,
-        }
+        self <= Self::best()
     }
 }
 
@@ -346,13 +350,10 @@ impl BeliefSummary {
         let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN {
             // The chunks on the caller and the helpers that join (`share_chunks`),
             // each chunk's sums kept by its index.
-            let n = weights.len();
-            let chunk = |c: usize| {
-                let r = c * CHUNK..((c + 1) * CHUNK).min(n);
-                sums((&points[r.start * dim..r.end * dim], &weights[r]))
-            };
-            let mut made: Vec<(usize, Sums)> =
-                share_chunks(n.div_ceil(CHUNK), Vec::new, |c, out: &mut Vec<(usize, Sums)>| out.push((c, chunk(c)))).concat();
+            let mut made: Vec<(usize, Sums)> = share_chunks(weights.len().div_ceil(CHUNK), Vec::new, |c, out: &mut Vec<(usize, Sums)>| {
+                out.push((c, sums(chunk(points, weights, dim, c))))
+            })
+            .concat();
             made.sort_unstable_by_key(|m| m.0);
             made.into_iter().map(|m| m.1).collect()
         } else {
