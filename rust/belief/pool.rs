@@ -27,7 +27,7 @@
 //! returns its thread to the pool (and at the latest after [`SERVE_LIMIT`]).
 //! A plan's passes follow one another within that time. A caller gives its
 //! pass to waiting helpers and asks the pool for the rest; a helper it gave
-//! the pass to is sure to come (see [`Board`]).
+//! the pass to is sure to come (see `Board`).
 //! A caller on a pool's thread (a plan inside a parallel loop, or in
 //! `ThreadPool::install`) asks that pool for helpers for its one pass, which
 //! do not linger: passes of different pools never join each other.
