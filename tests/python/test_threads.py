@@ -88,3 +88,20 @@ def test_a_shared_filter_on_two_beliefs():
 
     ess = _in_threads([lambda b=b: run(b) for b in beliefs])
     assert all(0 < e <= 5_000 for e in ess)
+
+
+def test_large_plans_on_several_threads_at_once_give_the_serial_plans():
+    # Beliefs above the parallel threshold: the passes of the summary and the
+    # MAP are shared with rayon's helpers by callers on four threads at once.
+    sc = bp.load_scenario("light-dark")
+    beliefs = [sc.initial_belief(60_000, seed=s) for s in range(4)]
+    serial = [bp.Planner(sc).plan(b).controls for b in beliefs]
+
+    def plans(i):
+        planner = bp.Planner(sc)
+        return [planner.plan(beliefs[i]).controls for _ in range(3)]
+
+    results = _in_threads([lambda i=i: plans(i) for i in range(4)])
+    for i, per_thread in enumerate(results):
+        for u in per_thread:
+            np.testing.assert_array_equal(u, serial[i])
