@@ -306,6 +306,66 @@ pub fn share_chunks<S: Send + 'static>(chunks: usize, init: impl Fn() -> S + Syn
     states
 }
 
+/// `f(c, state)` for every chunk `c` in `0..chunks`, shared as by
+/// [`share_chunks`] (each participant's state made with `init`); the results
+/// in chunk order, whichever thread made them.
+pub fn map_chunks<S: Send + 'static, R: Send + 'static>(
+    chunks: usize,
+    init: impl Fn() -> S + Sync,
+    f: impl Fn(usize, &mut S) -> R + Sync,
+) -> Vec<R> {
+    let states = share_chunks(chunks, || (init(), Vec::new()), |c, (s, out): &mut (S, Vec<(usize, R)>)| out.push((c, f(c, s))));
+    let mut made: Vec<(usize, R)> = states.into_iter().flat_map(|s| s.1).collect();
+    made.sort_unstable_by_key(|m| m.0);
+    debug_assert!(made.iter().enumerate().all(|(i, m)| m.0 == i));
+    made.into_iter().map(|m| m.1).collect()
+}
+
+/// Chunk `c` of `data` in pieces of `size` (the last one shorter).
+pub fn piece<T>(data: &[T], size: usize, c: usize) -> &[T] {
+    &data[(c * size).min(data.len())..((c + 1) * size).min(data.len())]
+}
+
+/// A mutable slice in pieces of `size` (the last one shorter) that the
+/// participants of a pass take by index, each piece once: the mutable
+/// counterpart of [`piece`] for [`share_chunks`] and [`map_chunks`].
+pub struct ChunksMut<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    size: usize,
+    taken: Vec<std::sync::atomic::AtomicBool>,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: the pieces are disjoint and each is handed out once (`take`), so
+// sharing the splitter hands each `&mut` piece to one thread.
+unsafe impl<T: Send> Sync for ChunksMut<'_, T> {}
+
+impl<'a, T> ChunksMut<'a, T> {
+    /// `data` in pieces of `size` (> 0).
+    pub fn new(data: &'a mut [T], size: usize) -> Self {
+        assert!(size > 0, "pieces of size 0");
+        let taken = (0..data.len().div_ceil(size)).map(|_| std::sync::atomic::AtomicBool::new(false)).collect();
+        Self { ptr: data.as_mut_ptr(), len: data.len(), size, taken, _borrow: std::marker::PhantomData }
+    }
+
+    /// The number of pieces.
+    pub fn count(&self) -> usize {
+        self.taken.len()
+    }
+
+    /// Piece `c`, mutably. Panics if `c` is out of range or was taken before.
+    pub fn take(&self, c: usize) -> &'a mut [T] {
+        assert!(c < self.count(), "piece {c} of {}", self.count());
+        assert!(!self.taken[c].swap(true, SeqCst), "piece {c} taken twice");
+        let start = c * self.size;
+        let end = (start + self.size).min(self.len);
+        // SAFETY: in bounds; piece `c` is disjoint from every other piece and
+        // was not handed out before, and `data` stays borrowed for 'a.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), end - start) }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -426,6 +486,43 @@ mod tests {
                 });
             }
         });
+    }
+
+    #[test]
+    fn map_chunks_returns_the_results_in_chunk_order_and_pieces_are_disjoint() {
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut data: Vec<usize> = vec![0; 1000];
+            let src: Vec<usize> = (0..1000).collect();
+            let pieces = ChunksMut::new(&mut data, 64);
+            assert_eq!(pieces.count(), 16);
+            let sums = pool.install(|| {
+                map_chunks(
+                    pieces.count(),
+                    || (),
+                    |c, _| {
+                        let out = pieces.take(c);
+                        out.copy_from_slice(piece(&src, 64, c));
+                        out.iter().sum::<usize>()
+                    },
+                )
+            });
+            let expected: Vec<usize> = (0..16).map(|c| piece(&src, 64, c).iter().sum()).collect();
+            assert_eq!(sums, expected, "threads {threads}");
+            assert_eq!(data, src);
+        }
+        assert_eq!(piece(&[1, 2, 3], 2, 1), &[3]);
+        assert!(piece(&[1, 2, 3], 2, 5).is_empty());
+    }
+
+    #[test]
+    fn a_piece_is_handed_out_once() {
+        let mut data = vec![0.0; 10];
+        let pieces = ChunksMut::new(&mut data, 4);
+        assert_eq!(pieces.take(2).len(), 2);
+        let again = std::panic::catch_unwind(AssertUnwindSafe(|| pieces.take(2).len()));
+        assert!(again.is_err());
+        assert!(std::panic::catch_unwind(AssertUnwindSafe(|| pieces.take(3).len())).is_err());
     }
 
     #[test]

@@ -20,11 +20,11 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector};
 use rand::{rngs::SmallRng, rngs::StdRng, Rng, SeedableRng};
 use rand_distr::StandardNormal;
-use rayon::prelude::*;
 
 use super::kernels::{exp_nonpositive, wide, Normal};
 use super::resampling::{resample_indices_into, ResamplingScheme};
 use crate::belief::map_estimate::dispatch_dim;
+use crate::belief::pool::{map_chunks, piece, ChunksMut};
 use crate::belief::ParticleBelief;
 use crate::error::{check_finite, check_len, BeliefPlanError, Result};
 use crate::models::angle::wrap_angle;
@@ -423,7 +423,8 @@ impl ParticleFilter {
             // One noise buffer per worker, reused from chunk to chunk.
             let work = |noise: &mut Vec<f64>, (index, (dst, src)): (usize, (&mut [f64], &[f64]))| pred.chunk(index, src, dst, noise);
             let found: Vec<Option<usize>> = if parallel {
-                back.par_chunks_mut(CHUNK * d).zip(src.par_chunks(CHUNK * d)).enumerate().map_init(Vec::new, work).collect()
+                let dst = ChunksMut::new(back, CHUNK * d);
+                map_chunks(dst.count(), Vec::new, |c, noise| pred.chunk(c, piece(src, CHUNK * d, c), dst.take(c), noise))
             } else {
                 back.chunks_mut(CHUNK * d).zip(src.chunks(CHUNK * d)).enumerate().map(|item| work(noise, item)).collect()
             };
@@ -457,7 +458,8 @@ impl ParticleFilter {
         out.resize(belief.len(), 0.0);
         let work = |(xs, ls): (&[f64], &mut [f64])| sensor.log_likelihoods(xs, z, ls);
         if belief.len() >= self.settings.parallel_threshold && !sensor.single_threaded() {
-            belief.particles().par_chunks(CHUNK * d).zip(out.par_chunks_mut(CHUNK)).for_each(work);
+            let (xs, outs) = (belief.particles(), ChunksMut::new(out, CHUNK));
+            map_chunks(outs.count(), || (), |c, _| work((piece(xs, CHUNK * d, c), outs.take(c))));
         } else {
             belief.particles().chunks(CHUNK * d).zip(out.chunks_mut(CHUNK)).for_each(work);
         }
@@ -480,12 +482,8 @@ impl ParticleFilter {
         let work = |(index, ((xs, lw), (out, e))): Item<'_>| weigh_chunk(sensor, z, index, xs, lw, out, e);
         let (xs, lw) = (belief.particles(), belief.log_weights());
         let stats: Vec<ChunkStats> = if parallel {
-            xs.par_chunks(CHUNK * d)
-                .zip(lw.par_chunks(CHUNK))
-                .zip(self.log_w.par_chunks_mut(CHUNK).zip(self.exp_w.par_chunks_mut(CHUNK)))
-                .enumerate()
-                .map(work)
-                .collect()
+            let (lo, ex) = (ChunksMut::new(&mut self.log_w, CHUNK), ChunksMut::new(&mut self.exp_w, CHUNK));
+            map_chunks(lo.count(), || (), |c, _| work((c, ((piece(xs, CHUNK * d, c), piece(lw, CHUNK, c)), (lo.take(c), ex.take(c))))))
         } else {
             xs.chunks(CHUNK * d)
                 .zip(lw.chunks(CHUNK))
@@ -528,7 +526,8 @@ impl ParticleFilter {
                 let inv = 1.0 / total;
                 let scale = |(c, e): (usize, &mut [f64])| e.iter_mut().for_each(|v| *v *= g[c] * inv);
                 if parallel {
-                    self.exp_w.par_chunks_mut(CHUNK).enumerate().for_each(scale);
+                    let ex = ChunksMut::new(&mut self.exp_w, CHUNK);
+                    map_chunks(ex.count(), || (), |c, _| scale((c, ex.take(c))));
                 } else {
                     self.exp_w.chunks_mut(CHUNK).enumerate().for_each(scale);
                 }
@@ -549,7 +548,8 @@ impl ParticleFilter {
                 }
             };
             if parallel {
-                self.log_w.par_chunks_mut(CHUNK).zip(self.exp_w.par_chunks_mut(CHUNK)).enumerate().for_each(normalise);
+                let (lo, ex) = (ChunksMut::new(&mut self.log_w, CHUNK), ChunksMut::new(&mut self.exp_w, CHUNK));
+                map_chunks(lo.count(), || (), |c, _| normalise((c, (lo.take(c), ex.take(c)))));
             } else {
                 self.log_w.chunks_mut(CHUNK).zip(self.exp_w.chunks_mut(CHUNK)).enumerate().for_each(normalise);
             }
@@ -628,13 +628,11 @@ impl ParticleFilter {
         };
         let (src, lw) = (belief.particles(), belief.log_weights());
         let stats: Vec<ChunkStats> = if parallel {
-            back.par_chunks_mut(CHUNK * d)
-                .zip(src.par_chunks(CHUNK * d))
-                .zip(lw.par_chunks(CHUNK))
-                .zip(log_w.par_chunks_mut(CHUNK).zip(exp_w.par_chunks_mut(CHUNK)))
-                .enumerate()
-                .map_init(Vec::new, work)
-                .collect()
+            let dst = ChunksMut::new(back, CHUNK * d);
+            let (lo, ex) = (ChunksMut::new(&mut log_w, CHUNK), ChunksMut::new(&mut exp_w, CHUNK));
+            map_chunks(dst.count(), Vec::new, |c, noise| {
+                work(noise, (c, (((dst.take(c), piece(src, CHUNK * d, c)), piece(lw, CHUNK, c)), (lo.take(c), ex.take(c)))))
+            })
         } else {
             back.chunks_mut(CHUNK * d)
                 .zip(src.chunks(CHUNK * d))
@@ -762,6 +760,13 @@ mod tests {
         let parallel = run(1);
         assert_eq!(serial.particles(), parallel.particles());
         assert_eq!(serial.weights(), parallel.weights());
+        // Inside pools of 1-4 threads (the passes' helpers that pool's).
+        for threads in 1..=4 {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let b = pool.install(|| run(1));
+            assert_eq!(serial.particles(), b.particles(), "threads {threads}");
+            assert_eq!(serial.weights(), b.weights());
+        }
         let other = {
             let mut b = GaussianMixture::light_dark().sample(30_000, 1).unwrap();
             let mut f = filter(0.01, 0.1, 78, FilterSettings::default());
