@@ -14,7 +14,7 @@
 //! the result is the same bits whatever the thread count, and a permutation
 //! of the particles changes only the round-off.
 
-use super::pool::share_chunks;
+use super::pool::map_chunks;
 use nalgebra::{DMatrix, DVector};
 
 use super::map_estimate::dispatch_dim;
@@ -348,14 +348,9 @@ impl BeliefSummary {
         let shift = points[..dim].to_vec();
         let sums = |(p, w): (&[f64], &[f64])| dispatch_dim!(dim, chunk_sums_d(dim, p, w, &shift));
         let partials: Vec<Sums> = if weights.len() >= PARALLEL_MIN {
-            // The chunks on the caller and the helpers that join (`share_chunks`),
-            // each chunk's sums kept by its index.
-            let mut made: Vec<(usize, Sums)> = share_chunks(weights.len().div_ceil(CHUNK), Vec::new, |c, out: &mut Vec<(usize, Sums)>| {
-                out.push((c, sums(chunk(points, weights, dim, c))))
-            })
-            .concat();
-            made.sort_unstable_by_key(|m| m.0);
-            made.into_iter().map(|m| m.1).collect()
+            // The chunks on the caller and the helpers that join (`map_chunks`),
+            // the sums in chunk order.
+            map_chunks(weights.len().div_ceil(CHUNK), || (), |c, _| sums(chunk(points, weights, dim, c)))
         } else {
             points.chunks(CHUNK * dim).zip(weights.chunks(CHUNK)).map(sums).collect()
         };
