@@ -31,6 +31,11 @@
 //! A caller on a pool's thread (a plan inside a parallel loop, or in
 //! `ThreadPool::install`) asks that pool for helpers for its one pass, which
 //! do not linger: passes of different pools never join each other.
+//!
+//! After `fork()` a child process's passes are made by its caller alone (the
+//! pool's threads are not copied); a fork made from inside a chunk while a
+//! helper is at work leaves the child waiting for that helper forever, the
+//! usual limit of forking a multithreaded process.
 
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -80,10 +85,11 @@ impl<S> Shared<S> {
     /// Claims and makes chunks until every one is claimed.
     fn drain(&self, state: &mut Option<S>) {
         loop {
-            let c = self.next.fetch_add(1, SeqCst);
-            if c >= self.chunks {
+            // The counter never passes `chunks` (an increment past it could
+            // wrap at usize::MAX and let a late claim succeed).
+            let Ok(c) = self.next.fetch_update(SeqCst, SeqCst, |n| (n < self.chunks).then_some(n + 1)) else {
                 return;
-            }
+            };
             // SAFETY: the claim succeeded, so the caller is still in
             // `share_chunks`, which keeps the task alive (see `task`).
             unsafe { (*self.task)(c, state) };
@@ -196,6 +202,26 @@ impl Board {
     /// Joins `first`, then each pass given within [`LINGER`] of the last,
     /// for at most [`SERVE_LIMIT`].
     fn serve(&self, first: Arc<dyn Pass>) {
+        thread_local! {
+            /// True while this thread serves (its mailbox in use).
+            static SERVING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+        }
+        /// Clears `SERVING` however `serve` leaves.
+        struct Served;
+        impl Drop for Served {
+            fn drop(&mut self) {
+                SERVING.with(|s| s.set(false));
+            }
+        }
+        // A serve job run from an outer one's `rayon::yield_now` joins its pass
+        // and returns: lingering there too would nest without bound.
+        #[cfg(test)]
+        let _depth = tests::Depth::enter();
+        if SERVING.with(|s| s.replace(true)) {
+            first.join();
+            return;
+        }
+        let _served = Served;
         let begun = Instant::now();
         let mailbox = rayon::current_thread_index().and_then(|i| self.boxes().get(i));
         let mut pass = Some(first);
@@ -323,7 +349,8 @@ pub fn map_chunks<S: Send + 'static, R: Send + 'static>(
 
 /// Chunk `c` of `data` in pieces of `size` (the last one shorter).
 pub fn piece<T>(data: &[T], size: usize, c: usize) -> &[T] {
-    &data[(c * size).min(data.len())..((c + 1) * size).min(data.len())]
+    let start = c.saturating_mul(size).min(data.len());
+    &data[start..start + size.min(data.len() - start)]
 }
 
 /// A mutable slice in pieces of `size` (the last one shorter) that the
@@ -359,7 +386,7 @@ impl<'a, T> ChunksMut<'a, T> {
         assert!(c < self.count(), "piece {c} of {}", self.count());
         assert!(!self.taken[c].swap(true, SeqCst), "piece {c} taken twice");
         let start = c * self.size;
-        let end = (start + self.size).min(self.len);
+        let end = start + self.size.min(self.len - start);
         // SAFETY: in bounds; piece `c` is disjoint from every other piece and
         // was not handed out before, and `data` stays borrowed for 'a.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), end - start) }
@@ -523,6 +550,96 @@ mod tests {
         let again = std::panic::catch_unwind(AssertUnwindSafe(|| pieces.take(2).len()));
         assert!(again.is_err());
         assert!(std::panic::catch_unwind(AssertUnwindSafe(|| pieces.take(3).len())).is_err());
+    }
+
+    thread_local! {
+        static DEPTH: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
+    /// The deepest nesting of `Board::serve` frames seen on any thread.
+    pub(super) static MAX_DEPTH: AtomicUsize = AtomicUsize::new(0);
+
+    /// Counts a `serve` frame on this thread while it lives.
+    pub(super) struct Depth;
+
+    impl Depth {
+        pub(super) fn enter() -> Depth {
+            let d = DEPTH.with(|d| {
+                d.set(d.get() + 1);
+                d.get()
+            });
+            MAX_DEPTH.fetch_max(d, SeqCst);
+            Depth
+        }
+    }
+
+    impl Drop for Depth {
+        fn drop(&mut self) {
+            DEPTH.with(|d| d.set(d.get() - 1));
+        }
+    }
+
+    #[test]
+    fn a_serve_job_run_inside_another_joins_and_returns() {
+        // Outside callers making short passes with gaps: helpers linger, run
+        // other callers' serve jobs from `yield_now`, and must return from them.
+        if rayon::current_num_threads() < 2 {
+            return;
+        }
+        let start = Instant::now();
+        std::thread::scope(|scope| {
+            for t in 0..3u64 {
+                scope.spawn(move || {
+                    let mut k = 0u64;
+                    while start.elapsed() < Duration::from_millis(800) {
+                        let states = share_chunks(
+                            8,
+                            || 0usize,
+                            |_, s| {
+                                std::hint::black_box((0..300).sum::<u64>());
+                                *s += 1
+                            },
+                        );
+                        assert_eq!(states.iter().sum::<usize>(), 8);
+                        k += 1;
+                        if (k + t).is_multiple_of(2) {
+                            std::thread::sleep(Duration::from_micros(30));
+                        }
+                    }
+                });
+            }
+        });
+        // A serve run inside another returns without lingering, so nothing
+        // runs inside it from a yield of its own: two frames at most.
+        assert!(MAX_DEPTH.load(SeqCst) <= 2, "serve nested {} deep", MAX_DEPTH.load(SeqCst));
+    }
+
+    #[test]
+    fn a_claim_never_wraps_the_counter() {
+        // usize::MAX chunks, the first panicking: the counter stops at the
+        // end, so no helper that comes late makes a chunk.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap();
+        let calls = Arc::new(AtomicUsize::new(0));
+        for _ in 0..50 {
+            let before = calls.load(SeqCst);
+            let c2 = Arc::clone(&calls);
+            let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                pool.install(|| {
+                    share_chunks(
+                        usize::MAX,
+                        || (),
+                        move |_, _| {
+                            c2.fetch_add(1, SeqCst);
+                            panic!("stop")
+                        },
+                    )
+                })
+            }));
+            assert!(r.is_err());
+            let at_return = calls.load(SeqCst);
+            std::thread::sleep(Duration::from_millis(2));
+            assert_eq!(calls.load(SeqCst), at_return, "a chunk made after the caller returned");
+            assert!(at_return - before <= 4, "each participant makes at most one panicking chunk");
+        }
     }
 
     #[test]
