@@ -14,7 +14,7 @@
 //! the result is the same bits whatever the thread count, and a permutation
 //! of the particles changes only the round-off.
 
-use super::pool::map_chunks;
+use super::pool::{map_chunks, piece};
 use nalgebra::{DMatrix, DVector};
 
 use super::map_estimate::dispatch_dim;
@@ -27,8 +27,7 @@ pub const CHUNK: usize = 4096;
 /// Chunk `c` (of [`CHUNK`] particles, the last one shorter) of row-major
 /// `points` (`dim` per row) and their `weights`.
 pub(crate) fn chunk<'a>(points: &'a [f64], weights: &'a [f64], dim: usize, c: usize) -> (&'a [f64], &'a [f64]) {
-    let r = c * CHUNK..((c + 1) * CHUNK).min(weights.len());
-    (&points[r.start * dim..r.end * dim], &weights[r])
+    (piece(points, CHUNK * dim, c), piece(weights, CHUNK, c))
 }
 
 /// From this many particles the chunks run in parallel.
